@@ -1,0 +1,16 @@
+"""Figure functions, one module per paper stage; :func:`save_figure` is the single place figures are written."""
+
+from pathlib import Path
+
+import matplotlib
+
+from pitrepro.config import figures_dir
+
+
+def save_figure(fig: "matplotlib.figure.Figure", name: str, dpi: int = 150) -> Path:
+    """Save ``fig`` as ``figures/<name>.png`` and return the path (``name`` without extension)."""
+    if not name or "/" in name or "\\" in name:
+        raise ValueError(f"figure name must be a plain file stem, got {name!r}")
+    path = figures_dir() / f"{name}.png"
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path

@@ -1,0 +1,252 @@
+"""Unit quaternions in the order ``(w, x, y, z)``: products, exponential and logarithm maps (Eqs. 12 and 15).
+
+All functions take a single quaternion of shape ``(4,)`` or a batch of shape ``(N, 4)`` (vectors: ``(3,)`` or
+``(N, 3)``) and broadcast over the batch. PyBullet's ``(x, y, z, w)`` order is converted only at the simulator
+boundary with :func:`from_xyzw` and :func:`to_xyzw`.
+
+Conventions (decided for the whole package)
+
+- A quaternion ``q = w + u`` represents the rotation by angle ``theta`` about the unit axis ``n`` as
+  ``q = cos(theta/2) + sin(theta/2) n``, i.e. ``q = exp(theta n / 2)`` with the map of Eq. 12.
+- Hence the rotation vector (angle times axis) is ``2 log(q)`` and an angular velocity ``omega`` integrated over
+  ``dt`` is the quaternion ``exp(omega dt / 2)``. The paper's Eq. 10, ``dq = exp(omega dt)``, drops that factor
+  1/2 against its own Eqs. 12 and 14.
+- ``log`` takes ``q`` and ``-q`` (the same rotation) to the same vector by first moving ``q`` into the
+  hemisphere ``w >= 0``; it uses ``atan2`` rather than the printed ``arccos`` of Eq. 15, which loses all accuracy
+  for small angles.
+"""
+
+import numpy as np
+
+#: Largest deviation of ``|q|`` from 1 accepted (and then normalised) by :func:`check_unit`.
+UNIT_TOLERANCE = 1e-3
+
+
+def _as_quaternions(q, name="q"):
+    q = np.asarray(q, dtype=float)
+    if q.ndim not in (1, 2) or q.shape[-1] != 4:
+        raise ValueError(f"{name} must have shape (4,) or (N, 4), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return q
+
+
+def _as_vectors(v, name="v"):
+    v = np.asarray(v, dtype=float)
+    if v.ndim not in (1, 2) or v.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape (3,) or (N, 3), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return v
+
+
+def multiply(a, b):
+    """Hamilton product ``a * b``.
+
+    Parameters
+    ----------
+    a, b : array-like, shape (4,) or (N, 4)
+        Quaternions ``(w, x, y, z)``; batches broadcast.
+
+    Returns
+    -------
+    ndarray, shape (4,) or (N, 4)
+    """
+    a = _as_quaternions(a, "a")
+    b = _as_quaternions(b, "b")
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def conjugate(q):
+    """Conjugate ``q̄ = w - u`` (the inverse of a unit quaternion)."""
+    q = _as_quaternions(q)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def normalize(q):
+    """``q / |q|``; raises ``ValueError`` for a zero quaternion."""
+    q = _as_quaternions(q)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(norm < 1e-12):
+        raise ValueError("cannot normalise a zero quaternion")
+    return q / norm
+
+
+def check_unit(q, name="quaternion", tolerance=UNIT_TOLERANCE):
+    """Validate unit quaternions: shape, finite, ``||q| - 1| <= tolerance``; return them normalised.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` and the worst norm when a quaternion is off by more than ``tolerance``.
+    """
+    q = _as_quaternions(q, name)
+    norm = np.linalg.norm(q, axis=-1)
+    worst = float(np.max(np.abs(norm - 1.0)))
+    if worst > tolerance:
+        raise ValueError(f"{name} is not a unit quaternion: |q| deviates from 1 by {worst:.3g} (> {tolerance})")
+    return q / norm[..., None]
+
+
+def canonical(q):
+    """The representative of ``±q`` in the hemisphere ``w >= 0``."""
+    q = _as_quaternions(q)
+    sign = np.where(q[..., :1] < 0.0, -1.0, 1.0)
+    return q * sign
+
+
+def exp(v):
+    """Quaternion exponential of a pure-vector quaternion (Eq. 12).
+
+    .. math:: \\exp(\\mathbf{v}) = \\cos\\|\\mathbf{v}\\| + \\sin\\|\\mathbf{v}\\| \\, \\mathbf{v}/\\|\\mathbf{v}\\|
+
+    Parameters
+    ----------
+    v : array-like, shape (3,) or (N, 3)
+
+    Returns
+    -------
+    ndarray, shape (4,) or (N, 4)
+        Unit quaternion ``(w, x, y, z)``; the rotation it represents has angle ``2 |v|``.
+    """
+    v = _as_vectors(v)
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    # sin|v| / |v| written with numpy's sinc (sin(pi x)/(pi x)), exact at and near zero
+    scale = np.sinc(angle / np.pi)
+    return np.concatenate([np.cos(angle), scale * v], axis=-1)
+
+
+def log(q):
+    """Quaternion logarithm, the inverse of :func:`exp` (Eq. 15, computed with ``atan2``).
+
+    .. math:: \\log(w + \\mathbf{u}) = \\operatorname{atan2}(\\|\\mathbf{u}\\|, w)\\, \\mathbf{u}/\\|\\mathbf{u}\\|,
+        \\quad w \\ge 0
+
+    ``q`` is first moved to the hemisphere ``w >= 0`` so that ``log(q) == log(-q)``; the result has norm at most
+    ``pi/2`` (half the rotation angle). ``q`` is used as given (not re-normalised); pass unit quaternions.
+
+    Parameters
+    ----------
+    q : array-like, shape (4,) or (N, 4)
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+    """
+    q = canonical(q)
+    w = q[..., :1]
+    u = q[..., 1:]
+    norm_u = np.linalg.norm(u, axis=-1, keepdims=True)
+    half_angle = np.arctan2(norm_u, w)
+    # atan2(|u|, w)/|u| tends to 1/w as |u| -> 0; guard the exact zero
+    safe = np.where(norm_u > 0.0, norm_u, 1.0)
+    scale = np.where(norm_u > 0.0, half_angle / safe, 1.0 / np.maximum(w, 1e-300))
+    return scale * u
+
+
+def rotate(q, v):
+    """Rotate vectors ``v`` by unit quaternions ``q``: ``q * (0 + v) * q̄`` (shapes broadcast)."""
+    q = _as_quaternions(q)
+    v = _as_vectors(v)
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def matrix_from_quaternion(q):
+    """Rotation matrix of unit quaternions ``(w, x, y, z)``; shape ``(3, 3)`` or ``(N, 3, 3)``."""
+    q = _as_quaternions(q)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    R = np.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        axis=-1,
+    )
+    return R.reshape(q.shape[:-1] + (3, 3))
+
+
+def quaternion_from_matrix(R):
+    """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of rotation matrices ``(3, 3)`` or ``(N, 3, 3)``.
+
+    Uses the largest of the four diagonal combinations (Shepperd's method) for accuracy everywhere.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.ndim not in (2, 3) or R.shape[-2:] != (3, 3):
+        raise ValueError(f"R must have shape (3, 3) or (N, 3, 3), got {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise ValueError("R contains NaN or inf")
+    single = R.ndim == 2
+    R = R.reshape(-1, 3, 3)
+    r = {(i, j): R[:, i, j] for i in range(3) for j in range(3)}
+    # the four candidates 4w^2, 4x^2, 4y^2, 4z^2 from the trace and the diagonal
+    diag = np.stack(
+        [1 + r[0, 0] + r[1, 1] + r[2, 2], 1 + r[0, 0] - r[1, 1] - r[2, 2],
+         1 - r[0, 0] + r[1, 1] - r[2, 2], 1 - r[0, 0] - r[1, 1] + r[2, 2]], axis=-1)
+    # row c holds 4 q_c q for c = w, x, y, z
+    rows = np.stack(
+        [
+            np.stack([diag[:, 0], r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]], axis=-1),
+            np.stack([r[2, 1] - r[1, 2], diag[:, 1], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]], axis=-1),
+            np.stack([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], diag[:, 2], r[1, 2] + r[2, 1]], axis=-1),
+            np.stack([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], diag[:, 3]], axis=-1),
+        ],
+        axis=1,
+    )
+    # take the best-conditioned candidate: q = row_c / (2 sqrt(4 q_c^2))
+    choice = np.argmax(diag, axis=-1)
+    index = np.arange(len(R))
+    q = rows[index, choice] / (2.0 * np.sqrt(np.maximum(diag[index, choice], 1e-300)))[:, None]
+    q = canonical(q / np.linalg.norm(q, axis=-1, keepdims=True))
+    return q[0] if single else q
+
+
+def from_rotation_vector(r):
+    """Unit quaternion of rotation vectors ``r`` (angle times axis): ``exp(r / 2)``."""
+    return exp(0.5 * _as_vectors(r, "r"))
+
+
+def to_rotation_vector(q):
+    """Rotation vector (angle times axis, angle in ``[0, pi]``) of unit quaternions: ``2 log(q)``."""
+    return 2.0 * log(q)
+
+
+def angle_between(a, b):
+    """Rotation angle in ``[0, pi]`` of ``ā * b``, the geodesic distance between two orientations."""
+    return np.linalg.norm(2.0 * log(multiply(conjugate(a), b)), axis=-1)
+
+
+def from_xyzw(q_xyzw):
+    """Convert PyBullet's ``(x, y, z, w)`` to ``(w, x, y, z)``."""
+    q = _as_quaternions(q_xyzw, "q_xyzw")
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+def to_xyzw(q):
+    """Convert ``(w, x, y, z)`` to PyBullet's ``(x, y, z, w)``."""
+    q = _as_quaternions(q)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def random(rng, n=None):
+    """Uniformly distributed random unit quaternions (``(4,)`` when ``n`` is None, else ``(n, 4)``), ``w >= 0``.
+
+    ``rng`` is a ``numpy.random.Generator`` (or a seed).
+    """
+    rng = np.random.default_rng(rng)
+    size = (1 if n is None else n, 4)
+    q = canonical(normalize(rng.normal(size=size)))
+    return q[0] if n is None else q
