@@ -1,0 +1,439 @@
+"""Pose-invariant trajectory representation (Sec. II-A, Eqs. 1–22).
+
+A trajectory of the object frame is described by the translational speed ``nu`` along the frame's own x axis and
+the angular velocity ``omega`` in the frame's own (body) coordinates. Both are unchanged by any rigid motion of the
+demonstration, so the same invariances reproduce the motion from any start pose (Eqs. 1–4).
+
+Convention (decided for the package; differs from the printed Eqs. 9, 10 and 14)
+
+- Increments are taken in the body frame, ``ΔT(k) = T(k-1)⁻¹ T(k)`` (Eq. 3): the translation of step ``k`` is
+  along the x axis of pose ``k-1`` and ``Δq(k) = q̄(k-1) q(k)`` (hemisphere ``w >= 0``).
+- ``omega(k) = 2 log(Δq(k)) / dt`` (Eq. 14 with the body-frame increment) and ``Δq(k) = exp(omega(k) dt / 2)``
+  (Eq. 10 with the factor 1/2 that Eq. 12 implies).
+- The composition, Eq. 9 in body form::
+
+      p(k) = p(k-1) + nu(k) dt R(q(k-1)) e_x
+      q(k) = q(k-1) exp(omega(k) dt / 2)
+
+- ``nu(k)`` is the signed projection of the step on the x axis of pose ``k-1`` divided by ``dt``. For motion
+  along x this equals Eq. 13; for a sample whose motion is not along x (noise, the chord of a curved path) it keeps
+  only the part the representation can express. We prefer it to the norm of Eq. 13 because the norm is biased
+  upward by sensor noise (it never averages out) and cannot express a backward step, and because the online phase
+  (Eq. 23) uses the same projection.
+- The phase (Eq. 17) is ``s(k) = sum_i (nu(i) + gamma |omega(i)|) dt`` with ``s(0) = 0``.
+"""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pitrepro import quaternion as Q
+
+#: Weight of rotation in the phase (Eq. 16), metres per radian: one radian counts as one centimetre of path.
+DEFAULT_GAMMA = 0.01
+#: Default number of Gaussian basis functions over the phase (Eqs. 18–22).
+DEFAULT_N_BASIS = 60
+#: Default ridge regularisation of the RBF weights, relative to the mean diagonal of the normal matrix.
+DEFAULT_REGULARIZATION = 1e-6
+#: Standard deviation (s) of the Gaussian filter applied before computing the fitting phase.
+DEFAULT_PHASE_SMOOTHING = 0.02
+#: Fewest samples a demonstration may have (two increments).
+MIN_SAMPLES = 3
+#: Version written into policy files and required on load.
+POLICY_FORMAT = "pitrepro-invariant-policy"
+POLICY_VERSION = 1
+
+_EX = np.array([1.0, 0.0, 0.0])
+
+
+@dataclass
+class Invariances:
+    """Invariances of a sampled trajectory (output of :func:`encode`).
+
+    Attributes
+    ----------
+    nu : ndarray, shape (T-1,)
+        Speed along the x axis of the previous pose, m/s (Eq. 13, projected).
+    omega : ndarray, shape (T-1, 3)
+        Body-frame angular velocity, rad/s (Eq. 14, body-frame increment).
+    s : ndarray, shape (T,)
+        Phase (weighted arc length, Eq. 17), ``s[0] = 0``.
+    dt : float
+    gamma : float
+    """
+
+    nu: np.ndarray
+    omega: np.ndarray
+    s: np.ndarray
+    dt: float
+    gamma: float
+
+
+def _check_dt(dt):
+    if not (np.isscalar(dt) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+    return float(dt)
+
+
+def _check_gamma(gamma):
+    if not (np.isscalar(gamma) and np.isfinite(gamma) and gamma >= 0):
+        raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
+    return float(gamma)
+
+
+def check_trajectory(positions, quaternions, min_samples=MIN_SAMPLES):
+    """Validate a sampled pose trajectory; return ``(positions, unit quaternions)`` as float arrays.
+
+    Raises ``ValueError`` for wrong or mismatched shapes, fewer than ``min_samples`` samples, NaN/inf, or
+    quaternions whose norm is off by more than :data:`pitrepro.quaternion.UNIT_TOLERANCE`.
+    """
+    p = np.asarray(positions, dtype=float)
+    q = np.asarray(quaternions, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"positions must have shape (T, 3), got {p.shape}")
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise ValueError(f"quaternions must have shape (T, 4), got {q.shape}")
+    if len(p) != len(q):
+        raise ValueError(f"positions and quaternions have different lengths: {len(p)} != {len(q)}")
+    if len(p) < min_samples:
+        raise ValueError(f"a demonstration needs at least {min_samples} samples, got {len(p)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("positions contain NaN or inf")
+    return p, Q.check_unit(q, "quaternions")
+
+
+def step_pose(p, q, nu, omega, dt):
+    """One incremental step of Eq. 9 (body form): the next pose from the current one.
+
+    .. math:: p' = p + \\nu \\Delta t\\, R(q) e_x, \\qquad q' = q \\exp(\\omega \\Delta t / 2)
+
+    Parameters
+    ----------
+    p : ndarray, shape (3,)
+    q : ndarray, shape (4,)  unit quaternion (w, x, y, z)
+    nu : float   speed along the x axis of the current pose, m/s
+    omega : ndarray, shape (3,)   body-frame angular velocity, rad/s
+    dt : float
+
+    Returns
+    -------
+    p_next : ndarray, shape (3,)
+    q_next : ndarray, shape (4,)
+    """
+    p_next = p + nu * dt * Q.rotate(q, _EX)  # translate along the current x axis
+    q_next = Q.multiply(q, Q.exp(0.5 * dt * np.asarray(omega, dtype=float)))  # rotate in the body frame
+    return p_next, q_next / np.linalg.norm(q_next)
+
+
+def encode(positions, quaternions, dt, gamma=DEFAULT_GAMMA) -> Invariances:
+    """Invariances ν, ω and phase s of a sampled trajectory (Eqs. 13, 14, 17; body-frame increments).
+
+    Parameters
+    ----------
+    positions : array-like, shape (T, 3)
+    quaternions : array-like, shape (T, 4)
+        Unit quaternions ``(w, x, y, z)``; signs may flip between samples (the increment is taken with ``w >= 0``).
+    dt : float
+        Sampling interval, s.
+    gamma : float
+        Weight of rotation in the phase, m/rad (Eq. 16).
+
+    Returns
+    -------
+    Invariances
+    """
+    p, q = check_trajectory(positions, quaternions)
+    dt = _check_dt(dt)
+    gamma = _check_gamma(gamma)
+    # body-frame increments (Eq. 3): Δq(k) = q̄(k-1) q(k), Δp(k) in the frame of pose k-1
+    dq = Q.canonical(Q.multiply(Q.conjugate(q[:-1]), q[1:]))
+    dp_body = Q.rotate(Q.conjugate(q[:-1]), p[1:] - p[:-1])
+    # speed along the previous x axis (Eq. 13, projected) and body angular velocity (Eq. 14)
+    nu = dp_body[:, 0] / dt
+    omega = 2.0 * Q.log(dq) / dt
+    # phase: weighted arc length (Eq. 17)
+    s = np.concatenate([[0.0], np.cumsum((nu + gamma * np.linalg.norm(omega, axis=1)) * dt)])
+    return Invariances(nu=nu, omega=omega, s=s, dt=dt, gamma=gamma)
+
+
+def decode(p0, q0, nu, omega, dt):
+    """Compose invariances into a trajectory from the start pose ``(p0, q0)`` (Eqs. 1–4 and 9, body form).
+
+    Parameters
+    ----------
+    p0 : array-like, shape (3,)
+    q0 : array-like, shape (4,)
+    nu : array-like, shape (T-1,)
+    omega : array-like, shape (T-1, 3)
+    dt : float
+
+    Returns
+    -------
+    positions : ndarray, shape (T, 3)
+    quaternions : ndarray, shape (T, 4)
+    """
+    p0 = np.asarray(p0, dtype=float)
+    if p0.shape != (3,) or not np.all(np.isfinite(p0)):
+        raise ValueError(f"p0 must be a finite array of shape (3,), got {p0!r}")
+    q0 = Q.check_unit(np.asarray(q0, dtype=float).reshape(-1), "q0")
+    nu = np.asarray(nu, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    if nu.ndim != 1 or omega.shape != (len(nu), 3):
+        raise ValueError(f"nu must have shape (T-1,) and omega (T-1, 3), got {nu.shape} and {omega.shape}")
+    if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(omega))):
+        raise ValueError("nu or omega contain NaN or inf")
+    dt = _check_dt(dt)
+    # orientations: q(k) = q(0) Δq(1) ... Δq(k) (Eq. 1, rotational part)
+    dq = Q.exp(0.5 * dt * omega)
+    quats = np.empty((len(nu) + 1, 4))
+    quats[0] = q0
+    for k in range(len(nu)):
+        quats[k + 1] = Q.multiply(quats[k], dq[k])
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    # positions: each step along the x axis of the previous pose (Eq. 1, translational part)
+    steps = (nu * dt)[:, None] * Q.rotate(quats[:-1], _EX)
+    positions = np.vstack([p0, p0 + np.cumsum(steps, axis=0)])
+    return positions, quats
+
+
+def fitting_phase(inv: Invariances, smoothing=DEFAULT_PHASE_SMOOTHING):
+    """Phase used to fit the RBFs: Eq. 17 evaluated on low-pass filtered invariances, never decreasing.
+
+    Eq. 17 on raw samples is biased by sensor noise: the norm ``|ω|`` of noise never averages out, and the signed
+    ``ν`` of a resting demonstrator jitters the phase back and forth. Both are filtered in time with a Gaussian of
+    standard deviation ``smoothing`` seconds before the phase rate ``ν + γ|ω|`` is formed, and the rate is clipped
+    at zero so that the phase is monotone. ``smoothing = 0`` gives the raw Eq. 17 phase of :func:`encode`
+    (clipped).
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        ``s[0] = 0``.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    sigma = smoothing / inv.dt
+    nu, omega = inv.nu, inv.omega
+    if sigma > 0:
+        # zero-phase Gaussian low-pass in time of each invariance
+        nu = gaussian_filter1d(nu, sigma, mode="nearest")
+        omega = gaussian_filter1d(omega, sigma, axis=0, mode="nearest")
+    rate = np.maximum(nu + inv.gamma * np.linalg.norm(omega, axis=1), 0.0)
+    return np.concatenate([[0.0], np.cumsum(rate * inv.dt)])
+
+
+def rbf_basis(s, centers, widths):
+    """Normalised Gaussian basis ``x(s)`` (Eqs. 20 and 22); shape ``(N, M)`` for ``s`` of shape ``(N,)``.
+
+    .. math:: x_j(s) = \\Psi_j(s) / \\sum_i \\Psi_i(s), \\quad \\Psi_j(s) = \\exp(-h_j (s - c_j)^2)
+    """
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    psi = np.exp(-widths * (s[:, None] - centers) ** 2)
+    return psi / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
+
+
+def _rbf_layout(length, n_basis):
+    """Evenly spaced centres over ``[0, length]`` with widths so that neighbours cross at half height."""
+    centers = np.linspace(0.0, length, n_basis)
+    spacing = length / (n_basis - 1)
+    widths = np.full(n_basis, np.log(2.0) / (0.5 * spacing) ** 2)
+    return centers, widths
+
+
+class InvariantPolicy:
+    """ν(s) and ω(s) encoded with normalised Gaussian RBFs over the phase (Eqs. 18–22).
+
+    Build with :meth:`fit`; evaluate with :meth:`nu` and :meth:`omega`; reproduce with :meth:`rollout`;
+    store with :meth:`save` / :meth:`load`.
+    """
+
+    def __init__(self, centers, widths, w_nu, w_omega, gamma, length, duration, dt):
+        self.centers = np.asarray(centers, dtype=float)
+        self.widths = np.asarray(widths, dtype=float)
+        self.w_nu = np.asarray(w_nu, dtype=float)
+        self.w_omega = np.asarray(w_omega, dtype=float)
+        self.gamma = float(gamma)
+        self.length = float(length)
+        self.duration = float(duration)
+        self.dt = float(dt)
+        m = len(self.centers)
+        if self.centers.shape != (m,) or self.widths.shape != (m,) or self.w_nu.shape != (m,):
+            raise ValueError("centers, widths and w_nu must all have shape (M,)")
+        if self.w_omega.shape != (3, m):
+            raise ValueError(f"w_omega must have shape (3, {m}), got {self.w_omega.shape}")
+        if m < 2:
+            raise ValueError(f"a policy needs n_basis >= 2, got {m}")
+        for name in ("centers", "widths", "w_nu", "w_omega"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"policy {name} contain NaN or inf")
+        if not np.all(self.widths > 0):
+            raise ValueError("policy widths must be positive")
+        for name in ("length", "duration", "dt"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"policy {name} must be positive and finite, got {value}")
+        _check_gamma(self.gamma)
+
+    @property
+    def n_basis(self) -> int:
+        return len(self.centers)
+
+    @classmethod
+    def fit(cls, positions, quaternions, dt, n_basis=DEFAULT_N_BASIS, gamma=DEFAULT_GAMMA,
+            regularization=DEFAULT_REGULARIZATION, phase_smoothing=DEFAULT_PHASE_SMOOTHING) -> "InvariantPolicy":
+        """Learn the RBF weights from a demonstration by regularised least squares over the phase.
+
+        Each increment is weighted by its phase length ``Δs``, so the fit approximates
+        ``∫ (ν̂(s) - ν(s))² ds``: samples recorded while the demonstrator paused (``Δs = 0``) carry no weight, and
+        slow and fast parts count by the path they cover, not by the time spent on them.
+
+        .. math:: \\mathbf{w} = (X^T W X + \\lambda I)^{-1} X^T W \\mathbf{y}
+
+        Parameters
+        ----------
+        positions : array-like, shape (T, 3)
+        quaternions : array-like, shape (T, 4)
+        dt : float
+        n_basis : int, >= 2
+        gamma : float, >= 0
+        regularization : float, >= 0
+            Ridge weight ``λ`` relative to the mean diagonal of ``X^T W X``.
+        phase_smoothing : float, >= 0
+            Time constant (s) of the low-pass filter used for the fitting phase, see :func:`fitting_phase`.
+        """
+        if not (np.isfinite(phase_smoothing) and phase_smoothing >= 0):
+            raise ValueError(f"phase_smoothing must be >= 0, got {phase_smoothing!r}")
+        if not (isinstance(n_basis, (int, np.integer)) and n_basis >= 2):
+            raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
+        if not (np.isfinite(regularization) and regularization >= 0):
+            raise ValueError(f"regularization must be >= 0, got {regularization!r}")
+        inv = encode(positions, quaternions, dt, gamma)
+        s = fitting_phase(inv, phase_smoothing)
+        length = s[-1]
+        if not length > 0:
+            raise ValueError("the demonstration does not move (its phase length is zero)")
+        # each increment sits at the middle of its phase interval, weighted by the interval's length
+        ds = np.diff(s)
+        s_mid = 0.5 * (s[:-1] + s[1:])
+        centers, widths = _rbf_layout(length, n_basis)
+        X = rbf_basis(s_mid, centers, widths)
+        XtW = X.T * ds
+        A = XtW @ X
+        A += regularization * np.mean(np.diag(A)) * np.eye(n_basis)
+        rhs = XtW @ np.column_stack([inv.nu, inv.omega])
+        W = np.linalg.solve(A, rhs)
+        return cls(centers, widths, W[:, 0], W[:, 1:].T, inv.gamma, length, (len(inv.s) - 1) * inv.dt, inv.dt)
+
+    def nu(self, s):
+        """Speed ``ν̂(s)`` along the object x axis (Eq. 18); float for scalar ``s``, else shape ``(N,)``."""
+        values = rbf_basis(s, self.centers, self.widths) @ self.w_nu
+        return float(values[0]) if np.ndim(s) == 0 else values
+
+    def omega(self, s):
+        """Body angular velocity ``ω̂(s)`` (Eq. 19); shape ``(3,)`` for scalar ``s``, else ``(N, 3)``."""
+        values = rbf_basis(s, self.centers, self.widths) @ self.w_omega.T
+        return values[0] if np.ndim(s) == 0 else values
+
+    def phase_rate(self, s):
+        """``ds/dt = ν̂(s) + γ |ω̂(s)|`` along the policy (Eq. 16)."""
+        return self.nu(s) + self.gamma * np.linalg.norm(self.omega(s), axis=-1)
+
+    def rollout(self, p0, q0, dt=None, max_steps=None):
+        """Integrate the policy from the start pose ``(p0, q0)`` until the phase reaches :attr:`length`.
+
+        At each step the invariances are read at the current phase, the pose advances by :func:`step_pose` and
+        the phase by ``(ν̂ + γ|ω̂|) dt``.
+
+        Parameters
+        ----------
+        p0 : array-like, shape (3,)
+        q0 : array-like, shape (4,)
+        dt : float, optional
+            Integration step (default: the demonstration's).
+        max_steps : int, optional
+            Safety limit (default: 20 times the demonstrated number of samples); reaching it raises.
+
+        Returns
+        -------
+        positions : ndarray, shape (K, 3)
+        quaternions : ndarray, shape (K, 4)
+        """
+        dt = self.dt if dt is None else _check_dt(dt)
+        max_steps = int(max_steps or 20 * round(self.duration / dt) + 10)
+        p = np.asarray(p0, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"p0 must be a finite array of shape (3,), got {p0!r}")
+        q = Q.check_unit(np.asarray(q0, dtype=float).reshape(-1), "q0")
+        positions, quaternions = [p], [q]
+        s = 0.0
+        for _ in range(max_steps):
+            if s >= self.length:
+                break
+            nu, omega = self.nu(s), self.omega(s)
+            rate = nu + self.gamma * np.linalg.norm(omega)
+            if not rate > 0:
+                raise ValueError(f"the policy stalls at phase s = {s:.4g}: phase rate {rate:.3g} <= 0")
+            # last step: only the remaining part of the phase
+            h = min(dt, (self.length - s) / rate)
+            p, q = step_pose(p, q, nu, omega, h)
+            s += rate * h
+            positions.append(p)
+            quaternions.append(q)
+        else:
+            raise ValueError(f"rollout did not reach the end of the phase within {max_steps} steps")
+        return np.array(positions), np.array(quaternions)
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        return {
+            "format": POLICY_FORMAT,
+            "version": POLICY_VERSION,
+            "quaternion_order": "w,x,y,z",
+            "convention": "body-frame increments; nu along x of the previous pose; omega body-frame, rad/s",
+            "gamma": self.gamma,
+            "length": self.length,
+            "duration": self.duration,
+            "dt": self.dt,
+            "n_basis": self.n_basis,
+            "centers": self.centers.tolist(),
+            "widths": self.widths.tolist(),
+            "w_nu": self.w_nu.tolist(),
+            "w_omega": self.w_omega.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "InvariantPolicy":
+        """Build a policy from :meth:`to_dict` output, validating format, version, fields and shapes."""
+        if not isinstance(data, dict):
+            raise ValueError("policy data must be a JSON object")
+        if data.get("format") != POLICY_FORMAT:
+            raise ValueError(f"not a pitrepro policy: format is {data.get('format')!r}, expected {POLICY_FORMAT!r}")
+        if data.get("version") != POLICY_VERSION:
+            raise ValueError(f"policy version {data.get('version')!r} is not supported (expected {POLICY_VERSION})")
+        required = ("gamma", "length", "duration", "dt", "n_basis", "centers", "widths", "w_nu", "w_omega")
+        missing = [k for k in required if k not in data]
+        if missing:
+            raise ValueError(f"policy file lacks field(s) {missing}")
+        try:
+            arrays = {k: np.asarray(data[k], dtype=float) for k in ("centers", "widths", "w_nu", "w_omega")}
+            scalars = {k: float(data[k]) for k in ("gamma", "length", "duration", "dt")}
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"policy file has non-numeric entries: {error}") from None
+        if data["n_basis"] != len(arrays["centers"]):
+            raise ValueError(f"policy n_basis {data['n_basis']} does not match {len(arrays['centers'])} centres")
+        return cls(arrays["centers"], arrays["widths"], arrays["w_nu"], arrays["w_omega"], **scalars)
+
+    def save(self, path) -> None:
+        """Write the policy as human-readable JSON (format :data:`POLICY_FORMAT`, version :data:`POLICY_VERSION`)."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path) -> "InvariantPolicy":
+        """Read and validate a policy file; ``ValueError`` when it is corrupt, of another version or ill-shaped."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"policy file {path} is not valid JSON: {error}") from None
+        return cls.from_dict(data)
