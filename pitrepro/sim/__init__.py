@@ -1,0 +1,1 @@
+"""PyBullet simulation of the FR3 (:mod:`pitrepro.sim.fr3`, :mod:`pitrepro.sim.world`, :mod:`pitrepro.sim.scene`)."""

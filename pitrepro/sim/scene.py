@@ -1,0 +1,193 @@
+"""Environment bodies of the PyBullet world: rods built from a :class:`pitrepro.wire.Wire`, boxes, the tool links.
+
+Every environment body is a multibody with a fixed (zero-mass) base and **one link per convex shape**:
+``createCollisionShapeArray`` silently keeps only 16 child shapes, so compound shapes are never used for long
+bodies. Bodies are kinematic: :meth:`Body.set_pose` moves them (teleports the base) during a run.
+
+Collision margins: capsules are exact in Bullet (the margin is the radius); boxes and cylinders keep their
+nominal outer dimensions (Bullet shrinks the core by the margin and adds it back, rounding edges by the margin,
+``<= 0.1 x`` the smallest half extent, so ``<= 0.2`` mm for a 4 mm ring wall). No extra clearance is therefore
+added to the nominal geometry; see :mod:`pitrepro.sim.world` for the contact parameters.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from pitrepro import quaternion as Q
+from pitrepro.wire import Arc, Wire
+
+#: Largest distance (m) between an arc and the chord of the capsule that replaces it.
+DEFAULT_MAX_SAG = 2e-4
+
+
+@dataclass
+class Body:
+    """A kinematic environment body.
+
+    Attributes
+    ----------
+    id : int
+        PyBullet body unique id.
+    client : int
+        PyBullet client id.
+    name : str
+    """
+
+    id: int
+    client: int
+    name: str = "body"
+    meta: dict = field(default_factory=dict)
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of the body frame: ``position (3,)``, ``quaternion (4,)`` ``(w, x, y, z)``."""
+        pos, orn = p.getBasePositionAndOrientation(self.id, physicsClientId=self.client)
+        return np.array(pos), Q.from_xyzw(orn)
+
+    def set_pose(self, position, quaternion) -> None:
+        """Move the body (kinematically) so that its frame is at ``position (3,)``, ``quaternion (4,)`` (w,x,y,z).
+
+        Call between steps; contacts resolve the motion over the next steps, so keep per-step motions small
+        (well below the tool clearance, e.g. < 0.1 mm per 1 ms step).
+        """
+        position = np.asarray(position, dtype=float).reshape(3)
+        if not np.all(np.isfinite(position)):
+            raise ValueError("body position contains NaN or inf")
+        quaternion = Q.check_unit(quaternion, "body quaternion")
+        p.resetBasePositionAndOrientation(self.id, position.tolist(), Q.to_xyzw(quaternion).tolist(),
+                                          physicsClientId=self.client)
+
+
+@dataclass
+class Rod(Body):
+    """A rigid rod following a wire; its body frame is the wire's start frame (the clamped end)."""
+
+    wire: Wire | None = None
+    radius: float = 0.0
+
+    def current_wire(self) -> Wire:
+        """The wire at the rod's current pose (the rod may have been moved with :meth:`set_pose`)."""
+        position, quaternion = self.pose()
+        return self.wire.placed(position, quaternion)
+
+    def rotate_about_clamp(self, rotation_vector) -> None:
+        """Pose the rod rotated by ``rotation_vector (3,)`` (world axes, rad) about its clamped start point.
+
+        The rotation is relative to the wire's original pose, so calling it with a slowly varying vector
+        moves the free end along a smooth path (the disturbance of the paper's Fig. 6 right).
+        """
+        dq = Q.from_rotation_vector(np.asarray(rotation_vector, dtype=float).reshape(3))
+        self.set_pose(self.wire.position, Q.multiply(dq, self.wire.quaternion))
+
+
+def rod_pieces(wire: Wire, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
+    """Chords of a wire, in the wire's start frame: ``(starts (K, 3), ends (K, 3))``.
+
+    Arcs are cut so that each chord deviates from the arc by at most ``max_sag``; lines into pieces of at most
+    ``max_length`` (long thin capsules give poor contact manifolds).
+    """
+    if max_sag <= 0 or max_length <= 0:
+        raise ValueError(f"max_sag and max_length must be positive, got {max_sag}, {max_length}")
+    local = wire.placed((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    knots, s0 = [0.0], 0.0
+    for seg in wire.segments:
+        if isinstance(seg, Arc):
+            step = 2.0 * seg.radius * np.arccos(max(1.0 - max_sag / seg.radius, -1.0))
+            step = min(step, max_length)
+        else:
+            step = max_length
+        n = max(1, int(np.ceil(seg.length / step - 1e-9)))
+        knots.extend(s0 + seg.length * np.arange(1, n + 1) / n)
+        s0 += seg.length
+    points = local.point(np.array(knots))
+    return points[:-1], points[1:]
+
+
+def _quaternion_z_to(direction):
+    """Quaternion (w, x, y, z) rotating the z axis onto the unit vector ``direction``."""
+    z = np.array([0.0, 0.0, 1.0])
+    d = direction / np.linalg.norm(direction)
+    c = float(z @ d)
+    if c < -1.0 + 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    axis = np.cross(z, d)
+    q = np.array([1.0 + c, *axis])
+    return q / np.linalg.norm(q)
+
+
+def create_links_body(client, shapes, base_position, base_quaternion, rgba=(0.6, 0.6, 0.65, 1.0),
+                      friction=1.0, name="body", visual=True) -> int:
+    """A fixed multibody with one link per shape.
+
+    Parameters
+    ----------
+    shapes : list of (kind, dims, position, quaternion)
+        ``kind`` ``"capsule"`` (dims ``(radius, length)``, axis z), ``"box"`` (dims = half extents ``(3,)``),
+        ``"cylinder"`` (``(radius, length)``, axis z) or ``"sphere"`` (``(radius,)``); pose in the body frame,
+        quaternion ``(w, x, y, z)``.
+    """
+    if len(shapes) == 0:
+        raise ValueError(f"{name}: no shapes")
+    cols, vis, pos, orn = [], [], [], []
+    for kind, dims, position, quaternion in shapes:
+        if kind == "capsule":
+            kw = dict(shapeType=p.GEOM_CAPSULE, radius=dims[0], height=dims[1])
+            vkw = dict(shapeType=p.GEOM_CAPSULE, radius=dims[0], length=dims[1])
+        elif kind == "cylinder":
+            kw = dict(shapeType=p.GEOM_CYLINDER, radius=dims[0], height=dims[1])
+            vkw = dict(shapeType=p.GEOM_CYLINDER, radius=dims[0], length=dims[1])
+        elif kind == "box":
+            kw = dict(shapeType=p.GEOM_BOX, halfExtents=list(dims))
+            vkw = dict(kw)
+        elif kind == "sphere":
+            kw = dict(shapeType=p.GEOM_SPHERE, radius=dims[0])
+            vkw = dict(kw)
+        else:
+            raise ValueError(f"{name}: unknown shape kind {kind!r}")
+        cols.append(p.createCollisionShape(physicsClientId=client, **kw))
+        vis.append(p.createVisualShape(rgbaColor=list(rgba), physicsClientId=client, **vkw) if visual else -1)
+        pos.append(list(map(float, position)))
+        orn.append(Q.to_xyzw(np.asarray(quaternion, dtype=float)).tolist())
+    n = len(shapes)
+    body = p.createMultiBody(
+        baseMass=0.0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=-1,
+        basePosition=list(map(float, base_position)),
+        baseOrientation=Q.to_xyzw(np.asarray(base_quaternion, dtype=float)).tolist(),
+        linkMasses=[0.0] * n, linkCollisionShapeIndices=cols, linkVisualShapeIndices=vis,
+        linkPositions=pos, linkOrientations=orn,
+        linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n, linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
+        linkParentIndices=[0] * n, linkJointTypes=[p.JOINT_FIXED] * n, linkJointAxis=[[0.0, 0.0, 1.0]] * n,
+        physicsClientId=client)
+    for link in range(-1, n):
+        p.changeDynamics(body, link, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
+                         restitution=0.0, physicsClientId=client)
+    return body
+
+
+def rod_shapes(wire: Wire, radius: float, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
+    """Capsule shapes (see :func:`create_links_body`) of a rod of ``radius`` along ``wire``, in its start frame."""
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"rod radius must be positive, got {radius}")
+    starts, ends = rod_pieces(wire, max_sag, max_length)
+    shapes = []
+    for a, b in zip(starts, ends):
+        length = float(np.linalg.norm(b - a))
+        shapes.append(("capsule", (radius, length), 0.5 * (a + b), _quaternion_z_to(b - a)))
+    return shapes
+
+
+def add_rod(client, wire: Wire, radius: float, friction: float = 1.0, max_sag: float = DEFAULT_MAX_SAG,
+            max_length: float = 0.1, rgba=(0.7, 0.7, 0.75, 1.0)) -> Rod:
+    """A fixed rod (capsule chain, one link per capsule) of ``radius`` m following ``wire``; see :class:`Rod`."""
+    shapes = rod_shapes(wire, radius, max_sag, max_length)
+    body = create_links_body(client, shapes, wire.position, wire.quaternion, rgba, friction, name="rod")
+    return Rod(id=body, client=client, name="rod", meta={"n_links": len(shapes)}, wire=wire, radius=radius)
+
+
+def add_box(client, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction=1.0,
+            rgba=(0.5, 0.5, 0.5, 1.0)) -> Body:
+    """A fixed box of ``half_extents (3,)`` m at a world pose."""
+    body = create_links_body(client, [("box", half_extents, (0, 0, 0), (1, 0, 0, 0))], position, quaternion, rgba,
+                             friction, name="box")
+    return Body(id=body, client=client, name="box")

@@ -1,0 +1,585 @@
+"""A PyBullet world: the FR3 under torque control at 1 kHz holding a tool, plus kinematic environment bodies.
+
+Usage::
+
+    world = World(WorldConfig(tool="ring"))
+    rod = world.add_rod(wire, radius=0.005)
+    world.reset_tcp(*wire.frame(0.05), actual=True)
+    state = world.robot.read()
+    world.robot.command(state.gravity)
+    world.robot.step()
+
+Model
+-----
+- The FR3 of :mod:`pitrepro.sim.fr3` (fixed base at the world origin, ``URDF_USE_INERTIA_FROM_FILE``), default
+  velocity motors disabled, joint torques applied with ``TORQUE_CONTROL`` (zero-order hold between
+  :meth:`SimRobot.command` calls), gravity ``-9.81 z``, link damping set to zero (PyBullet's default adds 0.04).
+  Optional viscous joint damping and Coulomb joint friction (a velocity motor with target 0 whose force is capped
+  at the friction torque) are off by default.
+- The tool is an extra URDF link attached to ``fr3_hand`` by a fixed joint ``tool_joint`` that carries the
+  force/torque sensor. Its frame is the *object frame* of the paper: for ``tool="ring"`` the centre of a ring of
+  16 boxes (x axis = ring axis, i.e. along the rod it slides on) hanging ``ring_offset`` below the hand TCP on a
+  massless handle; for ``tool="rod_tip"`` the tip of a cylindrical peg held along the hand's approach axis
+  (object x = hand z). ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
+- Grasp offset error: the tool is physically attached at ``nominal * offset(grasp_offset_position,
+  grasp_offset_rpy)`` (offset in the nominal object frame, URDF roll-pitch-yaw), while the robot keeps reporting
+  the **nominal** object frame, as a real robot that believes the nominal grasp would.
+
+Frames and sign conventions of :class:`pitrepro.robot.RobotState`
+-----------------------------------------------------------------
+- ``position``/``quaternion``: nominal object frame (TCP) in the world; ``linear_velocity``/``angular_velocity``
+  ``= J dq``; ``jacobian`` (6, 7) of the TCP point, world frame, rows ``[linear; angular]``.
+- ``wrench = (f, m)``: the wrench that the environment **and the tool's own gravity** exert on the tool, about
+  the TCP, in the (nominal) tool frame. It is measured as minus the sensor joint's reaction wrench, so it also
+  contains the tool's inertial forces when the hand accelerates (as a real wrist sensor). At rest in free space
+  it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
+  :meth:`World.tool_gravity_wrench` for the contact part).
+- ``gravity``: joint torques that hold arm + tool against gravity (``calculateInverseDynamics`` at zero
+  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (≈ 10 µs) unless
+  ``WorldConfig.mass_matrix=False``.
+
+Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
+----------------------------------------------------------------------------------------------
+The ring/rod pair is a tight-clearance contact between compound convex shapes (boxes on capsules). PyBullet's
+rigid contact with a small ERP and split impulse is used: penetration is corrected by a position-only pass
+(``splitImpulsePenetrationThreshold``) that adds no energy, ``contactSlop`` is reduced from 1 mm to
+``contact_slop`` (0.05 mm, well below the 1.5 mm clearance), restitution is zero and ``numSolverIterations`` is
+raised to resolve the multi-point manifolds of a ring on a rod. Collision margins are not added to the geometry
+(boxes and capsules keep their nominal dimensions, see :mod:`pitrepro.sim.scene`), so the nominal clearance is
+the simulated clearance. PyBullet multiplies the friction coefficients of the two bodies in contact: the tool
+gets ``tool_friction`` and environment bodies ``1.0`` by default, so the pair friction is ``tool_friction``.
+
+Determinism: one DIRECT client per world, ``deterministicOverlappingPairs=1``; nothing random happens inside
+the physics, so the same configuration and command sequence give bitwise identical trajectories. ``seed``
+initialises :attr:`World.rng` (for disturbances drawn by the caller).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from pitrepro import quaternion as Q
+from pitrepro.robot import RobotState
+from pitrepro.sim import fr3, scene
+
+
+def _qmul(a, b) -> np.ndarray:
+    """Hamilton product of two (w, x, y, z) quaternions (scalar code: the hot path of ``read``)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
+def _cross(a, b) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _matrix_xyzw(q_xyzw) -> np.ndarray:
+    x, y, z, w = q_xyzw
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+class SimulationDiverged(RuntimeError):
+    """The simulation produced NaN or joint velocities far above the FR3 limits."""
+
+
+@dataclass
+class WorldConfig:
+    """Parameters of :class:`World` (SI units)."""
+
+    dt: float = 1e-3  #: physics and control period, s
+    seed: int = 0  #: seed of :attr:`World.rng`
+    tool: str | None = "ring"  #: "ring", "rod_tip" or None
+    grasp_offset_position: tuple = (0.0, 0.0, 0.0)  #: grasp error, m, in the nominal object frame
+    grasp_offset_rpy: tuple = (0.0, 0.0, 0.0)  #: grasp error, rad (URDF roll-pitch-yaw)
+    gravity: float = 9.81  #: m/s^2, along -z
+    q0: tuple = tuple(fr3.HOME_Q)  #: initial joint positions
+    # ring tool
+    ring_inner_radius: float = 0.0065  #: m (rod radius 5 mm + 1.5 mm clearance)
+    ring_wall: float = 0.004  #: radial wall thickness, m
+    ring_width: float = 0.012  #: length along the ring axis, m
+    ring_segments: int = 16  #: boxes forming the ring
+    ring_offset: float = 0.03  #: ring centre below the hand TCP along the hand's z axis, m
+    # peg tool ("rod_tip")
+    peg_radius: float = 0.006  #: m
+    peg_length: float = 0.08  #: m
+    peg_protrusion: float = 0.05  #: tip beyond the hand TCP, m
+    tool_mass: float = 0.2  #: kg
+    tool_friction: float = 0.3  #: Coulomb friction of the tool (times the body's, 1.0 by default)
+    # joints
+    joint_damping: float = 0.0  #: viscous joint damping, Nm s/rad (Franka's description: 0.003)
+    joint_friction: float = 0.0  #: Coulomb joint friction, Nm (Franka's description: 0.2)
+    # solver and contacts
+    solver_iterations: int = 50
+    contact_erp: float = 0.2
+    contact_slop: float = 5e-5  #: m
+    split_impulse_threshold: float = -0.02  #: penetration depth (negative) below which split impulse acts
+    # divergence and state
+    divergence_factor: float = 4.0  #: raise when |dq| > factor * velocity limit
+    mass_matrix: bool = True  #: provide RobotState.mass_matrix
+
+    def __post_init__(self):
+        if not (np.isfinite(self.dt) and 0 < self.dt <= 0.01):
+            raise ValueError(f"dt must be in (0, 0.01] s, got {self.dt}")
+        if self.tool not in ("ring", "rod_tip", None):
+            raise ValueError(f"tool must be 'ring', 'rod_tip' or None, got {self.tool!r}")
+        for name in ("grasp_offset_position", "grasp_offset_rpy"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+        if len(self.q0) != fr3.N_JOINTS:
+            raise ValueError(f"q0 must have {fr3.N_JOINTS} entries, got {len(self.q0)}")
+        for name in ("ring_inner_radius", "ring_wall", "ring_width", "peg_radius", "peg_length", "tool_mass"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.ring_segments < 6:
+            raise ValueError(f"ring_segments must be >= 6, got {self.ring_segments}")
+        if self.joint_damping < 0 or self.joint_friction < 0:
+            raise ValueError("joint_damping and joint_friction must be >= 0")
+
+
+# ----------------------------------------------------------------------------------------------- tool geometry
+def _origin_xml(position, quaternion):
+    rpy = p.getEulerFromQuaternion(Q.to_xyzw(quaternion).tolist())
+    return f'<origin xyz="{fr3._fmt(position)}" rpy="{fr3._fmt(rpy)}"/>'
+
+
+def _box_xml(half, position, quaternion):
+    size = fr3._fmt(2 * np.asarray(half))
+    return f'<collision>{_origin_xml(position, quaternion)}<geometry><box size="{size}"/></geometry></collision>'
+
+
+def tool_nominal_pose(config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Nominal object frame in the hand frame ``fr3_hand``: ``position (3,)``, ``quaternion (4,)``."""
+    tcp = np.array([0.0, 0.0, fr3.HAND_TCP_Z])
+    if config.tool == "ring":
+        return tcp + [0.0, 0.0, config.ring_offset], np.array([1.0, 0.0, 0.0, 0.0])
+    if config.tool == "rod_tip":
+        half = -np.pi / 4  # rotation about y by -pi/2: object x = hand z
+        return tcp + [0.0, 0.0, config.peg_protrusion], np.array([np.cos(half), 0.0, np.sin(half), 0.0])
+    return tcp, np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def tool_shapes(config: WorldConfig):
+    """Collision boxes/cylinders of the tool in its own (object) frame, and its centre of mass and inertia."""
+    m = config.tool_mass
+    if config.tool == "ring":
+        r, w, n = config.ring_inner_radius, config.ring_wall, config.ring_segments
+        tangential = (r + w) * np.tan(np.pi / n)  # half length: outer corners of neighbours meet
+        shapes = []
+        for k in range(n):
+            theta = 2 * np.pi * k / n
+            qk = np.array([np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0])  # about x: local y -> radial
+            centre = (r + w / 2) * np.array([0.0, np.cos(theta), np.sin(theta)])
+            shapes.append(("box", (config.ring_width / 2, w / 2, tangential), centre, qk))
+        # massless handle up to the fingers (object -z = towards the hand)
+        top = r + w
+        length = config.ring_offset - top + 0.01
+        shapes.append(("box", (config.ring_width / 2, 0.004, length / 2), (0.0, 0.0, -(top + length / 2)),
+                       (1.0, 0.0, 0.0, 0.0)))
+        ro, ri = r + w, r
+        ix = m * (ro ** 2 + ri ** 2) / 2
+        iyz = m * (3 * (ro ** 2 + ri ** 2) + config.ring_width ** 2) / 12
+        return shapes, np.zeros(3), (ix, iyz, iyz)
+    if config.tool == "rod_tip":
+        rad, length = config.peg_radius, config.peg_length
+        q = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])  # cylinder z -> object x
+        shapes = [("cylinder", (rad, length), (-length / 2, 0.0, 0.0), q)]
+        ix = m * rad ** 2 / 2
+        iyz = m * (3 * rad ** 2 + length ** 2) / 12
+        return shapes, np.array([-length / 2, 0.0, 0.0]), (ix, iyz, iyz)
+    return [], np.zeros(3), (0.0, 0.0, 0.0)
+
+
+def tool_urdf(config: WorldConfig) -> str:
+    """URDF text of the tool link and its sensor joint (empty for ``tool=None``)."""
+    if config.tool is None:
+        return ""
+    position, quaternion = tool_nominal_pose(config)
+    error_q = Q.from_xyzw(p.getQuaternionFromEuler(list(map(float, config.grasp_offset_rpy))))
+    error_p = np.asarray(config.grasp_offset_position, dtype=float)
+    actual_p = position + Q.rotate(quaternion, error_p)
+    actual_q = Q.multiply(quaternion, error_q)
+    shapes, com, inertia = tool_shapes(config)
+    parts = ['<link name="tool">', fr3.inertial_xml(config.tool_mass, com, (*inertia, 0.0, 0.0, 0.0))]
+    for kind, dims, pos, quat in shapes:
+        if kind == "box":
+            parts.append(_box_xml(dims, pos, quat))
+        else:
+            parts.append(f'<collision>{_origin_xml(pos, quat)}<geometry><cylinder radius="{dims[0]:.10g}" '
+                         f'length="{dims[1]:.10g}"/></geometry></collision>')
+    for kind, dims, pos, quat in shapes:  # visuals for the Meshcat mirror / GUI
+        geometry = (f'<box size="{fr3._fmt(2 * np.asarray(dims))}"/>' if kind == "box"
+                    else f'<cylinder radius="{dims[0]:.10g}" length="{dims[1]:.10g}"/>')
+        parts.append(f'<visual>{_origin_xml(pos, quat)}<geometry>{geometry}</geometry>'
+                     f'<material name="tool"><color rgba="0.85 0.55 0.2 1"/></material></visual>')
+    parts.append("</link>")
+    parts.append(f'<joint name="tool_joint" type="fixed"><parent link="fr3_hand"/><child link="tool"/>'
+                 f'{_origin_xml(actual_p, actual_q)}</joint>')
+    return "\n".join(parts)
+
+
+# ------------------------------------------------------------------------------------------------------ robot
+class SimRobot:
+    """The simulated FR3 as a :class:`pitrepro.robot.Robot` (created by :class:`World`; do not build directly).
+
+    Attributes
+    ----------
+    dt : float
+        Control period (= physics step), s.
+    torque_limits : ndarray, shape (7,)
+        FR3 joint torque limits, Nm.
+    """
+
+    def __init__(self, world: "World"):
+        self._world = world
+        self.dt = world.config.dt
+        self.torque_limits = fr3.TORQUE_LIMITS.copy()
+        self.velocity_limits = fr3.VELOCITY_LIMITS.copy()
+        self._tau = np.zeros(fr3.N_JOINTS)
+        self._state = None
+
+    @property
+    def tau(self) -> np.ndarray:
+        """The torque currently applied (after saturation), shape (7,)."""
+        return self._tau.copy()
+
+    def command(self, tau) -> None:
+        """Joint torques ``(7,)`` Nm held for the next periods; saturated to :attr:`torque_limits`.
+
+        Raises
+        ------
+        ValueError
+            If ``tau`` has the wrong shape or contains NaN or inf.
+        """
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (fr3.N_JOINTS,):
+            raise ValueError(f"tau must have shape ({fr3.N_JOINTS},), got {tau.shape}")
+        if not np.all(np.isfinite(tau)):
+            raise ValueError(f"tau contains NaN or inf: {tau}")
+        self._tau = np.clip(tau, -self.torque_limits, self.torque_limits)
+
+    def step(self) -> None:
+        """Apply the held torque for one period and advance the physics.
+
+        Raises
+        ------
+        SimulationDiverged
+            When the joint state becomes NaN or a joint velocity exceeds ``divergence_factor`` times its limit.
+        """
+        self._world._step(self._tau)
+        self._state = None
+
+    def read(self) -> RobotState:
+        """The current state (computed once per step and cached; arrays must not be modified in place)."""
+        if self._state is None:
+            self._state = self._world._compute_state()
+        return self._state
+
+
+# ------------------------------------------------------------------------------------------------------ world
+class World:
+    """A PyBullet DIRECT world with the FR3 and a tool; see the module docstring for frames and parameters.
+
+    Parameters
+    ----------
+    config : WorldConfig, optional
+
+    Attributes
+    ----------
+    client : int
+        PyBullet client id.
+    robot : SimRobot
+        The :class:`pitrepro.robot.Robot` interface.
+    robot_id : int
+        PyBullet body id of the FR3 (with the tool link).
+    tool_link : int or None
+        PyBullet link index of the tool.
+    bodies : list of int
+        Body ids of everything in the world (robot first), for the Meshcat mirror.
+    environment : list of scene.Body
+        The environment bodies added with :meth:`add_rod` / :meth:`add_box`.
+    rng : numpy.random.Generator
+        Seeded with ``config.seed``.
+    t : float
+        Simulated time since the last :meth:`reset`, s.
+    """
+
+    def __init__(self, config: WorldConfig | None = None):
+        self.config = config = config if config is not None else WorldConfig()
+        self.rng = np.random.default_rng(config.seed)
+        self.client = p.connect(p.DIRECT)
+        c = self.client
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0.0, 0.0, -config.gravity, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=config.dt, numSubSteps=0, numSolverIterations=config.solver_iterations,
+            deterministicOverlappingPairs=1, erp=config.contact_erp, contactERP=config.contact_erp,
+            frictionERP=config.contact_erp, contactSlop=config.contact_slop, enableConeFriction=1,
+            useSplitImpulse=1, splitImpulsePenetrationThreshold=config.split_impulse_threshold,
+            physicsClientId=c)
+        self.urdf = fr3.urdf_path(tool_urdf(config))
+        self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                                   physicsClientId=c)
+        n_links = p.getNumJoints(self.robot_id, physicsClientId=c)
+        self.joints = list(range(fr3.N_JOINTS))
+        self.tool_link = n_links - 1 if config.tool is not None else None
+        for link in range(-1, n_links):
+            p.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                             physicsClientId=c)
+        for j in self.joints:
+            p.changeDynamics(self.robot_id, j, jointDamping=config.joint_damping, physicsClientId=c)
+        # motors off (or a velocity motor at zero speed capped at the Coulomb friction torque)
+        p.setJointMotorControlArray(self.robot_id, self.joints, p.VELOCITY_CONTROL,
+                                    targetVelocities=[0.0] * fr3.N_JOINTS,
+                                    forces=[config.joint_friction] * fr3.N_JOINTS, physicsClientId=c)
+        if self.tool_link is not None:
+            p.changeDynamics(self.robot_id, self.tool_link, lateralFriction=config.tool_friction,
+                             spinningFriction=0.0, rollingFriction=0.0, restitution=0.0, physicsClientId=c)
+            p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
+        # nominal TCP in the hand frame and the Jacobian point in the hand's inertial frame
+        self._tcp_p, self._tcp_q = tool_nominal_pose(config)
+        info = p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)
+        com_p, com_q = np.array(info[3]), Q.from_xyzw(info[4])
+        self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p - com_p).tolist()
+        self.robot = SimRobot(self)
+        self.bodies = [self.robot_id]
+        self.environment = []
+        self.t = 0.0
+        self.reset(config.q0)
+        # PyBullet reports the reaction of the sensor joint about the child's centre of mass, in the child's
+        # inertial frame: the pose of that frame in the nominal object frame is constant
+        if self.tool_link is not None:
+            ls = p.getLinkState(self.robot_id, self.tool_link, computeForwardKinematics=1, physicsClientId=self.client)
+            tp, tq = np.array(ls[0]), Q.from_xyzw(ls[1])
+        else:
+            tp, tq = self.tcp_pose()
+        cp, cq = self.tcp_pose()
+        self._sensor_in_tcp_q = Q.multiply(Q.conjugate(cq), tq)
+        self._sensor_in_tcp_p = Q.rotate(Q.conjugate(cq), tp - cp)
+        self._sensor_R = Q.matrix_from_quaternion(self._sensor_in_tcp_q)
+
+    # ------------------------------------------------------------------------------------------- state
+    def reset(self, q) -> None:
+        """Put the arm at joint positions ``q (7,)`` with zero velocity, zero the held torque and set ``t = 0``."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (fr3.N_JOINTS,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be {fr3.N_JOINTS} finite joint positions, got {q}")
+        for j in self.joints:
+            p.resetJointState(self.robot_id, j, float(q[j]), 0.0, physicsClientId=self.client)
+        self.robot._tau = np.zeros(fr3.N_JOINTS)
+        self.robot._state = None
+        self._joints = None
+        self.t = 0.0
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions and velocities, shapes (7,), (7,)."""
+        states = p.getJointStates(self.robot_id, self.joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def _hand_pose(self):
+        ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
+        return np.array(ls[4]), Q.from_xyzw(ls[5])
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z)."""
+        ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
+        x, y, z, w = ls[5]
+        return np.array(ls[4]) + _matrix_xyzw(ls[5]) @ self._tcp_p, _qmul((w, x, y, z), self._tcp_q)
+
+    def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Actual object frame (the tool link, including the grasp error) in the world."""
+        if self.tool_link is None:
+            return self.tcp_pose()
+        ls = p.getLinkState(self.robot_id, self.tool_link, computeForwardKinematics=1, physicsClientId=self.client)
+        return np.array(ls[4]), Q.from_xyzw(ls[5])
+
+    def _compute_state(self) -> RobotState:
+        c, r = self.client, self.robot_id
+        q, dq = self._joints if self._joints is not None else self.joint_state()
+        ql, zeros = q.tolist(), [0.0] * fr3.N_JOINTS
+        position, quaternion = self.tcp_pose()
+        jl, ja = p.calculateJacobian(r, fr3.HAND_LINK, self._jac_point, ql, dq.tolist(), zeros, physicsClientId=c)
+        jacobian = np.vstack([np.array(jl), np.array(ja)])
+        gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
+        mass = np.array(p.calculateMassMatrix(r, ql, physicsClientId=c)) if self.config.mass_matrix else None
+        twist = jacobian @ dq
+        return RobotState(t=self.t, q=q, dq=dq, position=position, quaternion=quaternion,
+                          linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
+                          wrench=self.sensor_wrench(), mass_matrix=mass)
+
+    def sensor_wrench(self) -> np.ndarray:
+        """Wrist sensor reading ``(6,)``: wrench of environment + tool gravity on the tool, about the TCP, tool frame."""
+        if self.tool_link is None:
+            return np.zeros(6)
+        reaction = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
+        # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame
+        reaction = np.asarray(reaction)
+        f = -(self._sensor_R @ reaction[:3])
+        m = -(self._sensor_R @ reaction[3:]) + _cross(self._sensor_in_tcp_p, f)
+        return np.concatenate([f, m])
+
+    def tool_gravity_wrench(self, quaternion=None) -> np.ndarray:
+        """Wrench ``(6,)`` of the tool's gravity about the TCP in the tool frame (at the current pose by default)."""
+        if self.tool_link is None:
+            return np.zeros(6)
+        if quaternion is None:
+            quaternion = self.tcp_pose()[1]
+        com_tcp = self._sensor_in_tcp_p
+        f = Q.rotate(Q.conjugate(quaternion), np.array([0.0, 0.0, -self.config.tool_mass * self.config.gravity]))
+        return np.concatenate([f, np.cross(com_tcp, f)])
+
+    # ------------------------------------------------------------------------------------ environment
+    def add_rod(self, wire, radius: float = 0.005, friction: float = 1.0, max_sag: float = scene.DEFAULT_MAX_SAG,
+                max_length: float = 0.1) -> scene.Rod:
+        """Add a fixed rod of ``radius`` m following ``wire`` (a capsule chain, one link per capsule).
+
+        Parameters
+        ----------
+        wire : pitrepro.wire.Wire
+        radius : float
+        friction : float
+            Body friction coefficient (the pair coefficient is this times ``tool_friction``).
+        max_sag, max_length : float
+            Largest arc-to-chord deviation and capsule length, m (see :func:`scene.rod_pieces`).
+
+        Returns
+        -------
+        scene.Rod
+            With ``set_pose``/``pose``/``rotate_about_clamp`` to move it during a run.
+        """
+        rod = scene.add_rod(self.client, wire, radius, friction, max_sag, max_length)
+        self._register(rod)
+        return rod
+
+    def add_box(self, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction: float = 1.0) -> scene.Body:
+        """Add a fixed box of ``half_extents (3,)`` m at a world pose (w, x, y, z)."""
+        box = scene.add_box(self.client, half_extents, position, quaternion, friction)
+        self._register(box)
+        return box
+
+    def _register(self, body: scene.Body) -> None:
+        self.bodies.append(body.id)
+        self.environment.append(body)
+        self.robot._state = None
+        self._joints = None
+
+    def contact_wrench(self, body) -> np.ndarray:
+        """Total contact wrench ``(6,)`` that ``body`` exerts on the tool: ``(f, m)`` world frame, about the TCP.
+
+        Summed over the contact points of the last step (normal force plus both friction directions);
+        ``body`` is a :class:`scene.Body` or a body id. Zeros without a tool.
+        """
+        if self.tool_link is None:
+            return np.zeros(6)
+        body_id = body.id if isinstance(body, scene.Body) else int(body)
+        points = p.getContactPoints(bodyA=self.robot_id, bodyB=body_id, linkIndexA=self.tool_link,
+                                    physicsClientId=self.client)
+        centre = self.tcp_pose()[0]
+        f_total, m_total = np.zeros(3), np.zeros(3)
+        for pt in points:
+            f = (pt[9] * np.array(pt[7]) + pt[10] * np.array(pt[11]) + pt[12] * np.array(pt[13]))
+            f_total += f
+            m_total += np.cross(np.array(pt[5]) - centre, f)
+        return np.concatenate([f_total, m_total])
+
+    def penetration(self, body) -> float:
+        """Deepest penetration (m, >= 0) between the tool and ``body`` at the last step."""
+        if self.tool_link is None:
+            return 0.0
+        body_id = body.id if isinstance(body, scene.Body) else int(body)
+        points = p.getContactPoints(bodyA=self.robot_id, bodyB=body_id, linkIndexA=self.tool_link,
+                                    physicsClientId=self.client)
+        return max([0.0] + [-pt[8] for pt in points])
+
+    # --------------------------------------------------------------------------------------------- IK
+    def reset_tcp(self, position, quaternion, actual: bool = False, q_start=None, tolerance: float = 1e-7,
+                  max_iterations: int = 200) -> np.ndarray:
+        """Reset the arm so that the object frame is at a world pose (damped least-squares IK); return ``q (7,)``.
+
+        Parameters
+        ----------
+        position : array-like, shape (3,)
+        quaternion : array-like, shape (4,), (w, x, y, z)
+        actual : bool
+            Place the *actual* tool frame (including the grasp error) instead of the nominal TCP; use it to
+            thread a ring on a rod despite a grasp error.
+        q_start : array-like, shape (7,), optional
+            Initial guess and null-space preference (default :data:`fr3.HOME_Q`).
+
+        Raises
+        ------
+        ValueError
+            If the pose is not reachable within the joint limits (residual above 1e-4 m / 1e-3 rad).
+        """
+        target_p = np.asarray(position, dtype=float).reshape(3)
+        if not np.all(np.isfinite(target_p)):
+            raise ValueError("target position contains NaN or inf")
+        target_q = Q.check_unit(quaternion, "target quaternion")
+        q_pref = np.array(fr3.HOME_Q if q_start is None else q_start, dtype=float)
+        lower, upper = fr3.JOINT_LIMITS_LOWER + 1e-3, fr3.JOINT_LIMITS_UPPER - 1e-3
+        q = np.clip(q_pref, lower, upper)
+        c, r = self.client, self.robot_id
+        zeros = [0.0] * fr3.N_JOINTS
+        for _ in range(max_iterations):
+            self.reset(q)
+            if actual:
+                cp, cq = self.tool_pose()
+                ls = p.getLinkState(r, self.tool_link if self.tool_link is not None else fr3.HAND_LINK,
+                                    computeForwardKinematics=1, physicsClientId=c)
+                link = self.tool_link if self.tool_link is not None else fr3.HAND_LINK
+                com_p, com_q = np.array(ls[0]), Q.from_xyzw(ls[1])
+                point = Q.rotate(Q.conjugate(com_q), cp - com_p).tolist()
+            else:
+                cp, cq = self.tcp_pose()
+                link, point = fr3.HAND_LINK, self._jac_point
+            error = np.concatenate([target_p - cp, Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(cq)))])
+            if np.linalg.norm(error[:3]) < tolerance and np.linalg.norm(error[3:]) < 10 * tolerance:
+                break
+            jl, ja = p.calculateJacobian(r, link, point, q.tolist(), zeros, zeros, physicsClientId=c)
+            J = np.vstack([np.array(jl), np.array(ja)])
+            damping = 1e-4
+            JJt = J @ J.T + damping * np.eye(6)
+            dq = J.T @ np.linalg.solve(JJt, error)
+            null = np.eye(fr3.N_JOINTS) - J.T @ np.linalg.solve(JJt, J)
+            dq += 0.1 * null @ (q_pref - q)
+            q = np.clip(q + dq, lower, upper)
+        self.reset(q)
+        if np.linalg.norm(error[:3]) > 1e-4 or np.linalg.norm(error[3:]) > 1e-3:
+            raise ValueError(f"pose not reachable within the FR3 joint limits: residual "
+                             f"{np.linalg.norm(error[:3]):.3g} m, {np.linalg.norm(error[3:]):.3g} rad")
+        return q
+
+    def _step(self, tau) -> None:
+        p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau.tolist(),
+                                    physicsClientId=self.client)
+        p.stepSimulation(physicsClientId=self.client)
+        self.t += self.config.dt
+        q, dq = self._joints = self.joint_state()
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise SimulationDiverged(f"joint state became NaN/inf at t = {self.t:.4f} s: q={q}, dq={dq}")
+        ratio = np.abs(dq) / fr3.VELOCITY_LIMITS
+        if np.max(ratio) > self.config.divergence_factor:
+            j = int(np.argmax(ratio))
+            raise SimulationDiverged(
+                f"joint {j + 1} velocity {dq[j]:.3g} rad/s exceeds {self.config.divergence_factor:g} x its limit "
+                f"{fr3.VELOCITY_LIMITS[j]} rad/s at t = {self.t:.4f} s (unstable controller or contact)")
+
+    def step(self) -> None:
+        """Advance one period with the held torque (same as ``world.robot.step()``)."""
+        self.robot.step()
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client."""
+        if self.client is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
