@@ -1,0 +1,498 @@
+"""Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36, in pure numpy.
+
+The controller sees the robot only through :class:`pitrepro.robot.RobotState` and returns joint torques; it never
+imports pybullet, so the same code runs on the PyBullet FR3, on the small analytic plants of the tests and, in
+principle, on a real robot.
+
+Frames and conventions
+----------------------
+- The *object frame* ``R_o`` of the paper is the TCP frame of the state (``state.quaternion``); its x axis
+  ``a = R_o e_x`` is the commanded tangent (Sec. II, Fig. 2).  Quaternions are ``(w, x, y, z)``.
+- All impedance computations are done in the object frame and the resulting wrench is rotated to the world
+  frame once: with ``T = blockdiag(R_o, R_o)``
+
+  .. math:: \\mathbf{F} = \\mathbf{T}\\,(\\mathbf{K}\\,\\mathbf{T}^T\\mathbf{e} - \\mathbf{D}\\,\\mathbf{T}^T
+     \\dot{\\mathbf{x}}) + \\mathbf{F}_a ,
+
+  which for the position part is exactly Eq. 29, ``f_c = -R_o D_p R_oᵀ ṗ + R_o K_p R_oᵀ e_p``.
+- Orientation error.  ``e_q = 2 log(q̄ * q_d)`` (Eq. 30) is the rotation vector of ``q_d`` relative to ``q``
+  **expressed in the object (body) frame**, not in the world frame.  The printed Eq. 30 applies
+  ``R_o K_o R_oᵀ`` to it, i.e. treats it as a world-frame vector, which mixes frames; here it is used directly as
+  the object-frame error, ``m_c = R_o (K_o e_q - D_o R_oᵀ ω)``, the frame-consistent form.
+- Commanded rotation.  Eq. 32 writes ``ω_o = R_o ω``.  If ``ω`` is a world-frame angular velocity the object-frame
+  components are ``ω_o = R_oᵀ ω``; if it is already a body-frame velocity (as produced by the policy executor of
+  this package) ``ω_o = ω``.  :meth:`AdaptiveImpedanceController.torques` takes ``omega`` in the body frame by
+  default and applies ``R_oᵀ`` when ``omega_frame="world"``.
+- The wrist sensor (``state.wrench``) reports the wrench the environment (and the tool's weight) exerts on the
+  tool, in the tool frame.  The paper's ``f, m`` of Eqs. 34-35 are read as the wrench the *tool exerts on the
+  environment*, ``f = -(wrench - tool weight)``, so that ``f_a = K_f R_o (f_d - f)`` with ``f_d = 0`` yields to
+  contact forces (the remote-centre-of-compliance behaviour the paper describes) and ``f_d`` is the force the
+  tool should apply to the environment.
+
+Simplifications against the paper
+---------------------------------
+- Eq. 28 was designed for flexible joints [15]: ``ρ_c = B B_Θ⁻¹ u + (I - B B_Θ⁻¹) ρ`` shapes the motor inertia
+  ``B`` to ``B_Θ`` using the measured joint torques ``ρ``.  A rigid-joint robot (PyBullet, or the FR3 torque
+  interface, which hides motor dynamics) has no separate motor coordinate; with ``B_Θ = B`` the law reduces to
+  ``ρ_c = u = Jᵀ([f_c; m_c] + [f_a; m_a]) + g(θ) + N(θ) θ̇_0``, which is what is implemented.  Coriolis and
+  centrifugal terms are not compensated (the paper does not list them in ``u`` either); at assembly speeds they
+  are small against the damping.
+- Null space (Eq. 28): ``N = I - J⁺J`` with ``θ̇_0 = -K_n θ̇`` (energy dissipation, [18]).  ``J⁺`` is the damped
+  least-squares pseudo-inverse ``Jᵀ(JJᵀ + λ²I)⁻¹`` solved as one 6x6 system (no SVD per step); for ``λ → 0``
+  and full-rank ``J`` it is the Moore-Penrose inverse of the paper.  Because ``I - J⁺J`` is symmetric it is also
+  the torque-level projector ``I - Jᵀ J⁺ᵀ``.
+- Critical damping: per object-frame axis ``d_i = max(2 ζ sqrt(k_i λ_i), d_min,i)`` where ``λ_i`` is the apparent
+  inertia along that axis.  With the mass matrix ``M`` of the state, ``λ_i = 1 / (tᵢᵀ J M⁻¹ Jᵀ tᵢ)`` with ``tᵢ``
+  the i-th column of ``T``: the inertia felt along axis ``i`` when the other task axes are force-free, which is
+  the situation of the variable-compliance law (all but one or two axes have zero stiffness); it equals the
+  diagonal of ``Λ = (J M⁻¹ Jᵀ)⁻¹`` when ``Λ`` is diagonal in the object frame.  Without a mass matrix the
+  parameter ``nominal_inertia`` is used.
+- Damping floor: where the variable stiffness vanishes (every axis but the commanded ones, Eqs. 31-33) the
+  critical-damping formula gives zero damping; ``d_min`` keeps those axes dissipative.  A zero-stiffness axis is
+  then a pure damper: it yields to a constant external force ``F`` with velocity ``F / d_min`` and never pulls
+  back (no restoring force).
+- Dithering (Eq. 36): ``f_a = R_o e_x κ |e_p| (sin(kπ/4) + 1)``, with ``k`` the step counter of the controller
+  (a 125 Hz oscillation at 1 kHz).  The printed law always pushes along ``+x``; here the sign follows the
+  commanded motion ``sign(ν)`` (no dither when ``ν = 0``).  ``|e_p|`` is the norm of the position error as printed
+  (``dither_error="norm"``) or its tangential component ``|a · e_p|`` (``dither_error="tangential"``), which
+  ignores the lateral error that the compliant axes are meant to accumulate.
+- Limits: the torque is first limited in rate (``torque_rate_limit`` Nm/s against the previous command) and then
+  saturated to ``torque_limits``, so both always hold.  After :meth:`~AdaptiveImpedanceController.reset` the
+  previous command is taken to be the gravity torque (the robot is assumed to be held against gravity when the
+  controller takes over, as the FR3 is by its own controller).
+"""
+
+from dataclasses import dataclass, field, fields
+import math
+
+import numpy as np
+
+from pitrepro.robot import RobotState
+
+
+def _vector(value, n, name, nonnegative=True):
+    array = np.array(value, dtype=float).reshape(-1)
+    if array.size == 1:
+        array = np.full(n, float(array[0]))
+    if array.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or inf: {array}")
+    if nonnegative and np.any(array < 0):
+        raise ValueError(f"{name} must be non-negative, got {array}")
+    return array
+
+
+def _scalar(value, name, positive=False):
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        raise ValueError(f"{name} must be a finite {'positive' if positive else 'non-negative'} number, got {value}")
+    return value
+
+
+@dataclass
+class AICParameters:
+    """Gains and limits of the adaptive impedance controller (units SI, object-frame axes x, y, z).
+
+    Attributes
+    ----------
+    k_ps : float
+        Translational stiffness per unit commanded speed, N·s/m² (Eq. 31: ``K_p,xx = k_ps |ν|``).
+    k_os : float
+        Rotational stiffness per unit commanded angular speed, N·m·s/rad² (Eq. 33: ``K_o,ii = k_os |ω_o,i|``).
+    k_p_max : array (3,)
+        Upper bounds of the translational stiffness, N/m (Sec. III: "limited by an upper bound").  In the
+        constant-stiffness mode these are the (full diagonal) stiffness.
+    k_o_max : array (3,)
+        Upper bounds of the rotational stiffness, N·m/rad; constant-mode rotational stiffness.
+    variable_stiffness : bool
+        True: Eqs. 31-33.  False: constant diagonal stiffness ``k_p_max``, ``k_o_max`` (the comparison baseline).
+    damping_ratio : float
+        ``ζ`` of the per-axis critical damping ``d = 2 ζ sqrt(k λ)``.
+    d_p_min, d_o_min : array (3,)
+        Damping floors, N·s/m and N·m·s/rad, used where the stiffness (nearly) vanishes.
+    nominal_inertia : array (6,)
+        Apparent task-space inertia (kg, kg·m²) per object-frame axis, used when the state has no mass matrix.
+    k_f, k_m : array (3,)
+        Force / torque feedback gains of Eqs. 34-35 (dimensionless, applied per object-frame axis).
+    f_d, m_d : array (3,)
+        Desired force / torque the tool exerts on the environment, in the object frame (Eqs. 34-35).
+    dither : bool
+        Superimpose the tangential dithering force of Eq. 36.
+    kappa : float
+        Dither amplitude per metre of error, N/m (``κ`` of Eq. 36).
+    dither_error : {"norm", "tangential"}
+        Which error sets the dither amplitude: ``|e_p|`` as printed, or ``|a · e_p|``.
+    inertia_update_period : int
+        The inverse mass matrix ``M⁻¹`` used for the apparent inertia is recomputed every this many steps (the
+        configuration hardly changes in a few ms; the object-frame projection is recomputed every step).
+    k_n : float or array (n,)
+        Null-space damping gain, N·m·s/rad (``θ̇_0 = -K_n θ̇``).
+    jacobian_damping : float
+        ``λ`` of the damped least-squares pseudo-inverse in the null-space projector.
+    torque_rate_limit : float
+        Maximum change of the commanded torque, N·m/s (FR3: 1000).
+    tool_mass : float
+        Mass of the tool below the wrist sensor, kg; its weight is removed from the sensor reading.
+    tool_com : array (3,)
+        Centre of mass of that tool in the tool frame, m.
+    gravity : array (3,)
+        Gravity in the world frame, m/s².
+    """
+
+    k_ps: float = 1.0e5
+    k_os: float = 200.0
+    k_p_max: np.ndarray = field(default_factory=lambda: np.array([2000.0, 2000.0, 2000.0]))
+    k_o_max: np.ndarray = field(default_factory=lambda: np.array([60.0, 60.0, 60.0]))
+    variable_stiffness: bool = True
+    damping_ratio: float = 1.0
+    d_p_min: np.ndarray = field(default_factory=lambda: np.array([20.0, 20.0, 20.0]))
+    d_o_min: np.ndarray = field(default_factory=lambda: np.array([0.5, 0.5, 0.5]))
+    nominal_inertia: np.ndarray = field(default_factory=lambda: np.array([3.0, 3.0, 3.0, 0.05, 0.05, 0.05]))
+    k_f: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    k_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    f_d: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    m_d: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dither: bool = False
+    kappa: float = 0.0
+    dither_error: str = "norm"
+    inertia_update_period: int = 5
+    k_n: float | np.ndarray = 1.0
+    jacobian_damping: float = 1.0e-2
+    torque_rate_limit: float = 1000.0
+    tool_mass: float = 0.0
+    tool_com: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
+
+    def __post_init__(self):
+        self.k_ps = _scalar(self.k_ps, "k_ps")
+        self.k_os = _scalar(self.k_os, "k_os")
+        self.k_p_max = _vector(self.k_p_max, 3, "k_p_max")
+        self.k_o_max = _vector(self.k_o_max, 3, "k_o_max")
+        self.damping_ratio = _scalar(self.damping_ratio, "damping_ratio")
+        self.d_p_min = _vector(self.d_p_min, 3, "d_p_min")
+        self.d_o_min = _vector(self.d_o_min, 3, "d_o_min")
+        self.nominal_inertia = _vector(self.nominal_inertia, 6, "nominal_inertia")
+        if np.any(self.nominal_inertia == 0):
+            raise ValueError(f"nominal_inertia must be positive, got {self.nominal_inertia}")
+        self.k_f = _vector(self.k_f, 3, "k_f")
+        self.k_m = _vector(self.k_m, 3, "k_m")
+        self.f_d = _vector(self.f_d, 3, "f_d", nonnegative=False)
+        self.m_d = _vector(self.m_d, 3, "m_d", nonnegative=False)
+        self.kappa = _scalar(self.kappa, "kappa")
+        if self.dither_error not in ("norm", "tangential"):
+            raise ValueError(f"dither_error must be 'norm' or 'tangential', got {self.dither_error!r}")
+        if int(self.inertia_update_period) != self.inertia_update_period or self.inertia_update_period < 1:
+            raise ValueError(f"inertia_update_period must be a positive integer, got {self.inertia_update_period}")
+        self.inertia_update_period = int(self.inertia_update_period)
+        k_n = np.array(self.k_n, dtype=float)
+        if not np.all(np.isfinite(k_n)) or np.any(k_n < 0):
+            raise ValueError(f"k_n must be finite and non-negative, got {self.k_n}")
+        self.k_n = k_n if k_n.ndim else float(k_n)
+        self.jacobian_damping = _scalar(self.jacobian_damping, "jacobian_damping")
+        self.torque_rate_limit = _scalar(self.torque_rate_limit, "torque_rate_limit", positive=True)
+        self.tool_mass = _scalar(self.tool_mass, "tool_mass")
+        self.tool_com = _vector(self.tool_com, 3, "tool_com", nonnegative=False)
+        self.gravity = _vector(self.gravity, 3, "gravity", nonnegative=False)
+        self.variable_stiffness = bool(self.variable_stiffness)
+        self.dither = bool(self.dither)
+
+    def replace(self, **changes) -> "AICParameters":
+        """A copy with some fields changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = set(changes) - set(values)
+        if unknown:
+            raise ValueError(f"unknown AIC parameter(s) {sorted(unknown)}")
+        values.update(changes)
+        return AICParameters(**values)
+
+
+@dataclass
+class AICLog:
+    """What the controller computed in its last step (for logging and plots).
+
+    Object-frame quantities have the axis order ``(x, y, z, rx, ry, rz)``.  The wrenches are stored in the object
+    frame (cheap to log at 1 kHz); the ``*_world`` properties rotate them to the world frame, ``(f, m)``.
+    """
+
+    step: int  #: step counter ``k`` used by the dither (Eq. 36)
+    rotation: np.ndarray  #: (3, 3) object frame ``R_o`` (columns: object axes in the world frame)
+    stiffness: np.ndarray  #: (6,) diagonal of ``K_p, K_o`` in the object frame (Eqs. 31-33)
+    damping: np.ndarray  #: (6,) diagonal of ``D_p, D_o`` in the object frame
+    inertia: np.ndarray  #: (6,) apparent inertia per object-frame axis used for the damping
+    error: np.ndarray  #: (6,) ``[R_oᵀ e_p, e_q]`` in the object frame
+    wrench_impedance: np.ndarray  #: (6,) ``R_oᵀ [f_c; m_c]`` of Eqs. 29-30, object frame
+    wrench_feedback: np.ndarray  #: (6,) ``R_oᵀ [f_a; m_a]`` of Eqs. 34-35, object frame
+    dither_force: float  #: the force of Eq. 36 along the object x axis, N
+    contact_wrench: np.ndarray  #: (6,) sensor wrench minus the tool's weight, tool frame (environment on tool)
+    tau_desired: np.ndarray  #: (n,) torque of Eq. 28 before the rate limit and saturation
+    tau: np.ndarray  #: (n,) commanded torque
+    saturated: bool  #: a joint hit its torque limit
+    rate_limited: bool  #: a joint hit the torque-rate limit
+
+    def _world(self, wrench_o):
+        return np.concatenate([self.rotation @ wrench_o[:3], self.rotation @ wrench_o[3:]])
+
+    @property
+    def wrench_impedance_world(self) -> np.ndarray:
+        """(6,) ``[f_c; m_c]`` of Eqs. 29-30 in the world frame."""
+        return self._world(self.wrench_impedance)
+
+    @property
+    def wrench_feedback_world(self) -> np.ndarray:
+        """(6,) ``[f_a; m_a]`` of Eqs. 34-35 in the world frame."""
+        return self._world(self.wrench_feedback)
+
+    @property
+    def wrench_dither_world(self) -> np.ndarray:
+        """(6,) the dither force of Eq. 36 (zero moment) in the world frame."""
+        return np.concatenate([self.dither_force * self.rotation[:, 0], np.zeros(3)])
+
+
+_ZERO3 = np.zeros(3)
+
+
+class AdaptiveImpedanceController:
+    """Object-frame impedance with variable stiffness, force feedback and dither (Sec. III, Eqs. 28-36).
+
+    Parameters
+    ----------
+    params : AICParameters
+    torque_limits : array-like, shape (n,)
+        Absolute joint torque limits, N·m (``robot.torque_limits``).
+    dt : float
+        Control period, s.
+
+    Attributes
+    ----------
+    last : AICLog or None
+        The quantities of the last :meth:`torques` call.
+
+    Examples
+    --------
+    >>> controller = AdaptiveImpedanceController(AICParameters(), robot.torque_limits, robot.dt)  # doctest: +SKIP
+    >>> tau = controller.torques(robot.read(), p_d, q_d, nu=0.02, omega=np.zeros(3))  # doctest: +SKIP
+    """
+
+    def __init__(self, params: AICParameters, torque_limits, dt: float):
+        if not isinstance(params, AICParameters):
+            raise ValueError(f"params must be AICParameters, got {type(params).__name__}")
+        limits = np.array(torque_limits, dtype=float).reshape(-1)
+        if limits.size == 0 or not np.all(np.isfinite(limits)) or np.any(limits <= 0):
+            raise ValueError(f"torque_limits must be finite and positive, got {limits}")
+        dt = float(dt)
+        if not math.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt}")
+        if np.ndim(params.k_n) and np.shape(params.k_n) != limits.shape:
+            raise ValueError(f"k_n has shape {np.shape(params.k_n)}, expected a scalar or {limits.shape}")
+        self.params = params
+        self.torque_limits = limits
+        self.dt = dt
+        self.n = limits.size
+        self._max_step = params.torque_rate_limit * dt
+        self._k_max = np.concatenate([params.k_p_max, params.k_o_max])
+        self._d_min = np.concatenate([params.d_p_min, params.d_o_min])
+        self._k_ff = np.concatenate([params.k_f, params.k_m])
+        self._w_d = np.concatenate([params.f_d, params.m_d])
+        self._lambda2_eye = params.jacobian_damping ** 2 * np.eye(6)
+        self._two_zeta = 2.0 * params.damping_ratio
+        self._tool_weight = params.tool_mass * params.gravity
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous command (rate limit restarts from gravity) and restart the dither counter."""
+        self._tau_prev = None
+        self._k = 0
+        self._m_inv = None
+        self.last = None
+
+    # ------------------------------------------------------------------ Eqs. 31-33
+    def stiffness(self, nu: float, omega_o) -> np.ndarray:
+        """Diagonal object-frame stiffness ``(k_x, k_y, k_z, k_rx, k_ry, k_rz)`` (Eqs. 31-33, bounded).
+
+        Parameters
+        ----------
+        nu : float
+            Commanded speed along the object-frame x axis, m/s.
+        omega_o : array-like, shape (3,)
+            Commanded angular velocity in the object frame, rad/s.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            ``min(k_ps |ν|, k_p,max,x), 0, 0, min(k_os |ω_o,i|, k_o,max,i)``; in the constant mode ``k_max``.
+        """
+        P = self.params
+        if not P.variable_stiffness:
+            return self._k_max.copy()
+        k = np.zeros(6)
+        # Eq. 31: stiff only along the commanded tangent, proportional to the commanded speed
+        k[0] = min(P.k_ps * abs(nu), P.k_p_max[0])
+        # Eq. 33: stiff only about the commanded rotation axes (omega_o from Eq. 32)
+        k[3:] = np.minimum(P.k_os * np.abs(omega_o), P.k_o_max)
+        return k
+
+    # ------------------------------------------------------------------ one step
+    def torques(self, state: RobotState, p_d, q_d, nu: float = 0.0, omega=_ZERO3,
+                omega_frame: str = "body") -> np.ndarray:
+        """Joint torques for one control period (Eq. 28 with Eqs. 29-36).
+
+        Parameters
+        ----------
+        state : RobotState
+            Current reading of the robot.
+        p_d : array-like, shape (3,)
+            Desired TCP position, world frame, m.
+        q_d : array-like, shape (4,)
+            Desired TCP orientation ``(w, x, y, z)``.
+        nu : float
+            Commanded speed along the object-frame x axis, m/s (the invariance ``ν`` of Eq. 5).
+        omega : array-like, shape (3,)
+            Commanded angular velocity, rad/s, in the object (body) frame, or in the world frame with
+            ``omega_frame="world"`` (then ``ω_o = R_oᵀ ω``, the consistent reading of Eq. 32).
+        omega_frame : {"body", "world"}
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Finite commanded torques within the torque limits and the rate limit.
+
+        Raises
+        ------
+        ValueError
+            On NaN/inf in the state or the command (naming the field), or on wrong shapes.
+        """
+        P = self.params
+        p_d = np.asarray(p_d, dtype=float)
+        q_d = np.asarray(q_d, dtype=float)
+        omega = np.asarray(omega, dtype=float)
+        if p_d.shape != (3,) or q_d.shape != (4,) or omega.shape != (3,):
+            raise ValueError(f"p_d, q_d, omega must have shapes (3,), (4,), (3,), got "
+                             f"{p_d.shape}, {q_d.shape}, {omega.shape}")
+        J = state.jacobian
+        if J.shape != (6, self.n):
+            raise ValueError(f"state.jacobian has shape {J.shape}, expected (6, {self.n})")
+
+        # object frame R_o from the TCP quaternion (w, x, y, z)
+        w, x, y, z = state.quaternion.tolist()
+        R = np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])
+        T = np.zeros((6, 6))
+        T[:3, :3] = R
+        T[3:, 3:] = R
+
+        # orientation error e_q = 2 log(q̄ * q_d), a rotation vector in the object (body) frame (Eq. 30)
+        dw, dx, dy, dz = q_d.tolist()
+        ew = w * dw + x * dx + y * dy + z * dz
+        ex = w * dx - x * dw - y * dz + z * dy
+        ey = w * dy + x * dz - y * dw - z * dx
+        ez = w * dz - x * dy + y * dx - z * dw
+        if ew < 0.0:  # q and -q are the same rotation: take the short way
+            ew, ex, ey, ez = -ew, -ex, -ey, -ez
+        norm_u = math.sqrt(ex * ex + ey * ey + ez * ez)
+        scale = 2.0 * math.atan2(norm_u, ew) / norm_u if norm_u > 1e-12 else 2.0 / max(ew, 1e-300)
+
+        # errors and twist in the object frame: e = [R_oᵀ e_p, e_q], xdot_o = Tᵀ [ṗ; ω]
+        e_p = p_d - state.position
+        error = np.empty(6)
+        error[:3] = R.T @ e_p
+        error[3:] = (scale * ex, scale * ey, scale * ez)
+        twist = np.empty(6)
+        twist[:3] = state.linear_velocity
+        twist[3:] = state.angular_velocity
+        twist_o = T.T @ twist
+
+        # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
+        if P.variable_stiffness:
+            if omega_frame == "body":
+                omega_o = omega
+            elif omega_frame == "world":
+                omega_o = R.T @ omega
+            else:
+                raise ValueError(f"omega_frame must be 'body' or 'world', got {omega_frame!r}")
+            k = self.stiffness(nu, omega_o)
+        else:
+            k = self._k_max
+
+        # apparent inertia per object-frame axis: 1 / diag(Tᵀ J M⁻¹ Jᵀ T), else the nominal inertia
+        M = state.mass_matrix
+        if M is not None:
+            B = T.T @ J  # (6, n) object-frame Jacobian
+            if self._m_inv is None or self._k % P.inertia_update_period == 0:
+                try:
+                    self._m_inv = np.linalg.inv(M)
+                except np.linalg.LinAlgError:
+                    state.check_finite()
+                    raise ValueError("state.mass_matrix is singular") from None
+            X = self._m_inv @ B.T  # M⁻¹ Bᵀ, (n, 6)
+            inertia = 1.0 / np.maximum((B * X.T).sum(axis=1), 1e-12)
+        else:
+            inertia = P.nominal_inertia
+        # critical damping with a floor where the stiffness vanishes
+        damping = np.maximum(self._two_zeta * np.sqrt(k * inertia), self._d_min)
+
+        # Eqs. 29-30 in the object frame: K e - D xdot_o
+        wrench_imp_o = k * error - damping * twist_o
+
+        # Eqs. 34-35: force feedback on the contact wrench (sensor minus tool weight, tool frame)
+        contact = state.wrench.astype(float, copy=True)
+        if P.tool_mass > 0.0:
+            weight_t = R.T @ self._tool_weight
+            contact[:3] -= weight_t
+            contact[3:] -= np.cross(P.tool_com, weight_t)
+        # f = -contact is the wrench the tool exerts on the environment: f_a = K_f (f_d - f)
+        wrench_fb_o = self._k_ff * (self._w_d + contact)
+
+        # Eq. 36: tangential dither along ±x of the object frame
+        wrench_o = wrench_imp_o + wrench_fb_o
+        dither_force = 0.0
+        if P.dither and P.kappa > 0.0 and nu != 0.0:
+            magnitude = abs(error[0]) if P.dither_error == "tangential" else float(np.sqrt(e_p @ e_p))
+            dither_force = math.copysign(P.kappa * magnitude * (math.sin(self._k * math.pi / 4.0) + 1.0), nu)
+            wrench_o[0] += dither_force
+        wrench = T @ wrench_o
+
+        # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
+        y_n = P.k_n * state.dq
+        try:
+            s = np.linalg.inv(J @ J.T + self._lambda2_eye) @ (J @ y_n)
+        except np.linalg.LinAlgError:
+            state.check_finite()
+            raise ValueError("state.jacobian gives a singular damped least-squares system") from None
+        # Jᵀ F + g - (I - J⁺J) K_n θ̇  with  J⁺J y = Jᵀ s
+        tau_desired = J.T @ (wrench + s) + state.gravity - y_n
+
+        check = float(tau_desired.sum()) + float(state.q.sum())
+        if M is not None:
+            check += float(M.sum())  # M⁻¹ may be a few steps old: check the current M too
+        if not math.isfinite(check):
+            state.check_finite()
+            for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):
+                if not np.all(np.isfinite(value)):
+                    raise ValueError(f"command {name} contains NaN or inf")
+            raise ValueError("the controller produced a non-finite torque from a finite state")
+
+        # rate limit against the previous command, then saturation (both hold afterwards)
+        limits = self.torque_limits
+        prev = self._tau_prev
+        if prev is None:
+            prev = np.minimum(np.maximum(state.gravity, -limits), limits)
+        low = prev - self._max_step
+        high = prev + self._max_step
+        tau = np.minimum(np.maximum(tau_desired, low), high)
+        rate_limited = bool((tau != tau_desired).any())
+        tau_sat = np.minimum(np.maximum(tau, -limits), limits)
+        saturated = bool((tau_sat != tau).any())
+        self._tau_prev = tau_sat
+
+        self.last = AICLog(
+            step=self._k, rotation=R, stiffness=k, damping=damping, inertia=inertia, error=error,
+            wrench_impedance=wrench_imp_o, wrench_feedback=wrench_fb_o, dither_force=dither_force,
+            contact_wrench=contact, tau_desired=tau_desired, tau=tau_sat, saturated=saturated,
+            rate_limited=rate_limited,
+        )
+        self._k += 1
+        return tau_sat.copy()

@@ -1,0 +1,415 @@
+"""Tests of the adaptive impedance controller (pitrepro.control) on a pure-numpy rigid-body plant.
+
+The plant is a free 6-DOF rigid body whose "joints" are the TCP twist itself (``J = I``, ``M = diag(m, m, m, I,
+I, I)``), so the closed loop is exactly the object-frame impedance of Eqs. 29-30 and the expected responses are
+known in closed form.  Tests on the PyBullet FR3 are in ``test_control_fr3``-named functions at the end (they
+need :mod:`pitrepro.sim`).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from pitrepro import quaternion as Q
+from pitrepro.control import AdaptiveImpedanceController, AICLog, AICParameters
+from pitrepro.robot import RobotState
+
+DT = 1e-3
+MASS = 2.0
+INERTIA = 0.02
+LIMITS = np.full(6, 200.0)
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+class RigidBodyPlant:
+    """A free rigid body driven by the commanded wrench (its 6 "joint torques"), plus an external wrench.
+
+    Semi-implicit Euler at ``dt``; the angular velocity is in the world frame and ``q ← exp(ω dt / 2) * q``.
+    The wrist sensor reads the external wrench in the tool frame (environment on tool).
+    """
+
+    def __init__(self, position=(0.0, 0.0, 0.0), quaternion=(1.0, 0.0, 0.0, 0.0), mass_matrix=True):
+        self.dt = DT
+        self.torque_limits = LIMITS.copy()
+        self.p = np.array(position, dtype=float)
+        self.q = Q.normalize(np.array(quaternion, dtype=float))
+        self.v = np.zeros(3)
+        self.w = np.zeros(3)
+        self.rotvec = Q.to_rotation_vector(self.q)
+        self.external = np.zeros(6)  # world-frame wrench applied by "the environment"
+        self.tau = np.zeros(6)
+        self.t = 0.0
+        self.with_mass_matrix = mass_matrix
+
+    def read(self) -> RobotState:
+        R = Q.matrix_from_quaternion(self.q)
+        wrench = np.concatenate([R.T @ self.external[:3], R.T @ self.external[3:]])
+        return RobotState(
+            t=self.t, q=np.concatenate([self.p, self.rotvec]), dq=np.concatenate([self.v, self.w]),
+            position=self.p.copy(), quaternion=self.q.copy(), linear_velocity=self.v.copy(),
+            angular_velocity=self.w.copy(), jacobian=np.eye(6),
+            gravity=np.concatenate([-MASS * GRAVITY, np.zeros(3)]), wrench=wrench,
+            mass_matrix=np.diag([MASS] * 3 + [INERTIA] * 3) if self.with_mass_matrix else None,
+        )
+
+    def command(self, tau):
+        self.tau = np.asarray(tau, dtype=float)
+
+    def step(self):
+        force = self.tau[:3] + MASS * GRAVITY + self.external[:3]
+        moment = self.tau[3:] + self.external[3:]
+        self.v = self.v + force / MASS * self.dt
+        self.w = self.w + moment / INERTIA * self.dt
+        self.p = self.p + self.v * self.dt
+        self.q = Q.normalize(Q.multiply(Q.exp(0.5 * self.w * self.dt), self.q))
+        self.rotvec = Q.to_rotation_vector(self.q)
+        self.t += self.dt
+
+
+def make_controller(**changes):
+    params = AICParameters(nominal_inertia=[MASS] * 3 + [INERTIA] * 3, k_n=0.0, **changes)
+    return AdaptiveImpedanceController(params, LIMITS, DT)
+
+
+def run(plant, controller, p_d, q_d, nu, omega, steps, push=None):
+    """Close the loop for ``steps`` periods; ``push(t) -> (6,)`` sets the external world wrench. Logs arrays."""
+    positions, quats, logs = [], [], []
+    for _ in range(steps):
+        if push is not None:
+            plant.external = np.asarray(push(plant.t), dtype=float)
+        state = plant.read()
+        plant.command(controller.torques(state, p_d, q_d, nu, omega))
+        logs.append(controller.last)
+        plant.step()
+        positions.append(plant.p.copy())
+        quats.append(plant.q.copy())
+    return np.array(positions), np.array(quats), logs
+
+
+TILTED = Q.normalize(np.array([0.9, 0.2, -0.3, 0.25]))
+
+
+# ----------------------------------------------------------------------------- parameters and stiffness
+
+
+def test_parameters_reject_bad_values():
+    with pytest.raises(ValueError, match="k_p_max"):
+        AICParameters(k_p_max=[-1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="k_o_max"):
+        AICParameters(k_o_max=[1.0, 2.0])
+    with pytest.raises(ValueError, match="dither_error"):
+        AICParameters(dither_error="max")
+    with pytest.raises(ValueError, match="torque_rate_limit"):
+        AICParameters(torque_rate_limit=0.0)
+    with pytest.raises(ValueError, match="damping_ratio"):
+        AICParameters(damping_ratio=float("nan"))
+    with pytest.raises(ValueError, match="unknown"):
+        AICParameters().replace(stiffness=3.0)
+    with pytest.raises(ValueError, match="torque_limits"):
+        AdaptiveImpedanceController(AICParameters(), [87.0, -1.0], DT)
+    with pytest.raises(ValueError, match="dt"):
+        AdaptiveImpedanceController(AICParameters(), LIMITS, 0.0)
+    with pytest.raises(ValueError, match="k_n"):
+        AdaptiveImpedanceController(AICParameters(k_n=np.ones(3)), LIMITS, DT)
+
+
+def test_variable_stiffness_follows_eqs_31_33_and_respects_bounds():
+    controller = make_controller(k_ps=1e5, k_os=200.0, k_p_max=[2000, 1500, 1500], k_o_max=[60, 50, 40])
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        nu = rng.normal() * 10 ** rng.uniform(-4, 0)
+        omega = rng.normal(size=3) * 10 ** rng.uniform(-3, 1)
+        k = controller.stiffness(nu, omega)
+        assert np.all(k >= 0)
+        assert np.all(k[:3] <= [2000, 1500, 1500]) and np.all(k[3:] <= [60, 50, 40])
+        assert k[1] == 0 and k[2] == 0  # Eq. 31: no lateral stiffness
+        assert k[0] == pytest.approx(min(1e5 * abs(nu), 2000))
+        np.testing.assert_allclose(k[3:], np.minimum(200 * np.abs(omega), [60, 50, 40]))
+    constant = make_controller(variable_stiffness=False, k_p_max=[2000, 1500, 1500], k_o_max=[60, 50, 40])
+    np.testing.assert_array_equal(constant.stiffness(0.0, np.zeros(3)), [2000, 1500, 1500, 60, 50, 40])
+
+
+def test_logged_stiffness_bounded_in_closed_loop_and_world_omega_is_rotated():
+    plant = RigidBodyPlant(quaternion=TILTED)
+    controller = make_controller(k_os=1e4, k_o_max=[30, 30, 30])
+    R = Q.matrix_from_quaternion(TILTED)
+    omega_world = R @ np.array([0.0, 0.0, 0.5])  # about the object z axis
+    controller.torques(plant.read(), plant.p, plant.q, 1.0, omega_world, omega_frame="world")
+    np.testing.assert_allclose(controller.last.stiffness, [2000, 0, 0, 0, 0, 30], atol=1e-9)
+    with pytest.raises(ValueError, match="omega_frame"):
+        controller.torques(plant.read(), plant.p, plant.q, 1.0, omega_world, omega_frame="tool")
+
+
+def test_critical_damping_uses_apparent_inertia_and_floor():
+    plant = RigidBodyPlant(quaternion=TILTED)
+    controller = make_controller(d_p_min=[7.0] * 3, d_o_min=[0.3] * 3, damping_ratio=0.8)
+    controller.torques(plant.read(), plant.p, plant.q, 0.01, np.array([0.0, 0.0, 0.2]))
+    log = controller.last
+    # J = I, M = diag: the apparent inertia is m and I on every object-frame axis, whatever the orientation
+    np.testing.assert_allclose(log.inertia, [MASS] * 3 + [INERTIA] * 3, rtol=1e-9)
+    k = log.stiffness
+    expected = np.maximum(2 * 0.8 * np.sqrt(k * log.inertia), [7.0] * 3 + [0.3] * 3)
+    np.testing.assert_allclose(log.damping, expected)
+    assert log.damping[1] == 7.0 and log.damping[3] == 0.3  # floors on the zero-stiffness axes
+    # without a mass matrix the nominal inertia is used
+    plant_nominal = RigidBodyPlant(mass_matrix=False)
+    nominal = AdaptiveImpedanceController(AICParameters(nominal_inertia=[5, 5, 5, 0.1, 0.1, 0.1]), LIMITS, DT)
+    nominal.torques(plant_nominal.read(), plant_nominal.p, plant_nominal.q, 0.0)
+    np.testing.assert_array_equal(nominal.last.inertia, [5, 5, 5, 0.1, 0.1, 0.1])
+
+
+# ----------------------------------------------------------------------------- closed-loop behaviour
+
+
+@pytest.mark.parametrize("damping_ratio, rate_limit", [(1.0, 1000.0), (0.8, 1000.0), (1.0, 1e6)])
+def test_step_along_stiff_axis_settles_without_overshoot(damping_ratio, rate_limit):
+    plant = RigidBodyPlant(position=(0.3, -0.1, 0.5), quaternion=TILTED)
+    controller = make_controller(damping_ratio=damping_ratio, torque_rate_limit=rate_limit)
+    R = Q.matrix_from_quaternion(TILTED)
+    step = 0.01
+    p_d = plant.p + step * R[:, 0]  # a 1 cm step along the object x axis (the commanded tangent)
+    positions, _, logs = run(plant, controller, p_d, plant.q.copy(), 0.05, np.zeros(3), 1500)
+    progress = (positions - positions[0]) @ R[:, 0] / step
+    assert logs[0].stiffness[0] == 2000.0  # k_ps |nu| = 5000 bounded to 2000
+    assert progress.max() <= 1.05, f"overshoot {progress.max() - 1:.3f}"
+    assert abs(progress[-1] - 1.0) < 0.01
+    # it moved along the stiff axis only.  The lateral axes are pure dampers, so any lateral force moves the body
+    # for good: the per-joint torque-rate limit bends the force direction while it ramps up (here the "joints"
+    # are the world axes), which leaves < 1 mm lateral offset; without the rate limit there is none.
+    lateral = (positions - positions[0]) @ R[:, 1:]
+    assert np.abs(lateral).max() < (1e-3 if rate_limit <= 1000.0 else 1e-9)
+
+
+@pytest.mark.parametrize("rate_limit", [1000.0, 1e6])
+def test_rotation_step_about_stiff_axis_settles_without_overshoot(rate_limit):
+    plant = RigidBodyPlant(quaternion=TILTED)
+    controller = make_controller(k_o_max=[20.0, 20.0, 20.0], torque_rate_limit=rate_limit)
+    angle = 0.2
+    q_d = Q.multiply(TILTED, Q.from_rotation_vector([0.0, 0.0, angle]))  # about the object z axis
+    omega = np.array([0.0, 0.0, 1.0])  # commanded rotation about z: stiff about z only (Eq. 33)
+    _, quats, logs = run(plant, controller, plant.p.copy(), q_d, 0.0, omega, 1500)
+    relative = Q.to_rotation_vector(Q.multiply(Q.conjugate(TILTED), quats))  # body-frame rotation done
+    progress = relative[:, 2] / angle
+    assert logs[0].stiffness[5] == 20.0 and np.all(logs[0].stiffness[3:5] == 0)
+    assert progress.max() <= 1.05
+    assert abs(progress[-1] - 1.0) < 0.01
+    # as for the translation step: only the per-joint rate limit tilts the moment while it ramps up
+    assert np.abs(relative[:, :2]).max() < (5e-3 if rate_limit <= 1000.0 else 1e-9)
+
+
+def test_zero_stiffness_axis_yields_to_push_without_restoring_force():
+    plant = RigidBodyPlant(position=(0.2, 0.0, 0.4), quaternion=TILTED)
+    controller = make_controller(d_p_min=[20.0] * 3)
+    R = Q.matrix_from_quaternion(TILTED)
+    lateral = R[:, 1]  # object y: zero stiffness under Eq. 31
+    push_force = 5.0
+
+    def push(t):
+        return np.concatenate([push_force * lateral, np.zeros(3)]) if t < 0.5 else np.zeros(6)
+
+    p_d, q_d = plant.p.copy(), plant.q.copy()
+    positions, _, logs = run(plant, controller, p_d, q_d, 0.02, np.zeros(3), 1500, push=push)
+    y = (positions - positions[0]) @ lateral
+    # while pushed it drifts at F / d_min (a pure damper), then it stays where it was pushed
+    drift_speed = (y[450] - y[350]) / (100 * DT)
+    assert drift_speed == pytest.approx(push_force / 20.0, rel=0.02)
+    assert y[-1] > 0.1 and y[-1] >= 0.99 * y.max()
+    assert all(log.stiffness[1] == 0.0 and log.stiffness[2] == 0.0 for log in logs)
+    # the commanded lateral force is the damping force and nothing else
+    state = plant.read()
+    controller.torques(state, p_d, q_d, 0.02, np.zeros(3))
+    v_lateral = state.linear_velocity @ lateral
+    assert controller.last.wrench_impedance[1] == pytest.approx(-20.0 * v_lateral, abs=1e-12)
+    # the stiff x axis held: position along x stayed at the desired one
+    x = (positions - positions[0]) @ R[:, 0]
+    assert np.abs(x).max() < 1e-3
+
+
+def test_constant_stiffness_pulls_back_after_push():
+    plant = RigidBodyPlant(quaternion=TILTED)
+    controller = make_controller(variable_stiffness=False)
+    lateral = Q.matrix_from_quaternion(TILTED)[:, 1]
+
+    def push(t):
+        return np.concatenate([5.0 * lateral, np.zeros(3)]) if t < 0.5 else np.zeros(6)
+
+    positions, _, _ = run(plant, controller, plant.p.copy(), plant.q.copy(), 0.0, np.zeros(3), 1500, push=push)
+    y = (positions - positions[0]) @ lateral
+    assert y.max() == pytest.approx(5.0 / 2000.0, rel=0.05)  # F / k while pushed
+    assert abs(y[-1]) < 0.05 * y.max()  # and back afterwards
+
+
+# ----------------------------------------------------------------------------- force feedback and dither
+
+
+def test_force_feedback_yields_along_the_contact_force_eqs_34_35():
+    plant = RigidBodyPlant(quaternion=TILTED)
+    R = Q.matrix_from_quaternion(TILTED)
+    plant.external = np.concatenate([4.0 * R[:, 1], 0.5 * R[:, 2]])  # environment pushes the tool along +y_o
+    controller = make_controller(k_f=[0.5] * 3, k_m=[0.2] * 3)
+    controller.torques(plant.read(), plant.p, plant.q, 0.0)
+    np.testing.assert_allclose(controller.last.wrench_feedback, [0, 2.0, 0, 0, 0, 0.1], atol=1e-12)
+    np.testing.assert_allclose(controller.last.wrench_feedback_world[:3], 2.0 * R[:, 1], atol=1e-12)
+    # f_d is the force the tool should exert on the environment: with no contact it pushes along f_d
+    plant.external = np.zeros(6)
+    controller = make_controller(k_f=[0.5] * 3, f_d=[0.0, 0.0, 3.0])
+    controller.torques(plant.read(), plant.p, plant.q, 0.0)
+    np.testing.assert_allclose(controller.last.wrench_feedback[:3], [0, 0, 1.5], atol=1e-12)
+
+
+def test_tool_weight_is_removed_from_the_sensor():
+    plant = RigidBodyPlant(quaternion=TILTED)
+    R = Q.matrix_from_quaternion(TILTED)
+    tool_mass, com = 0.3, np.array([0.0, 0.0, 0.05])
+    weight_t = R.T @ (tool_mass * GRAVITY)
+    plant.external = np.concatenate([R @ weight_t, R @ np.cross(com, weight_t)])  # only the tool's weight
+    controller = make_controller(k_f=[1.0] * 3, k_m=[1.0] * 3, tool_mass=tool_mass, tool_com=com)
+    controller.torques(plant.read(), plant.p, plant.q, 0.0)
+    np.testing.assert_allclose(controller.last.contact_wrench, 0.0, atol=1e-12)
+    np.testing.assert_allclose(controller.last.wrench_feedback, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["norm", "tangential"])
+def test_dither_is_tangential_with_period_8_eq_36(mode):
+    plant = RigidBodyPlant(quaternion=TILTED)
+    R = Q.matrix_from_quaternion(TILTED)
+    kappa = 300.0
+    controller = make_controller(dither=True, kappa=kappa, dither_error=mode)
+    e_p = 0.01 * R[:, 0] + 0.02 * R[:, 1]
+    forces = []
+    for k in range(16):
+        controller.torques(plant.read(), plant.p + e_p, plant.q, -0.02)
+        forces.append(controller.last.dither_force)
+        assert controller.last.step == k
+        np.testing.assert_allclose(controller.last.wrench_dither_world[:3], forces[-1] * R[:, 0])
+    magnitude = np.linalg.norm(e_p) if mode == "norm" else 0.01
+    expected = -kappa * magnitude * (np.sin(np.arange(16) * np.pi / 4) + 1)  # sign of nu = -0.02
+    np.testing.assert_allclose(forces, expected, atol=1e-9)
+    controller.reset()
+    controller.torques(plant.read(), plant.p + e_p, plant.q, 0.0)
+    assert controller.last.dither_force == 0.0 and controller.last.step == 0
+
+
+def test_dither_off_by_default():
+    plant = RigidBodyPlant()
+    controller = make_controller(kappa=100.0)
+    controller.torques(plant.read(), plant.p + 0.01, plant.q, 0.05)
+    assert controller.last.dither_force == 0.0
+
+
+# ----------------------------------------------------------------------------- limits, null space, NaN
+
+
+def random_state(rng, n=7):
+    A = rng.normal(size=(n, n))
+    return RobotState(
+        t=0.0, q=rng.normal(size=n), dq=rng.normal(size=n), position=rng.normal(size=3),
+        quaternion=Q.random(rng), linear_velocity=rng.normal(size=3), angular_velocity=rng.normal(size=3),
+        jacobian=rng.normal(size=(6, n)), gravity=rng.normal(size=n) * 20, wrench=rng.normal(size=6) * 10,
+        mass_matrix=A @ A.T + n * np.eye(n),
+    )
+
+
+def test_torques_finite_saturated_and_rate_limited():
+    rng = np.random.default_rng(3)
+    limits = np.array([87.0, 87, 87, 87, 12, 12, 12])
+    controller = AdaptiveImpedanceController(
+        AICParameters(variable_stiffness=False, k_f=[1.0] * 3, dither=True, kappa=1e4), limits, DT)
+    previous = None
+    for i in range(300):
+        state = random_state(rng)
+        p_d = state.position + rng.normal(size=3) * (1.0 if i % 2 else 0.001)
+        tau = controller.torques(state, p_d, Q.random(rng), rng.normal(), rng.normal(size=3))
+        assert np.all(np.isfinite(tau))
+        assert np.all(np.abs(tau) <= limits + 1e-12)
+        if previous is not None:
+            assert np.all(np.abs(tau - previous) <= 1000.0 * DT + 1e-9)
+        previous = tau
+    assert controller.last.saturated or controller.last.rate_limited
+    # after reset the first command starts from the (saturated) gravity torque
+    controller.reset()
+    state = random_state(rng)
+    tau = controller.torques(state, state.position, state.quaternion, 0.0)
+    start = np.clip(state.gravity, -limits, limits)
+    assert np.all(np.abs(tau - start) <= 1000.0 * DT + 1e-9)
+
+
+def test_null_space_term_is_dissipative_and_in_the_null_space():
+    rng = np.random.default_rng(4)
+    state = random_state(rng)
+    state.wrench = np.zeros(6)
+    params = AICParameters(k_n=2.0, d_p_min=np.zeros(3), d_o_min=np.zeros(3), jacobian_damping=1e-6,
+                           torque_rate_limit=1e9)
+    controller = AdaptiveImpedanceController(params, np.full(7, 1e6), DT)
+    tau = controller.torques(state, state.position, state.quaternion, 0.0)  # zero stiffness and damping
+    tau_null = tau - state.gravity
+    np.testing.assert_allclose(state.jacobian @ tau_null, 0.0, atol=1e-8)
+    assert tau_null @ state.dq < 0
+    # equal to -(I - J⁺J) K_n dq with the Moore-Penrose J⁺
+    J = state.jacobian
+    expected = -(np.eye(7) - np.linalg.pinv(J) @ J) @ (2.0 * state.dq)
+    np.testing.assert_allclose(tau_null, expected, atol=1e-8)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("field", ["q", "dq", "position", "quaternion", "linear_velocity", "angular_velocity",
+                                   "jacobian", "gravity", "wrench", "mass_matrix"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_nan_or_inf_in_state_raises_naming_the_field(field, bad):
+    rng = np.random.default_rng(5)
+    controller = AdaptiveImpedanceController(AICParameters(), np.full(7, 87.0), DT)
+    state = random_state(rng)
+    controller.torques(state, state.position, state.quaternion, 0.01)  # fills the cached M⁻¹
+    value = getattr(state, field).copy()
+    value.flat[1] = bad
+    setattr(state, field, value)
+    with pytest.raises(ValueError, match=field):
+        controller.torques(state, state.position, state.quaternion, 0.01)
+
+
+@pytest.mark.parametrize("name", ["p_d", "q_d", "omega", "nu"])
+def test_nan_in_command_raises(name):
+    rng = np.random.default_rng(6)
+    controller = AdaptiveImpedanceController(AICParameters(), np.full(7, 87.0), DT)
+    state = random_state(rng)
+    command = {"p_d": state.position.copy(), "q_d": state.quaternion.copy(), "nu": 0.01,
+               "omega": np.array([0.1, 0.0, 0.0])}
+    if name == "nu":
+        command["nu"] = float("nan")
+    else:
+        command[name] = command[name].copy()
+        command[name][0] = np.nan
+    with pytest.raises(ValueError, match=name):
+        controller.torques(state, command["p_d"], command["q_d"], command["nu"], command["omega"])
+
+
+def test_wrong_shapes_raise():
+    rng = np.random.default_rng(7)
+    controller = AdaptiveImpedanceController(AICParameters(), np.full(7, 87.0), DT)
+    state = random_state(rng)
+    with pytest.raises(ValueError, match="p_d"):
+        controller.torques(state, np.zeros(4), state.quaternion)
+    state.jacobian = np.zeros((6, 6))
+    with pytest.raises(ValueError, match="jacobian"):
+        controller.torques(state, state.position, state.quaternion)
+
+
+def test_orientation_error_is_body_frame():
+    """A desired rotation about the object x axis gives a world moment along R_o e_x (not along e_x)."""
+    plant = RigidBodyPlant(quaternion=TILTED)
+    controller = make_controller(variable_stiffness=False, k_o_max=[10.0, 10.0, 10.0])
+    q_d = Q.multiply(TILTED, Q.from_rotation_vector([0.1, 0.0, 0.0]))
+    controller.torques(plant.read(), plant.p, q_d, 0.0)
+    R = Q.matrix_from_quaternion(TILTED)
+    np.testing.assert_allclose(controller.last.error[3:], [0.1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(controller.last.wrench_impedance_world[3:], 1.0 * R[:, 0], atol=1e-12)
+    assert isinstance(controller.last, AICLog)
+
+
+def test_median_step_time_is_reported():
+    from pitrepro.benchmarks import control as bench_control
+
+    result = bench_control.run(n_calls=300)
+    assert set(result) == {"median_us", "p99_us"}
+    assert all(math.isfinite(v) and v > 0 for v in result.values())
