@@ -41,12 +41,11 @@ Simplifications against the paper
   least-squares pseudo-inverse ``Jᵀ(JJᵀ + λ²I)⁻¹`` solved as one 6x6 system (no SVD per step); for ``λ → 0``
   and full-rank ``J`` it is the Moore-Penrose inverse of the paper.  Because ``I - J⁺J`` is symmetric it is also
   the torque-level projector ``I - Jᵀ J⁺ᵀ``.
-- Critical damping: per object-frame axis ``d_i = max(2 ζ sqrt(k_i λ_i), d_min,i)`` where ``λ_i`` is the apparent
-  inertia along that axis.  With the mass matrix ``M`` of the state, ``λ_i = 1 / (tᵢᵀ J M⁻¹ Jᵀ tᵢ)`` with ``tᵢ``
-  the i-th column of ``T``: the inertia felt along axis ``i`` when the other task axes are force-free, which is
-  the situation of the variable-compliance law (all but one or two axes have zero stiffness); it equals the
-  diagonal of ``Λ = (J M⁻¹ Jᵀ)⁻¹`` when ``Λ`` is diagonal in the object frame.  Without a mass matrix the
-  parameter ``nominal_inertia`` is used.
+- Critical damping: per object-frame axis ``d_i = max(2 ζ sqrt(k_i λ_i), d_min,i)`` where ``λ_i`` is the i-th
+  diagonal element of the object-frame task inertia ``Tᵀ Λ T``, ``Λ = (J M⁻¹ Jᵀ)⁻¹``, when the state has a mass
+  matrix ``M``, and the parameter ``nominal_inertia`` otherwise.  Using the diagonal ignores the coupling
+  between axes (the damping is diagonal in the object frame, as in the paper); ``Λ`` is recomputed every
+  ``inertia_update_period`` steps and rotated into the current object frame every step.
 - Damping floor: where the variable stiffness vanishes (every axis but the commanded ones, Eqs. 31-33) the
   critical-damping formula gives zero damping; ``d_min`` keeps those axes dissipative.  A zero-stiffness axis is
   then a pure damper: it yields to a constant external force ``F`` with velocity ``F / d_min`` and never pulls
@@ -124,8 +123,8 @@ class AICParameters:
     dither_error : {"norm", "tangential"}
         Which error sets the dither amplitude: ``|e_p|`` as printed, or ``|a · e_p|``.
     inertia_update_period : int
-        The inverse mass matrix ``M⁻¹`` used for the apparent inertia is recomputed every this many steps (the
-        configuration hardly changes in a few ms; the object-frame projection is recomputed every step).
+        The task inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` used for the damping is recomputed every this many steps (the
+        configuration hardly changes in a few ms; its object-frame diagonal is recomputed every step).
     k_n : float or array (n,)
         Null-space damping gain, N·m·s/rad (``θ̇_0 = -K_n θ̇``).
     jacobian_damping : float
@@ -219,7 +218,7 @@ class AICLog:
     rotation: np.ndarray  #: (3, 3) object frame ``R_o`` (columns: object axes in the world frame)
     stiffness: np.ndarray  #: (6,) diagonal of ``K_p, K_o`` in the object frame (Eqs. 31-33)
     damping: np.ndarray  #: (6,) diagonal of ``D_p, D_o`` in the object frame
-    inertia: np.ndarray  #: (6,) apparent inertia per object-frame axis used for the damping
+    inertia: np.ndarray  #: (6,) diagonal of the object-frame task inertia used for the damping
     error: np.ndarray  #: (6,) ``[R_oᵀ e_p, e_q]`` in the object frame
     wrench_impedance: np.ndarray  #: (6,) ``R_oᵀ [f_c; m_c]`` of Eqs. 29-30, object frame
     wrench_feedback: np.ndarray  #: (6,) ``R_oᵀ [f_a; m_a]`` of Eqs. 34-35, object frame
@@ -303,7 +302,7 @@ class AdaptiveImpedanceController:
         """Forget the previous command (rate limit restarts from gravity) and restart the dither counter."""
         self._tau_prev = None
         self._k = 0
-        self._m_inv = None
+        self._lambda = None
         self.last = None
 
     # ------------------------------------------------------------------ Eqs. 31-33
@@ -417,18 +416,17 @@ class AdaptiveImpedanceController:
         else:
             k = self._k_max
 
-        # apparent inertia per object-frame axis: 1 / diag(Tᵀ J M⁻¹ Jᵀ T), else the nominal inertia
+        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia
         M = state.mass_matrix
         if M is not None:
-            B = T.T @ J  # (6, n) object-frame Jacobian
-            if self._m_inv is None or self._k % P.inertia_update_period == 0:
-                try:
-                    self._m_inv = np.linalg.inv(M)
+            if self._lambda is None or self._k % P.inertia_update_period == 0:
+                try:  # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame
+                    self._lambda = np.linalg.inv(J @ np.linalg.solve(M, J.T))
                 except np.linalg.LinAlgError:
                     state.check_finite()
-                    raise ValueError("state.mass_matrix is singular") from None
-            X = self._m_inv @ B.T  # M⁻¹ Bᵀ, (n, 6)
-            inertia = 1.0 / np.maximum((B * X.T).sum(axis=1), 1e-12)
+                    raise ValueError("state.mass_matrix or state.jacobian is singular") from None
+            inertia = (T * (self._lambda @ T)).sum(axis=0)  # diag(Tᵀ Λ T)
+            np.maximum(inertia, 0.0, out=inertia)
         else:
             inertia = P.nominal_inertia
         # critical damping with a floor where the stiffness vanishes
@@ -467,7 +465,7 @@ class AdaptiveImpedanceController:
 
         check = float(tau_desired.sum()) + float(state.q.sum())
         if M is not None:
-            check += float(M.sum())  # M⁻¹ may be a few steps old: check the current M too
+            check += float(M.sum())  # Λ may be a few steps old: check the current M too
         if not math.isfinite(check):
             state.check_finite()
             for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):

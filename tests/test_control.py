@@ -413,3 +413,83 @@ def test_median_step_time_is_reported():
     result = bench_control.run(n_calls=300)
     assert set(result) == {"median_us", "p99_us"}
     assert all(math.isfinite(v) and v > 0 for v in result.values())
+
+
+# ----------------------------------------------------------------------------- the FR3 in PyBullet
+
+
+@pytest.fixture(scope="module")
+def fr3_world():
+    from pitrepro.sim.world import World, WorldConfig
+
+    world = World(WorldConfig(tool=None))
+    yield world
+    world.close()
+
+
+def run_fr3(world, params, p_d, q_d, nu, omega, steps, push=None):
+    """Close the loop on the FR3; ``push(t) -> (3,)`` is a world force applied at the TCP. Returns arrays."""
+    import pybullet as p
+
+    from pitrepro.sim import fr3
+
+    world.reset(world.config.q0)
+    robot = world.robot
+    controller = AdaptiveImpedanceController(params, robot.torque_limits, robot.dt)
+    positions, quats, taus = [], [], []
+    for _ in range(steps):
+        state = robot.read()
+        robot.command(controller.torques(state, p_d, q_d, nu, omega))
+        if push is not None:
+            force = push(world.t)
+            if np.any(force):  # applied for the next step only (PyBullet clears external forces each step)
+                p.applyExternalForce(world.robot_id, fr3.HAND_LINK, force.tolist(), state.position.tolist(),
+                                     p.WORLD_FRAME, physicsClientId=world.client)
+        robot.step()
+        positions.append(state.position)
+        quats.append(state.quaternion)
+        taus.append(controller.last.tau)
+    return np.array(positions), np.array(quats), np.array(taus)
+
+
+@pytest.mark.parametrize("variable", [True, False])
+def test_control_fr3_step_along_stiff_axis_settles(fr3_world, variable):
+    fr3_world.reset(fr3_world.config.q0)
+    start = fr3_world.robot.read()
+    R = Q.matrix_from_quaternion(start.quaternion)
+    step = 0.01
+    params = AICParameters(variable_stiffness=variable)
+    positions, quats, taus = run_fr3(fr3_world, params, start.position + step * R[:, 0], start.quaternion, 0.05,
+                                     np.zeros(3), 1500)
+    progress = (positions - start.position) @ R[:, 0] / step
+    assert progress.max() <= 1.05, f"overshoot {progress.max() - 1:.3f}"
+    assert abs(progress[-1] - 1.0) < 0.01
+    assert np.all(np.abs(taus) <= fr3_world.robot.torque_limits + 1e-12)
+    assert np.all(np.abs(np.diff(taus, axis=0)) <= 1000.0 * 1e-3 + 1e-9)
+    lateral = np.abs((positions - start.position) @ R[:, 1:]).max()
+    assert lateral < (2e-3 if variable else 1e-3)
+
+
+def test_control_fr3_zero_stiffness_axis_yields_to_push(fr3_world):
+    fr3_world.reset(fr3_world.config.q0)
+    start = fr3_world.robot.read()
+    R = Q.matrix_from_quaternion(start.quaternion)
+    lateral = R[:, 1]
+
+    def push(t):
+        return 5.0 * lateral if 0.1 <= t < 0.4 else np.zeros(3)
+
+    params = AICParameters(d_p_min=[20.0] * 3)
+    positions, _, _ = run_fr3(fr3_world, params, start.position, start.quaternion, 0.05, np.zeros(3), 1200, push)
+    y = (positions - start.position) @ lateral
+    # a pure damper: ~F / d_min = 0.25 m/s while pushed (less while the arm accelerates), no pull back after
+    assert y.max() > 0.03
+    assert y[-1] >= 0.9 * y.max()
+    # the stiff tangent held its position meanwhile
+    assert np.abs((positions - start.position) @ R[:, 0]).max() < 5e-3
+    # the constant-stiffness controller instead returns to the desired pose
+    params = AICParameters(variable_stiffness=False)
+    positions, _, _ = run_fr3(fr3_world, params, start.position, start.quaternion, 0.05, np.zeros(3), 1200, push)
+    y = (positions - start.position) @ lateral
+    assert 0.5 * 5.0 / 2000.0 < y.max() < 3 * 5.0 / 2000.0
+    assert abs(y[-1]) < 0.1 * y.max()
