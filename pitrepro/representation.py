@@ -224,6 +224,26 @@ def fitting_phase(inv: Invariances, smoothing=DEFAULT_PHASE_SMOOTHING):
     return np.concatenate([[0.0], np.cumsum(rate * inv.dt)])
 
 
+def printed_world_omega(quaternions, dt):
+    """ω as printed in Eq. 14, ``2 log(q(k) q̄(k-1)) / dt``: the *world-frame* increment, for comparison only.
+
+    It rotates with the demonstration (``ω' = R_G ω`` for a rotation ``G``), so it is not an invariance.
+    """
+    q = Q.check_unit(quaternions, "quaternions")
+    return 2.0 * Q.log(Q.multiply(q[1:], Q.conjugate(q[:-1]))) / _check_dt(dt)
+
+
+def integrate_printed_eq10(q0, omega, dt):
+    """Orientations composed with Eq. 10 as printed, ``Δq = exp(ω dt)``, for comparison only.
+
+    With ``ω`` from Eq. 14 this turns by twice the demonstrated angle; :func:`decode` uses ``exp(ω dt / 2)``.
+    """
+    q = [Q.check_unit(np.asarray(q0, dtype=float), "q0")]
+    for dq in Q.exp(np.asarray(omega, dtype=float) * _check_dt(dt)):
+        q.append(Q.multiply(q[-1], dq))
+    return np.array(q)
+
+
 def rbf_basis(s, centers, widths):
     """Normalised Gaussian basis ``x(s)`` (Eqs. 20 and 22); shape ``(N, M)`` for ``s`` of shape ``(N,)``.
 

@@ -11,7 +11,8 @@ import pytest
 from helpers import assert_quaternions_close, random_invariances, random_rigid_motion, transform_trajectory
 from pitrepro import quaternion as Q
 from pitrepro.data import RingDemoParameters, demo_wire, load_demo, ring_on_wire_demo, save_demo
-from pitrepro.representation import DEFAULT_GAMMA, InvariantPolicy, decode, encode, step_pose
+from pitrepro.representation import (DEFAULT_GAMMA, InvariantPolicy, decode, encode, integrate_printed_eq10,
+                                     printed_world_omega, step_pose)
 
 DT = 1e-3
 
@@ -87,10 +88,7 @@ def test_printed_world_frame_increment_is_not_rotation_invariant(conforming_demo
     _, t, g = random_rigid_motion(np.random.default_rng(3))
     moved_q = transform_trajectory(p, q, g, t)[1]
 
-    def printed_omega(quats):
-        return 2 * Q.log(Q.multiply(quats[1:], Q.conjugate(quats[:-1]))) / DT
-
-    difference = np.abs(printed_omega(moved_q) - printed_omega(q)).max()
+    difference = np.abs(printed_world_omega(moved_q, DT) - printed_world_omega(q, DT)).max()
     ours = np.abs(encode(p, moved_q, DT).omega - encode(p, q, DT).omega).max()
     assert difference > 0.1  # rad/s: the world-frame velocity is rotated with the demonstration
     assert ours < 1e-9
@@ -100,9 +98,7 @@ def test_printed_eq10_doubles_the_rotation(conforming_demo):
     """Eq. 10 writes Δq = exp(ω Δt); with ω from Eq. 14 (2 log Δq / Δt) that turns by twice the angle."""
     p, q, nu, omega = conforming_demo
     q_ours = decode(p[0], q[0], nu, omega, DT)[1]
-    q_printed = [q[0]]
-    for w in omega:
-        q_printed.append(Q.multiply(q_printed[-1], Q.exp(w * DT)))
+    q_printed = integrate_printed_eq10(q[0], omega, DT)
     turned_ours = Q.angle_between(q[0], q_ours[200])
     turned_printed = Q.angle_between(q[0], np.array(q_printed[200]))
     assert turned_ours > 0.05

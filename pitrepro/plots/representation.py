@@ -1,0 +1,217 @@
+"""Figures of notebook 01 (Sec. II-A): invariances and phase, RBF residuals, reconstructions, Figs. 1 and 2.
+
+Every ``plot_*`` function returns its matplotlib figure and, given ``save="name"``, writes
+``figures/name.png`` through :func:`pitrepro.plots.save_figure`.
+"""
+
+import numpy as np
+
+from pitrepro import quaternion as Q
+from pitrepro.plots import save_figure
+from pitrepro.representation import InvariantPolicy, encode, fitting_phase
+
+
+def _finish(fig, save):
+    fig.tight_layout()
+    if save:
+        save_figure(fig, save)
+    return fig
+
+
+def _draw_frames(ax, positions, quaternions, every, scale):
+    """Draw the x (red), y (green), z (blue) axes of every ``every``-th pose."""
+    for p, q in zip(positions[::every], quaternions[::every]):
+        R = Q.matrix_from_quaternion(q)
+        for axis, colour in zip(R.T, ("tab:red", "tab:green", "tab:blue")):
+            ax.quiver(*p, *(scale * axis), color=colour, linewidth=1.2, arrow_length_ratio=0.15)
+
+
+def _equal_3d(ax, points):
+    centre = 0.5 * (points.max(axis=0) + points.min(axis=0))
+    radius = 0.5 * np.max(points.max(axis=0) - points.min(axis=0))
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - radius, c + radius)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+
+
+def log_accuracy(angles):
+    """Relative error of the rotation angle recovered by ``2 log`` (atan2) and by the printed arccos of Eq. 15.
+
+    Parameters
+    ----------
+    angles : ndarray, shape (N,)
+        Rotation angles in rad.
+
+    Returns
+    -------
+    ours, printed : ndarray, shape (N,)
+    """
+    axis = np.array([0.0, 0.6, 0.8])
+    q = Q.from_rotation_vector(np.outer(angles, axis))
+    ours = np.linalg.norm(Q.to_rotation_vector(q), axis=1)
+    printed = 2.0 * np.arccos(np.clip(q[:, 0], -1.0, 1.0))
+    return np.abs(ours - angles) / angles, np.abs(printed - angles) / angles
+
+
+def plot_log_accuracy(save=None):
+    """Relative error of ``log`` with ``atan2`` (ours) and with ``arccos`` (printed Eq. 15) against the angle."""
+    import matplotlib.pyplot as plt
+
+    angles = np.logspace(-12, np.log10(np.pi - 1e-9), 400)
+    ours, printed = log_accuracy(angles)
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.loglog(angles, np.maximum(printed, 1e-17), label="arccos (printed Eq. 15)")
+    ax.loglog(angles, np.maximum(ours, 1e-17), label="atan2 (pitrepro)")
+    ax.set_xlabel("rotation angle [rad]")
+    ax.set_ylabel("relative angle error")
+    ax.legend()
+    ax.grid(True, which="major", alpha=0.3)
+    return _finish(fig, save)
+
+
+def plot_invariances(t, inv, policy: InvariantPolicy | None = None, save=None):
+    """Phase and invariances over time, the analogue of Fig. 5 (right).
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+    inv : Invariances
+        From :func:`pitrepro.representation.encode`.
+    policy : InvariantPolicy, optional
+        Its ν̂(s), ω̂(s) are drawn over the samples' phase for comparison.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    s_fit = fitting_phase(inv)
+    axes[0].plot(t, inv.s, color="0.6", label="Eq. 17 on raw samples")
+    axes[0].plot(t, s_fit, color="k", label="fitting phase (noise filtered)")
+    axes[0].set_ylabel("phase s [m]")
+    axes[0].legend(loc="lower right", fontsize=8)
+    axes[1].plot(t[1:], inv.nu, color="0.6", linewidth=0.6, label="ν (samples)")
+    axes[2].plot(t[1:], inv.omega, linewidth=0.6, alpha=0.5)
+    if policy is not None:
+        s_mid = np.clip(0.5 * (s_fit[1:] + s_fit[:-1]), 0, policy.length)
+        axes[1].plot(t[1:], policy.nu(s_mid), color="tab:blue", label="ν̂(s) (RBF)")
+        for i, colour in enumerate(("tab:red", "tab:green", "tab:blue")):
+            axes[2].plot(t[1:], policy.omega(s_mid)[:, i], color=colour, label=f"ω̂{'xyz'[i]}(s)")
+        axes[1].legend(loc="upper right", fontsize=8)
+        axes[2].legend(loc="upper left", fontsize=8)
+    axes[1].set_ylabel("ν [m/s]")
+    axes[2].set_ylabel("ω (body) [rad/s]")
+    axes[2].set_xlabel("time [s]")
+    return _finish(fig, save)
+
+
+def rbf_residuals(demo, n_basis_values, path_length, gamma=None):
+    """End-pose error of the rollout for each number of basis functions.
+
+    Returns
+    -------
+    position_error : ndarray, shape (K,)
+        ``|p_end(rollout) - p_end(demo)|`` divided by ``path_length``.
+    angle_error : ndarray, shape (K,)
+        Orientation error at the end, rad.
+    """
+    kwargs = {} if gamma is None else {"gamma": gamma}
+    position_error, angle_error = [], []
+    for n in n_basis_values:
+        policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt, n_basis=int(n), **kwargs)
+        p, q = policy.rollout(demo.positions[0], demo.quaternions[0])
+        position_error.append(np.linalg.norm(p[-1] - demo.positions[-1]) / path_length)
+        angle_error.append(Q.angle_between(q[-1], demo.quaternions[-1]))
+    return np.array(position_error), np.array(angle_error)
+
+
+def plot_rbf_residuals(n_basis_values, position_error, angle_error, save=None):
+    """End-pose residual of the RBF policy against ``n_basis``, with the 1 % goal."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(n_basis_values, 100 * position_error, "o-", label="end position error [% of path]")
+    ax.semilogy(n_basis_values, np.degrees(angle_error), "s--", label="end orientation error [deg]")
+    ax.axhline(1.0, color="k", linestyle=":", label="1 % goal")
+    ax.set_xlabel("number of basis functions")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return _finish(fig, save)
+
+
+def plot_reconstructions(demo, rollouts, labels, save=None):
+    """The demonstration and policy rollouts from other start poses, with object frames, in 3-D."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*demo.positions.T, color="k", linewidth=2, label="demonstration")
+    every = max(1, len(demo.positions) // 12)
+    _draw_frames(ax, demo.positions, demo.quaternions, every, 0.03)
+    points = [demo.positions]
+    for (p, q), label in zip(rollouts, labels):
+        ax.plot(*p.T, linewidth=2, label=label)
+        _draw_frames(ax, p, q, max(1, len(p) // 12), 0.03)
+        points.append(p)
+    _equal_3d(ax, np.vstack(points))
+    ax.legend(fontsize=8)
+    return _finish(fig, save)
+
+
+def fig1_end_errors(demo, policy, angles, rng):
+    """Fig. 1 made quantitative: end error of a predefined trajectory versus the invariant policy.
+
+    The true object is rotated by ``angle`` about one random axis (drawn from ``rng``) through the start of the task, unknown to the
+    robot. The predefined trajectory (the demonstration in the estimated, nominal pose) ends
+    ``2 sin(angle/2) |p_end - p_start|`` from the true end; the invariant policy, started from the actual start
+    pose, follows the rotated task.
+
+    Returns
+    -------
+    predefined, invariant : ndarray, shape (K,)
+        End position errors, m.
+    """
+    rng = np.random.default_rng(rng)
+    p0, q0 = demo.positions[0], demo.quaternions[0]
+    predefined, invariant = [], []
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    for angle in angles:
+        g = Q.from_rotation_vector(angle * axis)
+        true_end = p0 + Q.rotate(g, demo.positions[-1] - p0)
+        predefined.append(np.linalg.norm(demo.positions[-1] - true_end))
+        p, _ = policy.rollout(p0, Q.multiply(g, q0))
+        invariant.append(np.linalg.norm(p[-1] - true_end))
+    return np.array(predefined), np.array(invariant)
+
+
+def plot_fig1(angles, predefined, invariant, save=None):
+    """End position error against the orientation error of the estimated object pose (Fig. 1's point)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(np.degrees(angles), 1000 * predefined, "o-", label="predefined trajectory")
+    ax.plot(np.degrees(angles), 1000 * invariant, "s-", label="invariant policy from the actual start pose")
+    ax.set_xlabel("orientation error of the estimated object pose [deg]")
+    ax.set_ylabel("end position error [mm]")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return _finish(fig, save)
+
+
+def plot_fig2(wire, demo, n_frames=10, save=None):
+    """Fig. 2: the ring's object frames along the wire (x axis = tangent, red)."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    s = np.linspace(0, wire.length, 300)
+    ax.plot(*wire.point(s).T, color="0.3", linewidth=3, label="wire")
+    # frames at equal phase steps of the demonstration
+    inv = encode(demo.positions, demo.quaternions, demo.dt)
+    index = np.searchsorted(inv.s, np.linspace(0, inv.s[-1], n_frames))
+    index = np.clip(index, 0, len(demo.positions) - 1)
+    _draw_frames(ax, demo.positions[index], demo.quaternions[index], 1, 0.04)
+    _equal_3d(ax, wire.point(s))
+    ax.set_title("object frames along the wire (x red, y green, z blue)")
+    return _finish(fig, save)
