@@ -1,0 +1,185 @@
+"""A ring pushed along a straight rod whose true axis is tilted from the one the robot believes (notebook 03).
+
+The FR3 holds the ring tool (:mod:`pitrepro.sim.world`, ``tool="ring"``).  The robot believes the rod runs along
+its initial object x axis ``a_b``; the real rod is that axis turned by ``tilt_deg`` about the world z axis (a
+lateral error in the horizontal plane).  The reference is the straight line the robot believes in,
+
+.. math:: \\mathbf{p}_d(t) = \\mathbf{p}_0 + \\nu t\\, \\mathbf{a}_b, \\qquad \\mathbf{q}_d = \\mathbf{q}_0,
+
+commanded with the invariances ``ν`` (constant) and ``ω = 0``.  The ring starts threaded on the rod at arc length
+``start_s``.  Over a travel ``L`` the believed line leaves the real rod by ``L sin(tilt)``, far more than the ring
+clearance (1.5 mm by default): a stiff controller presses the ring against the rod, the variable compliance of
+Eqs. 31-33 lets the rod guide it.
+
+The lateral contact force is the part of the rod's contact force on the ring perpendicular to the real rod axis
+(from the PyBullet contact points, :meth:`World.contact_wrench`); the robot itself only sees its wrist sensor.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pitrepro import quaternion as Q
+from pitrepro.control import AdaptiveImpedanceController, AICParameters
+from pitrepro.wire import Line, Wire
+
+
+@dataclass
+class RodScenario:
+    """Geometry and timing of the tilted-rod run (SI units, angles in degrees)."""
+
+    tilt_deg: float = 3.0  #: angle between the believed and the true rod axis, about world z
+    nu: float = 0.02  #: commanded speed along the object x axis, m/s
+    travel: float = 0.12  #: length of the commanded motion, m
+    start_s: float = 0.03  #: arc length of the ring on the rod at the start, m
+    rod_length: float = 0.25  #: m
+    rod_radius: float = 0.005  #: m
+    tool_friction: float = 0.3  #: ring-rod friction coefficient
+    joint_friction: float = 0.0  #: Coulomb friction in every joint, N·m
+    settle: float = 0.2  #: seconds of holding still before the motion starts
+    frame_every: int = 40  #: call ``on_frame`` every this many steps (25 frames/s at 1 kHz)
+
+    def __post_init__(self):
+        for name in ("nu", "travel", "rod_length", "rod_radius"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 <= self.start_s < self.rod_length - self.travel:
+            raise ValueError(f"start_s + travel must fit on the rod: {self.start_s} + {self.travel} "
+                             f">= {self.rod_length}")
+        if not abs(self.tilt_deg) < 30:
+            raise ValueError(f"tilt_deg must be below 30 degrees, got {self.tilt_deg}")
+        if self.frame_every < 1:
+            raise ValueError(f"frame_every must be >= 1, got {self.frame_every}")
+
+
+@dataclass
+class RodRun:
+    """Logged arrays of one run (``n`` samples, one per control step)."""
+
+    scenario: RodScenario
+    params: AICParameters
+    t: np.ndarray  #: (n,) s, 0 at the start of the motion
+    position: np.ndarray  #: (n, 3) TCP position (nominal object frame), world
+    desired: np.ndarray  #: (n, 3) desired position p_d
+    progress: np.ndarray  #: (n,) arc length of the ring along the true rod, m, from its start pose
+    commanded_progress: np.ndarray  #: (n,) ν t (clipped to the travel), m
+    lateral_force: np.ndarray  #: (n,) |contact force ⟂ true rod axis|, N
+    axial_force: np.ndarray  #: (n,) contact force along the true rod axis (friction), N
+    sensor_wrench: np.ndarray  #: (n, 6) wrist sensor minus tool weight (environment on tool), tool frame
+    stiffness: np.ndarray  #: (n, 6) object-frame stiffness diagonal used by the controller
+    dither_force: np.ndarray  #: (n,) Eq. 36 force along the object x axis, N
+    tau: np.ndarray  #: (n, 7) commanded joint torques
+    penetration: np.ndarray  #: (n,) deepest ring-rod penetration, m
+    rod_axis: np.ndarray  #: (3,) true rod axis
+    believed_axis: np.ndarray  #: (3,) the axis the robot believes
+    frames: list = field(default_factory=list)  #: what ``on_frame`` returned (e.g. nothing)
+
+    def summary(self) -> dict:
+        """Peak and RMS lateral force, final progress and its lag behind the command, deepest penetration."""
+        moving = self.t >= 0
+        lateral = self.lateral_force[moving]
+        return {
+            "lateral_force_peak_N": float(lateral.max()),
+            "lateral_force_rms_N": float(np.sqrt(np.mean(lateral ** 2))),
+            "progress_m": float(self.progress[-1]),
+            "lag_m": float(self.commanded_progress[-1] - self.progress[-1]),
+            "penetration_max_mm": float(self.penetration.max() * 1e3),
+        }
+
+
+def _rotation_about_z(angle):
+    return np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
+
+
+def build_world(scenario: RodScenario, seed: int = 0):
+    """The FR3 with the ring threaded on the tilted rod; returns ``(world, rod, p0, q0, a_believed, a_true)``."""
+    from pitrepro.sim.world import World, WorldConfig
+
+    world = World(WorldConfig(tool="ring", seed=seed, tool_friction=scenario.tool_friction,
+                              joint_friction=scenario.joint_friction))
+    p_home, q_home = world.tcp_pose()
+    a_believed = Q.rotate(q_home, np.array([1.0, 0.0, 0.0]))
+    q_true = Q.multiply(_rotation_about_z(np.radians(scenario.tilt_deg)), q_home)
+    a_true = Q.rotate(q_true, np.array([1.0, 0.0, 0.0]))
+    # the rod passes through the home TCP at arc length start_s
+    rod_start = p_home - scenario.start_s * a_true
+    wire = Wire([Line(scenario.rod_length)], position=rod_start, quaternion=q_true)
+    rod = world.add_rod(wire, radius=scenario.rod_radius)
+    world.reset_tcp(p_home, q_home)
+    return world, rod, p_home, q_home, a_believed, a_true
+
+
+def run_tilted_rod(params: AICParameters, scenario: RodScenario | None = None, on_frame=None,
+                   seed: int = 0) -> RodRun:
+    """Run the tilted-rod scenario with the AIC and log it.
+
+    Parameters
+    ----------
+    params : AICParameters
+        Controller gains (e.g. ``variable_stiffness=False`` for the constant-stiffness baseline).
+    scenario : RodScenario, optional
+    on_frame : callable, optional
+        ``on_frame(world, t)`` is called every ``scenario.frame_every`` steps (e.g.
+        :meth:`pitrepro.viz.Scene.capture` to record a Meshcat animation); its return values are kept in
+        :attr:`RodRun.frames`.
+    seed : int
+
+    Returns
+    -------
+    RodRun
+    """
+    scenario = scenario or RodScenario()
+    world, rod, p0, q0, a_believed, a_true = build_world(scenario, seed)
+    try:
+        robot = world.robot
+        params = params.replace(tool_mass=0.0)  # the tool weight is removed from the sensor below, by the world
+        controller = AdaptiveImpedanceController(params, robot.torque_limits, robot.dt)
+        dt = robot.dt
+        n_settle = int(round(scenario.settle / dt))
+        n_move = int(round(scenario.travel / scenario.nu / dt))
+        n = n_settle + n_move
+        log = {k: [] for k in ("t", "position", "desired", "lateral", "axial", "sensor", "stiffness", "dither",
+                               "tau", "penetration", "commanded")}
+        frames = []
+        rod_start = rod.wire.position
+        s_start = float((p0 - rod_start) @ a_true)
+        zero3 = np.zeros(3)
+        for k in range(n):
+            t = (k - n_settle) * dt
+            moving = t >= 0
+            commanded = min(max(t, 0.0) * scenario.nu, scenario.travel)
+            p_d = p0 + commanded * a_believed
+            nu = scenario.nu if moving else 0.0
+            state = robot.read()
+            # the wrist sensor without the tool's weight: the world knows the tool (a calibrated sensor offset)
+            tool_weight = world.tool_gravity_wrench(state.quaternion)
+            state.wrench = state.wrench - tool_weight
+            tau = controller.torques(state, p_d, q0, nu, zero3)
+            robot.command(tau)
+            if on_frame is not None and k % scenario.frame_every == 0:
+                frames.append(on_frame(world, t))
+            robot.step()
+            contact = world.contact_wrench(rod)[:3]
+            axial = float(contact @ a_true)
+            log["t"].append(t)
+            log["position"].append(state.position)
+            log["desired"].append(p_d)
+            log["lateral"].append(float(np.linalg.norm(contact - axial * a_true)))
+            log["axial"].append(axial)
+            log["sensor"].append(state.wrench)
+            log["stiffness"].append(controller.last.stiffness)
+            log["dither"].append(controller.last.dither_force)
+            log["tau"].append(tau)
+            log["penetration"].append(world.penetration(rod))
+            log["commanded"].append(commanded)
+        position = np.array(log["position"])
+        return RodRun(
+            scenario=scenario, params=params, t=np.array(log["t"]), position=position,
+            desired=np.array(log["desired"]), progress=(position - rod_start) @ a_true - s_start,
+            commanded_progress=np.array(log["commanded"]), lateral_force=np.array(log["lateral"]),
+            axial_force=np.array(log["axial"]), sensor_wrench=np.array(log["sensor"]),
+            stiffness=np.array(log["stiffness"]), dither_force=np.array(log["dither"]), tau=np.array(log["tau"]),
+            penetration=np.array(log["penetration"]), rod_axis=a_true, believed_axis=a_believed, frames=frames,
+        )
+    finally:
+        world.close()
