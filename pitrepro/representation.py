@@ -356,6 +356,18 @@ class InvariantPolicy:
         values = rbf_basis(s, self.centers, self.widths) @ self.w_omega.T
         return values[0] if np.ndim(s) == 0 else values
 
+    def evaluate(self, s: float):
+        """Both invariances at one phase value with a single basis evaluation (the fast path for 1 kHz loops).
+
+        Returns
+        -------
+        nu : float
+        omega : ndarray, shape (3,)
+        """
+        psi = np.exp(-self.widths * (s - self.centers) ** 2)
+        x = psi / max(psi.sum(), 1e-300)
+        return float(x @ self.w_nu), self.w_omega @ x
+
     def phase_rate(self, s):
         """``ds/dt = ν̂(s) + γ |ω̂(s)|`` along the policy (Eq. 16)."""
         return self.nu(s) + self.gamma * np.linalg.norm(self.omega(s), axis=-1)
@@ -391,7 +403,7 @@ class InvariantPolicy:
         for _ in range(max_steps):
             if s >= self.length:
                 break
-            nu, omega = self.nu(s), self.omega(s)
+            nu, omega = self.evaluate(s)
             rate = nu + self.gamma * np.linalg.norm(omega)
             if not rate > 0:
                 raise ValueError(f"the policy stalls at phase s = {s:.4g}: phase rate {rate:.3g} <= 0")
