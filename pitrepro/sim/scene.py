@@ -16,7 +16,7 @@ import numpy as np
 import pybullet as p
 
 from pitrepro import quaternion as Q
-from pitrepro.wire import Arc, Wire
+from pitrepro.wire import Arc, Line, Wire
 
 #: Largest distance (m) between an arc and the chord of the capsule that replaces it.
 DEFAULT_MAX_SAG = 2e-4
@@ -191,3 +191,17 @@ def add_box(client, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), fri
     body = create_links_body(client, [("box", half_extents, (0, 0, 0), (1, 0, 0, 0))], position, quaternion, rgba,
                              friction, name="box")
     return Body(id=body, client=client, name="box")
+
+
+def demo_wire(straight: float = 0.15, arc_length: float = 0.2, arc_radius: float = 0.15,
+              position=(0.40, -0.15, 0.30)) -> Wire:
+    """A wire the FR3 with the ring tool can follow from its home posture (Fig. 5 mockup, simplified).
+
+    Horizontal, starting at ``position`` and running along world +y, then bending away from the robot (towards
+    world +x) in the horizontal plane; its frame's z axis points down, like the hand's
+    at :data:`pitrepro.sim.fr3.HOME_Q`, so the ring hanging below the hand is threaded on it without twisting.
+    """
+    # x along world +y, z along world -z: rotation about z by +90 deg after a half turn about x
+    half_turn_x = np.array([0.0, 1.0, 0.0, 0.0])
+    yaw = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])
+    return Wire([Line(straight), Arc(arc_length, arc_radius)], position, Q.multiply(yaw, half_turn_x))

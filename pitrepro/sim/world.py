@@ -117,7 +117,7 @@ class WorldConfig:
     solver_iterations: int = 50
     contact_erp: float = 0.2
     contact_slop: float = 5e-5  #: m
-    split_impulse_threshold: float = -0.02  #: penetration depth (negative) below which split impulse acts
+    split_impulse_threshold: float = -0.04  #: penetration depth (negative) below which split impulse acts
     # divergence and state
     divergence_factor: float = 4.0  #: raise when |dq| > factor * velocity limit
     mass_matrix: bool = True  #: provide RobotState.mass_matrix
@@ -323,7 +323,7 @@ class World:
             useSplitImpulse=1, splitImpulsePenetrationThreshold=config.split_impulse_threshold,
             physicsClientId=c)
         self.urdf = fr3.urdf_path(tool_urdf(config))
-        self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
+        self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
                                    physicsClientId=c)
         n_links = p.getNumJoints(self.robot_id, physicsClientId=c)
         self.joints = list(range(fr3.N_JOINTS))
@@ -343,9 +343,10 @@ class World:
             p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
         # nominal TCP in the hand frame and the Jacobian point in the hand's inertial frame
         self._tcp_p, self._tcp_q = tool_nominal_pose(config)
-        info = p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)
-        com_p, com_q = np.array(info[3]), Q.from_xyzw(info[4])
-        self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p - com_p).tolist()
+        # calculateJacobian (pybullet 3.2.7, measured) takes the point as an offset from the *link origin*
+        # expressed in the link's *inertial-frame axes* (the hand's principal axes are rotated by its Iyz)
+        com_q = Q.from_xyzw(p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)[4])
+        self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p).tolist()
         self.robot = SimRobot(self)
         self.bodies = [self.robot_id]
         self.environment = []
@@ -525,15 +526,11 @@ class World:
         q = np.clip(q_pref, lower, upper)
         c, r = self.client, self.robot_id
         zeros = [0.0] * fr3.N_JOINTS
-        for _ in range(max_iterations):
+        for iteration in range(max_iterations):
             self.reset(q)
-            if actual:
+            if actual and self.tool_link is not None:
                 cp, cq = self.tool_pose()
-                ls = p.getLinkState(r, self.tool_link if self.tool_link is not None else fr3.HAND_LINK,
-                                    computeForwardKinematics=1, physicsClientId=c)
-                link = self.tool_link if self.tool_link is not None else fr3.HAND_LINK
-                com_p, com_q = np.array(ls[0]), Q.from_xyzw(ls[1])
-                point = Q.rotate(Q.conjugate(com_q), cp - com_p).tolist()
+                link, point = self.tool_link, [0.0, 0.0, 0.0]  # calculateJacobian: point in the link frame
             else:
                 cp, cq = self.tcp_pose()
                 link, point = fr3.HAND_LINK, self._jac_point
@@ -542,11 +539,14 @@ class World:
                 break
             jl, ja = p.calculateJacobian(r, link, point, q.tolist(), zeros, zeros, physicsClientId=c)
             J = np.vstack([np.array(jl), np.array(ja)])
-            damping = 1e-4
-            JJt = J @ J.T + damping * np.eye(6)
+            # damped least squares with a pull towards q_pref in the null space for the first half,
+            # then plain Gauss-Newton steps (no pull) to converge to the tolerance
+            late = iteration > max_iterations // 2
+            JJt = J @ J.T + (1e-8 if late else 1e-4) * np.eye(6)
             dq = J.T @ np.linalg.solve(JJt, error)
-            null = np.eye(fr3.N_JOINTS) - J.T @ np.linalg.solve(JJt, J)
-            dq += 0.1 * null @ (q_pref - q)
+            if not late:
+                null = np.eye(fr3.N_JOINTS) - J.T @ np.linalg.solve(JJt, J)
+                dq += 0.1 * null @ (q_pref - q)
             q = np.clip(q + dq, lower, upper)
         self.reset(q)
         if np.linalg.norm(error[:3]) > 1e-4 or np.linalg.norm(error[3:]) > 1e-3:

@@ -1,0 +1,85 @@
+"""Real-time factor of the PyBullet FR3 world (:mod:`pitrepro.sim.world`).
+
+Figures (``python -m pitrepro bench sim``):
+
+- ``free_rtf``: simulated time / wall time of ``read() + command(gravity) + step()`` for the arm with the ring
+  tool in free space;
+- ``contact_rtf``: the same for the ring threaded on the demo rod (:func:`pitrepro.sim.scene.demo_wire`), pulled
+  along it by a Cartesian impedance with a sideways force that keeps it in contact; only the ``read``,
+  ``command`` and ``step`` calls are timed (the tiny test controller is not);
+- ``contact_fraction``: share of the contact run's steps with at least one ring/rod contact point;
+- ``free_step_us``, ``contact_step_us``: median wall time of one ``read + command + step``, µs.
+"""
+
+import time
+
+import numpy as np
+import pybullet as p
+
+from pitrepro.config import pick
+from pitrepro.sim import scene
+from pitrepro.sim.world import World, WorldConfig
+
+
+def _timed_run(world, n_steps, controller):
+    robot = world.robot
+    clock = time.perf_counter
+    times = np.empty(n_steps)
+    in_contact = 0
+    rod = world.environment[0] if world.environment else None
+    for k in range(n_steps):
+        start = clock()
+        state = robot.read()
+        middle = clock()
+        tau = controller(k, state)
+        resume = clock()
+        robot.command(tau)
+        robot.step()
+        times[k] = (middle - start) + (clock() - resume)
+        if rod is not None and p.getContactPoints(world.robot_id, rod.id, world.tool_link, physicsClientId=world.client):
+            in_contact += 1
+    return times, in_contact / n_steps
+
+
+def _impedance(wire, s_start, speed, dt, n_steps, side_force=2.0):
+    """A minimal Cartesian impedance pulling the TCP along ``wire`` (targets precomputed)."""
+    s = np.minimum(s_start + speed * dt * np.arange(n_steps), wire.length)
+    positions, quaternions = wire.frame(s)
+    from pitrepro import quaternion as Q
+
+    rotations = Q.matrix_from_quaternion(quaternions)
+    k_p, d_p, k_o, d_o = 600.0, 40.0, 10.0, 0.5
+
+    def controller(k, state):
+        R = rotations[k]
+        R_now = Q.matrix_from_quaternion(state.quaternion)
+        E = R @ R_now.T
+        e_o = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        f = k_p * (positions[k] - state.position) - d_p * state.linear_velocity + side_force * R[:, 1]
+        m = k_o * e_o - d_o * state.angular_velocity
+        return state.jacobian.T @ np.concatenate([f, m]) + state.gravity - 0.2 * state.dq
+
+    return controller
+
+
+def run() -> dict[str, float]:
+    n_steps = pick(3000, 1000)
+    world = World(WorldConfig(tool="ring"))
+    free_times, _ = _timed_run(world, n_steps, lambda k, state: state.gravity)
+    world.close()
+
+    world = World(WorldConfig(tool="ring"))
+    wire = scene.demo_wire()
+    world.add_rod(wire, radius=0.005)
+    world.reset_tcp(*wire.frame(0.02), actual=True)
+    controller = _impedance(wire, 0.02, 0.05, world.config.dt, n_steps)
+    contact_times, contact_fraction = _timed_run(world, n_steps, controller)
+    world.close()
+    dt = world.config.dt
+    return {
+        "free_rtf": float(n_steps * dt / free_times.sum()),
+        "contact_rtf": float(n_steps * dt / contact_times.sum()),
+        "contact_fraction": float(contact_fraction),
+        "free_step_us": float(np.median(free_times) * 1e6),
+        "contact_step_us": float(np.median(contact_times) * 1e6),
+    }

@@ -1,0 +1,304 @@
+"""Tests of the PyBullet FR3 model and world (pitrepro.sim)."""
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from pitrepro import quaternion as Q
+from pitrepro.sim import fr3, scene
+from pitrepro.sim.world import SimulationDiverged, World, WorldConfig
+from pitrepro.wire import Arc, Line, Wire
+
+PANDA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+
+
+def _dh_flange(q):
+    """Independent forward kinematics: Franka's modified (Craig) DH table, flange frame (4, 4)."""
+    a = [0, 0, 0, 0.0825, -0.0825, 0, 0.088]
+    d = [0.333, 0, 0.316, 0, 0.384, 0, 0]
+    alpha = [0, -np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, np.pi / 2]
+
+    def link(a_i, d_i, alpha_i, theta):
+        ca, sa, ct, st = np.cos(alpha_i), np.sin(alpha_i), np.cos(theta), np.sin(theta)
+        # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
+        return np.array([[ct, -st, 0, a_i], [st * ca, ct * ca, -sa, -d_i * sa], [st * sa, ct * sa, ca, d_i * ca],
+                         [0, 0, 0, 1]])
+
+    T = np.eye(4)
+    for i in range(7):
+        T = T @ link(a[i], d[i], alpha[i], q[i])
+    return T @ link(0, 0.107, 0, 0)
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World(WorldConfig(tool="ring"))
+    yield w
+    w.close()
+
+
+def _random_q(rng):
+    margin = 0.05
+    return rng.uniform(fr3.JOINT_LIMITS_LOWER + margin, fr3.JOINT_LIMITS_UPPER - margin)
+
+
+def test_forward_kinematics_matches_dh_table(world):
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = _random_q(rng)
+        world.reset(q)
+        ls = p.getLinkState(world.robot_id, fr3.FLANGE_LINK, computeForwardKinematics=1,
+                            physicsClientId=world.client)
+        T = _dh_flange(q)
+        assert np.linalg.norm(np.array(ls[4]) - T[:3, 3]) <= 1e-6
+        # PyBullet returns link poses in single precision: compare with an accurate small-angle metric
+        angle = Q.angle_between(Q.from_xyzw(ls[5]), Q.quaternion_from_matrix(T[:3, :3]))
+        assert angle <= 1e-6
+
+
+def test_tcp_is_hand_tcp_plus_tool_offset():
+    with World(WorldConfig(tool=None)) as w:
+        q = fr3.HOME_Q
+        w.reset(q)
+        T = _dh_flange(q)
+        state = w.robot.read()
+        assert np.allclose(state.position, T[:3, 3] + T[:3, 2] * fr3.HAND_TCP_Z, atol=1e-6)
+        # the hand (and its TCP frame) is rotated by -pi/4 about the flange z axis
+        R = Q.matrix_from_quaternion(state.quaternion)
+        Rz = np.array([[np.cos(-np.pi / 4), -np.sin(-np.pi / 4), 0], [np.sin(-np.pi / 4), np.cos(-np.pi / 4), 0],
+                       [0, 0, 1]])
+        assert np.allclose(R, T[:3, :3] @ Rz, atol=1e-6)
+        assert np.allclose(state.wrench, 0.0)
+
+
+def test_limits_are_fr3_not_panda(world):
+    for j in range(7):
+        info = p.getJointInfo(world.robot_id, j, physicsClientId=world.client)
+        assert info[8] == pytest.approx(fr3.JOINT_LIMITS_LOWER[j])
+        assert info[9] == pytest.approx(fr3.JOINT_LIMITS_UPPER[j])
+        assert info[10] == pytest.approx(fr3.TORQUE_LIMITS[j])
+        assert info[11] == pytest.approx(fr3.VELOCITY_LIMITS[j])
+    assert np.all(np.abs(fr3.JOINT_LIMITS_LOWER - PANDA_LOWER) > 3e-3)
+    assert fr3.JOINT_LIMITS_LOWER[5] == pytest.approx(0.5445) and fr3.JOINT_LIMITS_UPPER[3] == pytest.approx(-0.1518)
+    assert np.all(world.robot.torque_limits == fr3.TORQUE_LIMITS)
+
+
+def test_inertias_come_from_the_file(world):
+    for j in range(7):
+        mass, com, inertia = fr3.LINK_INERTIALS[j + 1]
+        info = p.getDynamicsInfo(world.robot_id, j, physicsClientId=world.client)
+        assert info[0] == pytest.approx(mass)
+        assert np.allclose(info[3], com, atol=1e-9)
+        ixx, iyy, izz, ixy, ixz, iyz = inertia
+        tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        assert np.allclose(np.sort(info[2]), np.sort(np.linalg.eigvalsh(tensor)), rtol=1e-4, atol=1e-9)
+
+
+def test_urdf_is_cached_by_content_and_uses_installed_meshes(tmp_path, monkeypatch):
+    monkeypatch.setenv("PITREPRO_CACHE", str(tmp_path))
+    a = fr3.urdf_path()
+    assert fr3.urdf_path() == a
+    b = fr3.urdf_path("<!-- changed -->")
+    assert a != b and len(list(tmp_path.glob("fr3-*.urdf"))) == 2
+    text = open(a).read()
+    meshes = [line.split('filename="')[1].split('"')[0] for line in text.splitlines() if 'filename="' in line]
+    assert meshes and all(m.startswith(str(fr3.mesh_dir())) for m in meshes)
+
+
+def _hold(world, n, extra=None):
+    robot = world.robot
+    for _ in range(n):
+        state = robot.read()
+        tau = state.gravity if extra is None else state.gravity + extra(state)
+        robot.command(tau)
+        robot.step()
+    return robot.read()
+
+
+@pytest.mark.parametrize("tool", ["ring", "rod_tip"])
+def test_wrist_sensor_reads_tool_weight(tool):
+    config = WorldConfig(tool=tool, tool_mass=0.35, grasp_offset_position=(0.002, -0.001, 0.001),
+                         grasp_offset_rpy=(0.02, -0.03, 0.05))
+    rng = np.random.default_rng(5)
+    with World(config) as w:
+        for _ in range(3):
+            w.reset(fr3.HOME_Q + rng.uniform(-0.4, 0.4, 7))
+            state = _hold(w, 200)
+            weight = config.tool_mass * config.gravity
+            assert np.linalg.norm(state.wrench[:3]) == pytest.approx(weight, rel=0.02)
+            # tool frame -> world: the force points down
+            f_world = Q.rotate(state.quaternion, state.wrench[:3])
+            assert np.allclose(f_world, [0, 0, -weight], atol=0.02 * weight)
+            assert np.allclose(state.wrench, w.tool_gravity_wrench(), atol=1e-3)
+
+
+def test_gravity_torques_hold_the_arm(world):
+    world.reset(fr3.HOME_Q)
+    state = _hold(world, 500)
+    assert np.max(np.abs(state.q - fr3.HOME_Q)) < 1e-6
+    world.reset(fr3.HOME_Q)
+    state = world.robot.read()
+    world.robot.command(np.zeros(7))
+    for _ in range(100):
+        world.robot.step()
+    assert np.max(np.abs(world.robot.read().q - fr3.HOME_Q)) > 1e-3  # without them it falls
+
+
+def test_jacobian_and_twist_match_finite_differences(world):
+    rng = np.random.default_rng(7)
+    q = _random_q(rng)
+    world.reset(q)
+    s0 = world.robot.read()
+    dq = rng.normal(size=7) * 1e-3
+    world.reset(q - dq / 2)
+    s1 = world.robot.read()
+    world.reset(q + dq / 2)
+    s2 = world.robot.read()
+    # central differences: O(|dq|^3) ~ 1e-9 plus single-precision link poses ~ 1e-7; a wrong Jacobian point
+    # (e.g. the centre-of-mass frame) is off by ~ 1e-5
+    assert np.allclose(s0.jacobian[:3] @ dq, s2.position - s1.position, atol=3e-7)
+    rotvec = Q.to_rotation_vector(Q.multiply(s2.quaternion, Q.conjugate(s1.quaternion)))
+    assert np.allclose(s0.jacobian[3:] @ dq, rotvec, atol=3e-7)
+    # the reported twist is J dq
+    world.reset(q)
+    p.resetJointStatesMultiDof(world.robot_id, list(range(7)), [[v] for v in q], [[v] for v in dq * 1e3],
+                               physicsClientId=world.client)
+    world.robot._state = None
+    world._joints = None
+    s3 = world.robot.read()
+    assert np.allclose(s3.linear_velocity, s3.jacobian[:3] @ s3.dq) and np.allclose(s3.dq, dq * 1e3, atol=1e-6)
+    M = s0.mass_matrix
+    assert M.shape == (7, 7) and np.allclose(M, M.T, atol=1e-9) and np.all(np.linalg.eigvalsh(M) > 0)
+
+
+def test_command_saturates_and_rejects_bad_input(world):
+    world.reset(fr3.HOME_Q)
+    world.robot.command(np.full(7, 1e3))
+    assert np.allclose(world.robot.tau, fr3.TORQUE_LIMITS)
+    world.robot.command(-np.full(7, 1e3))
+    assert np.allclose(world.robot.tau, -fr3.TORQUE_LIMITS)
+    with pytest.raises(ValueError, match="NaN"):
+        world.robot.command(np.array([0, 0, np.nan, 0, 0, 0, 0]))
+    with pytest.raises(ValueError, match="shape"):
+        world.robot.command(np.zeros(6))
+    assert np.allclose(world.robot.tau, -fr3.TORQUE_LIMITS)  # a rejected command changes nothing
+
+
+def test_divergence_stops_with_a_clear_error():
+    with World(WorldConfig(tool=None, gravity=0.0, divergence_factor=0.5)) as w:
+        w.robot.command(fr3.TORQUE_LIMITS)
+        with pytest.raises(SimulationDiverged, match="exceeds"):
+            for _ in range(2000):
+                w.robot.step()
+
+
+def test_reset_tcp_places_nominal_and_actual_frames():
+    config = WorldConfig(tool="ring", grasp_offset_position=(0.0, 0.001, -0.002), grasp_offset_rpy=(0.0, 0.05, 0.0))
+    with World(config) as w:
+        target_p = np.array([0.45, 0.05, 0.35])
+        target_q = Q.multiply(Q.from_rotation_vector([0, 0, 0.3]), np.array([0.0, 1.0, 0.0, 0.0]))
+        w.reset_tcp(target_p, target_q)
+        state = w.robot.read()
+        assert np.linalg.norm(state.position - target_p) < 1e-5
+        assert Q.angle_between(state.quaternion, target_q) < 1e-4
+        tool_p, tool_q = w.tool_pose()
+        assert np.allclose(tool_p, target_p + Q.rotate(target_q, config.grasp_offset_position), atol=1e-5)
+        w.reset_tcp(target_p, target_q, actual=True)
+        tool_p, tool_q = w.tool_pose()
+        assert np.linalg.norm(tool_p - target_p) < 1e-5 and Q.angle_between(tool_q, target_q) < 1e-4
+        with pytest.raises(ValueError, match="not reachable"):
+            w.reset_tcp([2.0, 0.0, 0.5], target_q)
+
+
+def test_rod_has_one_link_per_capsule_and_follows_the_wire():
+    wire = Wire([Line(0.1), Arc(0.3, 0.1)])
+    starts, ends = scene.rod_pieces(wire, max_sag=2e-4)
+    assert len(starts) > 16
+    mid = 0.5 * (starts + ends)
+    # every chord midpoint lies within the sag tolerance of the curve
+    s = np.linspace(0, wire.length, 3001)
+    curve = wire.point(s)
+    dist = np.min(np.linalg.norm(mid[:, None] - curve[None], axis=-1), axis=1)
+    assert np.max(dist) <= 2.1e-4
+    with World(WorldConfig(tool=None)) as w:
+        rod = w.add_rod(wire.placed((0.4, 0, 0.2), (1, 0, 0, 0)), radius=0.005)
+        assert p.getNumJoints(rod.id, physicsClientId=w.client) == len(starts)
+        assert rod.id in w.bodies
+        rod.set_pose([0.5, 0.1, 0.3], Q.from_rotation_vector([0, 0, 0.2]))
+        position, quaternion = rod.pose()
+        assert np.allclose(position, [0.5, 0.1, 0.3]) and Q.angle_between(quaternion, Q.from_rotation_vector(
+            [0, 0, 0.2])) < 1e-9
+        assert np.allclose(rod.current_wire().point(0.0), [0.5, 0.1, 0.3])
+
+
+def _push_down(world, force):
+    """Hold the TCP still and push with ``force`` (world, N) by adding J^T F to gravity compensation."""
+    start = world.robot.read()
+
+    def extra(state):
+        e = start.position - state.position
+        f = 2000 * e - 60 * state.linear_velocity + force
+        eo = Q.to_rotation_vector(Q.multiply(start.quaternion, Q.conjugate(state.quaternion)))
+        m = 30 * eo - 1.0 * state.angular_velocity
+        return state.jacobian.T @ np.concatenate([f, m]) - 0.5 * state.dq
+
+    return extra
+
+
+def test_contact_wrench_matches_sensor_and_push():
+    with World(WorldConfig(tool="rod_tip")) as w:
+        down = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])  # object x (the peg axis) down
+        w.reset_tcp([0.45, 0.0, 0.2005], down)
+        box = w.add_box([0.05, 0.05, 0.01], [0.45, 0.0, 0.19])
+        push = np.array([0.0, 0.0, -5.0])
+        start = w.robot.read().position
+        state = _hold(w, 800, _push_down(w, push))
+        contact = w.contact_wrench(box)
+        # static equilibrium: the box balances the commanded spring force plus the push
+        commanded = 2000 * (start - state.position) + push
+        assert np.allclose(contact[:3], -commanded, atol=0.15)
+        assert 3.0 < contact[2] < 5.0
+        # the wrist sensor (gravity removed, rotated to the world) reads the same contact force
+        measured = state.wrench - w.tool_gravity_wrench()
+        assert np.allclose(Q.rotate(state.quaternion, measured[:3]), contact[:3], atol=0.05)
+        # the peg tip rests on the box top (no collision margin added to the implicit cylinder)
+        assert abs(state.position[2] - 0.2) < 1e-4
+        assert w.penetration(box) < 3e-4
+
+
+def _ring_run(config, n=600):
+    w = World(config)
+    wire = scene.demo_wire()
+    w.add_rod(wire, radius=0.005)
+    w.reset_tcp(*wire.frame(0.02), actual=True)
+    positions, quaternions = wire.frame(0.02 + 0.05 * config.dt * np.arange(n))
+    qs = []
+    for k in range(n):
+        state = w.robot.read()
+        R = Q.matrix_from_quaternion(quaternions[k])
+        f = 500 * (positions[k] - state.position) - 40 * state.linear_velocity + 2.0 * R[:, 1]
+        m = -0.5 * state.angular_velocity
+        w.robot.command(state.jacobian.T @ np.concatenate([f, m]) + state.gravity)
+        w.robot.step()
+        qs.append(state.q)
+    penetration = w.penetration(w.environment[0])
+    contact = w.contact_wrench(w.environment[0])
+    w.close()
+    return np.array(qs), penetration, contact
+
+
+def test_ring_on_rod_is_deterministic_and_tight():
+    a, pen_a, contact_a = _ring_run(WorldConfig(seed=1))
+    b, pen_b, _ = _ring_run(WorldConfig(seed=1))
+    assert np.array_equal(a, b)  # bitwise
+    assert np.linalg.norm(contact_a[:3]) > 0.5  # the side force keeps the ring in contact
+    assert pen_a < 3e-4
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="tool"):
+        WorldConfig(tool="hammer")
+    with pytest.raises(ValueError, match="dt"):
+        WorldConfig(dt=0.0)
+    with pytest.raises(ValueError, match="grasp_offset_position"):
+        WorldConfig(grasp_offset_position=(0, 0))
