@@ -1,0 +1,424 @@
+"""Meshcat mirror of a PyBullet world: live view, recorded animation and a static HTML export.
+
+:class:`Scene` reads the visual shapes of PyBullet bodies (``getVisualShapeData``: Panda/FR3 meshes, boxes,
+spheres, cylinders, capsules, compound multi-link bodies) and builds the same objects in a Meshcat scene tree
+``/meshcat/pitrepro/body<id>/link<l>/shape<i>``.  Every command is kept by the scene itself, so that
+
+- :meth:`Scene.static_html` always works, with or without a running Meshcat server: it packs the recorded
+  commands (objects, last poses, animation) with Meshcat's bundled viewer script into one self-contained HTML
+  page;
+- :meth:`Scene.show` returns an ``IPython.display.HTML`` iframe whose ``srcdoc`` is that page: it stays in the
+  notebook output after nbconvert and needs no server to be viewed;
+- a live Meshcat server (``meshcat.Visualizer()``, a zmq/websocket process on localhost) is optional.  It is
+  started in a background thread (the call returns at once; commands issued before it is up are replayed when it
+  is) and skipped under ``PITREPRO_FAST=1`` unless ``force=True``.
+
+Frames: PyBullet reports a visual shape's local frame relative to its **link frame** (for the base: the base link
+frame, not the centre of mass that ``getBasePositionAndOrientation`` returns; the two differ by the inertial
+offset of ``getDynamicsInfo``); collision shapes are relative to the link's centre of mass.  Both are used here.
+
+Meshes: OBJ/STL/DAE files are embedded as they are.  Meshes above ``mesh_budget_bytes`` (the 1-2 MB Panda visual
+meshes) are replaced by the link's collision shapes when it has any (the Panda collision meshes, ~20-140 kB),
+so that an exported notebook stays a few MB.  Meshes built from vertex lists (no file) are drawn from
+``getMeshData`` when PyBullet returns their vertices and listed in :attr:`Scene.skipped` otherwise.
+"""
+
+import base64
+import html
+import os
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from pitrepro.config import fast_mode
+
+_GEOM_SPHERE, _GEOM_BOX, _GEOM_CYLINDER, _GEOM_MESH, _GEOM_PLANE, _GEOM_CAPSULE = 2, 3, 4, 5, 6, 7
+
+
+def _pose_matrix(position, quaternion_xyzw) -> np.ndarray:
+    """4x4 homogeneous matrix of a PyBullet pose (quaternion ``(x, y, z, w)``)."""
+    x, y, z, w = quaternion_xyzw
+    T = np.eye(4)
+    T[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    T[:3, 3] = position
+    return T
+
+
+def _inverse(T: np.ndarray) -> np.ndarray:
+    Ti = np.eye(4)
+    Ti[:3, :3] = T[:3, :3].T
+    Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return Ti
+
+
+def _colour(rgba) -> tuple[int, float]:
+    r, g, b, a = (float(c) for c in rgba)
+    value = (int(round(np.clip(r, 0, 1) * 255)) << 16) | (int(round(np.clip(g, 0, 1) * 255)) << 8) \
+        | int(round(np.clip(b, 0, 1) * 255))
+    return value, float(np.clip(a, 0, 1))
+
+
+@dataclass
+class _Element:
+    """One drawn node: a shape of a link, posed as ``frame(body, link, kind) @ local``."""
+
+    path: str
+    body: int
+    link: int
+    kind: str  # "link" (visual shapes) or "com" (collision shapes)
+    local: np.ndarray  # (4, 4)
+
+
+class Scene:
+    """A Meshcat scene that mirrors PyBullet bodies; see the module docstring.
+
+    Parameters
+    ----------
+    world : pitrepro.sim.world.World, optional
+        Mirror ``world.bodies`` of ``world.client`` now (else on the first :meth:`capture` / :meth:`mirror`).
+    start_server : bool, optional
+        Start a live Meshcat server (background thread).  Default: yes, except under ``PITREPRO_FAST=1``.
+    force : bool
+        Start the server even under ``PITREPRO_FAST=1``.
+    fps : float
+        Frame rate of the recorded animation (one frame per :meth:`capture` call).
+    mesh_budget_bytes : int
+        Mesh files larger than this are replaced by the link's collision shapes when possible.
+
+    Attributes
+    ----------
+    skipped : list of str
+        Shapes that could not be drawn (e.g. a vertex-list mesh whose vertices PyBullet does not return).
+    n_frames : int
+        Animation frames recorded so far.
+    """
+
+    ROOT = "/meshcat/pitrepro"
+
+    def __init__(self, world=None, start_server: bool | None = None, force: bool = False, fps: float = 25.0,
+                 mesh_budget_bytes: int = 300_000):
+        if not (np.isfinite(fps) and fps > 0):
+            raise ValueError(f"fps must be positive, got {fps}")
+        self.fps = float(fps)
+        self.mesh_budget_bytes = int(mesh_budget_bytes)
+        self.skipped: list[str] = []
+        self._elements: list[_Element] = []
+        self._mirrored: set[tuple[int, int]] = set()  # (client, body)
+        self._client = None
+        self._objects: dict[str, bytes] = {}  # path -> packed set_object
+        self._transforms: dict[str, bytes] = {}  # path -> packed set_transform (latest)
+        self._animation = None  # meshcat.animation.Animation
+        self._animation_packed = None
+        self.n_frames = 0
+        self._lock = threading.Lock()
+        self._vis = None
+        self._server_error = None
+        self._thread = None
+        if start_server is None:
+            start_server = not fast_mode()
+        if force:
+            start_server = True
+        if start_server:
+            self._thread = threading.Thread(target=self._start_server, daemon=True)
+            self._thread.start()
+        if world is not None:
+            self.mirror(world)
+
+    # ------------------------------------------------------------------ server
+    def _start_server(self):
+        try:
+            import meshcat
+
+            vis = meshcat.Visualizer()  # prints its URL (also in `url`)
+        except Exception as error:  # no server: the offline recording still works
+            self._server_error = f"{type(error).__name__}: {error}"
+            return
+        with self._lock:
+            self._vis = vis
+            for path, data in self._objects.items():
+                self._forward("set_object", path, data)
+            for path, data in self._transforms.items():
+                self._forward("set_transform", path, data)
+            if self._animation_packed is not None:
+                self._forward("set_animation", "", self._animation_packed)
+
+    def _forward(self, kind: str, path: str, data: bytes):
+        socket = self._vis.window.zmq_socket
+        socket.send_multipart([kind.encode("utf-8"), path.encode("utf-8"), data])
+        socket.recv()
+
+    def wait_for_server(self, timeout: float = 10.0) -> bool:
+        """Wait up to ``timeout`` s for the live server; True when it runs."""
+        if self._thread is not None:
+            self._thread.join(timeout)
+        return self._vis is not None
+
+    @property
+    def url(self) -> str | None:
+        """Web address of the live viewer, or None (no server, or not up yet)."""
+        return self._vis.url() if self._vis is not None else None
+
+    @property
+    def server_error(self) -> str | None:
+        """Why the live server could not start, if it failed."""
+        return self._server_error
+
+    def close(self) -> None:
+        """Stop the live server (if this scene started one); the recorded scene stays exportable."""
+        if self._thread is not None:
+            self._thread.join(10.0)
+        if self._vis is not None:
+            proc = getattr(self._vis.window, "server_proc", None)
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            self._vis = None
+
+    # ------------------------------------------------------------------ commands
+    def _send(self, command) -> None:
+        import umsgpack
+
+        data = command.lower()
+        packed = umsgpack.packb(data)
+        kind, path = data["type"], data["path"]
+        with self._lock:
+            if kind == "set_object":
+                self._objects[path] = packed
+            elif kind == "set_transform":
+                self._transforms[path] = packed
+            elif kind == "set_animation":
+                self._animation_packed = packed
+            if self._vis is not None:
+                self._forward(kind, path, packed)
+
+    def _set_object(self, path: str, geometry, rgba) -> None:
+        from meshcat.commands import SetObject
+        from meshcat.geometry import MeshPhongMaterial
+        from meshcat.path import Path
+
+        colour, opacity = _colour(rgba)
+        material = MeshPhongMaterial(color=colour, opacity=opacity, transparent=opacity < 1.0)
+        self._send(SetObject(geometry, material, Path(tuple(path.strip("/").split("/")))))
+
+    def _set_transform(self, path: str, T: np.ndarray) -> None:
+        from meshcat.commands import SetTransform
+        from meshcat.path import Path
+
+        self._send(SetTransform(np.asarray(T, dtype=float), Path(tuple(path.strip("/").split("/")))))
+
+    # ------------------------------------------------------------------ mirroring
+    def mirror(self, world=None, client: int | None = None, bodies=None) -> None:
+        """Add the bodies of a world (``world.bodies``) or of a PyBullet ``client`` (all bodies, or ``bodies``).
+
+        Bodies already mirrored are skipped; call it again after adding bodies to the world.
+        """
+        import pybullet as p
+
+        if world is not None:
+            client = world.client
+            bodies = list(world.bodies) if bodies is None else bodies
+        if client is None:
+            raise ValueError("mirror needs a world or a PyBullet client id")
+        if self._client is not None and client != self._client:
+            raise ValueError(f"this scene mirrors PyBullet client {self._client}, not {client}")
+        self._client = client
+        if bodies is None:
+            bodies = [p.getBodyUniqueId(i, physicsClientId=client) for i in range(p.getNumBodies(physicsClientId=client))]
+        for body in bodies:
+            if (client, body) not in self._mirrored:
+                self._mirror_body(p, client, int(body))
+                self._mirrored.add((client, body))
+        self.update()
+
+    def _mirror_body(self, p, client: int, body: int) -> None:
+        visual = p.getVisualShapeData(body, physicsClientId=client)
+        by_link: dict[int, list] = {}
+        for shape in visual:
+            by_link.setdefault(shape[1], []).append(shape)
+        for link, shapes in sorted(by_link.items()):
+            too_big = [s for s in shapes if s[2] == _GEOM_MESH and self._file_size(s[4]) > self.mesh_budget_bytes]
+            collision = p.getCollisionShapeData(body, link, physicsClientId=client) if too_big else ()
+            if too_big and collision:
+                rgba = too_big[0][7]
+                for i, shape in enumerate(collision):
+                    geom_type, dims, filename, pos, orn = shape[2], shape[3], shape[4], shape[5], shape[6]
+                    self._add_shape(p, client, body, link, "com", i, geom_type, dims, filename, pos, orn, rgba)
+            else:
+                for i, shape in enumerate(shapes):
+                    self._add_shape(p, client, body, link, "link", i, shape[2], shape[3], shape[4], shape[5],
+                                    shape[6], shape[7])
+
+    @staticmethod
+    def _file_size(filename) -> int:
+        name = filename.decode("utf-8") if isinstance(filename, bytes) else str(filename)
+        try:
+            return os.path.getsize(name)
+        except OSError:
+            return 0
+
+    def _add_shape(self, p, client, body, link, kind, index, geom_type, dims, filename, pos, orn, rgba) -> None:
+        from meshcat import geometry as g
+
+        path = f"{self.ROOT}/body{body}/link{link}/{kind}{index}"
+        name = filename.decode("utf-8") if isinstance(filename, bytes) else str(filename)
+        local = _pose_matrix(pos, orn)
+        parts = []  # (sub-path, geometry, fixed transform of the part in the shape frame)
+        z_from_y = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # meshcat cylinders: y
+        if geom_type == _GEOM_BOX:
+            parts.append(("/geom", g.Box([float(d) for d in dims[:3]]), np.eye(4)))
+        elif geom_type == _GEOM_SPHERE:
+            parts.append(("/geom", g.Sphere(float(dims[0])), np.eye(4)))
+        elif geom_type in (_GEOM_CYLINDER, _GEOM_CAPSULE):
+            length, radius = float(dims[0]), float(dims[1])
+            parts.append(("/cylinder", g.Cylinder(length, radius), z_from_y))
+            if geom_type == _GEOM_CAPSULE:
+                for sign, tag in ((1.0, "/cap_top"), (-1.0, "/cap_bottom")):
+                    T = np.eye(4)
+                    T[2, 3] = sign * length / 2
+                    parts.append((tag, g.Sphere(radius), T))
+        elif geom_type == _GEOM_MESH:
+            scale = np.diag([float(d) for d in dims[:3]] + [1.0])
+            extension = os.path.splitext(name)[1].lower()
+            loaders = {".obj": g.ObjMeshGeometry, ".stl": g.StlMeshGeometry, ".dae": g.DaeMeshGeometry}
+            if extension in loaders and os.path.exists(name):
+                parts.append(("/geom", loaders[extension].from_file(name), scale))
+            else:
+                count, vertices = p.getMeshData(body, link, physicsClientId=client)
+                vertices = np.asarray(vertices, dtype=float).reshape(-1, 3)
+                if count >= 3 and len(vertices) >= 3:
+                    n = len(vertices) // 3 * 3  # PyBullet lists triangle corners in order
+                    faces = np.arange(n).reshape(-1, 3)
+                    # getMeshData vertices are in the link's centre-of-mass frame for collision meshes
+                    parts.append(("/geom", g.TriangularMeshGeometry(vertices[:n], faces), np.eye(4)))
+                    kind = "com"
+                    local = np.eye(4)
+                else:
+                    self.skipped.append(f"body {body} link {link}: mesh {name or '(vertex list)'} has no data")
+                    return
+        elif geom_type == _GEOM_PLANE:
+            parts.append(("/geom", g.Box([4.0, 4.0, 1e-3]), np.eye(4)))
+        else:
+            self.skipped.append(f"body {body} link {link}: geometry type {geom_type} not supported")
+            return
+        # the node at `path` carries the world pose (updated per frame); its children the fixed part offsets
+        for sub, geometry, part_local in parts:
+            self._set_object(path + sub, geometry, rgba)
+            if not np.allclose(part_local, np.eye(4)):
+                self._set_transform(path + sub, part_local)
+        self._elements.append(_Element(path, body, link, kind, local))
+
+    # ------------------------------------------------------------------ poses
+    def _frames(self, p) -> dict:
+        frames = {}
+        c = self._client
+        for element in self._elements:
+            key = (element.body, element.link, element.kind)
+            if key in frames:
+                continue
+            if element.link == -1:
+                com = _pose_matrix(*p.getBasePositionAndOrientation(element.body, physicsClientId=c))
+                if element.kind == "com":
+                    frames[key] = com
+                else:  # base link frame = centre of mass ∘ inverse(local inertial frame)
+                    info = p.getDynamicsInfo(element.body, -1, physicsClientId=c)
+                    frames[key] = com @ _inverse(_pose_matrix(info[3], info[4]))
+            else:
+                state = p.getLinkState(element.body, element.link, computeForwardKinematics=1, physicsClientId=c)
+                frames[key] = _pose_matrix(state[0], state[1]) if element.kind == "com" else \
+                    _pose_matrix(state[4], state[5])
+        return frames
+
+    def poses(self) -> dict[str, np.ndarray]:
+        """World transform ``(4, 4)`` of every mirrored shape node at the current PyBullet state."""
+        import pybullet as p
+
+        if self._client is None or not p.isConnected(self._client):
+            return {}
+        frames = self._frames(p)
+        return {e.path: frames[(e.body, e.link, e.kind)] @ e.local for e in self._elements}
+
+    def update(self) -> None:
+        """Send the current poses of every mirrored body (live view and the static export's last frame)."""
+        for path, T in self.poses().items():
+            self._set_transform(path, T)
+
+    def capture(self, world=None, t: float | None = None) -> int:
+        """Record one animation frame of the current poses (and update the live view); return its index.
+
+        Mirrors ``world`` on the first call, so it can be passed as ``on_frame`` to the experiment loops
+        (``on_frame(world, t)``).
+        """
+        from meshcat.animation import Animation, AnimationFrameVisualizer
+        from meshcat.path import Path
+
+        if world is not None and not self._mirrored:
+            self.mirror(world)
+        if self._animation is None:
+            self._animation = Animation(default_framerate=self.fps)
+        frame = self.n_frames
+        poses = self.poses()
+        for path, T in poses.items():
+            node = AnimationFrameVisualizer(self._animation, Path(tuple(path.strip("/").split("/"))), frame)
+            node.set_transform(T)
+        self.n_frames += 1
+        if self._vis is not None:
+            for path, T in poses.items():
+                self._set_transform(path, T)
+        return frame
+
+    def publish_animation(self, play: bool = True, repetitions: int = 1) -> None:
+        """Attach the recorded frames as the scene's animation (played in the live and the static viewer)."""
+        from meshcat.commands import SetAnimation
+
+        if self._animation is None or self.n_frames == 0:
+            raise ValueError("no animation frames recorded: call capture() during the run")
+        self._send(SetAnimation(self._animation, play=play, repetitions=repetitions))
+
+    # ------------------------------------------------------------------ export
+    def static_html(self) -> str:
+        """One self-contained HTML page with Meshcat's viewer and every recorded command (no server needed)."""
+        import meshcat
+
+        viewer_js = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
+        with open(viewer_js, encoding="utf-8") as f:
+            script = f.read()
+        with self._lock:
+            blobs = list(self._objects.values()) + list(self._transforms.values())
+            if self._animation_packed is not None:
+                blobs.append(self._animation_packed)
+        encoded = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in blobs)
+        return (
+            "<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>pitrepro scene</title>\n"
+            "<style>html, body {margin: 0; height: 100%; overflow: hidden} #scene {width: 100vw; height: 100vh}"
+            "</style></head>\n<body><div id='scene'></div>\n<script>" + script.replace("</script", "<\\/script")
+            + "</script>\n<script>\n"
+            "const viewer = new MeshCat.Viewer(document.getElementById('scene'));\n"
+            "const commands = [" + encoded + "];\n"
+            "for (const text of commands) {\n"
+            "  const raw = atob(text); const bytes = new Uint8Array(raw.length);\n"
+            "  for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);\n"
+            "  viewer.handle_command_bytearray(bytes);\n"
+            "}\n</script></body></html>\n"
+        )
+
+    def save_html(self, path) -> str:
+        """Write :meth:`static_html` to ``path``; return the path."""
+        with open(path, "w", encoding="utf-8") as f:
+            f.write(self.static_html())
+        return str(path)
+
+    def iframe_html(self, height: int = 480) -> str:
+        """An ``<iframe srcdoc=...>`` holding :meth:`static_html` (survives nbconvert, no server needed)."""
+        return (f'<iframe srcdoc="{html.escape(self.static_html(), quote=True)}" '
+                f'style="width: 100%; height: {int(height)}px; border: none"></iframe>')
+
+    def show(self, height: int = 480):
+        """The static scene as ``IPython.display.HTML`` (the last expression of a notebook cell displays it)."""
+        from IPython.display import HTML
+
+        return HTML(self.iframe_html(height))

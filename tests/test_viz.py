@@ -1,0 +1,166 @@
+"""Tests of the Meshcat mirror (pitrepro.viz) on PyBullet primitive, mesh and compound bodies and on the FR3."""
+
+import base64
+import html
+import os
+import re
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+import pytest
+import umsgpack
+
+from pitrepro.viz import Scene
+
+
+@pytest.fixture
+def client():
+    c = p.connect(p.DIRECT)
+    yield c
+    p.disconnect(c)
+
+
+def pose(position, quaternion_xyzw):
+    x, y, z, w = quaternion_xyzw
+    T = np.eye(4)
+    T[:3, :3] = np.array(p.getMatrixFromQuaternion([x, y, z, w])).reshape(3, 3)
+    T[:3, 3] = position
+    return T
+
+
+def decoded_commands(page: str) -> list[dict]:
+    blobs = re.search(r"const commands = \[(.*?)\];", page, re.S).group(1)
+    return [umsgpack.unpackb(base64.b64decode(b.strip().strip('"'))) for b in blobs.split(",") if b.strip()]
+
+
+def test_primitives_and_base_inertial_offset(client):
+    orn = p.getQuaternionFromEuler([0.3, -0.2, 0.9])
+    box_v = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.1, 0.2, 0.3], visualFramePosition=[0.5, 0, 0],
+                                rgbaColor=[1, 0, 0, 0.5], physicsClientId=client)
+    box_c = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.1, 0.2, 0.3], physicsClientId=client)
+    # the base's centre of mass is offset from its link frame: the visual frame is relative to the link frame
+    box = p.createMultiBody(1.0, box_c, box_v, basePosition=[1, 2, 3], baseOrientation=orn,
+                            baseInertialFramePosition=[0, 0.3, 0], physicsClientId=client)
+    sphere = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_SPHERE, radius=0.07, physicsClientId=client),
+                               basePosition=[0, 0, 1], physicsClientId=client)
+    capsule = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_CAPSULE, radius=0.05, length=0.3,
+                                                           physicsClientId=client), physicsClientId=client)
+    cylinder = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_CYLINDER, radius=0.05, length=0.3,
+                                                            physicsClientId=client), physicsClientId=client)
+    mesh_file = os.path.join(pybullet_data.getDataPath(), "cube.obj")
+    mesh = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_MESH, fileName=mesh_file, meshScale=[0.1, 0.2, 0.3],
+                                                        physicsClientId=client),
+                             basePosition=[0, 1, 0], physicsClientId=client)
+    scene = Scene(start_server=False)
+    scene.mirror(client=client)
+    assert scene.skipped == []
+    poses = scene.poses()
+    expected_box = pose([1, 2, 3], orn) @ pose([0.5, 0, 0], [0, 0, 0, 1])
+    np.testing.assert_allclose(poses[f"/meshcat/pitrepro/body{box}/link-1/link0"], expected_box, atol=1e-9)
+    np.testing.assert_allclose(poses[f"/meshcat/pitrepro/body{sphere}/link-1/link0"][:3, 3], [0, 0, 1], atol=1e-12)
+    objects = {c["path"]: c for c in decoded_commands(scene.static_html()) if c["type"] == "set_object"}
+    geometry = lambda path: objects[path]["object"]["geometries"][0]  # noqa: E731
+    box_geom = geometry(f"/meshcat/pitrepro/body{box}/link-1/link0/geom")
+    assert (box_geom["type"], box_geom["width"], box_geom["height"], box_geom["depth"]) == ("BoxGeometry", 0.2,
+                                                                                              0.4, 0.6)
+    assert objects[f"/meshcat/pitrepro/body{box}/link-1/link0/geom"]["object"]["materials"][0]["opacity"] == 0.5
+    assert geometry(f"/meshcat/pitrepro/body{sphere}/link-1/link0/geom")["type"] == "SphereGeometry"
+    for part in ("cylinder", "cap_top", "cap_bottom"):
+        assert f"/meshcat/pitrepro/body{capsule}/link-1/link0/{part}" in objects
+    assert f"/meshcat/pitrepro/body{cylinder}/link-1/link0/cylinder" in objects
+    assert geometry(f"/meshcat/pitrepro/body{mesh}/link-1/link0/geom")["format"] == "obj"
+    transforms = {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in decoded_commands(scene.static_html())
+                  if c["type"] == "set_transform"}
+    np.testing.assert_allclose(np.diag(transforms[f"/meshcat/pitrepro/body{mesh}/link-1/link0/geom"]),
+                               [0.1, 0.2, 0.3, 1])
+    cap_top = transforms[f"/meshcat/pitrepro/body{capsule}/link-1/link0/cap_top"]
+    assert cap_top[2, 3] == pytest.approx(0.15)
+
+
+def test_compound_multilink_body_follows_its_links(client):
+    shape = p.createCollisionShape(p.GEOM_CAPSULE, radius=0.005, height=0.1, physicsClientId=client)
+    n = 3
+    body = p.createMultiBody(
+        0, shape, -1, basePosition=[0.2, 0, 0.5], linkMasses=[0] * n, linkCollisionShapeIndices=[shape] * n,
+        linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0.1]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
+        linkInertialFramePositions=[[0, 0.01, 0]] * n, linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+        linkParentIndices=list(range(n)), linkJointTypes=[p.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
+        physicsClientId=client)
+    scene = Scene(start_server=False)
+    scene.mirror(client=client, bodies=[body])
+    poses = scene.poses()
+    for link in range(n):
+        z = poses[f"/meshcat/pitrepro/body{body}/link{link}/link0"][2, 3]
+        assert z == pytest.approx(0.5 + 0.1 * (link + 1), abs=1e-6)  # PyBullet link states are float32
+    # moving the body moves the mirror
+    p.resetBasePositionAndOrientation(body, [0.2, 0, 0.0], [0, 0, 0, 1], physicsClientId=client)
+    assert scene.poses()[f"/meshcat/pitrepro/body{body}/link2/link0"][2, 3] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_animation_static_html_and_iframe(client):
+    body = p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_SPHERE, radius=0.05, physicsClientId=client),
+                             physicsClientId=client)
+    scene = Scene(start_server=False, fps=10)
+    with pytest.raises(ValueError, match="no animation"):
+        scene.publish_animation()
+    scene.mirror(client=client)
+    for k in range(5):
+        p.resetBasePositionAndOrientation(body, [0.1 * k, 0, 0], [0, 0, 0, 1], physicsClientId=client)
+        assert scene.capture() == k
+    scene.publish_animation(repetitions=2)
+    page = scene.static_html()
+    assert "MeshCat.Viewer" in page and "handle_command_bytearray" in page
+    animation = [c for c in decoded_commands(page) if c["type"] == "set_animation"]
+    assert len(animation) == 1 and animation[0]["options"]["repetitions"] == 2
+    clip = animation[0]["animations"][0]["clip"]
+    assert clip["fps"] == 10
+    position_track = next(t for t in clip["tracks"] if t["name"] == ".position")
+    np.testing.assert_allclose([key["value"][0] for key in position_track["keys"]], [0, 0.1, 0.2, 0.3, 0.4])
+    frame = scene.iframe_html(height=300)
+    assert frame.startswith('<iframe srcdoc="') and 'height: 300px' in frame
+    srcdoc = frame[len('<iframe srcdoc="'):frame.index('" style=')]
+    assert '"' not in srcdoc and html.unescape(srcdoc) == page
+    shown = scene.show()
+    assert type(shown).__name__ == "HTML"
+
+
+def test_fast_mode_skips_the_server_unless_forced(monkeypatch):
+    monkeypatch.setenv("PITREPRO_FAST", "1")
+    scene = Scene()
+    assert scene._thread is None and scene.url is None
+    scene.close()
+    live = Scene(force=True)
+    try:
+        assert live.wait_for_server(30.0), live.server_error
+        assert live.url.startswith("http://127.0.0.1")
+    finally:
+        live.close()
+    assert live.url is None
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="fps"):
+        Scene(start_server=False, fps=0)
+    with pytest.raises(ValueError, match="client"):
+        Scene(start_server=False).mirror()
+
+
+def test_mirrors_the_fr3_world_with_light_meshes():
+    from pitrepro.sim.scene import demo_wire
+    from pitrepro.sim.world import World, WorldConfig
+
+    with World(WorldConfig(tool="ring")) as world:
+        world.add_rod(demo_wire(), radius=0.005)
+        scene = Scene(world, start_server=False)
+        assert scene.skipped == []
+        bodies = {int(re.match(r"/meshcat/pitrepro/body(\d+)/", path).group(1)) for path in scene.poses()}
+        assert bodies == set(world.bodies)
+        # the ring tool's shapes sit at the tool frame of the world
+        tool_p, _ = world.tool_pose()
+        tool_nodes = [T for path, T in scene.poses().items() if f"link{world.tool_link}/" in path]
+        assert len(tool_nodes) >= 16
+        centre = np.mean([T[:3, 3] for T in tool_nodes[:16]], axis=0)
+        np.testing.assert_allclose(centre, tool_p, atol=1e-3)
+        page = scene.static_html()
+        assert len(page) < 5e6  # the 1-2 MB Panda visual meshes were replaced by the collision meshes
