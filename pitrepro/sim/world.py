@@ -76,6 +76,14 @@ def _cross(a, b) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _rotate_xyzw(q_xyzw, v) -> tuple:
+    """Rotate the 3-vector ``v`` by the PyBullet quaternion ``(x, y, z, w)`` (scalar code)."""
+    x, y, z, w = q_xyzw
+    vx, vy, vz = v
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
 def _matrix_xyzw(q_xyzw) -> np.ndarray:
     x, y, z, w = q_xyzw
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -259,9 +267,9 @@ class SimRobot:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (fr3.N_JOINTS,):
             raise ValueError(f"tau must have shape ({fr3.N_JOINTS},), got {tau.shape}")
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau.sum()):  # one reduction: NaN or inf anywhere makes the sum non-finite
             raise ValueError(f"tau contains NaN or inf: {tau}")
-        self._tau = np.clip(tau, -self.torque_limits, self.torque_limits)
+        self._tau = np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
 
     def step(self) -> None:
         """Apply the held torque for one period and advance the physics.
@@ -343,10 +351,12 @@ class World:
             p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
         # nominal TCP in the hand frame and the Jacobian point in the hand's inertial frame
         self._tcp_p, self._tcp_q = tool_nominal_pose(config)
+        self._tcp_p_tuple = tuple(float(v) for v in self._tcp_p)
         # calculateJacobian (pybullet 3.2.7, measured) takes the point as an offset from the *link origin*
         # expressed in the link's *inertial-frame axes* (the hand's principal axes are rotated by its Iyz)
         com_q = Q.from_xyzw(p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)[4])
         self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p).tolist()
+        self._inverse_velocity_limits = 1.0 / fr3.VELOCITY_LIMITS
         self.robot = SimRobot(self)
         self.bodies = [self.robot_id]
         self.environment = []
@@ -363,6 +373,7 @@ class World:
         self._sensor_in_tcp_q = Q.multiply(Q.conjugate(cq), tq)
         self._sensor_in_tcp_p = Q.rotate(Q.conjugate(cq), tp - cp)
         self._sensor_R = Q.matrix_from_quaternion(self._sensor_in_tcp_q)
+        self._sensor_R6 = np.kron(np.eye(2), self._sensor_R)
 
     # ------------------------------------------------------------------------------------------- state
     def reset(self, q) -> None:
@@ -380,7 +391,8 @@ class World:
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and velocities, shapes (7,), (7,)."""
         states = p.getJointStates(self.robot_id, self.joints, physicsClientId=self.client)
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        q, dq = np.array([(s[0], s[1]) for s in states]).T
+        return q, dq
 
     def _hand_pose(self):
         ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
@@ -390,7 +402,8 @@ class World:
         """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z)."""
         ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
         x, y, z, w = ls[5]
-        return np.array(ls[4]) + _matrix_xyzw(ls[5]) @ self._tcp_p, _qmul((w, x, y, z), self._tcp_q)
+        (px, py, pz), (ox, oy, oz) = ls[4], _rotate_xyzw(ls[5], self._tcp_p_tuple)
+        return np.array((px + ox, py + oy, pz + oz)), _qmul((w, x, y, z), self._tcp_q)
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Actual object frame (the tool link, including the grasp error) in the world."""
@@ -405,7 +418,7 @@ class World:
         ql, zeros = q.tolist(), [0.0] * fr3.N_JOINTS
         position, quaternion = self.tcp_pose()
         jl, ja = p.calculateJacobian(r, fr3.HAND_LINK, self._jac_point, ql, dq.tolist(), zeros, physicsClientId=c)
-        jacobian = np.vstack([np.array(jl), np.array(ja)])
+        jacobian = np.array((*jl, *ja))
         gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
         mass = np.array(p.calculateMassMatrix(r, ql, physicsClientId=c)) if self.config.mass_matrix else None
         twist = jacobian @ dq
@@ -419,10 +432,9 @@ class World:
             return np.zeros(6)
         reaction = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
         # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame
-        reaction = np.asarray(reaction)
-        f = -(self._sensor_R @ reaction[:3])
-        m = -(self._sensor_R @ reaction[3:]) + _cross(self._sensor_in_tcp_p, f)
-        return np.concatenate([f, m])
+        fm = -(self._sensor_R6 @ reaction)
+        fm[3:] += _cross(self._sensor_in_tcp_p, fm[:3])
+        return fm
 
     def tool_gravity_wrench(self, quaternion=None) -> np.ndarray:
         """Wrench ``(6,)`` of the tool's gravity about the TCP in the tool frame (at the current pose by default)."""
@@ -560,10 +572,10 @@ class World:
         p.stepSimulation(physicsClientId=self.client)
         self.t += self.config.dt
         q, dq = self._joints = self.joint_state()
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        ratio = np.abs(dq) * self._inverse_velocity_limits
+        if not np.isfinite(q.sum() + ratio.sum()):
             raise SimulationDiverged(f"joint state became NaN/inf at t = {self.t:.4f} s: q={q}, dq={dq}")
-        ratio = np.abs(dq) / fr3.VELOCITY_LIMITS
-        if np.max(ratio) > self.config.divergence_factor:
+        if ratio.max() > self.config.divergence_factor:
             j = int(np.argmax(ratio))
             raise SimulationDiverged(
                 f"joint {j + 1} velocity {dq[j]:.3g} rad/s exceeds {self.config.divergence_factor:g} x its limit "
