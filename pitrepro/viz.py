@@ -419,6 +419,10 @@ class Scene:
 
     def show(self, height: int = 480):
         """The static scene as ``IPython.display.HTML`` (the last expression of a notebook cell displays it)."""
+        import warnings
+
         from IPython.display import HTML
 
-        return HTML(self.iframe_html(height))
+        with warnings.catch_warnings():  # IPython suggests IFrame, which needs a URL; srcdoc needs none
+            warnings.simplefilter("ignore", UserWarning)
+            return HTML(self.iframe_html(height))

@@ -1,0 +1,243 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # 03 — The adaptive impedance controller (Sec. III)
+#
+# The policy of Sec. II tells the robot *how fast* to move along the tangent of the task (the invariance $\nu$)
+# and *how fast* to turn ($\omega$), always relative to where the object is now. Sec. III is the controller that
+# executes such a command in contact: it is stiff only where the policy wants to go and compliant everywhere
+# else, so that the environment (a rod, a thread, a socket) can guide the object.
+#
+# This notebook goes through the controller step by step on the simulated Franka Research 3 (PyBullet):
+#
+# 1. the task in the object frame and the impedance law (Eqs. 28–30);
+# 2. the variable stiffness (Eqs. 31–33);
+# 3. a ring pushed along a rod whose true axis is tilted from the one the robot believes: constant stiffness
+#    against variable compliance;
+# 4. force feedback (Eqs. 34–35);
+# 5. dithering against friction (Eq. 36), with a slider for $\kappa$;
+# 6. Fig. 3, the block scheme of the incremental controller;
+# 7. a Meshcat view of the run.
+#
+# Everything runs in `PITREPRO_FAST=1` mode in under a minute (shorter pushes); the numbers quoted in the text
+# are printed by the cells, so they always match the run.
+
+# %%
+import numpy as np
+
+from pitrepro.config import fast_mode, pick
+from pitrepro.control import AdaptiveImpedanceController, AICParameters
+from pitrepro.experiments.rod import RodScenario, run_tilted_rod
+from pitrepro.plots import control as plots
+
+print("fast mode:", fast_mode())
+
+# %% [markdown]
+# ## 1. The task in the object frame
+#
+# The *object frame* $\mathbf{R}_o$ is attached to the tool centre point (here: the centre of the ring); its
+# $x$ axis $\mathbf{a} = \mathbf{R}_o\mathbf{e}_x$ is the tangent of the task. The controller computes an
+# impedance wrench in that frame and maps it to joint torques (Eq. 28, rigid-joint form):
+#
+# $$\boldsymbol\rho_c = \mathbf{J}^T\left(\begin{bmatrix}\mathbf{f}_c\\ \mathbf{m}_c\end{bmatrix} +
+#   \begin{bmatrix}\mathbf{f}_a\\ \mathbf{m}_a\end{bmatrix}\right) + \mathbf{g}(\boldsymbol\theta)
+#   - (\mathbf{I} - \mathbf{J}^+\mathbf{J})\mathbf{K}_n\dot{\boldsymbol\theta}$$
+#
+# $$\mathbf{f}_c = \mathbf{R}_o\left(\mathbf{K}_p\mathbf{R}_o^T\mathbf{e}_p - \mathbf{D}_p\mathbf{R}_o^T
+#   \dot{\mathbf{p}}\right),\qquad
+#   \mathbf{m}_c = \mathbf{R}_o\left(\mathbf{K}_o\mathbf{e}_q - \mathbf{D}_o\mathbf{R}_o^T\boldsymbol\omega\right)$$
+#
+# with $\mathbf{e}_p = \mathbf{p}_d - \mathbf{p}$ and $\mathbf{e}_q = 2\log(\bar{\mathbf{q}} * \mathbf{q}_d)$.
+#
+# Three remarks a careful reader of the paper should know about:
+#
+# * **Flexible vs rigid joints.** The paper's Eq. 28 also shapes the motor inertia,
+#   $\boldsymbol\rho_c = \mathbf{B}\mathbf{B}_\Theta^{-1}\mathbf{u} + (\mathbf{I}-\mathbf{B}\mathbf{B}_\Theta^{-1})\boldsymbol\rho$,
+#   because their controller [15] was designed for flexible joints. Our simulated FR3 has rigid joints (no separate
+#   motor coordinate), so $\mathbf{B}_\Theta = \mathbf{B}$ and only $\mathbf{u}$ remains.
+# * **Frames in Eq. 30.** $\mathbf{e}_q$ is a rotation vector *in the object frame* (it comes from
+#   $\bar{\mathbf{q}}*\mathbf{q}_d$). The printed Eq. 30 wraps it in $\mathbf{R}_o\mathbf{K}_o\mathbf{R}_o^T$ as if it
+#   were a world vector; we apply $\mathbf{K}_o$ directly and rotate the result once with $\mathbf{R}_o$.
+# * **Eq. 32.** $\boldsymbol\omega_o = \mathbf{R}_o\boldsymbol\omega$ maps object to world. If $\boldsymbol\omega$
+#   is a world-frame angular velocity, its object-frame components are $\mathbf{R}_o^T\boldsymbol\omega$. Our
+#   policy executor commands $\boldsymbol\omega$ in the body frame already, so $\boldsymbol\omega_o=\boldsymbol\omega$;
+#   `torques(..., omega_frame="world")` applies $\mathbf{R}_o^T$.
+#
+# Damping is set per object-frame axis for critical damping, $d_i = 2\zeta\sqrt{k_i\lambda_i}$, with $\lambda_i$
+# the diagonal of the object-frame task inertia $(\mathbf{J}\mathbf{M}^{-1}\mathbf{J}^T)^{-1}$, and never below
+# a floor $d_{\min}$: on axes whose stiffness vanishes the robot is then a pure damper.
+
+# %% [markdown]
+# ## 2. Variable stiffness (Eqs. 31–33)
+#
+# The stiffness along the tangent grows with the commanded speed, $k_x = k_{p_s}|\nu|$, and about each object
+# axis with the commanded angular speed, $k_{r,i} = k_{o_s}|\omega_{o,i}|$; every other stiffness is zero, and
+# all of them are capped ("to preserve stability, the diagonal elements … are limited by an upper bound").
+
+# %%
+params = AICParameters()
+print(f"k_ps = {params.k_ps:g} N s/m^2, bounds k_p_max = {params.k_p_max} N/m")
+print(f"k_os = {params.k_os:g} N m s/rad^2, bounds k_o_max = {params.k_o_max} N m/rad")
+controller = AdaptiveImpedanceController(params, np.full(7, 87.0), 1e-3)
+print("stiffness for nu = 0.02 m/s, omega = (0.1, 0, 0) rad/s:", controller.stiffness(0.02, [0.1, 0, 0]))
+
+# %%
+plots.plot_variable_stiffness(params, save="aic_variable_stiffness")
+
+# %% [markdown]
+# ## 3. A ring on a tilted rod: constant stiffness vs variable compliance
+#
+# The FR3 holds a ring (inner radius 6.5 mm) threaded on a rod of radius 5 mm: 1.5 mm of clearance. The robot
+# *believes* the rod runs along its current object $x$ axis and commands a straight line along it at
+# $\nu = 2$ cm/s with $\omega = 0$. The real rod is turned by 3° about the vertical. After 12 cm the believed
+# line is $0.12\sin 3° \approx 6.3$ mm away from the rod — four times the clearance.
+#
+# * **Constant stiffness** (`variable_stiffness=False`, the full diagonal at the upper bounds, 2000 N/m and
+#   60 N m/rad): the controller pulls the ring towards the believed line and the rod pushes back.
+# * **Variable compliance** (Eqs. 31–33): stiff only along the ring axis, compliant laterally and in rotation;
+#   the rod steers the ring, and the object frame (hence the direction of the push) turns with it.
+#
+# The lateral contact force is the rod's contact force on the ring perpendicular to the true rod axis, summed over
+# the PyBullet contact points.
+
+# %%
+scenario = RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.05))
+runs = {
+    "constant stiffness": run_tilted_rod(AICParameters(variable_stiffness=False), scenario),
+    "variable compliance (Eqs. 31-33)": run_tilted_rod(AICParameters(), scenario),
+}
+for label, run in runs.items():
+    print(f"{label:36s}", {k: round(v, 3) for k, v in run.summary().items()})
+
+# %%
+plots.plot_lateral_force(runs, save="aic_tilted_rod_lateral_force")
+
+# %%
+plots.plot_rod_paths(runs, save="aic_tilted_rod_paths")
+
+# %% [markdown]
+# With constant stiffness the lateral force grows with the distance between the believed line and the rod once
+# the clearance is used up (about $k\,(L\sin 3° - 1.5\,\mathrm{mm})$), and a stiff orientation keeps the ring
+# tilted against the rod as well. With the variable compliance the force stays near zero: what is left is the
+# damping of the lateral motion and the contact transients when the ring first touches the rod.
+
+# %% [markdown]
+# ## 4. Force feedback (Eqs. 34–35)
+#
+# $\mathbf{f}_a = \mathbf{K}_f\mathbf{R}_o(\mathbf{f}_d - \mathbf{f})$, $\mathbf{m}_a = \mathbf{K}_m\mathbf{R}_o(\mathbf{m}_d - \mathbf{m})$.
+# We read $\mathbf{f}$ as the force the tool exerts on the environment (minus the wrist-sensor reading of the
+# environment's force on the tool, after removing the tool's weight), so that with $\mathbf{f}_d = 0$ the robot
+# gives way to contact forces. Here it is added to both controllers with $K_f = K_m = 1$ (constant) and
+# $0.5$ (variable).
+
+# %%
+feedback_runs = {
+    "constant stiffness": runs["constant stiffness"],
+    "constant + force feedback (K_f = 1)": run_tilted_rod(
+        AICParameters(variable_stiffness=False, k_f=[1.0] * 3, k_m=[1.0] * 3), scenario),
+    "variable compliance": runs["variable compliance (Eqs. 31-33)"],
+    "variable + force feedback (K_f = 0.5)": run_tilted_rod(AICParameters(k_f=[0.5] * 3, k_m=[0.5] * 3), scenario),
+}
+for label, run in feedback_runs.items():
+    print(f"{label:40s} peak {run.summary()['lateral_force_peak_N']:.2f} N, "
+          f"rms {run.summary()['lateral_force_rms_N']:.2f} N")
+
+# %%
+plots.plot_lateral_force(feedback_runs, save="aic_force_feedback_lateral_force")
+
+# %% [markdown]
+# Force feedback acts like a softer spring on every axis where a force is measured: with $K_f = 1$ the constant
+# controller's contact force halves (the commanded force $\mathbf{f}_c$ is met by an equal push-back). It does
+# not remove the cause — the stiff pull towards the wrong line — which the variable compliance does.
+
+# %% [markdown]
+# ## 5. Dithering against friction (Eq. 36)
+#
+# With friction in the joints and between ring and rod, the ring lags behind the command: along the tangent
+# the controller only has the stiffness $k_{p_s}|\nu|$, which at low speed is small. Eq. 36 superimposes an
+# oscillating push along the tangent,
+#
+# $$\mathbf{f}_a(k) = \mathbf{R}_o\mathbf{e}_x\,\kappa\,|\mathbf{e}_p(k)|\,(\sin(k\pi/4) + 1),$$
+#
+# a 125 Hz oscillation at our 1 kHz rate whose amplitude grows with the tracking error. (We give it the sign of
+# the commanded motion and, with `dither_error="tangential"`, use only the tangential error: the lateral error
+# is what the compliant axes are supposed to accumulate.) The scenario below is slower ($\nu$ = 1 cm/s, so
+# $k_x$ = 500 N/m) with ring–rod friction 0.6 and 0.5 N m of Coulomb friction in every joint.
+
+# %%
+friction = RodScenario(tilt_deg=3.0, nu=0.01, travel=pick(0.05, 0.02), tool_friction=0.6, joint_friction=0.5)
+
+
+def dither_run(kappa):
+    return run_tilted_rod(AICParameters(k_ps=5e4, dither=kappa > 0, kappa=kappa, dither_error="tangential"),
+                          friction)
+
+
+dither_runs = {f"κ = {kappa:g} N/m": dither_run(kappa) for kappa in (0.0, 2000.0, 10000.0)}
+for label, run in dither_runs.items():
+    print(f"{label:16s} final lag {run.summary()['lag_m'] * 1e3:.2f} mm, "
+          f"peak lateral force {run.summary()['lateral_force_peak_N']:.2f} N")
+
+# %%
+plots.plot_tracking(dither_runs, save="aic_dither_tracking")
+
+# %%
+plots.plot_dither_force(dither_runs["κ = 2000 N/m"], save="aic_dither_force")
+
+# %% [markdown]
+# Try other amplitudes with the slider (it re-runs the short friction scenario; in an executed, static copy
+# of this notebook the slider shows but does nothing).
+
+# %%
+try:
+    import ipywidgets as widgets
+    from IPython.display import display
+
+    output = widgets.Output()
+
+    def on_kappa(change):
+        with output:
+            output.clear_output()
+            run = dither_run(float(change["new"]))
+            print(f"κ = {change['new']:g} N/m: final lag {run.summary()['lag_m'] * 1e3:.2f} mm")
+
+    slider = widgets.FloatSlider(value=2000.0, min=0.0, max=20000.0, step=500.0, description="κ [N/m]",
+                                 continuous_update=False)
+    slider.observe(on_kappa, names="value")
+    display(slider, output)
+except ImportError:
+    print("ipywidgets is not installed: no slider")
+
+# %% [markdown]
+# ## 6. Fig. 3: the incremental controller
+#
+# The paper's block scheme, redrawn from the text: the policy evaluates the invariances at the compensated phase
+# $s^*$, Eq. 9 turns them into the next desired pose relative to the current one, the AIC executes it with a
+# stiffness set by the same invariances, and the measured pose closes the loop through the phase estimate
+# (Eq. 23) and the lag compensation (Eqs. 24–25).
+
+# %%
+plots.draw_fig3_block_scheme(save="fig3_block_scheme")
+
+# %% [markdown]
+# ## 7. Meshcat view of the run
+#
+# The scene mirrors every PyBullet body (the FR3 meshes, the ring built from 16 boxes, the capsule-chain rod) and
+# records an animation of the variable-compliance run. It is embedded as static HTML, so it plays in the saved
+# notebook without a Meshcat server (under `PITREPRO_FAST=1` no live server is started at all).
+
+# %%
+from pitrepro.viz import Scene  # noqa: E402
+
+scene = Scene(fps=25)
+viewed = run_tilted_rod(AICParameters(), RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.03)),
+                        on_frame=scene.capture)
+scene.publish_animation(repetitions=3)
+print(f"{scene.n_frames} frames; live viewer: {scene.url or 'not started'}")
+scene.show(height=480)
