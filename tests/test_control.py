@@ -493,3 +493,18 @@ def test_control_fr3_zero_stiffness_axis_yields_to_push(fr3_world):
     y = (positions - start.position) @ lateral
     assert 0.5 * 5.0 / 2000.0 < y.max() < 3 * 5.0 / 2000.0
     assert abs(y[-1]) < 0.1 * y.max()
+
+
+def test_control_fr3_tilted_rod_variable_compliance_reduces_lateral_force():
+    from pitrepro.experiments.rod import RodScenario, run_tilted_rod
+
+    scenario = RodScenario(tilt_deg=3.0, nu=0.02, travel=0.05)
+    constant = run_tilted_rod(AICParameters(variable_stiffness=False), scenario).summary()
+    variable = run_tilted_rod(AICParameters(), scenario).summary()
+    assert constant["lateral_force_rms_N"] > 5 * variable["lateral_force_rms_N"]
+    assert constant["lateral_force_peak_N"] > variable["lateral_force_peak_N"]
+    for summary in (constant, variable):  # both still slide along the rod, the ring stays on it
+        assert summary["progress_m"] > 0.04
+        assert summary["penetration_max_mm"] < 0.5
+    with pytest.raises(ValueError, match="start_s"):
+        RodScenario(travel=0.3)
