@@ -302,3 +302,40 @@ def test_bad_config_is_rejected():
         WorldConfig(dt=0.0)
     with pytest.raises(ValueError, match="grasp_offset_position"):
         WorldConfig(grasp_offset_position=(0, 0))
+
+
+def test_joint_friction_is_coulomb_and_off_by_default():
+    moved = {}
+    for friction in (0.0, 0.2):
+        with World(WorldConfig(tool="ring", joint_friction=friction)) as w:
+            for extra in (0.1, 0.3):
+                w.reset(fr3.HOME_Q)
+                torque = np.zeros(7)
+                torque[6] = extra
+                state = _hold(w, 100, lambda s: torque)
+                moved[friction, extra] = state.q[6] - fr3.HOME_Q[6]
+    assert moved[0.0, 0.1] > 0.1 and abs(moved[0.2, 0.1]) < 1e-4  # 0.1 Nm does not break 0.2 Nm of friction
+    assert moved[0.2, 0.3] == pytest.approx(moved[0.0, 0.1], rel=0.05)  # 0.3 - 0.2 acts like 0.1 frictionless
+
+
+def test_moving_the_rod_pushes_the_ring():
+    """A kinematic rod motion (the wire's free end moved, Sec. V) is felt by the compliant arm through the ring."""
+    with World(WorldConfig(tool="ring")) as w:
+        wire = scene.demo_wire()
+        rod = w.add_rod(wire, radius=0.005)
+        w.reset_tcp(*wire.frame(0.1), actual=True)
+        start = w.robot.read().position
+        forces = []
+        for k in range(1000):
+            angle = 0.1 * min(k / 800, 1.0)  # rotate the rod about its clamp by up to 0.1 rad (10 mm at the ring)
+            rod.rotate_about_clamp([0.0, 0.0, angle])
+            state = w.robot.read()
+            f = -100 * state.linear_velocity * 0.3 + 50 * (start - state.position)  # very soft
+            m = -0.3 * state.angular_velocity
+            w.robot.command(state.gravity + state.jacobian.T @ np.concatenate([f, m]) - 0.3 * state.dq)
+            w.robot.step()
+            forces.append(np.linalg.norm(w.contact_wrench(rod)[:3]))
+        moved = np.linalg.norm(w.robot.read().position - start)
+        assert moved > 5e-3  # the ring was carried along with the rod
+        assert w.penetration(rod) < 3e-4
+        assert max(forces) > 0.1

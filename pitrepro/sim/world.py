@@ -30,24 +30,37 @@ Frames and sign conventions of :class:`pitrepro.robot.RobotState`
 - ``position``/``quaternion``: nominal object frame (TCP) in the world; ``linear_velocity``/``angular_velocity``
   ``= J dq``; ``jacobian`` (6, 7) of the TCP point, world frame, rows ``[linear; angular]``.
 - ``wrench = (f, m)``: the wrench that the environment **and the tool's own gravity** exert on the tool, about
-  the TCP, in the (nominal) tool frame. It is measured as minus the sensor joint's reaction wrench, so it also
-  contains the tool's inertial forces when the hand accelerates (as a real wrist sensor). At rest in free space
+  the TCP, in the (nominal) tool frame. It is measured as minus the sensor joint's reaction wrench, so when the hand
+  accelerates it also contains minus the tool's inertial force ``-m a`` (as a real wrist sensor does). At rest in free space
   it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
   :meth:`World.tool_gravity_wrench` for the contact part).
 - ``gravity``: joint torques that hold arm + tool against gravity (``calculateInverseDynamics`` at zero
-  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (≈ 10 µs) unless
+  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (≈ 2 µs) unless
   ``WorldConfig.mass_matrix=False``.
 
 Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
 ----------------------------------------------------------------------------------------------
-The ring/rod pair is a tight-clearance contact between compound convex shapes (boxes on capsules). PyBullet's
-rigid contact with a small ERP and split impulse is used: penetration is corrected by a position-only pass
-(``splitImpulsePenetrationThreshold``) that adds no energy, ``contactSlop`` is reduced from 1 mm to
-``contact_slop`` (0.05 mm, well below the 1.5 mm clearance), restitution is zero and ``numSolverIterations`` is
-raised to resolve the multi-point manifolds of a ring on a rod. Collision margins are not added to the geometry
-(boxes and capsules keep their nominal dimensions, see :mod:`pitrepro.sim.scene`), so the nominal clearance is
-the simulated clearance. PyBullet multiplies the friction coefficients of the two bodies in contact: the tool
-gets ``tool_friction`` and environment bodies ``1.0`` by default, so the pair friction is ``tool_friction``.
+The ring/rod pair is a tight-clearance contact between compound convex shapes (17 boxes of the ring on a chain of
+capsules, one rod link per capsule). Measured on that scene with pybullet 3.2.7:
+
+- Collision margin: none is added to the nominal geometry. Capsules and spheres are exact; boxes and implicit
+  cylinders keep their nominal faces (Bullet shrinks the core by the margin and adds it back). The URDF is loaded
+  with ``URDF_USE_IMPLICIT_CYLINDER``: without it PyBullet turns cylinders into convex hulls whose margin made the
+  peg ~1 mm longer. So the nominal clearance (1.5 mm for the default ring on a 5 mm rod) is the simulated one.
+- ``contactSlop = contact_slop`` (5e-5 m instead of 1e-3): PyBullet lets shapes rest this deep inside each other
+  without correction; resting penetration equals the slop (0.05 mm, ``test_contact_wrench_matches_sensor_and_push``),
+  with 1 mm it would eat two thirds of the clearance.
+- ``contactERP = erp = frictionERP = contact_erp`` (0.2, the default): the fraction of any deeper penetration removed
+  per step (a velocity-level correction). Split impulse does not act on these multibody contacts (changing its
+  threshold changes nothing), so it is left at PyBullet's defaults.
+- ``numSolverIterations = solver_iterations`` (50) is only a cap: the solver stops at PyBullet's residual
+  threshold, reached within 5 iterations on the ring/rod scene (identical results for 5 and 50).
+- Restitution 0, spinning/rolling friction 0, cone friction on (``enableConeFriction``). PyBullet multiplies the
+  friction coefficients of the two bodies in contact: the tool gets ``tool_friction`` and environment bodies 1.0 by
+  default, so the pair coefficient is ``tool_friction`` (0.3).
+- Link damping is set to zero on every link (PyBullet's default 0.04 linear/angular damping is not physical).
+
+PyBullet returns link poses in single precision (≈ 1e-7 relative), which bounds the accuracy of the TCP pose.
 
 Determinism: one DIRECT client per world, ``deterministicOverlappingPairs=1``; nothing random happens inside
 the physics, so the same configuration and command sequence give bitwise identical trajectories. ``seed``
@@ -125,7 +138,6 @@ class WorldConfig:
     solver_iterations: int = 50
     contact_erp: float = 0.2
     contact_slop: float = 5e-5  #: m
-    split_impulse_threshold: float = -0.04  #: penetration depth (negative) below which split impulse acts
     # divergence and state
     divergence_factor: float = 4.0  #: raise when |dq| > factor * velocity limit
     mass_matrix: bool = True  #: provide RobotState.mass_matrix
@@ -328,7 +340,6 @@ class World:
             fixedTimeStep=config.dt, numSubSteps=0, numSolverIterations=config.solver_iterations,
             deterministicOverlappingPairs=1, erp=config.contact_erp, contactERP=config.contact_erp,
             frictionERP=config.contact_erp, contactSlop=config.contact_slop, enableConeFriction=1,
-            useSplitImpulse=1, splitImpulsePenetrationThreshold=config.split_impulse_threshold,
             physicsClientId=c)
         self.urdf = fr3.urdf_path(tool_urdf(config))
         self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
