@@ -8,7 +8,9 @@ Figures (``python -m pitrepro bench sim``):
   along it by a Cartesian impedance with a sideways force that keeps it in contact; only the ``read``,
   ``command`` and ``step`` calls are timed (the tiny test controller is not);
 - ``contact_fraction``: share of the contact run's steps with at least one ring/rod contact point;
-- ``free_step_us``, ``contact_step_us``: median wall time of one ``read + command + step``, µs.
+- ``free_step_us``, ``contact_step_us``: median wall time of one ``read + command + step``, µs;
+- ``free_rtf_median``, ``contact_rtf_median``: ``dt`` / median step time, the real-time factor without the
+  preemption spikes caused by other processes on a shared machine (the plain ``*_rtf`` use the total wall time).
 """
 
 import time
@@ -80,6 +82,8 @@ def run() -> dict[str, float]:
         "free_rtf": float(n_steps * dt / free_times.sum()),
         "contact_rtf": float(n_steps * dt / contact_times.sum()),
         "contact_fraction": float(contact_fraction),
+        "free_rtf_median": float(dt / np.median(free_times)),
+        "contact_rtf_median": float(dt / np.median(contact_times)),
         "free_step_us": float(np.median(free_times) * 1e6),
         "contact_step_us": float(np.median(contact_times) * 1e6),
     }
