@@ -1,0 +1,419 @@
+"""Online execution of an invariant policy (Sec. II-B, Eqs. 23–27): phase by projection, lag compensation,
+incremental next pose.
+
+:class:`PolicyExecutor` turns a learned :class:`pitrepro.representation.InvariantPolicy` into desired poses, one
+control period at a time, from the *measured* pose only. It knows nothing of the robot or simulator it drives.
+Each :meth:`PolicyExecutor.step` does:
+
+1. **Measured phase by projection (Eq. 23).** The measured motion since the last step is projected on the object
+   frame: the translation on the x axis ``a = R(q(k-1)) e_x`` of the previous measured pose, the rotation on the
+   *commanded* rotation axis,
+
+   .. math:: \\Delta s = \\Delta\\mathbf{p}\\cdot\\mathbf{a} + \\gamma\\,\\Delta t\\,
+      \\boldsymbol{\\omega}_m\\cdot\\hat{\\boldsymbol{\\omega}}/\\max(\\|\\hat{\\boldsymbol{\\omega}}\\|,\\omega_{ref})
+
+   with ``ω_m = 2 log(q̄(k-1) q(k)) / Δt`` the measured body-frame angular velocity and ``ω̂`` the angular velocity
+   commanded at the previous step. *Difference from the printed Eq. 23*, which projects ``Δp + 2γ log(Δq)`` on
+   ``a``: the offline phase (Eq. 17, as encoded by :mod:`pitrepro.representation`) counts ``γ‖ω‖`` of *every*
+   rotation, the bend of the wire included, while Eq. 23 as printed would count only the rotation about x. Projecting
+   the measured rotation on the commanded axis counts the same rotations the policy counts (the screw about x, the
+   bend along the arc) and ignores rotations of the wire about other axes. Below ``ω_ref`` (``rotation_reference``)
+   the commanded axis is not trusted and the rotational term fades out linearly.
+2. **Lag compensation (Eqs. 24–25).** The phase error compares the commanded and measured *phase rates*, i.e. the
+   tangential components of the desired and measured velocities::
+
+       e_s = max(ν̂ + γ‖ω̂‖, min_phase_rate) - Δs/Δt      (signed)
+       I   = clip(I + e_s Δt, 0, max_lead / δ)
+       s*  = min(s + δ I, L)                               (Eq. 25)
+
+   *Difference from the printed Eq. 24* (``‖ṗ_d - ṗ‖ + γ‖ω_d - ω‖``): a norm is never negative, so its integral
+   can only grow and ``s*`` would run away as soon as the robot moves faster than commanded or the wire moves
+   sideways; the signed tangential difference makes Eq. 25 an integral controller on the phase lag that stops
+   growing once the robot moves at the commanded rate. The floor ``min_phase_rate`` lets ``s*`` cross a point where
+   the policy's invariances vanish (a pause in the demonstration), where the phase would otherwise never advance.
+3. **Invariances at s* and the next desired pose (Eqs. 26–27, Eq. 9).** ``ν̂(s*)``, ``ω̂(s*)`` are evaluated and the
+   desired pose is one step of Eq. 9 (body form, :func:`pitrepro.representation.step_pose`) *from the measured pose*
+   with the step ``Δt`` replaced by the horizon ``h``::
+
+       lead = ṡ_d · lead_time + (s* - s)                  (phase units, m)
+       h    = lead / max(ṡ_d, RATE_FLOOR),   ṡ_d = ν̂(s*) + γ‖ω̂(s*)‖
+       p_d  = p + ν̂ h R(q) e_x ,   q_d = q exp(ω̂ h / 2)
+
+   so the desired pose lies ``lead`` ahead along the policy's path: the commanded phase rate times ``lead_time``
+   (a named parameter; the paper notes that an offset of one sample, ``lead_time = Δt``, may not move a compliant
+   robot at all) plus the compensated lag ``s* - s``. This is where the lag compensation acts: while the robot
+   sticks, ``s*`` runs ahead of ``s``, the desired pose moves further ahead and the impedance force grows until
+   the friction is overcome. Evaluating the invariances at ``s*`` alone would not do it: where the policy's speed
+   is constant, ``ν̂(s*) = ν̂(s)``.
+
+All per-step arithmetic is scalar (``math``) and the RBFs are evaluated in one small numpy product, so a step takes
+a few tens of microseconds (``python -m pitrepro bench execution``).
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pitrepro import quaternion as Q
+
+#: Default lag-compensation gain δ of Eq. 25 (dimensionless: s* - s = δ × the integrated phase lag).
+DEFAULT_DELTA = 1.0
+#: Default look-ahead of the desired pose, s: 10 samples at 1 kHz (one sample does not move a compliant robot).
+DEFAULT_LEAD_TIME = 0.01
+#: Phase rates below this (m/s) are treated as zero when converting a phase lead into a time horizon.
+RATE_FLOOR = 1e-9
+
+
+@dataclass(frozen=True)
+class ExecutorParams:
+    """Parameters of :class:`PolicyExecutor`."""
+
+    delta: float = DEFAULT_DELTA  #: lag-compensation gain δ (Eq. 25), >= 0; 0 switches the compensation off
+    lead_time: float = DEFAULT_LEAD_TIME  #: look-ahead of the desired pose at the commanded phase rate, s
+    max_lead: float = 0.05  #: bound of the compensated lead s* - s (anti-windup), phase units (m)
+    min_phase_rate: float = 0.01  #: floor of the commanded phase rate in the phase error (Eq. 24), m/s
+    rotation_reference: float = 0.05  #: commanded |ω̂| below which its axis is trusted only in proportion, rad/s
+    end_tolerance: float = 2e-3  #: the execution is done when s >= L - end_tolerance, phase units (m)
+    path_resolution: float = 1e-4  #: phase step of the tabulated policy path, m
+
+    def __post_init__(self):
+        if not (math.isfinite(self.path_resolution) and self.path_resolution > 0):
+            raise ValueError(f"path_resolution must be > 0, got {self.path_resolution!r}")
+        for name in ("delta", "lead_time", "max_lead", "min_phase_rate", "end_tolerance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(self.rotation_reference) and self.rotation_reference > 0):
+            raise ValueError(f"rotation_reference must be > 0, got {self.rotation_reference!r}")
+
+
+@dataclass(slots=True)
+class Command:
+    """What :meth:`PolicyExecutor.step` returns for one control period."""
+
+    p_d: np.ndarray  #: (3,) desired position, m
+    q_d: np.ndarray  #: (4,) desired orientation (w, x, y, z)
+    nu: float  #: commanded speed ν̂(s*) along the object x axis, m/s (Eq. 26)
+    omega: np.ndarray  #: (3,) commanded body angular velocity ω̂(s*), rad/s (Eq. 27)
+    s: float  #: measured phase (Eq. 23), m
+    s_star: float  #: compensated phase (Eq. 25), m
+    e_s: float  #: phase error (Eq. 24, signed), m/s
+    horizon: float  #: time horizon h of the Eq. 9 step that placed the desired pose, s
+    done: bool  #: the measured phase reached the end of the policy
+
+
+# ------------------------------------------------------------------ scalar quaternion kernels (tuples of floats)
+def qmul(a, b):
+    """Hamilton product of two quaternions given as 4-sequences; returns a tuple."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def qconj(q):
+    """Conjugate of a quaternion 4-sequence."""
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def qrot(q, v):
+    """Rotate the 3-sequence ``v`` by the unit quaternion ``q``: ``q (0 + v) q̄``."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+def x_axis(q):
+    """First column of ``R(q)``: the object frame's x axis."""
+    w, x, y, z = q
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y))
+
+
+def qexp(vx, vy, vz):
+    """``exp(v)`` of Eq. 12 for a pure vector ``v``: the rotation by angle ``2|v|`` about ``v``."""
+    n = math.sqrt(vx * vx + vy * vy + vz * vz)
+    c = 1.0 - n * n / 6.0 if n < 1e-8 else math.sin(n) / n
+    return (math.cos(n), c * vx, c * vy, c * vz)
+
+
+def rotation_vector(q):
+    """``2 log(q)`` in the hemisphere ``w >= 0``: the rotation vector (angle × axis) of ``q``."""
+    w, x, y, z = q
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    c = 2.0 / max(w, 1e-300) if n < 1e-12 else 2.0 * math.atan2(n, w) / n
+    return (c * x, c * y, c * z)
+
+
+# ------------------------------------------------------------------ the executor
+def _check_position(p):
+    p = np.asarray(p, dtype=float)
+    if p.shape != (3,):
+        raise ValueError(f"measured position must have shape (3,), got {p.shape}")
+    x, y, z = float(p[0]), float(p[1]), float(p[2])
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"measured position contains NaN or inf: {p}")
+    return (x, y, z)
+
+
+def _check_quaternion(q, tolerance=Q.UNIT_TOLERANCE):
+    q = np.asarray(q, dtype=float)
+    if q.shape != (4,):
+        raise ValueError(f"measured quaternion must have shape (4,), got {q.shape}")
+    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n):
+        raise ValueError(f"measured quaternion contains NaN or inf: {q}")
+    if abs(n - 1.0) > tolerance:
+        raise ValueError(f"measured quaternion is not a unit quaternion: |q| = {n:.6g} (tolerance {tolerance})")
+    return (w / n, x / n, y / n, z / n)
+
+
+class PolicyExecutor:
+    """Execute an invariant policy online from measured poses (Sec. II-B).
+
+    Parameters
+    ----------
+    policy : InvariantPolicy
+        Needs ``centers``, ``widths``, ``w_nu``, ``w_omega`` (Eqs. 18–22), ``length`` and ``gamma``.
+    dt : float
+        Control period, s (the interval between two calls of :meth:`step`).
+    gamma : float, optional
+        Rotation weight of the phase, m/rad (default: the policy's; another value makes the online phase
+        inconsistent with the phase the policy was learned on).
+    delta : float, optional
+        Lag-compensation gain δ (Eq. 25), overrides ``params.delta``.
+    params : ExecutorParams
+
+    Examples
+    --------
+    >>> executor = PolicyExecutor(policy, dt=1e-3)            # doctest: +SKIP
+    >>> executor.reset(p0, q0)                                 # doctest: +SKIP
+    >>> command = executor.step(p_measured, q_measured)        # doctest: +SKIP
+    >>> robot.command_pose(command.p_d, command.q_d)           # doctest: +SKIP
+    """
+
+    def __init__(self, policy, dt: float, gamma: float | None = None, delta: float | None = None,
+                 params: ExecutorParams = ExecutorParams()):
+        if not (np.isscalar(dt) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+        if delta is not None:
+            if not (np.isscalar(delta) and math.isfinite(delta) and delta >= 0):
+                raise ValueError(f"delta must be a finite number >= 0, got {delta!r}")
+            params = ExecutorParams(**{**params.__dict__, "delta": float(delta)})
+        gamma = policy.gamma if gamma is None else gamma
+        if not (np.isscalar(gamma) and math.isfinite(gamma) and gamma >= 0):
+            raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
+        self.policy = policy
+        self.dt = float(dt)
+        self.gamma = float(gamma)
+        self.params = params
+        self.length = float(policy.length)
+        self._centers = np.asarray(policy.centers, dtype=float)
+        self._widths = np.asarray(policy.widths, dtype=float)
+        # one weight matrix (M, 4): columns nu, omega_x, omega_y, omega_z (Eqs. 18-19)
+        self._weights = np.ascontiguousarray(np.column_stack([policy.w_nu, np.asarray(policy.w_omega).T]))
+        self._lag_max = params.max_lead / params.delta if params.delta > 0 else 0.0
+        self._build_path(params.path_resolution)
+        self._started = False
+
+    def _build_path(self, resolution):
+        """Tabulate the policy's own path in its start frame on a uniform phase grid (Eqs. 1, 4, 9).
+
+        ``P[i], Qs[i]``: pose reached from the identity by composing the policy's increments from phase 0 to
+        ``i Δs``. Each cell is one Eq. 9 step with the invariances at its midpoint and the time ``Δs / ṡ`` the
+        policy takes to cover it, i.e. with the geometry per unit phase ``(ν̂, ω̂) / ṡ`` (bounded even where the
+        policy slows down); cells where ``ṡ <= RATE_FLOOR`` (a pause) do not move.
+        """
+        n = max(int(math.ceil(self.length / resolution)), 2)
+        self._ds = self.length / n
+        mid = (np.arange(n) + 0.5) * self._ds
+        psi = np.exp(-self._widths * (mid[:, None] - self._centers) ** 2)
+        values = (psi @ self._weights) / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
+        rate = values[:, 0] + self.gamma * np.linalg.norm(values[:, 1:], axis=1)
+        dt = np.where(rate > RATE_FLOOR, self._ds / np.maximum(rate, RATE_FLOOR), 0.0)
+        half = 0.5 * dt[:, None] * values[:, 1:]
+        P = np.zeros((n + 1, 3))
+        Qs = np.zeros((n + 1, 4))
+        q = (1.0, 0.0, 0.0, 0.0)
+        Qs[0] = q
+        for i in range(n):
+            P[i + 1] = P[i] + (values[i, 0] * dt[i]) * np.array(x_axis(q))  # along x of the previous pose
+            q = qmul(q, qexp(half[i, 0], half[i, 1], half[i, 2]))  # body-frame rotation
+            norm = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+            q = (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
+            Qs[i + 1] = q
+        self.path_positions, self.path_quaternions = P, Qs
+        self._P = [tuple(row) for row in P]
+        self._Qs = [tuple(row) for row in Qs]
+
+    def path_pose(self, s: float):
+        """Pose ``(position, quaternion)`` of the policy's path at phase ``s``, in the frame of phase 0 (tuples)."""
+        x = min(max(s, 0.0), self.length) / self._ds
+        i = min(int(x), len(self._P) - 2)
+        f = x - i
+        a, b = self._P[i], self._P[i + 1]
+        p = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]))
+        a, b = self._Qs[i], self._Qs[i + 1]
+        q = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * (b[3] - a[3]))
+        n = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+        return p, (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+    @property
+    def delta(self) -> float:
+        return self.params.delta
+
+    def invariances(self, s: float):
+        """``(ν̂(s), ω̂(s))`` of Eqs. 26–27 at phase ``s`` as ``(float, tuple of 3 floats)``."""
+        psi = np.exp(-self._widths * (s - self._centers) ** 2)
+        total = psi.sum()
+        values = (psi @ self._weights) / (total if total > 1e-300 else 1e-300)
+        return float(values[0]), (float(values[1]), float(values[2]), float(values[3]))
+
+    def reset(self, p, q, s: float = 0.0) -> None:
+        """Start (or restart) the execution at the measured pose ``(p (3,), q (4,))`` and phase ``s``."""
+        self._p = _check_position(p)
+        self._q = _check_quaternion(q)
+        if not (math.isfinite(s) and 0.0 <= s <= self.length):
+            raise ValueError(f"start phase must be within [0, {self.length}], got {s!r}")
+        self.s = float(s)
+        self.lag = 0.0  # integral of the phase error (Eq. 25), phase units
+        nu, omega = self.invariances(self.s)
+        self._omega_cmd = omega
+        self._rate_cmd = nu + self.gamma * math.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
+        self._q_d_prev = self._q
+        self._started = True
+
+    def step(self, p_measured, q_measured) -> Command:
+        """One control period: measured pose in, desired pose and commanded invariances out.
+
+        Parameters
+        ----------
+        p_measured : array-like, shape (3,)
+        q_measured : array-like, shape (4,)
+            Unit quaternion (w, x, y, z); either sign. ``| |q| - 1 | > 1e-3`` raises.
+
+        Returns
+        -------
+        Command
+
+        Raises
+        ------
+        ValueError
+            NaN/inf in the measured pose, wrong shapes, non-unit quaternion, or no :meth:`reset` before.
+        """
+        if not self._started:
+            raise ValueError("call reset(p, q) before step()")
+        prm = self.params
+        dt, gamma = self.dt, self.gamma
+        p = _check_position(p_measured)
+        q = _check_quaternion(q_measured)
+        # -- step 1, Eq. 23: measured phase by projection on the object frame of the previous measured pose
+        a = x_axis(self._q)
+        ds_translation = (p[0] - self._p[0]) * a[0] + (p[1] - self._p[1]) * a[1] + (p[2] - self._p[2]) * a[2]
+        rot = rotation_vector(qmul(qconj(self._q), q))  # ω_m Δt, body frame of pose k-1 (sign of q irrelevant)
+        wx, wy, wz = self._omega_cmd
+        w_scale = max(math.sqrt(wx * wx + wy * wy + wz * wz), prm.rotation_reference)
+        ds_rotation = gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / w_scale
+        ds = ds_translation + ds_rotation
+        self.s = min(max(self.s + ds, 0.0), self.length)
+        # -- step 2, Eq. 24: signed phase-rate error (commanded at k-1 vs measured over k-1..k)
+        e_s = max(self._rate_cmd, prm.min_phase_rate) - ds / dt
+        # -- Eq. 25: integrate (anti-windup to [0, max_lead / δ]) and compensate
+        self.lag = min(max(self.lag + e_s * dt, 0.0), self._lag_max)
+        s_star = min(self.s + prm.delta * self.lag, self.length)
+        # -- step 3, Eqs. 26-27: invariances at the compensated phase
+        nu, omega = self.invariances(s_star)
+        ox, oy, oz = omega
+        rate = nu + gamma * math.sqrt(ox * ox + oy * oy + oz * oz)
+        # -- how far ahead: the commanded rate times lead_time plus the compensated lag, not past the end
+        lead = min(max(rate, 0.0) * prm.lead_time + (s_star - self.s), self.length - self.s)
+        h = lead / rate if rate > RATE_FLOOR else 0.0
+        # -- Eqs. 1, 4, 9: compose the policy's increments over [s, s + lead] onto the measured pose
+        p_a, q_a = self.path_pose(self.s)
+        p_b, q_b = self.path_pose(self.s + lead)
+        q_a_inv = qconj(q_a)
+        d = qrot(q_a_inv, (p_b[0] - p_a[0], p_b[1] - p_a[1], p_b[2] - p_a[2]))  # in the frame at phase s
+        d = qrot(q, d)  # ... placed on the measured pose
+        p_d = np.array((p[0] + d[0], p[1] + d[1], p[2] + d[2]))
+        q_d = qmul(q, qmul(q_a_inv, q_b))
+        # keep the desired quaternion continuous in sign (the measured one may flip)
+        prev = self._q_d_prev
+        if q_d[0] * prev[0] + q_d[1] * prev[1] + q_d[2] * prev[2] + q_d[3] * prev[3] < 0.0:
+            q_d = (-q_d[0], -q_d[1], -q_d[2], -q_d[3])
+        # -- bookkeeping for the next step
+        self._p, self._q = p, q
+        self._omega_cmd = omega
+        self._rate_cmd = rate
+        self._q_d_prev = q_d
+        return Command(p_d=p_d, q_d=np.array(q_d), nu=nu, omega=np.array(omega), s=self.s, s_star=s_star,
+                       e_s=e_s, horizon=h, done=self.s >= self.length - prm.end_tolerance)
+
+
+@dataclass(slots=True)
+class ReplayCommand:
+    """What :meth:`Replay.step` returns: the demonstrated world pose of the current sample."""
+
+    p_d: np.ndarray  #: (3,)
+    q_d: np.ndarray  #: (4,)
+    k: int  #: sample index
+    done: bool  #: the last sample is being commanded
+
+
+class Replay:
+    """Replay of a demonstrated world-frame trajectory, sample by sample, ignoring the measured pose.
+
+    The baseline the paper's Fig. 6 (left) compares against: the trajectory stays where it was demonstrated, so
+    when the object is elsewhere (or moves) the robot is pulled off the constraint.
+
+    Parameters
+    ----------
+    positions : array-like, shape (T, 3)
+    quaternions : array-like, shape (T, 4)
+    dt : float
+        Sampling interval of the demonstration, which must equal the control period.
+    """
+
+    def __init__(self, positions, quaternions, dt):
+        self.positions = np.asarray(positions, dtype=float)
+        self.quaternions = Q.check_unit(np.asarray(quaternions, dtype=float), "replay quaternions")
+        if self.positions.ndim != 2 or self.positions.shape[1] != 3 or len(self.positions) != len(self.quaternions):
+            raise ValueError("positions must have shape (T, 3) matching quaternions (T, 4)")
+        if not np.all(np.isfinite(self.positions)):
+            raise ValueError("replay positions contain NaN or inf")
+        self.dt = float(dt)
+        self.k = 0
+
+    def reset(self, p=None, q=None) -> None:
+        """Restart at the first sample (the measured pose is ignored)."""
+        self.k = 0
+
+    def step(self, p_measured=None, q_measured=None) -> ReplayCommand:
+        """The next demonstrated sample (the last one is held)."""
+        k = min(self.k, len(self.positions) - 1)
+        self.k += 1
+        return ReplayCommand(self.positions[k], self.quaternions[k], k, k == len(self.positions) - 1)
+
+
+# ------------------------------------------------------------------ phases of recorded trajectories (analysis)
+def world_arc_length(positions, quaternions, gamma):
+    """The plain weighted arc length of Eq. 17 of a world-frame trajectory, cumulated: shape (T,), ``s[0] = 0``.
+
+    .. math:: s(k) = \\sum_{i \\le k} \\|\\mathbf{p}(i) - \\mathbf{p}(i-1)\\| + 2\\gamma\\|\\log(\\mathbf{q}(i)
+       \\bar{\\mathbf{q}}(i-1))\\|
+
+    Every motion counts, including the motion of the object the robot is in contact with: that is why it cannot
+    serve as the online phase when the object moves.
+    """
+    p = np.asarray(positions, dtype=float)
+    q = Q.check_unit(np.asarray(quaternions, dtype=float), "quaternions")
+    steps = np.linalg.norm(np.diff(p, axis=0), axis=1)  # |p(k) - p(k-1)|
+    turns = 2.0 * np.linalg.norm(Q.log(Q.multiply(q[1:], Q.conjugate(q[:-1]))), axis=1)  # 2 |log(q(k) q̄(k-1))|
+    return np.concatenate([[0.0], np.cumsum(steps + gamma * turns)])

@@ -1,0 +1,198 @@
+"""Online execution of an invariant policy (Sec. II-B, Eqs. 23–27): pitrepro.execution on the teaching plant."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pitrepro import quaternion as Q
+from pitrepro.data import demo_wire, load_demo
+from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay, world_arc_length
+from pitrepro.plants import DEMO_THREAD, FRICTION, PlantParams, RingOnWire, Sway, relative_poses, run_closed_loop
+from pitrepro.representation import InvariantPolicy, encode
+from pitrepro.wire import Line, Wire
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return load_demo("ring_on_wire")
+
+
+@pytest.fixture(scope="module")
+def policy(demo):
+    return InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+
+
+def demo_plant(wire=None, friction=False, motion=None):
+    params = PlantParams(**DEMO_THREAD, **(FRICTION if friction else {}))
+    return RingOnWire(demo_wire() if wire is None else wire, params, motion=motion)
+
+
+# ------------------------------------------------------------------ the executor alone
+def test_invariances_are_the_policy_rbfs(policy):
+    executor = PolicyExecutor(policy, 1e-3)
+    for s in np.linspace(0, policy.length, 7):
+        nu, omega = executor.invariances(s)
+        assert nu == pytest.approx(policy.nu(s), abs=1e-12)
+        np.testing.assert_allclose(omega, policy.omega(s), atol=1e-12)
+
+
+def test_tabulated_path_is_the_policy_rollout(policy):
+    executor = PolicyExecutor(policy, 1e-3)
+    positions, quaternions = policy.rollout(np.zeros(3), np.array([1.0, 0, 0, 0]))
+    p_end, q_end = executor.path_pose(policy.length)
+    assert np.linalg.norm(np.array(p_end) - positions[-1]) < 2e-3
+    assert Q.angle_between(np.array(q_end), quaternions[-1]) < 0.02
+
+
+def test_measured_phase_of_the_demonstration_is_its_offline_phase(demo, policy):
+    """On a fixed object, the projection of Eq. 23 reproduces the phase of Eq. 17 (as encoded)."""
+    executor = PolicyExecutor(policy, demo.dt, delta=0.0)
+    executor.reset(demo.positions[0], demo.quaternions[0])
+    s = np.array([executor.step(p, q).s for p, q in zip(demo.positions[1:], demo.quaternions[1:])])
+    offline = encode(demo.positions, demo.quaternions, demo.dt, policy.gamma).s[1:]
+    assert np.max(np.abs(s - np.minimum(offline, policy.length))) < 0.01 * policy.length
+
+
+def test_commands_move_rigidly_with_the_measured_poses(demo, policy):
+    """Pose invariance: measured poses moved by a rigid motion give desired poses moved by the same motion."""
+    rng = np.random.default_rng(2)
+    dq, dp = Q.random(rng), rng.normal(size=3)
+    moved_p = dp + Q.rotate(dq, demo.positions[:300])
+    moved_q = Q.multiply(dq, demo.quaternions[:300])
+    a, b = PolicyExecutor(policy, demo.dt), PolicyExecutor(policy, demo.dt)
+    a.reset(demo.positions[0], demo.quaternions[0])
+    b.reset(moved_p[0], moved_q[0])
+    for k in range(1, 300, 37):
+        ca = a.step(demo.positions[k], demo.quaternions[k])
+        cb = b.step(moved_p[k], moved_q[k])
+        np.testing.assert_allclose(cb.p_d, dp + Q.rotate(dq, ca.p_d), atol=1e-9)
+        assert Q.angle_between(cb.q_d, Q.multiply(dq, ca.q_d)) < 1e-7
+        assert cb.s == pytest.approx(ca.s, abs=1e-12)
+
+
+def test_desired_pose_lies_ahead_by_the_named_lead(policy):
+    """With δ = 0 the desired pose is ``lead_time`` times the commanded phase rate ahead along the path."""
+    p0, q0 = np.zeros(3), np.array([1.0, 0, 0, 0])
+    for lead_time in (1e-3, 0.05):
+        executor = PolicyExecutor(policy, 1e-3, params=ExecutorParams(delta=0.0, lead_time=lead_time))
+        executor.reset(p0, q0, s=0.1)
+        command = executor.step(p0, q0)
+        rate = command.nu + policy.gamma * np.linalg.norm(command.omega)
+        assert command.horizon == pytest.approx(lead_time, rel=1e-9)
+        # on the straight part the desired position is nu h ahead along x
+        np.testing.assert_allclose(command.p_d, [rate * lead_time * command.nu / rate, 0, 0], atol=2e-5)
+
+
+# ------------------------------------------------------------------ closed loop on the plant
+def test_phase_by_projection_tracks_the_arc_length_on_a_moving_wire(policy):
+    wire = demo_wire()
+    plant = demo_plant(motion=Sway.out_of_plane(wire, amplitude=0.1, lift=0.03))
+    trace = run_closed_loop(plant, PolicyExecutor(policy, 1e-3), 8.0)
+    assert trace.reached_at is not None
+    # true phase: Eq. 17 of the ring's motion relative to the wire (what an observer on the wire sees)
+    p_rel, q_rel = relative_poses(wire, trace.sigma, trace.psi)
+    s_true = encode(p_rel, q_rel, 1e-3, policy.gamma).s
+    s_online = trace.commands["s"][1:]  # the executor measures pose k-1 -> k at step k
+    online_error = np.max(np.abs(s_online - s_true[:-1]))
+    world = world_arc_length(trace.positions, trace.quaternions, policy.gamma)
+    world_error = np.max(np.abs(world - s_true))
+    assert online_error < 0.02 * policy.length
+    assert world_error > 5 * online_error and world_error > 0.1 * policy.length
+
+
+def test_lag_compensation_overcomes_friction(policy):
+    """δ = 0 with friction stalls (not at the end within 2× the demonstrated duration); δ > 0 gets there in 1.3×."""
+    stalled = run_closed_loop(demo_plant(friction=True), PolicyExecutor(policy, 1e-3, delta=0.0),
+                              2.0 * policy.duration, stop_at_end=True)
+    assert stalled.reached_at is None
+    compensated = run_closed_loop(demo_plant(friction=True), PolicyExecutor(policy, 1e-3),
+                                  1.3 * policy.duration, stop_at_end=True)
+    assert compensated.reached_at is not None and compensated.reached_at <= 1.3 * policy.duration
+    # the compensated phase ran ahead of the measured one while the ring stuck
+    lead = compensated.commands["s_star"] - compensated.commands["s"]
+    assert np.max(lead) > 1e-3
+
+
+def test_invariant_policy_reaches_the_end_of_a_displaced_wire_and_replay_does_not(demo, policy):
+    rng = np.random.default_rng(11)
+    base = demo_wire()
+    for _ in range(2):
+        dq = Q.from_rotation_vector(rng.normal(scale=0.15, size=3))
+        dp = rng.normal(scale=0.02, size=3)
+        wire = base.placed(base.position + dp, Q.multiply(dq, base.quaternion))
+        invariant = run_closed_loop(demo_plant(wire), PolicyExecutor(policy, 1e-3), 1.3 * policy.duration)
+        replay = run_closed_loop(demo_plant(wire), Replay(demo.positions, demo.quaternions, demo.dt),
+                                 1.3 * policy.duration)
+        assert invariant.reached_at is not None
+        ratio = np.max(replay.constraint_force) / np.max(invariant.constraint_force)
+        assert replay.reached_at is None or ratio > 5.0
+        assert ratio > 5.0
+
+
+# ------------------------------------------------------------------ degenerate input
+def paused_policy(length=0.2, n_basis=40):
+    """A policy that slides at 0.1 m/s, but whose ν and ω vanish (below 1e-7) around the middle of the phase."""
+    centers = np.linspace(0.0, length, n_basis)
+    spacing = centers[1] - centers[0]
+    widths = np.full(n_basis, math.log(2.0) / (0.5 * spacing) ** 2)
+    w_nu = np.where(np.abs(centers - 0.5 * length) < 0.06 * length, 0.0, 0.1)
+    return InvariantPolicy(centers, widths, w_nu, np.zeros((3, n_basis)), 0.01, length, 2.0, 1e-3)
+
+
+def test_a_pause_in_the_policy_is_crossed_with_lag_compensation():
+    policy = paused_policy()
+    assert abs(policy.nu(0.5 * policy.length)) < 1e-7
+    wire = Wire([Line(0.2)])
+    plant = RingOnWire(wire)
+    crossed = run_closed_loop(plant, PolicyExecutor(policy, 1e-3), 5.0)
+    assert crossed.reached_at is not None
+    for values in crossed.commands.values():
+        assert np.all(np.isfinite(values))
+    plant = RingOnWire(wire)
+    stuck = run_closed_loop(plant, PolicyExecutor(policy, 1e-3, delta=0.0), 5.0)
+    assert stuck.reached_at is None and 0.3 * wire.length < stuck.sigma[-1] < 0.5 * wire.length
+    assert all(np.all(np.isfinite(v)) for v in stuck.commands.values())
+
+
+def test_zero_length_steps_and_flipped_quaternions_are_harmless(demo, policy):
+    a, b = PolicyExecutor(policy, demo.dt), PolicyExecutor(policy, demo.dt)
+    p, q = demo.positions[1000], demo.quaternions[1000]
+    a.reset(p, q, s=0.2)
+    b.reset(p, -q, s=0.2)
+    for _ in range(5):  # standing still: zero-length steps
+        ca, cb = a.step(p, q), b.step(p, -q)
+        assert np.all(np.isfinite(ca.p_d)) and np.all(np.isfinite(ca.q_d))
+        np.testing.assert_allclose(ca.p_d, cb.p_d, atol=1e-12)
+        assert Q.angle_between(ca.q_d, cb.q_d) < 1e-9
+        assert ca.s == cb.s == pytest.approx(0.2)
+    # a sign flip between two measurements is no motion at all
+    flipped = a.step(p, -q)
+    assert flipped.s == pytest.approx(0.2, abs=1e-12)
+    assert np.dot(flipped.q_d, ca.q_d) > 0  # the desired quaternion keeps its sign
+
+
+def test_bad_input_raises_value_error(policy):
+    executor = PolicyExecutor(policy, 1e-3)
+    with pytest.raises(ValueError, match="reset"):
+        executor.step(np.zeros(3), [1.0, 0, 0, 0])
+    executor.reset(np.zeros(3), [1.0, 0, 0, 0])
+    with pytest.raises(ValueError, match="position contains NaN"):
+        executor.step([0.0, np.nan, 0.0], [1.0, 0, 0, 0])
+    with pytest.raises(ValueError, match="quaternion contains NaN"):
+        executor.step(np.zeros(3), [np.nan, 0, 0, 0])
+    with pytest.raises(ValueError, match="quaternion contains NaN"):
+        executor.step(np.zeros(3), [np.inf, 0, 0, 0])
+    with pytest.raises(ValueError, match="not a unit quaternion"):
+        executor.step(np.zeros(3), [1.01, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        executor.step(np.zeros(4), [1.0, 0, 0, 0])
+    with pytest.raises(ValueError, match="delta"):
+        PolicyExecutor(policy, 1e-3, delta=-0.1)
+    with pytest.raises(ValueError, match="dt"):
+        PolicyExecutor(policy, 0.0)
+    with pytest.raises(ValueError, match="lead_time"):
+        ExecutorParams(lead_time=-1.0)
+    # a quaternion within the 1e-3 tolerance is accepted (and normalised)
+    command = executor.step(np.zeros(3), [1.0005, 0, 0, 0])
+    assert np.linalg.norm(command.q_d) == pytest.approx(1.0)
