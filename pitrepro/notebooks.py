@@ -79,7 +79,7 @@ def run_notebook(name: str, fast: bool = True, timeout: int = 1800, output_dir: 
     client = nbclient.NotebookClient(
         notebook, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(source.parent)}}
     )
-    env = {"PITREPRO_FAST": "1" if fast else "0", "MPLBACKEND": "Agg"}
+    env = {"PITREPRO_FAST": "1" if fast else "0"}
     try:
         with _environment(**env):
             client.execute()

@@ -15,3 +15,7 @@ def _figures_elsewhere(tmp_path, monkeypatch):
 
 def test_01_pose_invariant_representation():
     run_notebook("01_pose_invariant_representation")
+
+
+def test_03_adaptive_impedance_control():
+    run_notebook("03_adaptive_impedance_control")
