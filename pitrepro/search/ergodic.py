@@ -1,0 +1,176 @@
+"""Ergodic controller of Mathew & Mezic 2011 ([23]) with a dense or a tensor-train ([24]) coefficient path.
+
+Kinematic agent ``dx/dt = u``, ``|u| <= u_max``.  With ``S_k(t) = sum_{tau <= t} (f_k(x_tau) - phi_k) dt`` the
+feedback law that decreases the ergodic metric fastest ([23], Sec. 4, Eq. 28) is
+
+    B(x) = sum_k Lambda_k S_k grad f_k(x),      u = -u_max B / |B|.
+
+:class:`ErgodicController` accumulates ``S_k`` itself at every :meth:`~ErgodicController.step`.  The weighted
+sum is kept as ``W = Lambda * S`` (the common factor ``dt`` does not change the direction of ``B``).
+
+Paths
+
+- ``"dense"``: ``W`` is a ``K^d`` array; one step is an outer product (update) and ``d`` tensor contractions.
+- ``"tt"``: ``W`` is a tensor train (see :mod:`pitrepro.search.tt`); the step contracts it with the rank-1
+  gradient of the basis, the visited points since the last compression are kept as a short buffer.
+
+``method="auto"`` picks the path measured faster for the size ``K^d`` (dense up to :data:`DENSE_MAX_SIZE`).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pitrepro.search.basis import basis_1d, check_n_basis, gmm_coefficients, weights_lambda
+from pitrepro.search.gmm import GaussianMixture, check_bounds, default_bounds
+
+#: Largest number of coefficients ``K^d`` for which ``method="auto"`` uses the dense path (see the benchmark).
+DENSE_MAX_SIZE = 20_000
+
+
+@dataclass(frozen=True)
+class TTOptions:
+    """Parameters of the tensor-train path.
+
+    Attributes
+    ----------
+    cross_tol : float
+        Convergence tolerance of the TT-cross of the coefficients.
+    cross_sweeps : int
+        Maximum number of TT-cross sweeps.
+    round_tol : float
+        Relative accuracy of every TT rounding.
+    rank_max : int
+        Rank cap of the running weighted coefficient tensor ``W``.
+    fold_every : int
+        Steps buffered before they are folded into the tensor train ``W``.
+    """
+
+    cross_tol: float = 1e-5
+    cross_sweeps: int = 8
+    round_tol: float = 1e-4
+    rank_max: int = 32
+    fold_every: int = 16
+
+
+def _gradient_contraction(W: np.ndarray, a: np.ndarray, da: np.ndarray) -> np.ndarray:
+    """``B_i = sum_k W_k d f_k / d x_i`` for a dense ``W`` of shape (K,)*d; ``a``, ``da``: (d, K) factors."""
+    d = a.shape[0]
+    T = W
+    for i in range(d):  # contract axis 0 with the pair (phi, phi') of dimension i; new axis of size 2 at the end
+        T = np.tensordot(T, np.stack([a[i], da[i]]), axes=([0], [1]))
+    index = np.zeros((d, d), dtype=int) + np.eye(d, dtype=int)  # derivative in dimension i only
+    return T[tuple(index.T)]
+
+
+class ErgodicController:
+    """Spectral multiscale coverage controller for a Gaussian mixture in d = 1 ... 6 dimensions.
+
+    Parameters
+    ----------
+    distribution : GaussianMixture
+        Distribution to cover.
+    bounds : array-like, shape (2, d), optional
+        Lower and upper corner of the box; default :func:`~pitrepro.search.gmm.default_bounds`.
+    n_basis : int
+        ``K`` cosine functions per dimension (``K^d`` coefficients), ``K >= 2``.
+    max_speed : float
+        ``u_max > 0``.
+    dt : float
+        Step ``dt > 0`` of the caller's integration ``x <- x + u dt``.
+    method : {"auto", "dense", "tt"}
+    tt_options : TTOptions, optional
+    """
+
+    def __init__(self, distribution: GaussianMixture, bounds=None, n_basis: int = 10, max_speed: float = 1.0,
+                 dt: float = 0.01, method: str = "auto", tt_options: TTOptions | None = None):
+        if not isinstance(distribution, GaussianMixture):
+            raise ValueError("distribution must be a GaussianMixture")
+        self.distribution = distribution
+        self.d = distribution.d
+        self.bounds = check_bounds(default_bounds(distribution) if bounds is None else bounds, self.d)
+        self.n_basis = check_n_basis(n_basis)
+        if not (np.isfinite(max_speed) and max_speed > 0):
+            raise ValueError(f"max_speed must be positive, got {max_speed}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt}")
+        self.max_speed, self.dt = float(max_speed), float(dt)
+        if method == "auto":
+            method = "dense" if self.n_basis**self.d <= DENSE_MAX_SIZE else "tt"
+        if method not in ("dense", "tt"):
+            raise ValueError(f"method must be 'auto', 'dense' or 'tt', got {method!r}")
+        self.method = method
+        self.tt_options = tt_options or TTOptions()
+        self._visited: list[np.ndarray] = []
+        if method == "dense":
+            self.coefficients = gmm_coefficients(distribution, self.bounds, self.n_basis)
+            self._P = weights_lambda(self.d, self.n_basis) * self.coefficients  # Lambda * phi
+            self._lam = weights_lambda(self.d, self.n_basis)
+            self._W = np.zeros_like(self._P)  # Lambda * (C - t phi)
+        else:
+            from pitrepro.search.tt import TTState
+
+            self._tt = TTState(distribution, self.bounds, self.n_basis, self.tt_options)
+            self.coefficients = self._tt.phi  # list of TT cores
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """Positions passed to :meth:`step` so far, shape (T, d)."""
+        return np.array(self._visited).reshape(-1, self.d)
+
+    def _check_position(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.d,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x must be a finite array of shape ({self.d},), got {x.shape}")
+        slack = 1e-9 * (self.bounds[1] - self.bounds[0])
+        if np.any(x < self.bounds[0] - slack) or np.any(x > self.bounds[1] + slack):
+            raise ValueError(f"x = {x} is outside the bounds {self.bounds.tolist()}")
+        return x
+
+    def gradient(self, x) -> np.ndarray:
+        """``B(x) = sum_k Lambda_k S_k grad f_k(x)`` for the current ``S`` (no update), shape (d,)."""
+        x = self._check_position(x)
+        a, da = basis_1d(x, self.bounds, self.n_basis, derivative=True)
+        if self.method == "dense":
+            return _gradient_contraction(self._W, a, da)
+        return self._tt.gradient(a, da)
+
+    def step(self, x) -> np.ndarray:
+        """Record ``x``, update ``S_k`` and return the velocity command ``u``, shape (d,).
+
+        ``|u| <= max_speed`` and ``x + u dt`` lies inside ``bounds``: the unconstrained command
+        ``-u_max B/|B|`` is projected so that the next position is clipped to the box (sliding along a wall).
+        """
+        x = self._check_position(x)
+        self._visited.append(x)
+        # 1-D basis factors and their derivatives at x, shape (d, K)
+        a, da = basis_1d(x, self.bounds, self.n_basis, derivative=True)
+        if self.method == "dense":
+            # S <- S + f(x) - phi, weighted: W <- W + Lambda * f(x) - Lambda * phi
+            F = a[0]
+            for i in range(1, self.d):
+                F = np.multiply.outer(F, a[i])
+            self._W += self._lam * F - self._P
+            B = _gradient_contraction(self._W, a, da)
+        else:
+            B = self._tt.add_and_gradient(a, da)
+        norm = np.sqrt(B @ B)
+        if not norm > 0:
+            return np.zeros(self.d)
+        u = -self.max_speed / norm * B  # control law u = -u_max B / |B|
+        # boundary handling: clip the next position to the box, u = (clip(x + u dt) - x) / dt
+        nxt = np.minimum(np.maximum(x + u * self.dt, self.bounds[0]), self.bounds[1])
+        return (nxt - x) / self.dt
+
+    def run(self, x0, n_steps: int) -> np.ndarray:
+        """Integrate ``x <- x + step(x) dt`` for ``n_steps`` steps from ``x0``; positions, shape (n_steps+1, d)."""
+        if int(n_steps) != n_steps or n_steps < 0:
+            raise ValueError(f"n_steps must be a non-negative integer, got {n_steps}")
+        x = self._check_position(x0).copy()
+        out = np.empty((int(n_steps) + 1, self.d))
+        out[0] = x
+        for j in range(int(n_steps)):
+            x = x + self.step(x) * self.dt
+            x = np.minimum(np.maximum(x, self.bounds[0]), self.bounds[1])  # guard rounding at the walls
+            out[j + 1] = x
+        return out
