@@ -87,6 +87,16 @@ class SearchResult:
         ok = self.times[np.isfinite(self.times)]
         return float(np.median(ok)) if ok.size else float("nan")
 
+    @property
+    def median_time_all(self) -> float:
+        """Median over all trials with failures counted as never found (inf when fewer than half succeed)."""
+        return float(np.median(np.where(np.isfinite(self.times), self.times, np.inf)))
+
+    @property
+    def mean_time_capped(self) -> float:
+        """Mean time to find with failures counted as ``t_max`` (restricted mean, a lower bound for failures)."""
+        return float(np.mean(np.where(np.isfinite(self.times), self.times, self.t_max)))
+
 
 def first_hit_times(path: np.ndarray, dt: float, targets: np.ndarray, radius: float, chunk: int = 64) -> np.ndarray:
     """First time a sampled path comes within ``radius`` of each target.

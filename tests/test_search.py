@@ -1,0 +1,241 @@
+"""Tests of pitrepro.search (Sec. IV): coefficients, TT path, controller, baselines and the Fig. 4 comparison."""
+
+import numpy as np
+import pytest
+import teneva
+from scipy.linalg import hadamard
+
+from pitrepro.search import (
+    METHODS,
+    ErgodicController,
+    GaussianMixture,
+    default_bounds,
+    ergodic_metric,
+    ergodic_metric_curve,
+    evaluate,
+    fig4_setting,
+    first_hit_times,
+    gmm_coefficients,
+    sampling_trajectory,
+    sign_reflections,
+    spiral_trajectory,
+    trajectory_coefficients,
+)
+from pitrepro.search.tt import tt_coefficients
+
+
+def random_gmm(d, m, seed, spread=0.03):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(m, d, d)) * spread
+    cov = A @ A.transpose(0, 2, 1) + 0.004 * np.eye(d)
+    w = rng.uniform(0.5, 1.5, m)
+    return GaussianMixture(w / w.sum(), rng.uniform(0.2, 0.8, (m, d)), cov)
+
+
+# --- GaussianMixture -------------------------------------------------------------------------------------------
+
+
+def test_gmm_pdf_integrates_and_sample_moments():
+    g = random_gmm(2, 3, 0)
+    b = default_bounds(g)
+    xs = np.linspace(b[0, 0], b[1, 0], 300)
+    ys = np.linspace(b[0, 1], b[1, 1], 300)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    vals = g.pdf(np.stack([X.ravel(), Y.ravel()], axis=1))
+    assert abs(vals.sum() * (xs[1] - xs[0]) * (ys[1] - ys[0]) - 1.0) < 2e-3
+    s = g.sample(np.random.default_rng(1), 200_000)
+    assert np.allclose(s.mean(axis=0), g.mean(), atol=3e-3)
+    assert np.allclose(np.cov(s.T), g.covariance(), atol=2e-3)
+
+
+def test_gmm_transformed_moves_the_density_rigidly():
+    g = random_gmm(3, 2, 2)
+    angle = 0.7
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    T[:3, 3] = [0.1, -0.2, 0.3]
+    h = g.transformed(T)
+    x = g.sample(np.random.default_rng(0), 50)
+    moved = x @ T[:3, :3].T + T[:3, 3]
+    assert np.allclose(h.pdf(moved), g.pdf(x))
+    g6 = random_gmm(6, 2, 3)
+    h6 = g6.transformed(T)
+    assert np.allclose(h6.means[:, 3:], g6.means[:, 3:])
+    with pytest.raises(ValueError, match="rotation"):
+        g.transformed(np.diag([2.0, 1, 1, 1]))
+
+
+@pytest.mark.parametrize(
+    "weights, means, covs, match",
+    [
+        ([0.5, 0.4], [[0, 0], [1, 1]], [np.eye(2)] * 2, "sum to 1"),
+        ([1.0], [[0, 0]], [[[1, 2], [2, 1]]], "positive definite"),
+        ([1.0], [[0, 0]], [[[1, 0.5], [0.1, 1]]], "symmetric"),
+        ([0.5, 0.5], [[0, 0]], [np.eye(2)] * 2, "means"),
+        ([1.0], [[0, 0]], [np.eye(3)], "covariances"),
+        ([1.0], [[0, np.nan]], [np.eye(2)], "NaN"),
+        ([1.0], [np.zeros(7)], [np.eye(7)], "1..6"),
+    ],
+)
+def test_gmm_rejects_bad_parameters(weights, means, covs, match):
+    with pytest.raises(ValueError, match=match):
+        GaussianMixture(weights, means, covs)
+
+
+# --- coefficients --------------------------------------------------------------------------------------------
+
+
+def monte_carlo_coefficients(g, bounds, K, n, seed):
+    x = g.sample(np.random.default_rng(seed), n)
+    return trajectory_coefficients(x, bounds, K, chunk=4096)  # mean of f_k over samples = E_p[f_k]
+
+
+@pytest.mark.parametrize("d, K", [(2, 8), (4, 5)])
+def test_closed_form_coefficients_match_monte_carlo(d, K):
+    g = random_gmm(d, 3, 10 + d, spread=0.06)
+    b = default_bounds(g)
+    phi = gmm_coefficients(g, b, K)
+    mc = monte_carlo_coefficients(g, b, K, 400_000, 0)
+    assert np.abs(phi - mc).max() <= 0.01 * np.abs(phi).max()
+
+
+def test_hadamard_sign_shortcut_is_wrong_in_4d():
+    """The first d rows of a Hadamard matrix give all sign vectors for d <= 3 only; d = 4 misses half of them."""
+    for d in (2, 3):
+        assert {tuple(r) for r in hadamard(2 ** (d - 1))[:d].T} == {tuple(r) for r in sign_reflections(d)}
+    g = random_gmm(4, 2, 5, spread=0.06)
+    b = default_bounds(g)
+    mc = monte_carlo_coefficients(g, b, 4, 200_000, 1)
+    wrong = gmm_coefficients(g, b, 4, signs=hadamard(8)[:4].T)
+    assert np.abs(wrong - mc).max() > 0.05 * np.abs(mc).max()
+    assert sign_reflections(6).shape == (32, 6) and len({tuple(r) for r in sign_reflections(6)}) == 32
+
+
+@pytest.mark.parametrize("d, K", [(4, 6), (6, 4)])
+def test_dense_and_tt_coefficients_agree(d, K):
+    g = random_gmm(d, 3, 20 + d)
+    b = default_bounds(g)
+    dense = gmm_coefficients(g, b, K)
+    tt = teneva.full(tt_coefficients(g, b, K))
+    assert np.linalg.norm(tt - dense) <= 0.02 * np.linalg.norm(dense)
+
+
+def test_coefficients_reject_bad_input():
+    g = random_gmm(2, 2, 0)
+    with pytest.raises(ValueError, match="lower < upper"):
+        gmm_coefficients(g, [[0, 1], [1, 0.5]], 5)
+    with pytest.raises(ValueError, match="shape"):
+        gmm_coefficients(g, np.zeros((2, 3)), 5)
+    with pytest.raises(ValueError, match="n_basis"):
+        gmm_coefficients(g, default_bounds(g), 1)
+    with pytest.raises(ValueError, match=r"\(T, 2\)"):
+        ergodic_metric(np.zeros((10, 3)), g, default_bounds(g), 5)
+
+
+# --- controller ----------------------------------------------------------------------------------------------
+
+
+def test_controller_speed_bounds_and_bad_input():
+    g = random_gmm(3, 2, 1)
+    b = default_bounds(g)
+    c = ErgodicController(g, b, n_basis=6, max_speed=0.7, dt=0.05)
+    x = b[0] + 1e-3  # start in a corner with a large step so that the walls are hit
+    for _ in range(400):
+        u = c.step(x)
+        assert np.linalg.norm(u) <= 0.7 + 1e-12
+        x = x + u * 0.05
+        assert np.all(x >= b[0] - 1e-12) and np.all(x <= b[1] + 1e-12)
+    assert c.trajectory.shape == (400, 3)
+    for kwargs, match in [({"max_speed": 0}, "max_speed"), ({"n_basis": 1}, "n_basis"), ({"dt": -1}, "dt"),
+                          ({"bounds": [[0, 0, 0], [1, 1, 0]]}, "lower < upper"), ({"method": "x"}, "method")]:
+        with pytest.raises(ValueError, match=match):
+            ErgodicController(g, **kwargs)
+    with pytest.raises(ValueError, match="outside"):
+        c.step(b[1] + 1.0)
+    with pytest.raises(ValueError, match="shape"):
+        c.step(np.zeros(2))
+
+
+def test_ergodic_metric_decreases_and_beats_sampling():
+    s = fig4_setting()
+    g, K = s.distribution, 8
+    b = default_bounds(g)
+    n = 3000
+    path = ErgodicController(g, b, n_basis=K, max_speed=s.max_speed, dt=s.dt).run(g.mean(), n)
+    eps = np.array([ergodic_metric(path[:m], g, b, K) for m in (n // 16, n // 8, n // 4, n // 2, n)])
+    assert np.all(np.diff(eps) < 0)  # decreasing over time (at doubling lengths)
+    assert eps[-1] < 0.2 * eps[0]
+    sampled = sampling_trajectory(g, g.mean(), n, s.max_speed, s.dt, np.random.default_rng(0), b)
+    assert sampled.shape == path.shape
+    assert eps[-1] < ergodic_metric(sampled, g, b, K)
+
+
+def test_tt_controller_follows_dense_controller_in_4d():
+    g = random_gmm(4, 3, 7)
+    b = default_bounds(g)
+    dense = ErgodicController(g, b, n_basis=5, max_speed=0.5, dt=0.01, method="dense")
+    tt = ErgodicController(g, b, n_basis=5, max_speed=0.5, dt=0.01, method="tt")
+    x = g.mean()
+    for _ in range(60):  # same visited points in both: the gradients must agree
+        u = dense.step(x)
+        ut = tt.step(x)
+        x = np.clip(x + u * 0.01, b[0], b[1])
+    assert np.allclose(ut, u, atol=1e-2 * 0.5)
+    Bd, Bt = dense.gradient(x), tt.gradient(x)
+    assert np.linalg.norm(Bt - Bd) <= 1e-2 * np.linalg.norm(Bd)
+    path = ErgodicController(g, b, n_basis=5, max_speed=0.5, dt=0.01, method="tt").run(g.mean(), 600)
+    _, eps = ergodic_metric_curve(path, g, b, 5, n_points=6)
+    assert eps[-1] < 0.3 * eps[0]
+
+
+# --- baselines and evaluation --------------------------------------------------------------------------------
+
+
+def test_baselines_move_at_the_speed_limit():
+    s = fig4_setting()
+    g = s.distribution
+    step = s.max_speed * s.dt
+    for path in (sampling_trajectory(g, g.mean(), 500, s.max_speed, s.dt, np.random.default_rng(3)),
+                 spiral_trajectory(g, s.target_radius, g.mean(), 500, s.max_speed, s.dt)):
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        assert np.all(seg <= step + 1e-12) and np.median(seg) > 0.95 * step
+
+
+def test_first_hit_time_of_a_straight_line():
+    path = np.stack([np.linspace(0, 1, 11), np.zeros(11)], axis=1)  # x = t at dt = 0.1
+    t = first_hit_times(path, 0.1, np.array([[0.5, 0.05], [0.5, 0.5], [0.0, 0.0]]), 0.1)
+    assert t[0] == pytest.approx(0.5 - np.sqrt(0.1**2 - 0.05**2))
+    assert np.isnan(t[1]) and t[2] == 0.0
+
+
+def test_evaluate_is_seeded_and_validates():
+    s = fig4_setting()
+    kw = dict(max_speed=s.max_speed, dt=s.dt)
+    r1 = evaluate("sampling", s.distribution, s.target_radius, 20, 5.0, 3, **kw)
+    r2 = evaluate("sampling", s.distribution, s.target_radius, 20, 5.0, 3, **kw)
+    assert np.array_equal(r1.times, r2.times, equal_nan=True)
+    assert np.all(np.isnan(r1.times) | (r1.times <= 5.0))
+    with pytest.raises(ValueError, match="method"):
+        evaluate("random", s.distribution, 0.03, 10, 5.0, 0)
+    with pytest.raises(ValueError, match="target_radius"):
+        evaluate("spiral", s.distribution, -1.0, 10, 5.0, 0)
+
+
+def test_fig4_ergodic_search_beats_sampling_and_spiral():
+    """Fig. 4 setting, 1000 seeded trials per method, same targets, speed and budget for all three methods.
+
+    Measured (seeds 0, 1, 2026; see the notebook): ergodic search finds more targets than both baselines
+    (about 0.60 against 0.49 and 0.22) and has the shorter median over all trials (failures counted as never)
+    and the shorter mean with failures counted as t_max.  The median over the *successful* trials alone does not
+    follow the paper: spiral search is fastest there (it only ever finds targets near the mean) and ergodic and
+    sampling search are statistically tied (about 20 s each).
+    """
+    s = fig4_setting()
+    res = {m: evaluate(m, s.distribution, s.target_radius, 1000, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt,
+                       n_basis=s.n_basis) for m in METHODS}
+    assert np.array_equal(res["ergodic"].targets, res["sampling"].targets)
+    erg, smp, spi = res["ergodic"], res["sampling"], res["spiral"]
+    assert erg.success_rate > smp.success_rate + 0.05 and erg.success_rate > spi.success_rate + 0.05
+    assert erg.median_time_all < smp.median_time_all and erg.median_time_all < spi.median_time_all
+    assert erg.mean_time_capped < smp.mean_time_capped and erg.mean_time_capped < spi.mean_time_capped
+    assert spi.median_time < erg.median_time  # the paper's "faster" does not hold over successes alone
