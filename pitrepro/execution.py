@@ -31,20 +31,27 @@ Each :meth:`PolicyExecutor.step` does:
    sideways; the signed tangential difference makes Eq. 25 an integral controller on the phase lag that stops
    growing once the robot moves at the commanded rate. The floor ``min_phase_rate`` lets ``s*`` cross a point where
    the policy's invariances vanish (a pause in the demonstration), where the phase would otherwise never advance.
-3. **Invariances at s* and the next desired pose (Eqs. 26–27, Eq. 9).** ``ν̂(s*)``, ``ω̂(s*)`` are evaluated and the
-   desired pose is one step of Eq. 9 (body form, :func:`pitrepro.representation.step_pose`) *from the measured pose*
-   with the step ``Δt`` replaced by the horizon ``h``::
+3. **Invariances at s* and the next desired pose (Eqs. 26–27, Eqs. 1, 4, 9).** ``ν̂(s*)``, ``ω̂(s*)`` are evaluated
+   (they are the commanded invariances and set the commanded phase rate ``ṡ_d = ν̂ + γ‖ω̂‖``). The desired pose is
+   the measured pose composed with the policy's own increments over the phase interval ``[s, s + lead]``::
 
-       lead = ṡ_d · lead_time + (s* - s)                  (phase units, m)
-       h    = lead / max(ṡ_d, RATE_FLOOR),   ṡ_d = ν̂(s*) + γ‖ω̂(s*)‖
-       p_d  = p + ν̂ h R(q) e_x ,   q_d = q exp(ω̂ h / 2)
+       lead = min(ṡ_d · lead_time + (s* - s), L - s)      (phase units, m)
+       T_d  = T_measured · T_path(s)⁻¹ T_path(s + lead)    (Eq. 1/4: a product of Eq. 9 steps)
 
-   so the desired pose lies ``lead`` ahead along the policy's path: the commanded phase rate times ``lead_time``
-   (a named parameter; the paper notes that an offset of one sample, ``lead_time = Δt``, may not move a compliant
-   robot at all) plus the compensated lag ``s* - s``. This is where the lag compensation acts: while the robot
-   sticks, ``s*`` runs ahead of ``s``, the desired pose moves further ahead and the impedance force grows until
-   the friction is overcome. Evaluating the invariances at ``s*`` alone would not do it: where the policy's speed
-   is constant, ``ν̂(s*) = ν̂(s)``.
+   ``T_path`` is the policy's path in its own start frame, tabulated once on a fine phase grid by Eq. 9 steps
+   (body form, as :func:`pitrepro.representation.step_pose`) with the geometry per unit phase ``(ν̂, ω̂)/ṡ``;
+   only the *relative* transform enters, so the command is pose invariant. For a lead of one sample this is exactly
+   the one-step Eq. 9 from the measured pose; ``horizon = lead / ṡ_d`` is the equivalent time step.
+
+   **How far ahead.** The lead is the commanded phase rate times ``lead_time`` (a named parameter, default
+   :data:`DEFAULT_LEAD_TIME` = 10 samples at 1 kHz; the paper notes that an offset of one sample from the current
+   pose may not move a compliant robot at all) plus the compensated lag ``s* - s``. This is where the lag
+   compensation acts: while the robot sticks, ``s*`` runs ahead of ``s``, the desired pose moves further ahead and
+   the impedance force grows until friction is overcome. Evaluating the invariances at ``s*`` alone would not do
+   it: where the policy's speed is constant, ``ν̂(s*) = ν̂(s)``. Composing along the path (rather than one long
+   Eq. 9 step along the current tangent) keeps the desired pose on the curve over long leads and carries the
+   remaining translation of one part of the task into the next (the end of the slide into the screw). The lead
+   never reaches past the end of the policy, so nothing is commanded after it.
 
 All per-step arithmetic is scalar (``math``) and the RBFs are evaluated in one small numpy product, so a step takes
 a few tens of microseconds (``python -m pitrepro bench execution``).

@@ -1,0 +1,233 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # 02 — Executing an invariant policy online: phase, lag compensation, next pose (Sec. II-B)
+#
+# Notebook 01 turned a demonstration into a *policy*: the speed $\hat\nu(s)$ along the object's own x axis and
+# the body angular velocity $\hat{\boldsymbol\omega}(s)$, both functions of the phase $s$ (a weighted arc length,
+# metres travelled plus $\gamma$ times radians turned). This notebook runs that policy on a robot, one control
+# period (1 ms) at a time, from the *measured* pose only. Three things must be decided at every step:
+#
+# 1. **where along the task we are** — the phase $s$, measured online (Eq. 23);
+# 2. **how much the robot lags** behind where it should be, and how to make up for it (Eqs. 24–25);
+# 3. **the next desired pose**, from the invariances at the compensated phase (Eqs. 26–27) and Eq. 9.
+#
+# The robot here is `pitrepro.plants.RingOnWire`, a small teaching plant in pure numpy: a ring on a rigid wire
+# (the wire of the demonstration: a straight part, a quarter circle, a straight part ending in a two-turn
+# thread), pulled toward the desired pose by an impedance law (a spring and a damper, as Eqs. 29–30 of the paper
+# with constant stiffness), with Coulomb and viscous friction along and about the wire. The wire can be moved
+# and turned while the ring runs, and the plant reports the force the wire has to take (the *constraint force*).
+# Every run below takes well under a second.
+
+# %%
+import numpy as np
+
+from pitrepro.config import pick
+from pitrepro.data import demo_wire, load_demo
+from pitrepro.execution import DEFAULT_DELTA, DEFAULT_LEAD_TIME, ExecutorParams, PolicyExecutor
+from pitrepro.plants import FRICTION, PlantParams
+from pitrepro.plots import execution as plots
+from pitrepro.representation import InvariantPolicy
+
+demo = load_demo("ring_on_wire")
+policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+print(f"policy: phase length {policy.length:.3f} m, demonstrated duration {policy.duration:.1f} s, "
+      f"gamma = {policy.gamma} m/rad")
+print("plant:", PlantParams())
+
+# %% [markdown]
+# ## 1. Why the offline phase (Eq. 17) cannot serve online
+#
+# Offline, the phase is the arc length of the demonstrated motion,
+# $s(k) = \sum \|\mathbf p(k) - \mathbf p(k-1)\| + 2\gamma\|\log(\mathbf q(k)\bar{\mathbf q}(k-1))\|$ (Eq. 17).
+# Online the robot is *compliant*: when the object it works on moves, the robot moves with it. Eq. 17 would count
+# all of that motion as progress along the task, although the ring has not advanced along the wire at all. What
+# matters is the motion *relative to the wire*, and the only direction the ring can move relative to the wire is
+# the wire's tangent — the x axis $\mathbf a(k)$ of the object frame. The paper therefore projects the measured
+# motion on that axis (Eq. 23):
+#
+# $$s(k) = \sum \big(\mathbf p(k) - \mathbf p(k-1) + 2\gamma\log(\mathbf q(k)\bar{\mathbf q}(k-1))\big)\cdot
+#   \mathbf a(k).$$
+#
+# **Our variant.** The translation part is as printed, with $\mathbf a$ the x axis of the previous measured pose
+# (the same projection `encode` uses for $\nu$). For the rotation part, the printed equation keeps only the
+# rotation *about x*. But the offline phase counts $\gamma\|\boldsymbol\omega\|$ of every rotation the object
+# makes, including the turn of the frame along the bend of the wire; projecting on x would drop that and the
+# online phase would fall behind the policy's phase on every curve. We project the measured body rotation on the
+# axis of the rotation the policy *commands*:
+#
+# $$\Delta s = \Delta\mathbf p\cdot\mathbf a + \gamma\,\Delta t\;\boldsymbol\omega_m\cdot
+#   \frac{\hat{\boldsymbol\omega}}{\max(\|\hat{\boldsymbol\omega}\|, \omega_{ref})},\qquad
+#   \boldsymbol\omega_m = 2\log(\bar{\mathbf q}(k-1)\mathbf q(k))/\Delta t .$$
+#
+# This counts the screw (about x) and the bend (about the bend axis), and ignores rotations of the wire about any
+# other axis. Where the policy commands almost no rotation ($\|\hat{\boldsymbol\omega}\| < \omega_{ref}$ =
+# 0.05 rad/s) its axis is noise, and the rotation term fades out.
+#
+# The experiment: the wire sways while the policy runs — it rolls by ±0.1 rad about its first straight part
+# (the free end swings out of the plane of the wire) and is lifted by ±3 cm. Both motions are orthogonal to the
+# wire everywhere, as the paper requires ("the assembled object must never move in the direction of the current
+# tangent"). The *true* phase is Eq. 17 applied to the ring's motion relative to the wire.
+
+# %%
+tracking = plots.run_phase_tracking(policy, amplitude=0.1, lift=0.03)
+print(f"largest error, as a fraction of the phase length: projection (Eq. 23) {100 * tracking.projected_error:.2f} %, "
+      f"world arc length (Eq. 17) {100 * tracking.world_error:.0f} %")
+
+# %%
+plots.plot_phase_tracking(tracking, save="execution_phase_on_moving_wire");
+
+# %% [markdown]
+# The projected phase stays within about 1 % of the truth (the rest is the ring slipping in rotation while the
+# wire rolls under it); the world arc length keeps growing with every sway of the wire. A policy evaluated at that
+# phase would run ahead of the ring and command the screwing before the ring has even reached the thread.
+#
+# ## 2. The stalling problem
+#
+# The executor forms the next desired pose from the *current measured* pose, a little ahead along the policy's
+# path. How far ahead is a real decision. A desired pose one sample ahead (1 ms at the commanded speed, a fraction
+# of a millimetre) produces an impedance force of a fraction of a newton — the paper notes that "the robot often
+# may not move at all". With friction it does not move; without friction it creeps at the speed where the small
+# spring force balances the damping.
+#
+# We place the desired pose `lead_time` × (commanded phase rate) ahead, with `lead_time` a named parameter
+# (default 10 samples = 10 ms). That alone still does not do it, as the table shows (δ = 0 switches the lag
+# compensation of the next section off):
+
+# %%
+def run_without_compensation(friction, lead_time):
+    params = ExecutorParams(delta=0.0, lead_time=lead_time)
+    return plots.run_lag_compensation(policy, deltas=(0.0,), friction=friction, params=params)[0.0]
+
+
+wire_length = demo_wire().length
+for friction in (False, True):
+    for lead_time in pick((1e-3, DEFAULT_LEAD_TIME, 0.05, 0.1), (1e-3, DEFAULT_LEAD_TIME, 0.1)):
+        trace = run_without_compensation(friction, lead_time)
+        result = (f"end reached at {trace.reached_at:.2f} s" if trace.reached_at
+                  else f"after {trace.t[-1]:.0f} s the ring is at {100 * trace.sigma[-1] / wire_length:.0f} % of the wire")
+        print(f"{'with' if friction else 'without'} friction, δ = 0, lead_time = {1e3 * lead_time:4.0f} ms: {result}")
+print(f"(demonstrated duration {policy.duration:.1f} s; friction: {FRICTION})")
+
+# %% [markdown]
+# Without friction the ring moves at the speed where the spring force of the lead balances the damper,
+# $K_p\,\hat\nu\,t_{lead} = D\,v$: it follows the policy's speed only if $t_{lead} \approx D/K_p$ (52 ms for
+# this plant); shorter, it creeps, longer, it runs ahead of the demonstrated speed. Friction adds a dead band on
+# top. A fixed lead would have to be tuned to the robot's stiffness,
+# damping and friction, which change with the task.
+#
+# ## 3. Adaptive lag compensation (Eqs. 24–25)
+#
+# The paper measures how far the robot falls behind and moves the phase at which the policy is read ahead by that
+# much. The phase error compares desired and measured velocities (Eq. 24); we compare exactly the part of them
+# that moves the phase — the commanded phase rate $\dot s_d = \hat\nu + \gamma\|\hat{\boldsymbol\omega}\|$
+# against the measured one, $\Delta s/\Delta t$ — and keep the sign:
+#
+# $$e_s = \max(\dot s_d, \dot s_{min}) - \Delta s/\Delta t,\qquad
+#   s^* = s + \delta \int e_s\,dt \quad\text{(Eq. 25, the integral clipped to } [0, s_{max}/\delta]).$$
+#
+# *Why not the printed norm* $\|\dot{\mathbf p}_d - \dot{\mathbf p}\| + \gamma\|\boldsymbol\omega_d -
+# \boldsymbol\omega\|$? A norm is never negative: its integral only grows, so $s^*$ would run away as soon as the
+# robot moves faster than commanded or the wire moves sideways. With the sign, Eq. 25 is an integral controller on
+# the phase lag: the lag stops growing when the robot moves at the commanded rate. The floor $\dot s_{min}$
+# (0.01 m/s) lets $s^*$ cross a point where the policy's invariances vanish (a pause), where the measured phase
+# alone would never advance.
+#
+# **Where the compensation acts.** The invariances are read at $s^*$ (Eqs. 26–27), and the desired pose is placed
+# `lead_time` × $\dot s_d$ **plus** $s^* - s$ ahead of the measured pose along the policy's path: the measured pose
+# composed with the policy's own increments from $s$ to $s + \text{lead}$ (Eq. 1/4, a product of Eq. 9 steps;
+# for a one-sample lead it is exactly Eq. 9). While the ring sticks, $s^*$ runs ahead, the desired pose moves
+# further ahead and the spring force grows until the friction gives way. Reading the invariances at $s^*$ alone
+# would not be enough: where the policy's speed is constant, $\hat\nu(s^*) = \hat\nu(s)$.
+
+# %%
+lag = plots.run_lag_compensation(policy, deltas=(0.0, DEFAULT_DELTA), friction=True)
+for delta, trace in lag.items():
+    reached = f"at {trace.reached_at:.2f} s" if trace.reached_at else "never"
+    print(f"δ = {delta:g}: end reached {reached}; largest s* - s = {1e3 * np.max(trace.commands['s_star'] - trace.commands['s']):.1f} mm")
+
+# %%
+plots.plot_lag_compensation(lag, policy, save="execution_lag_compensation");
+
+# %% [markdown]
+# With δ = 0 the desired pose sits 10 ms ahead of a ring that does not move: the spring pulls with a fraction of
+# a newton, friction holds, the measured phase never advances, and the commanded invariances stay those of the
+# very start. With δ = 1 the compensated phase runs a few millimetres ahead of the measured one while the ring
+# accelerates (top right), and shrinks again when the demonstration slows down: the ring slides, turns the
+# two-turn thread and reaches the end well within the demonstrated time. (It is even faster than the
+# demonstration: phase-driven execution skips the demonstrator's pause and hold, and the RBF fit does not
+# reproduce the very slow start and end of a minimum-jerk motion.)
+#
+# Try other gains: the slider re-runs the friction scenario for one δ (under nbconvert the cell runs once with
+# the default).
+
+# %%
+import ipywidgets as widgets
+
+
+def show_delta(delta=DEFAULT_DELTA):
+    traces = plots.run_lag_compensation(policy, deltas=(0.0, delta), friction=True)
+    plots.plot_lag_compensation(traces, policy)
+
+
+widgets.interact(show_delta, delta=widgets.FloatSlider(DEFAULT_DELTA, min=0.0, max=5.0, step=0.25,
+                                                       continuous_update=False));
+
+# %% [markdown]
+# ## 4. The same policy on a moving wire: invariant execution versus replay
+#
+# The point of the whole representation: the policy never refers to where the wire is. We let the wire sway
+# harder (roll ±0.2 rad, lift ±3 cm) and compare
+#
+# * the invariant policy, executed as above, and
+# * a **replay** of the demonstrated world-frame trajectory, sample by sample — what a position-controlled robot
+#   taught by demonstration would do.
+#
+# The plant's wire takes the part of the impedance force orthogonal to it (the constraint force); past
+# `jam_force` = 100 N the ring wedges on the wire and cannot move for that step (cf. the stuck replay of the
+# paper's Fig. 6, left).
+
+# %%
+versus = plots.run_invariant_vs_replay(policy, demo, amplitude=0.2, lift=0.03)
+for name in ("invariant", "replay"):
+    trace = versus[name]
+    reached = f"at {trace.reached_at:.2f} s" if trace.reached_at else "never"
+    print(f"{name:9s}: end reached {reached}; constraint force max {trace.constraint_force.max():6.1f} N, "
+          f"median {np.median(trace.constraint_force):5.1f} N; jammed {100 * trace.jammed.mean():4.1f} % of the time")
+print(f"ratio of the largest constraint forces: {versus['replay'].constraint_force.max() / versus['invariant'].constraint_force.max():.1f}")
+
+# %%
+plots.plot_invariant_vs_replay(versus, demo, save="execution_invariant_vs_replay_moving_wire");
+
+# %% [markdown]
+# The replay pulls the ring toward where the wire *was*; the wire has to push back with up to a couple of hundred
+# newtons, the ring jams again and again and does not finish the screw. The invariant policy follows the wire:
+# its desired pose is always a few millimetres ahead of where the ring *is*, along the policy's own path. The
+# force it leaves to the wire, about 10–20 N, is not the policy's doing: it is the plant's damper resisting the
+# motion of the wire that carries the ring (the damping acts on the absolute velocity, as in Eq. 29). A fully
+# compliant controller in the directions orthogonal to the task, as Sec. III proposes, would remove most of it.
+#
+# ## 5. Limits worth knowing
+#
+# * **Motion along the tangent.** Eq. 23 cannot tell a ring sliding along the wire from a wire sliding under the
+#   ring; a wire moved along its own tangent (or turned about it, for the rotational part) corrupts the phase.
+#   The paper states the same limitation.
+# * **One scalar phase for two motions.** The phase adds metres and $\gamma$ × radians. When translation sticks
+#   while rotation moves freely, the rotation advances the phase and the translation is lost. The plant's thread
+#   couples the two (the ring advances only by screwing, as a real thread does); without it, a ring held by
+#   friction a millimetre short of the end of the slide would turn the whole screw in place.
+# * **Friction dead band.** An offset-driven impedance stops wherever the spring force drops below Coulomb
+#   friction, $F_c/K_p$ (1 mm here); the paper's controller adds a dithering force (Eq. 36, notebook 03).
+# * **Speed.** A step of the executor takes a few tens of microseconds (`python -m pitrepro bench execution`).
+
+# %%
+executor = PolicyExecutor(policy, demo.dt)
+executor.reset(demo.positions[0], demo.quaternions[0])
+command = executor.step(demo.positions[1], demo.quaternions[1])
+print(command)
