@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pitrepro.search.basis import basis_1d, check_n_basis, gmm_coefficients, weights_lambda
+from pitrepro.search.basis import check_n_basis, frequencies, gmm_coefficients, normalisers, weights_lambda
 from pitrepro.search.gmm import GaussianMixture, check_bounds, default_bounds
 
 #: Largest number of coefficients ``K^d`` for which ``method="auto"`` uses the dense path (see the benchmark).
@@ -53,14 +53,21 @@ class TTOptions:
     fold_every: int = 16
 
 
+_FLAT = {d: 2 ** (d - 1 - np.arange(d)) for d in range(1, 7)}  # flat index of (0, .., 1 at i, .., 0) in (2,)*d
+
+
 def _gradient_contraction(W: np.ndarray, a: np.ndarray, da: np.ndarray) -> np.ndarray:
-    """``B_i = sum_k W_k d f_k / d x_i`` for a dense ``W`` of shape (K,)*d; ``a``, ``da``: (d, K) factors."""
-    d = a.shape[0]
+    """``B_i = sum_k W_k d f_k / d x_i`` for a dense ``W`` of shape (K,)*d; ``a``, ``da``: (d, K) factors.
+
+    Contracts axis ``k_1``, then ``k_2``, ... with the pair ``(phi, phi')`` of that dimension (one matrix product
+    each); the result has shape (2,)*d and ``B_i`` is the entry with the derivative in dimension ``i`` only.
+    """
+    d, K = a.shape
+    pairs = np.stack([a, da], axis=1)  # (d, 2, K)
     T = W
-    for i in range(d):  # contract axis 0 with the pair (phi, phi') of dimension i; new axis of size 2 at the end
-        T = np.tensordot(T, np.stack([a[i], da[i]]), axes=([0], [1]))
-    index = np.zeros((d, d), dtype=int) + np.eye(d, dtype=int)  # derivative in dimension i only
-    return T[tuple(index.T)]
+    for i in range(d):  # (k_i, rest) -> (rest, j_i): the contracted index moves to the end
+        T = T.reshape(K, -1).T @ pairs[i].T
+    return T.ravel()[_FLAT[d]]
 
 
 class ErgodicController:
@@ -102,6 +109,9 @@ class ErgodicController:
         self.method = method
         self.tt_options = tt_options or TTOptions()
         self._visited: list[np.ndarray] = []
+        self._omega = frequencies(self.bounds, self.n_basis)  # (d, K)
+        self._norm = normalisers(self.bounds, self.n_basis)
+        self._slack = 1e-9 * (self.bounds[1] - self.bounds[0])
         if method == "dense":
             self.coefficients = gmm_coefficients(distribution, self.bounds, self.n_basis)
             self._P = weights_lambda(self.d, self.n_basis) * self.coefficients  # Lambda * phi
@@ -122,15 +132,19 @@ class ErgodicController:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.d,) or not np.all(np.isfinite(x)):
             raise ValueError(f"x must be a finite array of shape ({self.d},), got {x.shape}")
-        slack = 1e-9 * (self.bounds[1] - self.bounds[0])
-        if np.any(x < self.bounds[0] - slack) or np.any(x > self.bounds[1] + slack):
+        if (x < self.bounds[0] - self._slack).any() or (x > self.bounds[1] + self._slack).any():
             raise ValueError(f"x = {x} is outside the bounds {self.bounds.tolist()}")
         return x
+
+    def _basis(self, x):
+        """Basis factors ``phi_k(x_i)`` and derivatives at ``x``, shape (d, K) each (see basis.basis_1d)."""
+        phase = self._omega * (x - self.bounds[0])[:, None]
+        return self._norm * np.cos(phase), -self._omega * self._norm * np.sin(phase)
 
     def gradient(self, x) -> np.ndarray:
         """``B(x) = sum_k Lambda_k S_k grad f_k(x)`` for the current ``S`` (no update), shape (d,)."""
         x = self._check_position(x)
-        a, da = basis_1d(x, self.bounds, self.n_basis, derivative=True)
+        a, da = self._basis(x)
         if self.method == "dense":
             return _gradient_contraction(self._W, a, da)
         return self._tt.gradient(a, da)
@@ -144,23 +158,27 @@ class ErgodicController:
         x = self._check_position(x)
         self._visited.append(x)
         # 1-D basis factors and their derivatives at x, shape (d, K)
-        a, da = basis_1d(x, self.bounds, self.n_basis, derivative=True)
+        a, da = self._basis(x)
         if self.method == "dense":
             # S <- S + f(x) - phi, weighted: W <- W + Lambda * f(x) - Lambda * phi
             F = a[0]
             for i in range(1, self.d):
                 F = np.multiply.outer(F, a[i])
-            self._W += self._lam * F - self._P
+            F *= self._lam
+            F -= self._P
+            self._W += F
             B = _gradient_contraction(self._W, a, da)
         else:
             B = self._tt.add_and_gradient(a, da)
         norm = np.sqrt(B @ B)
         if not norm > 0:
             return np.zeros(self.d)
-        u = -self.max_speed / norm * B  # control law u = -u_max B / |B|
+        u = B * (-self.max_speed / norm)  # control law u = -u_max B / |B|
         # boundary handling: clip the next position to the box, u = (clip(x + u dt) - x) / dt
-        nxt = np.minimum(np.maximum(x + u * self.dt, self.bounds[0]), self.bounds[1])
-        return (nxt - x) / self.dt
+        nxt = x + u * self.dt
+        if (nxt < self.bounds[0]).any() or (nxt > self.bounds[1]).any():
+            u = (np.clip(nxt, self.bounds[0], self.bounds[1]) - x) / self.dt
+        return u
 
     def run(self, x0, n_steps: int) -> np.ndarray:
         """Integrate ``x <- x + step(x) dt`` for ``n_steps`` steps from ``x0``; positions, shape (n_steps+1, d)."""
