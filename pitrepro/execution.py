@@ -106,8 +106,9 @@ class Command:
     s: float  #: measured phase (Eq. 23), m
     s_star: float  #: compensated phase (Eq. 25), m
     e_s: float  #: phase error (Eq. 24, signed), m/s
-    horizon: float  #: time horizon h of the Eq. 9 step that placed the desired pose, s
-    done: bool  #: the measured phase reached the end of the policy
+    lead: float  #: how far ahead of the measured pose the desired pose lies along the policy, phase units (m)
+    horizon: float  #: lead / ṡ_d: the time the policy takes to cover the lead (the Δt of an equivalent Eq. 9 step), s
+    done: bool  #: the measured phase reached the end of the policy (within ``end_tolerance``)
 
 
 # ------------------------------------------------------------------ scalar quaternion kernels (tuples of floats)
@@ -361,7 +362,7 @@ class PolicyExecutor:
         self._rate_cmd = rate
         self._q_d_prev = q_d
         return Command(p_d=p_d, q_d=np.array(q_d), nu=nu, omega=np.array(omega), s=self.s, s_star=s_star,
-                       e_s=e_s, horizon=h, done=self.s >= self.length - prm.end_tolerance)
+                       e_s=e_s, lead=lead, horizon=h, done=self.s >= self.length - prm.end_tolerance)
 
 
 @dataclass(slots=True)

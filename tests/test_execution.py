@@ -80,6 +80,7 @@ def test_desired_pose_lies_ahead_by_the_named_lead(policy):
         command = executor.step(p0, q0)
         rate = command.nu + policy.gamma * np.linalg.norm(command.omega)
         assert command.horizon == pytest.approx(lead_time, rel=1e-9)
+        assert command.lead == pytest.approx(rate * lead_time, rel=1e-9)
         # on the straight part the desired position is nu h ahead along x
         np.testing.assert_allclose(command.p_d, [rate * lead_time * command.nu / rate, 0, 0], atol=2e-5)
 
@@ -88,8 +89,10 @@ def test_desired_pose_lies_ahead_by_the_named_lead(policy):
 def test_phase_by_projection_tracks_the_arc_length_on_a_moving_wire(policy):
     wire = demo_wire()
     plant = demo_plant(motion=Sway.out_of_plane(wire, amplitude=0.1, lift=0.03))
-    trace = run_closed_loop(plant, PolicyExecutor(policy, 1e-3), 8.0)
+    executor = PolicyExecutor(policy, 1e-3)
+    trace = run_closed_loop(plant, executor, 8.0)
     assert trace.reached_at is not None
+    assert executor.step(plant.state.position, plant.state.quaternion).done
     # true phase: Eq. 17 of the ring's motion relative to the wire (what an observer on the wire sees)
     p_rel, q_rel = relative_poses(wire, trace.sigma, trace.psi)
     s_true = encode(p_rel, q_rel, 1e-3, policy.gamma).s
