@@ -1,0 +1,184 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 04 — Searching for the initial pose with ergodic control (Sec. IV, Fig. 4)
+#
+# Vision gives the robot only a rough idea of where the assembly starts: a probability distribution $p(x)$ over
+# the initial pose, here a Gaussian mixture (GMM). The robot must then *search*: move its tool until contact
+# tells it that it has found the right spot. Nemec et al. use **ergodic control** (Mathew & Mezić 2011, [23]) for
+# that search, with the tensor-train speed-up of Shetty, Silvério & Calinon 2022 ([24]) for high dimensions.
+#
+# A trajectory is *ergodic* with respect to $p$ when the fraction of time it spends in every region equals the
+# probability of that region. An ergodic searcher therefore spends most of its time where the target most likely
+# is, but never stops visiting the unlikely places — unlike a greedy searcher that keeps circling the peak.
+
+# %%
+import time
+
+import numpy as np
+
+from pitrepro.config import pick
+from pitrepro.plots.search import plot_coverage_2d, plot_fig4, plot_metric_curves, plot_time_to_find
+from pitrepro.search import (
+    METHODS,
+    ErgodicController,
+    GaussianMixture,
+    default_bounds,
+    ergodic_metric,
+    evaluate,
+    fig4_setting,
+    gmm_coefficients,
+    sampling_trajectory,
+    spiral_trajectory,
+)
+
+# %% [markdown]
+# ## 1. Measuring coverage with a Fourier basis
+#
+# On the search box $[L, U]$ we use products of cosines,
+# $f_k(x) = \prod_i \cos(k_i \pi (x_i - L_i)/l_i)/\sqrt{h_{k_i}}$ with $0 \le k_i < K$. The distribution has
+# coefficients $\phi_k = \int p\, f_k$, the trajectory has time averages $c_k = \frac1T\sum_t f_k(x_t)$, and the
+# **ergodic metric** is $\varepsilon = \sum_k \Lambda_k (c_k - \phi_k)^2$ with
+# $\Lambda_k = (1 + \|k\|^2)^{-(d+1)/2}$ — coarse mismatches count more than fine ones.
+#
+# For a Gaussian the coefficients have a closed form: write the product of cosines as an average of
+# $2^{d-1}$ cosines of sign-reflected sums, $\prod_i\cos a_i = 2^{-(d-1)}\sum_s \cos(a_1 + s_2 a_2 + \dots)$, and
+# use the Gaussian characteristic function. (Some public code takes only the first $d$ rows of a Hadamard matrix
+# as the sign vectors; that is the full set for $d \le 3$ only — the tests show it fails in 4-D.)
+#
+# Left: a 2-D mixture. Right: what the controller "sees" — the density rebuilt from its $K^2$ coefficients.
+
+# %%
+g2 = GaussianMixture(
+    [0.5, 0.3, 0.2],
+    [[0.3, 0.35], [0.7, 0.6], [0.4, 0.75]],
+    [[[0.008, 0.003], [0.003, 0.005]], [[0.004, -0.002], [-0.002, 0.006]], [[0.003, 0.0], [0.0, 0.003]]],
+)
+b2 = default_bounds(g2)
+phi2 = gmm_coefficients(g2, b2, 10)
+path2 = ErgodicController(g2, b2, n_basis=10, max_speed=0.5, dt=0.01).run(g2.mean(), 1500)
+plot_coverage_2d(g2, path2, b2, coefficients=phi2, save="search_coverage_2d")
+
+# %% [markdown]
+# ## 2. The control law
+#
+# Let $S_k(t) = \sum_{\tau\le t}(f_k(x_\tau) - \phi_k)$ be the running mismatch of coefficient $k$. The direction
+# that decreases the metric fastest for a point robot with speed limit $u_{\max}$ is
+#
+# $$ B(x) = \sum_k \Lambda_k S_k \nabla f_k(x), \qquad u = -u_{\max}\, B / \|B\| . $$
+#
+# The robot always moves at full speed, towards the places that are *under-visited* compared with $p$. Because
+# the cosines have zero slope at the walls, it rarely wants to leave the box; when a step would, the command is
+# clipped so that the next position stays on the wall.
+#
+# Try the sliders: fewer basis functions give a coarser, faster sweep; the speed changes how far the robot gets
+# in 15 s. (Under nbconvert the widget only draws its default plot once.)
+
+# %%
+try:
+    from ipywidgets import IntSlider, FloatSlider, interact
+
+    def _show(n_basis=10, speed=0.5):
+        path = ErgodicController(g2, b2, n_basis=n_basis, max_speed=speed, dt=0.01).run(g2.mean(), 1500)
+        plot_coverage_2d(g2, path, b2)
+
+    interact(_show, n_basis=IntSlider(value=10, min=2, max=20), speed=FloatSlider(value=0.5, min=0.1, max=1.0))
+except ImportError:
+    print("ipywidgets not installed: sliders skipped")
+
+# %% [markdown]
+# The ergodic metric of the ergodic path keeps falling; the GMM sampling search (straight lines between points
+# drawn from $p$) and the spiral search of equal length cover the distribution less evenly.
+
+# %%
+s = fig4_setting()
+g3, K = s.distribution, s.n_basis
+b3 = default_bounds(g3)
+n_steps = int(pick(6000, 2000))
+erg3 = ErgodicController(g3, b3, n_basis=K, max_speed=s.max_speed, dt=s.dt).run(g3.mean(), n_steps)
+smp3 = sampling_trajectory(g3, g3.mean(), n_steps, s.max_speed, s.dt, np.random.default_rng(0), b3)
+spi3 = spiral_trajectory(g3, s.target_radius, g3.mean(), n_steps, s.max_speed, s.dt, b3)
+phi3 = gmm_coefficients(g3, b3, K)
+lengths = np.unique(np.geomspace(100, n_steps, 8).astype(int))
+curves = {
+    name: (lengths * s.dt, np.array([ergodic_metric(p[:n], g3, b3, K, coefficients=phi3) for n in lengths]))
+    for name, p in [("ergodic", erg3), ("sampling", smp3), ("spiral", spi3)]
+}
+plot_metric_curves(curves, save="search_ergodic_metric")
+
+# %% [markdown]
+# ## 3. Fig. 4: ergodic versus sampling-based search in 3-D
+#
+# Six equally weighted Gaussians (red spheres, one standard deviation), a hidden target (blue) drawn from the
+# same distribution. Same start (the mixture mean), same speed and same duration for both searchers.
+
+# %%
+target = g3.sample(np.random.default_rng(7), 1)[0]
+show = int(pick(3000, 1500))
+plot_fig4(g3, erg3[:show], smp3[:show], target, s.target_radius, save="fig4_ergodic_vs_sampling")
+
+# %% [markdown]
+# ## 4. Time to find: ergodic, sampling and spiral search
+#
+# Each trial hides a target drawn from $p$; the searcher finds it when it passes within the detection radius.
+# All methods: same targets, same speed, same budget `t_max`. The spiral is an Archimedean spiral around the
+# mixture mean in the plane of the two main axes, on layers along the third, with pitch
+# $2r/\sqrt{d-1}$ so that no point of the covered ellipsoid is farther than $r$ from the path.
+
+# %%
+n_trials = int(pick(1000, 200))
+t0 = time.perf_counter()
+results = {
+    m: evaluate(m, g3, s.target_radius, n_trials, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt, n_basis=K)
+    for m in METHODS
+}
+print(f"{n_trials} trials per method, t_max = {s.t_max} s, speed = {s.max_speed}/s, "
+      f"target radius = {s.target_radius} ({time.perf_counter() - t0:.1f} s)")
+for m, r in results.items():
+    print(f"{m:>9}: success {r.success_rate:.3f}  median over successes {r.median_time:5.1f} s  "
+          f"median over all {r.median_time_all:5.1f} s  mean (failures = t_max) {r.mean_time_capped:5.1f} s")
+plot_time_to_find(results, save="search_time_to_find")
+
+# %% [markdown]
+# **What we find.** Ergodic search finds clearly more targets within the budget than GMM sampling and far more
+# than the spiral, and its time-to-find distribution (the CDF) lies above both: the paper's claim on success
+# rate holds. The paper also says ergodic search is faster. Over *all* trials it is (shorter median and mean
+# with failures counted). Over the *successful* trials alone it is not: the spiral has the shortest median
+# because it only ever finds the targets close to the mean, and ergodic and sampling search are about tied —
+# the ergodic searcher's successes include the hard targets the others never reach. We report this as it is.
+
+# %% [markdown]
+# ## 5. Why tensor trains make 6-D feasible
+#
+# With $K$ basis functions per dimension there are $K^d$ coefficients: $10^6$ in 6-D. The dense controller
+# updates and contracts all of them at every step. A tensor train stores the coefficient tensor as $d$ small
+# cores, $A[k_1..k_d] = G_1[k_1]\cdots G_d[k_d]$, and the gradient $B$ needs only contractions of those cores
+# with the $d$ vectors of basis values at $x$ — $O(dKr^2)$ instead of $O(K^d)$. The coefficients of the GMM
+# come from a TT-cross ([24]) of the closed form; the running mismatch $S_k$ is kept as a train too, with the
+# newest points in a small buffer that is folded in and re-compressed every few steps.
+#
+# Timings on this machine (full numbers: `python -m pitrepro bench search`):
+
+# %%
+from pitrepro.benchmarks.search import time_controller  # noqa: E402
+
+cases = pick([(3, 10, "dense"), (6, 5, "dense"), (6, 5, "tt"), (6, 10, "tt")], [(3, 10, "dense"), (4, 6, "dense"), (4, 6, "tt")])
+for d, K_, method in cases:
+    r = time_controller(d, K_, method, n_calls=int(pick(300, 60)))
+    print(f"d = {d}, K = {K_:2d}, {method:>5}: {K_ ** d:>8} coefficients, set-up {r['setup_s']:6.2f} s, "
+          f"step median {r['median_us']:7.1f} µs")
+
+# %% [markdown]
+# The dense path wins as long as $K^d$ is small (up to about $2\cdot10^4$ coefficients, e.g. 6-D with $K = 5$);
+# for 6-D with $K = 10$ the dense tensor alone is 8 MB and each step would touch all of it, so the TT path is the
+# default there (`ErgodicController(..., method="auto")`).
