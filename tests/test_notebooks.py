@@ -19,3 +19,7 @@ def test_01_pose_invariant_representation():
 
 def test_03_adaptive_impedance_control():
     run_notebook("03_adaptive_impedance_control")
+
+
+def test_04_ergodic_search():
+    run_notebook("04_ergodic_search")
