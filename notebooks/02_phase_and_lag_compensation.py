@@ -31,7 +31,7 @@ import numpy as np
 from pitrepro.config import pick
 from pitrepro.data import demo_wire, load_demo
 from pitrepro.execution import DEFAULT_DELTA, DEFAULT_LEAD_TIME, ExecutorParams, PolicyExecutor
-from pitrepro.plants import FRICTION, PlantParams
+from pitrepro.plants import FRICTION
 from pitrepro.plots import execution as plots
 from pitrepro.representation import InvariantPolicy
 
@@ -39,7 +39,7 @@ demo = load_demo("ring_on_wire")
 policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
 print(f"policy: phase length {policy.length:.3f} m, demonstrated duration {policy.duration:.1f} s, "
       f"gamma = {policy.gamma} m/rad")
-print("plant:", PlantParams())
+print("plant:", plots.demo_plant().params)
 
 # %% [markdown]
 # ## 1. Why the offline phase (Eq. 17) cannot serve online
@@ -219,9 +219,11 @@ plots.plot_invariant_vs_replay(versus, demo, save="execution_invariant_vs_replay
 #   ring; a wire moved along its own tangent (or turned about it, for the rotational part) corrupts the phase.
 #   The paper states the same limitation.
 # * **One scalar phase for two motions.** The phase adds metres and $\gamma$ × radians. When translation sticks
-#   while rotation moves freely, the rotation advances the phase and the translation is lost. The plant's thread
-#   couples the two (the ring advances only by screwing, as a real thread does); without it, a ring held by
-#   friction a millimetre short of the end of the slide would turn the whole screw in place.
+#   while rotation moves freely, the rotation advances the phase and the translation is lost. Near the end of the
+#   slide the fitted policy already blends in the screw rotation (the demonstrator's pause has no phase length),
+#   and the ring stops translating about 1.4 mm short of the end of the slide. The plant's thread catches it in a
+#   chamfer of two pitches and from then on couples the two motions (the ring advances only by screwing, as on a
+#   real thread); without the chamfer the ring would turn the whole screw in place, short of the thread.
 # * **Friction dead band.** An offset-driven impedance stops wherever the spring force drops below Coulomb
 #   friction, $F_c/K_p$ (1 mm here); the paper's controller adds a dithering force (Eq. 36, notebook 03).
 # * **Speed.** A step of the executor takes a few tens of microseconds (`python -m pitrepro bench execution`).

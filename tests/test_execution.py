@@ -117,6 +117,32 @@ def test_lag_compensation_overcomes_friction(policy):
     assert np.max(lead) > 1e-3
 
 
+class NoisySensor:
+    """Wraps a controller: adds white noise to the measured poses it receives (seeded)."""
+
+    def __init__(self, inner, position_noise, orientation_noise, seed=0):
+        self.inner, self.sp, self.sq = inner, position_noise, orientation_noise
+        self.rng = np.random.default_rng(seed)
+
+    def _noisy(self, p, q):
+        turn = Q.from_rotation_vector(self.rng.normal(scale=self.sq, size=3))
+        return p + self.rng.normal(scale=self.sp, size=3), Q.multiply(q, turn)
+
+    def reset(self, p, q):
+        self.inner.reset(*self._noisy(p, q))
+
+    def step(self, p, q):
+        return self.inner.step(*self._noisy(p, q))
+
+
+def test_lag_compensation_with_sensor_noise(policy):
+    """Ten times the demonstration's sensor noise (50 µm, 0.5 mrad per sample): still at the end in 1.3×."""
+    executor = NoisySensor(PolicyExecutor(policy, 1e-3), 5e-5, 5e-4)
+    trace = run_closed_loop(demo_plant(friction=True), executor, 1.3 * policy.duration, stop_at_end=True)
+    assert trace.reached_at is not None
+    assert np.all(np.isfinite(trace.commands["s_star"]))
+
+
 def test_invariant_policy_reaches_the_end_of_a_displaced_wire_and_replay_does_not(demo, policy):
     rng = np.random.default_rng(11)
     base = demo_wire()

@@ -108,7 +108,9 @@ def test_thread_advances_the_ring_only_by_turning():
     # on the way, the advance is proportional to the turn
     turned, advanced = np.array(turns).T
     pitch = advanced[-1] / turned[-1]
-    assert 2 * math.pi * pitch == pytest.approx(params.thread_length / params.thread_turns, rel=0.6)
+    # wherever it caught in the chamfer, the thread takes it home in thread_turns turns
+    home = 2 * math.pi * pitch * params.thread_turns
+    assert params.thread_length - 1e-9 <= home <= params.thread_length + params.thread_lead_in + 1e-9
     np.testing.assert_allclose(advanced, pitch * turned, atol=1e-9)
 
 
