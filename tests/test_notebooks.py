@@ -17,6 +17,10 @@ def test_01_pose_invariant_representation():
     run_notebook("01_pose_invariant_representation")
 
 
+def test_02_phase_and_lag_compensation():
+    run_notebook("02_phase_and_lag_compensation")
+
+
 def test_03_adaptive_impedance_control():
     run_notebook("03_adaptive_impedance_control")
 
