@@ -9,6 +9,7 @@ returns its matplotlib figure and, given ``save="name"``, writes ``figures/name.
 from dataclasses import dataclass
 
 import matplotlib.pyplot as plt
+from matplotlib.ticker import MaxNLocator
 import numpy as np
 
 from pitrepro.data import demo_wire
@@ -159,7 +160,7 @@ def run_invariant_vs_replay(policy, demo, amplitude=0.2, lift=0.03, duration=Non
 def plot_invariant_vs_replay(result: dict, demo, save=None, n_wires=5):
     """Ring paths on the moving wire (3-D) and the constraint forces, invariant policy vs replay (cf. Fig. 6)."""
     invariant, replay, plant = result["invariant"], result["replay"], result["plant"]
-    fig = plt.figure(figsize=(12, 4.6))
+    fig = plt.figure(figsize=(12.5, 4.4))
     ax = fig.add_subplot(1, 3, 1, projection="3d")
     s = np.linspace(0.0, plant.length, 80)
     for t in np.linspace(0.0, invariant.t[-1], n_wires):
@@ -168,11 +169,10 @@ def plot_invariant_vs_replay(result: dict, demo, save=None, n_wires=5):
     ax.plot(*demo.positions.T, "k:", lw=1, label="demonstration (world)")
     ax.plot(*invariant.positions.T, "tab:blue", lw=1.5, label="invariant policy")
     ax.plot(*replay.positions.T, "tab:red", lw=1.5, label="replay")
-    ax.set_title("ring on the swaying wire (grey)")
+    ax.set_title("ring on the swaying wire (grey); axes in m", fontsize=10)
     ax.legend(fontsize=7, loc="upper left")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]", labelpad=-2)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(3))
     ax_f = fig.add_subplot(1, 3, 2)
     ax_f.plot(invariant.t, invariant.constraint_force, "tab:blue", label="invariant policy")
     ax_f.plot(replay.t, replay.constraint_force, "tab:red", label="replay")
