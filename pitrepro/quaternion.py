@@ -22,22 +22,22 @@ import numpy as np
 UNIT_TOLERANCE = 1e-3
 
 
-def _as_quaternions(q, name="q"):
-    q = np.asarray(q, dtype=float)
-    if q.ndim not in (1, 2) or q.shape[-1] != 4:
-        raise ValueError(f"{name} must have shape (4,) or (N, 4), got {q.shape}")
-    if not np.all(np.isfinite(q)):
+def _as_rows(values, width, name):
+    """``values`` as a float array of shape ``(width,)`` or ``(N, width)``, finite; ``ValueError`` otherwise."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim not in (1, 2) or values.shape[-1] != width:
+        raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {values.shape}")
+    if not np.all(np.isfinite(values)):
         raise ValueError(f"{name} contains NaN or inf")
-    return q
+    return values
+
+
+def _as_quaternions(q, name="q"):
+    return _as_rows(q, 4, name)
 
 
 def _as_vectors(v, name="v"):
-    v = np.asarray(v, dtype=float)
-    if v.ndim not in (1, 2) or v.shape[-1] != 3:
-        raise ValueError(f"{name} must have shape (3,) or (N, 3), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return v
+    return _as_rows(v, 3, name)
 
 
 def multiply(a, b):
