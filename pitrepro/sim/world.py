@@ -67,6 +67,7 @@ the physics, so the same configuration and command sequence give bitwise identic
 initialises :attr:`World.rng` (for disturbances drawn by the caller).
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,33 +76,6 @@ import pybullet as p
 from pitrepro import quaternion as Q
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene
-
-
-def _qmul(a, b) -> np.ndarray:
-    """Hamilton product of two (w, x, y, z) quaternions (scalar code: the hot path of ``read``)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
-
-
-def _cross(a, b) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _rotate_xyzw(q_xyzw, v) -> tuple:
-    """Rotate the 3-vector ``v`` by the PyBullet quaternion ``(x, y, z, w)`` (scalar code)."""
-    x, y, z, w = q_xyzw
-    vx, vy, vz = v
-    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
-
-
-def _matrix_xyzw(q_xyzw) -> np.ndarray:
-    x, y, z, w = q_xyzw
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 class SimulationDiverged(RuntimeError):
@@ -363,11 +337,13 @@ class World:
         # nominal TCP in the hand frame and the Jacobian point in the hand's inertial frame
         self._tcp_p, self._tcp_q = tool_nominal_pose(config)
         self._tcp_p_tuple = tuple(float(v) for v in self._tcp_p)
+        self._tcp_q_tuple = tuple(float(v) for v in self._tcp_q)
+        self._zeros = [0.0] * fr3.N_JOINTS
         # calculateJacobian (pybullet 3.2.7, measured) takes the point as an offset from the *link origin*
         # expressed in the link's *inertial-frame axes* (the hand's principal axes are rotated by its Iyz)
         com_q = Q.from_xyzw(p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)[4])
         self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p).tolist()
-        self._inverse_velocity_limits = 1.0 / fr3.VELOCITY_LIMITS
+        self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
         self.robot = SimRobot(self)
         self.bodies = [self.robot_id]
         self.environment = []
@@ -384,7 +360,8 @@ class World:
         self._sensor_in_tcp_q = Q.multiply(Q.conjugate(cq), tq)
         self._sensor_in_tcp_p = Q.rotate(Q.conjugate(cq), tp - cp)
         self._sensor_R = Q.matrix_from_quaternion(self._sensor_in_tcp_q)
-        self._sensor_R6 = np.kron(np.eye(2), self._sensor_R)
+        self._sensor_R_rows = tuple(tuple(float(v) for v in row) for row in self._sensor_R)
+        self._sensor_in_tcp_p_tuple = tuple(float(v) for v in self._sensor_in_tcp_p)
 
     # ------------------------------------------------------------------------------------------- state
     def reset(self, q) -> None:
@@ -401,9 +378,13 @@ class World:
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and velocities, shapes (7,), (7,)."""
+        q, dq = self._joint_lists()
+        return np.array(q), np.array(dq)
+
+    def _joint_lists(self) -> tuple[list, list]:
+        """Joint positions and velocities as Python lists (what the PyBullet calls take; no numpy overhead)."""
         states = p.getJointStates(self.robot_id, self.joints, physicsClientId=self.client)
-        q, dq = np.array([(s[0], s[1]) for s in states]).T
-        return q, dq
+        return [s[0] for s in states], [s[1] for s in states]
 
     def _hand_pose(self):
         ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
@@ -412,9 +393,7 @@ class World:
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z)."""
         ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
-        x, y, z, w = ls[5]
-        (px, py, pz), (ox, oy, oz) = ls[4], _rotate_xyzw(ls[5], self._tcp_p_tuple)
-        return np.array((px + ox, py + oy, pz + oz)), _qmul((w, x, y, z), self._tcp_q)
+        return self._tcp_from_hand(ls[4], ls[5])
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Actual object frame (the tool link, including the grasp error) in the world."""
@@ -424,28 +403,49 @@ class World:
         return np.array(ls[4]), Q.from_xyzw(ls[5])
 
     def _compute_state(self) -> RobotState:
+        # hot path (once per control period): PyBullet's tuples are combined with scalar arithmetic and turned
+        # into numpy arrays once; ``self._joints`` holds the joint lists read right after the last step
         c, r = self.client, self.robot_id
-        q, dq = self._joints if self._joints is not None else self.joint_state()
-        ql, zeros = q.tolist(), [0.0] * fr3.N_JOINTS
-        position, quaternion = self.tcp_pose()
-        jl, ja = p.calculateJacobian(r, fr3.HAND_LINK, self._jac_point, ql, dq.tolist(), zeros, physicsClientId=c)
+        ql, dql = self._joints if self._joints is not None else self._joint_lists()
+        zeros = self._zeros
+        ls = p.getLinkState(r, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=c)
+        position, quaternion = self._tcp_from_hand(ls[4], ls[5])
+        jl, ja = p.calculateJacobian(r, fr3.HAND_LINK, self._jac_point, ql, dql, zeros, physicsClientId=c)
         jacobian = np.array((*jl, *ja))
+        dq = np.array(dql)
+        twist = jacobian @ dq
         gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
         mass = np.array(p.calculateMassMatrix(r, ql, physicsClientId=c)) if self.config.mass_matrix else None
-        twist = jacobian @ dq
-        return RobotState(t=self.t, q=q, dq=dq, position=position, quaternion=quaternion,
+        return RobotState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
                           linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
                           wrench=self.sensor_wrench(), mass_matrix=mass)
+
+    def _tcp_from_hand(self, hand_position, hand_xyzw) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal object frame from the hand's link frame (PyBullet tuples); scalar code (hot path)."""
+        x, y, z, w = hand_xyzw
+        px, py, pz = hand_position
+        vx, vy, vz = self._tcp_p_tuple
+        tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+        bw, bx, by, bz = self._tcp_q_tuple
+        return (np.array((px + (vx + w * tx + y * tz - z * ty), py + (vy + w * ty + z * tx - x * tz),
+                          pz + (vz + w * tz + x * ty - y * tx))),
+                np.array((w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by,
+                          w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw)))
 
     def sensor_wrench(self) -> np.ndarray:
         """Wrist sensor reading ``(6,)``: wrench of environment + tool gravity on the tool, about the TCP, tool frame."""
         if self.tool_link is None:
             return np.zeros(6)
-        reaction = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
-        # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame
-        fm = -(self._sensor_R6 @ reaction)
-        fm[3:] += _cross(self._sensor_in_tcp_p, fm[:3])
-        return fm
+        # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame;
+        # the reading is minus it, rotated into the TCP frame and moved to the TCP (scalar code: hot path)
+        rx, ry, rz, rmx, rmy, rmz = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
+        (a, b, c), (d, e, f), (g, h, i) = self._sensor_R_rows
+        fx, fy, fz = -(a * rx + b * ry + c * rz), -(d * rx + e * ry + f * rz), -(g * rx + h * ry + i * rz)
+        px, py, pz = self._sensor_in_tcp_p_tuple
+        return np.array((fx, fy, fz,
+                         -(a * rmx + b * rmy + c * rmz) + py * fz - pz * fy,
+                         -(d * rmx + e * rmy + f * rmz) + pz * fx - px * fz,
+                         -(g * rmx + h * rmy + i * rmz) + px * fy - py * fx))
 
     def tool_gravity_wrench(self, quaternion=None) -> np.ndarray:
         """Wrench ``(6,)`` of the tool's gravity about the TCP in the tool frame (at the current pose by default)."""
@@ -582,14 +582,15 @@ class World:
                                     physicsClientId=self.client)
         p.stepSimulation(physicsClientId=self.client)
         self.t += self.config.dt
-        q, dq = self._joints = self.joint_state()
-        ratio = np.abs(dq) * self._inverse_velocity_limits
-        if not np.isfinite(q.sum() + ratio.sum()):
-            raise SimulationDiverged(f"joint state became NaN/inf at t = {self.t:.4f} s: q={q}, dq={dq}")
-        if ratio.max() > self.config.divergence_factor:
-            j = int(np.argmax(ratio))
+        self._joints = ql, dql = self._joint_lists()
+        # divergence check in scalar code (hot path): NaN or inf anywhere makes the sum non-finite
+        ratio = max([abs(v) * k for v, k in zip(dql, self._inverse_velocity_limits)])
+        if not math.isfinite(sum(ql) + sum(dql)):
+            raise SimulationDiverged(f"joint state became NaN/inf at t = {self.t:.4f} s: q={ql}, dq={dql}")
+        if ratio > self.config.divergence_factor:
+            j = int(np.argmax(np.abs(dql) * self._inverse_velocity_limits))
             raise SimulationDiverged(
-                f"joint {j + 1} velocity {dq[j]:.3g} rad/s exceeds {self.config.divergence_factor:g} x its limit "
+                f"joint {j + 1} velocity {dql[j]:.3g} rad/s exceeds {self.config.divergence_factor:g} x its limit "
                 f"{fr3.VELOCITY_LIMITS[j]} rad/s at t = {self.t:.4f} s (unstable controller or contact)")
 
     def step(self) -> None:
