@@ -21,6 +21,7 @@ from pitrepro.search import (
     spiral_trajectory,
     trajectory_coefficients,
 )
+from pitrepro.search import tt as tt_module
 from pitrepro.search.tt import tt_coefficients
 
 
@@ -168,6 +169,36 @@ def test_ergodic_metric_decreases_and_beats_sampling():
     sampled = sampling_trajectory(g, g.mean(), n, s.max_speed, s.dt, np.random.default_rng(0), b)
     assert sampled.shape == path.shape
     assert eps[-1] < ergodic_metric(sampled, g, b, K)
+
+
+def test_tt_step_kernels_match_the_reference_contractions():
+    rng = np.random.default_rng(3)
+    d, K = 5, 6
+    S = teneva.rand([K] * d, 7, seed=1)
+    lam = tt_module.lambda_train(d, K)
+    a, da = rng.normal(size=(d, K)), rng.normal(size=(d, K))
+    pairs = np.stack([a, da], axis=1)
+    ref = tt_module.contract_weighted_gradient(S, lam, a, da)
+    assert np.allclose(tt_module.hadamard_gradient(S, lam, pairs), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    Y = rng.normal(size=(9, d, K))
+    ref = tt_module.contract_gradient(lam, Y * a, Y * da).sum(axis=0)
+    assert np.allclose(tt_module.kernel_gradient(tt_module._pad_cores(lam), Y, pairs), ref, rtol=1e-12)
+    mats = [np.ascontiguousarray(G.transpose(1, 0, 2)).reshape(K, -1) for G in S]
+    ref = tt_module.contract_gradient(S, a[None], da[None])[0]
+    assert np.allclose(tt_module.train_gradient(mats, [(G.shape[0], G.shape[2]) for G in S], pairs), ref, rtol=1e-12)
+    X = teneva.add(S, tt_module._cp_train(Y))  # rank 16, rounded to tolerance 1e-3 / cap 8 as teneva does
+    steps = tt_module.tt_round_steps(X, 1e-3, 8)
+    n_pieces = 0
+    try:
+        while True:
+            next(steps)
+            n_pieces += 1
+    except StopIteration as done:
+        Z = done.value
+    assert n_pieces == 2 * (d - 1)
+    Zt = teneva.truncate(X, 1e-3, 8)
+    assert [G.shape for G in Z] == [G.shape for G in Zt]
+    assert np.linalg.norm(teneva.full(Z) - teneva.full(Zt)) <= 1e-6 * np.linalg.norm(teneva.full(Zt))
 
 
 def test_tt_controller_follows_dense_controller_in_4d():

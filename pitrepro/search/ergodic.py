@@ -43,7 +43,13 @@ class TTOptions:
     rank_max : int
         Rank cap of the running weighted coefficient tensor ``W``.
     fold_every : int
-        Steps buffered before they are folded into the tensor train ``W``.
+        Steps buffered before they are folded into the tensor train ``W`` (the rounding of a fold is spread
+        over the following steps, one core operation per step, so ``fold_every >= 2 (d - 1)`` keeps it off the
+        critical path).
+    phi_every : int
+        Every ``phi_every``-th fold also folds the accumulated ``-t phi``; in between it is contracted exactly.
+    weighted_phi_tol : float
+        Relative accuracy of the rounded train ``Lambda * phi``.
     """
 
     cross_tol: float = 1e-5
@@ -51,6 +57,8 @@ class TTOptions:
     round_tol: float = 1e-4
     rank_max: int = 32
     fold_every: int = 16
+    phi_every: int = 8
+    weighted_phi_tol: float = 1e-8
 
 
 _FLAT = {d: 2 ** (d - 1 - np.arange(d)) for d in range(1, 7)}  # flat index of (0, .., 1 at i, .., 0) in (2,)*d

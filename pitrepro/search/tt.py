@@ -9,10 +9,12 @@ A tensor train (TT) stores a ``K^d`` array as cores ``G_i`` of shape ``(r_{i-1},
   same mixture with diagonal covariances, then rounded.
 - :class:`TTState`: the controller state ``S = C - t phi`` as a train, with the visited points since the last
   rounding kept as a buffer; ``B(x)`` is the contraction of ``Lambda * S`` (and of the buffer) with the rank-1
-  gradient of the basis at ``x``.
+  gradient of the basis at ``x``.  The rounding that folds the buffer into the train is spread over the
+  following steps (:func:`tt_round_steps`, one core operation per step).
 """
 
 import numpy as np
+import scipy.linalg
 import teneva
 
 from pitrepro.search.basis import frequencies, normalisers, sign_reflections
@@ -171,14 +173,169 @@ def _cp_train(A: np.ndarray) -> list[np.ndarray]:
     return cores
 
 
+def _eigh(G: np.ndarray):
+    """Eigen-decomposition of a small symmetric matrix (ascending) with LAPACK's ``syevr`` through scipy.
+
+    ``numpy.linalg.eigh`` (``syevd`` of numpy's OpenBLAS) took 16 ms instead of 0.3 ms for 48 x 48 on this 2-core
+    machine when the other core was busy (its threads wait for each other); scipy's ``syevr`` does not.
+    """
+    return scipy.linalg.eigh(G, driver="evr", check_finite=False)
+
+
+def _gram_left(Z: np.ndarray) -> np.ndarray:
+    """``A^T A`` for the unfolding ``A = Z.reshape(r1 K, r2)``, as ``K`` small products (see :func:`tt_round_steps`)."""
+    Zt = np.ascontiguousarray(Z.transpose(1, 0, 2))  # (K, r1, r2)
+    return np.matmul(Zt.transpose(0, 2, 1), Zt).sum(axis=0)
+
+
+def _left_times(M: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """``M @ Z.reshape(r1, K r2)`` reshaped back to (m, K, r2), as ``K`` small products."""
+    Zt = np.ascontiguousarray(Z.transpose(1, 0, 2))  # (K, r1, r2)
+    return np.ascontiguousarray(np.matmul(M, Zt).transpose(1, 0, 2))
+
+
+def tt_round_steps(cores: list[np.ndarray], tol: float, rank_max: int):
+    """TT rounding (left-to-right orthogonalisation, then right-to-left truncation) as a generator.
+
+    Yields once after each of the ``2 (d - 1)`` core operations so that the work can be spread over several
+    controller steps; the rounded cores are the generator's return value.  Accuracy rule of
+    ``teneva.truncate(cores, tol, rank_max)``: relative Frobenius accuracy ``tol`` split evenly over the
+    ``d - 1`` truncations (singular values from the eigen-decomposition of the smaller Gram matrix, as
+    ``teneva.matrix_svd``), ranks capped at ``rank_max``.  The orthogonalisation also goes through Gram matrices
+    (``A = Q R`` with ``A^T A = V diag(lam) V^T``, ``R = lam^(1/2) V^T``; directions with ``lam < 1e-12 max lam``,
+    i.e. singular values below ``1e-6`` of the largest, are dropped).  All products are batched over the mode
+    index ``K`` so that each BLAS call stays small, and the eigen-decompositions use :func:`_eigh`: on a loaded
+    2-core machine numpy's threaded QR / ``eigh`` were 30-300x slower than single-threaded ones.
+    """
+    Z = list(cores)
+    d = len(Z)
+    if d == 1:
+        return Z
+    for i in range(d - 1):
+        lam, V = _eigh(_gram_left(Z[i]))
+        keep = lam > 1e-12 * max(lam[-1], np.finfo(float).tiny)
+        keep[-1] = True
+        lam, V = lam[keep], V[:, keep]
+        root = np.sqrt(np.maximum(lam, np.finfo(float).tiny))
+        Z[i] = np.matmul(Z[i], V / root)  # orthonormal columns, (r1, K, r')
+        Z[i + 1] = _left_times(root[:, None] * V.T, Z[i + 1])
+        yield
+    e = tol / np.sqrt(d - 1) * np.linalg.norm(Z[-1])
+    for i in range(d - 1, 0, -1):
+        Zt = np.ascontiguousarray(Z[i].transpose(1, 0, 2))  # (K, r1, r2)
+        w, U = _eigh(np.matmul(Zt, Zt.transpose(0, 2, 1)).sum(axis=0))  # Gram of the (r1, K r2) unfolding
+        w, U = np.maximum(w[::-1], 0.0), U[:, ::-1]
+        tail = np.cumsum(w[::-1])[::-1]  # tail[j] = sum of w[j:], the squared error of keeping j values
+        rank = max(1, min(int(rank_max), int(np.count_nonzero(tail > e * e))))
+        s = np.sqrt(w[:rank])
+        s[s == 0] = 1.0
+        U = U[:, :rank]
+        Z[i] = np.ascontiguousarray(np.matmul(U.T / s[:, None], Zt).transpose(1, 0, 2))  # orthonormal rows
+        Z[i - 1] = np.matmul(Z[i - 1], U * s)
+        yield
+    return Z
+
+
+def _pad_cores(cores: list[np.ndarray]) -> np.ndarray:
+    """Cores ``(r_{i-1}, K, r_i)`` zero-padded to one array of shape (d, K, q, q), ``q = max r``."""
+    q = max(max(G.shape[0], G.shape[2]) for G in cores)
+    out = np.zeros((len(cores), cores[0].shape[1], q, q))
+    for i, G in enumerate(cores):
+        out[i, :, : G.shape[0], : G.shape[2]] = G.transpose(1, 0, 2)
+    return out
+
+
+def kernel_gradient(lam_padded: np.ndarray, Y: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """``sum_n <Lambda, y_n * grad f(x)>``: the rank-1 terms ``f(y_n)`` contracted with ``Lambda`` at ``x``.
+
+    Parameters
+    ----------
+    lam_padded : ndarray, shape (d, K, q, q)
+        ``Lambda``'s cores from :func:`_pad_cores` (index 0 of the padded rank is the boundary).
+    Y : ndarray, shape (n, d, K)
+        Basis factors of the points ``y_n``.
+    pairs : ndarray, shape (d, 2, K)
+        Basis factors and derivatives at ``x``.
+
+    Returns
+    -------
+    ndarray, shape (d,)
+    """
+    n, d, K = Y.shape
+    q = lam_padded.shape[2]
+    Z = (Y.transpose(1, 0, 2)[:, :, None, :] * pairs[:, None]).reshape(d, 2 * n, K)
+    M = np.matmul(Z, lam_padded.reshape(d, K, q * q)).reshape(d, n, 2, q, q)
+    left = [None] * d  # left[i]: (n, 1, q), products of cores 0 .. i-1 with the values
+    v = np.zeros((n, 1, q))
+    v[:, 0, 0] = 1.0
+    for i in range(d):
+        left[i] = v
+        v = np.matmul(v, M[i, :, 0])
+    w = np.zeros((n, q, 1))
+    w[:, 0, 0] = 1.0
+    out = np.empty(d)
+    for i in range(d - 1, -1, -1):
+        out[i] = np.matmul(np.matmul(left[i], M[i, :, 1]), w).sum()
+        w = np.matmul(M[i, :, 0], w)
+    return out
+
+
+def train_gradient(mats: list[np.ndarray], shapes, pairs: np.ndarray) -> np.ndarray:
+    """``B_i = <A, v_1 x ... x v_i' x ... x v_d>`` for one train ``A`` (cores as ``(K, r r')`` matrices) and one point."""
+    d = len(mats)
+    M = [(pairs[i] @ mats[i]).reshape(2, r1, r2) for i, (r1, r2) in enumerate(shapes)]
+    left = [None] * d
+    v = np.ones(1)
+    for i in range(d):
+        left[i] = v
+        v = v @ M[i][0]
+    w = np.ones(1)
+    out = np.empty(d)
+    for i in range(d - 1, -1, -1):
+        out[i] = left[i] @ M[i][1] @ w
+        w = M[i][0] @ w
+    return out
+
+
+def hadamard_gradient(S: list[np.ndarray], lam: list[np.ndarray], pairs: np.ndarray) -> np.ndarray:
+    """``B_i = <Lambda * S, v_1 x ... x v_i' x ... x v_d>`` (same result as :func:`contract_weighted_gradient`).
+
+    Sweep states ``L_i``, ``R_i`` of shape ``(r_S, r_Lambda)``; per core a handful of matrix products on
+    C-contiguous reshapes (no transposes): ``O(d K r_S r_L (r_S + r_L))`` operations.
+    """
+    d = len(S)
+    la = [G * pairs[i, 0][None, :, None] for i, G in enumerate(lam)]  # Lambda_i scaled by v_i
+    left = [None] * d
+    L = np.ones((1, 1))
+    for i in range(d):
+        left[i] = L
+        r1, K, r2 = S[i].shape
+        U = (L @ la[i].reshape(la[i].shape[0], -1)).reshape(r1 * K, -1)
+        L = S[i].reshape(r1 * K, r2).T @ U
+    R = np.ones((1, 1))
+    out = np.empty(d)
+    for i in range(d - 1, -1, -1):
+        r1, K, r2 = S[i].shape
+        q1 = lam[i].shape[0]
+        V = S[i].reshape(r1 * K, r2) @ R  # (r1 K, q2)
+        D = lam[i] * pairs[i, 1][None, :, None]
+        out[i] = np.vdot(left[i] @ D.reshape(q1, -1), V)
+        R = V.reshape(r1, -1) @ la[i].reshape(q1, -1).T
+    return out
+
+
 class TTState:
     """Running ``S = C - t phi`` of the ergodic controller as a tensor train plus a buffer of recent points.
 
-    Between roundings ``S_true = S_tt + sum_{y in buffer} f(y) - b phi`` (``b`` points in the buffer); every
-    ``fold_every`` steps the buffer is folded in, ``S_tt <- round(S_tt + CP(buffer) - b phi)``
-    (``teneva.truncate`` with ``round_tol`` and the cap ``rank_max``).  ``B(x)`` is assembled from the weighted
-    contraction of ``S_tt`` (:func:`contract_weighted_gradient`), the buffer kernel ``<Lambda, f(y) * grad
-    f(x)>`` and ``-b <Lambda * phi, grad f(x)>``.
+    ``S_true = S_tt + sum_{y in buffer} f(y) - n_phi phi``: ``S_tt`` is a rounded train, the buffer holds the
+    basis factors of the points not yet in ``S_tt`` (up to ``2 fold_every``) and ``n_phi`` counts the steps whose
+    ``-phi`` is not yet in ``S_tt``.  When ``fold_every`` points are pending, a fold
+    ``S_tt <- round(S_tt + CP(first fold_every points) [- n_phi phi])`` (rounding accuracy ``round_tol``, rank cap
+    ``rank_max``; the ``-n_phi phi`` term every ``phi_every``-th fold) is started and advanced by one core
+    operation per step (:func:`tt_round_steps`); until it completes, the old ``S_tt`` and the full buffer are
+    used, so ``B`` is always that of the same ``S_true``.  ``B(x)`` is the sum of the weighted contraction of
+    ``S_tt`` (:func:`hadamard_gradient`), the buffer kernel (:func:`kernel_gradient`) and
+    ``-n_phi <Lambda * phi, grad f(x)>`` (:func:`train_gradient`).
     """
 
     def __init__(self, distribution: GaussianMixture, bounds, n_basis: int, options):
@@ -186,33 +343,65 @@ class TTState:
         self.d, self.K = distribution.d, n_basis
         self.phi = tt_coefficients(distribution, bounds, n_basis, tol=options.cross_tol, sweeps=options.cross_sweeps)
         self.lam = lambda_train(self.d, n_basis)
-        self.P = teneva.truncate(teneva.mul(self.lam, self.phi), 1e-8)  # Lambda * phi
+        self.P = teneva.truncate(teneva.mul(self.lam, self.phi), options.weighted_phi_tol)  # Lambda * phi
+        self._P_mats = [np.ascontiguousarray(G.transpose(1, 0, 2)).reshape(n_basis, -1) for G in self.P]
+        self._P_shapes = [(G.shape[0], G.shape[2]) for G in self.P]
+        self._lam_padded = _pad_cores(self.lam)
         self.S = None  # zero train
-        self.buffer = np.empty((options.fold_every, self.d, n_basis))
-        self.b = 0
+        self.buffer = np.empty((2 * options.fold_every, self.d, n_basis))
+        self.b = 0  # points in the buffer
+        self.n_phi = 0
+        self._fold = None  # running generator of tt_round_steps
+        self._fold_phi = 0
+        self._n_folds = 0
 
-    def _fold(self):
-        scaled = [G.copy() for G in self.phi]
-        scaled[0] = -float(self.b) * scaled[0]
-        update = teneva.add(_cp_train(self.buffer[: self.b]), scaled)  # CP(buffer) - b phi
-        total = update if self.S is None else teneva.add(self.S, update)
-        self.S = teneva.truncate(total, self.options.round_tol, self.options.rank_max)
-        self.b = 0
+    def _start_fold(self):
+        R = self.options.fold_every
+        parts = [_cp_train(self.buffer[:R].copy())]
+        self._fold_phi = 0
+        self._n_folds += 1
+        if self._n_folds % self.options.phi_every == 0:
+            self._fold_phi = self.n_phi
+            scaled = list(self.phi)
+            scaled[0] = -float(self.n_phi) * scaled[0]
+            parts.append(scaled)
+        if self.S is not None:
+            parts.append(self.S)
+        total = parts[0]
+        for p in parts[1:]:
+            total = teneva.add(total, p)
+        self._fold = tt_round_steps(total, self.options.round_tol, self.options.rank_max)
+
+    def _advance_fold(self, to_end: bool = False):
+        try:
+            next(self._fold)
+            while to_end:
+                next(self._fold)
+        except StopIteration as done:
+            R = self.options.fold_every
+            self.S = done.value
+            self.buffer[: self.b - R] = self.buffer[R: self.b].copy()
+            self.b -= R
+            self.n_phi -= self._fold_phi
+            self._fold = None
 
     def gradient(self, a: np.ndarray, da: np.ndarray) -> np.ndarray:
         """``B(x)`` for the current state; ``a``, ``da``: basis factors at ``x``, shape (d, K)."""
-        B = -self.b * contract_gradient(self.P, a[None], da[None])[0]
+        pairs = np.stack([a, da], axis=1)  # (d, 2, K)
+        B = -float(self.n_phi) * train_gradient(self._P_mats, self._P_shapes, pairs)
         if self.S is not None:
-            B += contract_weighted_gradient(self.S, self.lam, a, da)
+            B += hadamard_gradient(self.S, self.lam, pairs)
         if self.b:
-            A = self.buffer[: self.b]
-            B += contract_gradient(self.lam, A * a, A * da).sum(axis=0)
+            B += kernel_gradient(self._lam_padded, self.buffer[: self.b], pairs)
         return B
 
     def add_and_gradient(self, a: np.ndarray, da: np.ndarray) -> np.ndarray:
         """Add the point with basis factors ``a`` to ``S`` and return ``B`` at that point."""
-        if self.b == self.options.fold_every:
-            self._fold()
+        if self._fold is not None:
+            self._advance_fold(to_end=self.b == self.buffer.shape[0])
+        if self._fold is None and self.b >= self.options.fold_every:
+            self._start_fold()
         self.buffer[self.b] = a
         self.b += 1
+        self.n_phi += 1
         return self.gradient(a, da)
