@@ -235,9 +235,13 @@ plots.draw_fig3_block_scheme(save="fig3_block_scheme")
 # %%
 from pitrepro.viz import Scene  # noqa: E402
 
-scene = Scene(fps=25)
+scene = Scene(fps=25)  # returns at once; a live server (full mode only) starts in the background
+scene.set_camera((1.3, -1.1, 0.9))
+print(f"live viewer: {scene.url or 'not started (PITREPRO_FAST=1 or still starting)'}")
+
+# %%
 viewed = run_tilted_rod(AICParameters(), RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.03)),
                         on_frame=scene.capture)
 scene.publish_animation(repetitions=3)
-print(f"{scene.n_frames} frames; live viewer: {scene.url or 'not started'}")
+print(f"{scene.n_frames} frames recorded")
 scene.show(height=480)

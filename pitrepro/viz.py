@@ -112,6 +112,7 @@ class Scene:
         self._client = None
         self._objects: dict[str, bytes] = {}  # path -> packed set_object
         self._transforms: dict[str, bytes] = {}  # path -> packed set_transform (latest)
+        self._properties: dict[tuple[str, str], bytes] = {}  # (path, property) -> packed set_property
         self._animation = None  # meshcat.animation.Animation
         self._animation_packed = None
         self.n_frames = 0
@@ -193,6 +194,8 @@ class Scene:
                 self._transforms[path] = packed
             elif kind == "set_animation":
                 self._animation_packed = packed
+            elif kind == "set_property":
+                self._properties[(path, data["property"])] = packed
             if self._vis is not None:
                 self._forward(kind, path, packed)
 
@@ -210,6 +213,19 @@ class Scene:
         from meshcat.path import Path
 
         self._send(SetTransform(np.asarray(T, dtype=float), Path(tuple(path.strip("/").split("/")))))
+
+    def set_camera(self, position=(1.3, -1.1, 0.9)) -> None:
+        """Place the viewer's camera at a world ``position`` (m, z up); it keeps looking at the origin.
+
+        Meshcat's camera node lives in a y-up frame: the world point ``(x, y, z)`` is ``(x, z, -y)`` there.
+        """
+        from meshcat.commands import SetProperty
+        from meshcat.path import Path
+
+        x, y, z = (float(v) for v in position)
+        if not np.all(np.isfinite([x, y, z])):
+            raise ValueError(f"camera position must be finite, got {position}")
+        self._send(SetProperty("position", [x, z, -y], Path(("Cameras", "default", "rotated", "<object>"))))
 
     # ------------------------------------------------------------------ mirroring
     def mirror(self, world=None, client: int | None = None, bodies=None) -> None:
@@ -388,7 +404,7 @@ class Scene:
         with open(viewer_js, encoding="utf-8") as f:
             script = f.read()
         with self._lock:
-            blobs = list(self._objects.values()) + list(self._transforms.values())
+            blobs = list(self._objects.values()) + list(self._transforms.values()) + list(self._properties.values())
             if self._animation_packed is not None:
                 blobs.append(self._animation_packed)
         encoded = ",\n".join(f'"{base64.b64encode(b).decode("ascii")}"' for b in blobs)

@@ -164,3 +164,16 @@ def test_mirrors_the_fr3_world_with_light_meshes():
         np.testing.assert_allclose(centre, tool_p, atol=1e-3)
         page = scene.static_html()
         assert len(page) < 5e6  # the 1-2 MB Panda visual meshes were replaced by the collision meshes
+
+
+def test_camera_position_is_recorded_in_the_static_page():
+    scene = Scene(start_server=False)
+    scene.set_camera((1.0, -2.0, 0.5))
+    scene.set_camera((1.5, -1.0, 0.8))  # the latest position wins
+    props = [c for c in decoded_commands(scene.static_html()) if c["type"] == "set_property"]
+    assert len(props) == 1
+    assert props[0]["path"] == "/Cameras/default/rotated/<object>" and props[0]["property"] == "position"
+    # Meshcat's camera node is y-up: world (x, y, z) -> (x, z, -y)
+    assert props[0]["value"] == [1.5, 0.8, 1.0]
+    with pytest.raises(ValueError, match="finite"):
+        scene.set_camera((np.nan, 0, 0))
