@@ -339,3 +339,47 @@ def test_moving_the_rod_pushes_the_ring():
         assert moved > 5e-3  # the ring was carried along with the rod
         assert w.penetration(rod) < 3e-4
         assert max(forces) > 0.1
+
+
+def test_only_the_tool_collides_unless_arm_collisions():
+    """``arm_collisions=False`` (default): a box around the hand is ignored; with ``True`` the hand touches it."""
+    for arm_collisions in (False, True):
+        with World(WorldConfig(tool="ring", arm_collisions=arm_collisions)) as w:
+            hand_p = np.array(p.getLinkState(w.robot_id, fr3.HAND_LINK, physicsClientId=w.client)[4])
+            box = w.add_box([0.03, 0.03, 0.03], hand_p)
+            p.performCollisionDetection(physicsClientId=w.client)
+            links = {pt[3] for pt in p.getContactPoints(w.robot_id, box.id, physicsClientId=w.client)}
+            if arm_collisions:
+                assert links - {w.tool_link}  # the hand/fingers are in contact with the box
+            else:
+                assert links <= {w.tool_link}
+
+
+def test_arm_collisions_do_not_change_the_ring_on_rod_run():
+    a, pen_a, _ = _ring_run(WorldConfig(arm_collisions=False), n=300)
+    b, pen_b, _ = _ring_run(WorldConfig(arm_collisions=True), n=300)
+    assert np.array_equal(a, b) and pen_a == pen_b
+
+
+def test_ring_slammed_across_its_clearance_stays_tight():
+    """Speculative contacts (``contact_breaking_threshold``) stop a ring thrown onto the rod with 60 N.
+
+    Measured peaks: 0.109 / 0.051 mm at the default 0.01 (0.093 / 0.058 at PyBullet's 0.02; 0.109 / 0.165 at 0.005).
+    """
+    for flip in (150, 200):
+        with World(WorldConfig(tool="ring")) as w:
+            wire = scene.demo_wire()
+            rod = w.add_rod(wire, radius=0.005)
+            position, quaternion = wire.frame(0.08)
+            w.reset_tcp(position, quaternion, actual=True)
+            side = Q.matrix_from_quaternion(quaternion)[:, 1]
+            deepest, touched = 0.0, False
+            for k in range(2 * flip):
+                state = w.robot.read()
+                f = 60.0 * side * (1 if k < flip else -1) - 5 * state.linear_velocity
+                m = -0.5 * state.angular_velocity
+                w.robot.command(state.gravity + state.jacobian.T @ np.concatenate([f, m]) - 0.2 * state.dq)
+                w.robot.step()
+                deepest = max(deepest, w.penetration(rod))
+                touched = touched or np.linalg.norm(w.contact_wrench(rod)[:3]) > 10.0
+            assert touched and deepest < 1.5e-4

@@ -59,6 +59,25 @@ capsules, one rod link per capsule). Measured on that scene with pybullet 3.2.7:
   friction coefficients of the two bodies in contact: the tool gets ``tool_friction`` and environment bodies 1.0 by
   default, so the pair coefficient is ``tool_friction`` (0.3).
 - Link damping is set to zero on every link (PyBullet's default 0.04 linear/angular damping is not physical).
+- ``contactBreakingThreshold = contact_breaking_threshold`` (0.01 m instead of 0.02). Bullet grows every AABB by
+  this distance (broadphase pairs) and keeps contact points, including *speculative* ones at a positive distance,
+  up to about ``threshold x`` the smaller shape's bounding radius (measured at 0.02: a 5 mm sphere gets a contact
+  point 0.1 mm above a box, a 0.2 m sphere 2.8 mm above a 0.2 x 0.2 x 0.02 m box; at 0.01 half that). Those become
+  solver rows, and setting up contact rows on the 12-link arm is ~43 % of ``stepSimulation`` on the ring/rod
+  scene. 0.01 takes ~10 % off the instructions of that step with the same physics: ring path along the whole
+  demo rod within 2.3 µm of the 0.02 run, same penetration (0.064 mm) and contact forces; a ring thrown across
+  its clearance with 60 N penetrates at most 0.109 mm (0.093 mm at 0.02). Smaller values weaken the speculative
+  contacts (0.005: 0.165 mm, 0.002: 0.259 mm in that test), so they are not used
+  (``test_ring_slammed_across_its_clearance_stays_tight``). **The value is process-global in PyBullet** (Bullet's
+  ``gContactBreakingThreshold``, not per client): every :class:`World` sets it when created, and worlds alive at
+  the same time share the value of the last one created.
+- Arm collisions (``arm_collisions=False``, the default): the arm links, flange, hand and fingers get collision
+  group/mask 0, so only the tool touches the environment. This is a deliberate modelling choice: in these
+  experiments the held tool is what touches the rods and boxes (the ring/rod trajectories are bitwise identical
+  with and without arm collisions, ``test_arm_collisions_do_not_change_the_ring_on_rod_run``); it saves the
+  broadphase/narrowphase work for the hand's meshes near the rod (~4 % of ``stepSimulation`` at 0.01, ~7 % at
+  0.02). Set ``arm_collisions=True`` when the arm itself may hit something. The robot has no self-collision
+  either way (no ``URDF_USE_SELF_COLLISION``).
 
 PyBullet returns link poses in single precision (≈ 1e-7 relative), which bounds the accuracy of the TCP pose.
 
@@ -112,6 +131,10 @@ class WorldConfig:
     solver_iterations: int = 50
     contact_erp: float = 0.2
     contact_slop: float = 5e-5  #: m
+    #: m, PyBullet's ``contactBreakingThreshold`` (its default 0.02); process-global, see the module docstring
+    contact_breaking_threshold: float = 0.01
+    #: let the arm (base, links 1-8, hand, fingers) collide with the environment; False: only the tool does
+    arm_collisions: bool = False
     # divergence and state
     divergence_factor: float = 4.0  #: raise when |dq| > factor * velocity limit
     mass_matrix: bool = True  #: provide RobotState.mass_matrix
@@ -134,6 +157,8 @@ class WorldConfig:
             raise ValueError(f"ring_segments must be >= 6, got {self.ring_segments}")
         if self.joint_damping < 0 or self.joint_friction < 0:
             raise ValueError("joint_damping and joint_friction must be >= 0")
+        if not (np.isfinite(self.contact_breaking_threshold) and self.contact_breaking_threshold > 0):
+            raise ValueError(f"contact_breaking_threshold must be positive, got {self.contact_breaking_threshold}")
 
 
 # ----------------------------------------------------------------------------------------------- tool geometry
@@ -314,6 +339,7 @@ class World:
             fixedTimeStep=config.dt, numSubSteps=0, numSolverIterations=config.solver_iterations,
             deterministicOverlappingPairs=1, erp=config.contact_erp, contactERP=config.contact_erp,
             frictionERP=config.contact_erp, contactSlop=config.contact_slop, enableConeFriction=1,
+            contactBreakingThreshold=config.contact_breaking_threshold,
             physicsClientId=c)
         self.urdf = fr3.urdf_path(tool_urdf(config))
         self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
@@ -330,6 +356,12 @@ class World:
         p.setJointMotorControlArray(self.robot_id, self.joints, p.VELOCITY_CONTROL,
                                     targetVelocities=[0.0] * fr3.N_JOINTS,
                                     forces=[config.joint_friction] * fr3.N_JOINTS, physicsClientId=c)
+        if not config.arm_collisions:
+            # collision group 0 / mask 0: the arm links take part in no collision pair at all (the robot has
+            # no self-collision anyway); only the tool link touches the environment
+            for link in range(-1, n_links):
+                if link != self.tool_link:
+                    p.setCollisionFilterGroupMask(self.robot_id, link, 0, 0, physicsClientId=c)
         if self.tool_link is not None:
             p.changeDynamics(self.robot_id, self.tool_link, lateralFriction=config.tool_friction,
                              spinningFriction=0.0, rollingFriction=0.0, restitution=0.0, physicsClientId=c)
