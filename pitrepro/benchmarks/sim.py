@@ -6,8 +6,12 @@ Figures (``python -m pitrepro bench sim``):
   tool in free space;
 - ``contact_rtf``: the same for the ring threaded on the demo rod (:func:`pitrepro.sim.scene.demo_wire`), pulled
   along it by a Cartesian impedance with a sideways force that keeps it in contact; only the ``read``,
-  ``command`` and ``step`` calls are timed (the tiny test controller is not);
+  ``command`` and ``step`` calls are timed (the tiny test controller is not). Both worlds use the default
+  :class:`~pitrepro.sim.world.WorldConfig` (tight 1.5 mm ring clearance, cone friction, wrist sensor and mass
+  matrix on; ``arm_collisions=False``: only the tool collides; ``contact_breaking_threshold=0.01``);
 - ``contact_fraction``: share of the contact run's steps with at least one ring/rod contact point;
+- ``contact_penetration_max_mm``: deepest ring/rod penetration over the contact run (a check that the speed
+  does not come from softer contacts; the tests require <= 0.3 mm);
 - ``free_step_us``, ``contact_step_us``: median wall time of one ``read + command + step``, µs;
 - ``free_rtf_median``, ``contact_rtf_median``: ``dt`` / median step time, the real-time factor without the
   preemption spikes caused by other processes on a shared machine (the plain ``*_rtf`` use the total wall time).
@@ -27,7 +31,7 @@ def _timed_run(world, n_steps, controller):
     robot = world.robot
     clock = time.perf_counter
     times = np.empty(n_steps)
-    in_contact = 0
+    in_contact, deepest = 0, 0.0
     rod = world.environment[0] if world.environment else None
     for k in range(n_steps):
         start = clock()
@@ -38,9 +42,12 @@ def _timed_run(world, n_steps, controller):
         robot.command(tau)
         robot.step()
         times[k] = (middle - start) + (clock() - resume)
-        if rod is not None and p.getContactPoints(world.robot_id, rod.id, world.tool_link, physicsClientId=world.client):
+        points = p.getContactPoints(world.robot_id, rod.id, world.tool_link,
+                                    physicsClientId=world.client) if rod is not None else ()
+        if points:
             in_contact += 1
-    return times, in_contact / n_steps
+            deepest = max(deepest, max(-pt[8] for pt in points))
+    return times, in_contact / n_steps, deepest
 
 
 def _impedance(wire, s_start, speed, dt, n_steps, side_force=2.0):
@@ -67,7 +74,7 @@ def _impedance(wire, s_start, speed, dt, n_steps, side_force=2.0):
 def run() -> dict[str, float]:
     n_steps = pick(3000, 1000)
     world = World(WorldConfig(tool="ring"))
-    free_times, _ = _timed_run(world, n_steps, lambda k, state: state.gravity)
+    free_times, _, _ = _timed_run(world, n_steps, lambda k, state: state.gravity)
     world.close()
 
     world = World(WorldConfig(tool="ring"))
@@ -75,13 +82,14 @@ def run() -> dict[str, float]:
     world.add_rod(wire, radius=0.005)
     world.reset_tcp(*wire.frame(0.02), actual=True)
     controller = _impedance(wire, 0.02, 0.05, world.config.dt, n_steps)
-    contact_times, contact_fraction = _timed_run(world, n_steps, controller)
+    contact_times, contact_fraction, penetration = _timed_run(world, n_steps, controller)
     world.close()
     dt = world.config.dt
     return {
         "free_rtf": float(n_steps * dt / free_times.sum()),
         "contact_rtf": float(n_steps * dt / contact_times.sum()),
         "contact_fraction": float(contact_fraction),
+        "contact_penetration_max_mm": float(penetration * 1e3),
         "free_rtf_median": float(dt / np.median(free_times)),
         "contact_rtf_median": float(dt / np.median(contact_times)),
         "free_step_us": float(np.median(free_times) * 1e6),
