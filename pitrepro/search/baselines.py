@@ -10,14 +10,17 @@ import numpy as np
 from pitrepro.search.gmm import GaussianMixture, check_bounds, check_points, default_bounds
 
 
-def _check_motion(n_steps, max_speed, dt):
+def _check_search(distribution, start, n_steps, max_speed, dt, bounds):
+    """Validated ``(n_steps, bounds (2, d), start (d,))`` shared by the baselines."""
     if int(n_steps) != n_steps or n_steps < 0:
         raise ValueError(f"n_steps must be a non-negative integer, got {n_steps}")
     if not (np.isfinite(max_speed) and max_speed > 0):
         raise ValueError(f"max_speed must be positive, got {max_speed}")
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive, got {dt}")
-    return int(n_steps)
+    d = distribution.d
+    bounds = check_bounds(default_bounds(distribution) if bounds is None else bounds, d)
+    return int(n_steps), bounds, check_points(start, d, "start").reshape(d)
 
 
 def resample_polyline(vertices: np.ndarray, n_steps: int, step_length: float) -> np.ndarray:
@@ -51,10 +54,7 @@ def sampling_trajectory(distribution: GaussianMixture, start, n_steps: int, max_
     -------
     ndarray, shape (n_steps + 1, d)
     """
-    n_steps = _check_motion(n_steps, max_speed, dt)
-    d = distribution.d
-    bounds = check_bounds(default_bounds(distribution) if bounds is None else bounds, d)
-    start = check_points(start, d, "start").reshape(d)
+    n_steps, bounds, start = _check_search(distribution, start, n_steps, max_speed, dt, bounds)
     need = n_steps * max_speed * dt
     vertices, length = [start], 0.0
     while length <= need:
@@ -133,9 +133,6 @@ def spiral_trajectory(distribution: GaussianMixture, target_radius: float, start
     -------
     ndarray, shape (n_steps + 1, d)
     """
-    n_steps = _check_motion(n_steps, max_speed, dt)
-    d = distribution.d
-    bounds = check_bounds(default_bounds(distribution) if bounds is None else bounds, d)
-    start = check_points(start, d, "start").reshape(d)
+    n_steps, bounds, start = _check_search(distribution, start, n_steps, max_speed, dt, bounds)
     vertices = np.clip(np.vstack([start, spiral_vertices(distribution, target_radius)]), bounds[0], bounds[1])
     return resample_polyline(vertices, n_steps, max_speed * dt)
