@@ -48,7 +48,7 @@ def _environment(**values):
                 os.environ[k] = v
 
 
-def run_notebook(name: str, fast: bool = True, timeout: int = 1800, output_dir: Path | None = None) -> Path:
+def run_notebook(name: str, fast: bool = True, timeout: int | None = None, output_dir: Path | None = None) -> Path:
     """Execute one notebook top to bottom and write the executed ``.ipynb``; return its path.
 
     Parameters
@@ -57,8 +57,9 @@ def run_notebook(name: str, fast: bool = True, timeout: int = 1800, output_dir: 
         Notebook name, number prefix (``"01"``) or path of the jupytext source.
     fast : bool
         Run with ``PITREPRO_FAST=1`` (short loops) when True.
-    timeout : int
-        Seconds one cell may take.
+    timeout : int, optional
+        Seconds one cell may take before the run fails (default 600 in FAST mode, 3600 otherwise), so that a
+        hung kernel fails the run instead of stalling CI.
     output_dir : Path, optional
         Where the executed notebook goes (default ``build/notebooks``).
 
@@ -69,13 +70,15 @@ def run_notebook(name: str, fast: bool = True, timeout: int = 1800, output_dir: 
     """
     import jupytext
     import nbclient
-    from nbclient.exceptions import CellExecutionError
+    from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernelError
 
     source = find_notebook(name)
     notebook = jupytext.read(source)
     output_dir = Path(output_dir or REPO_ROOT / "build" / "notebooks")
     output_dir.mkdir(parents=True, exist_ok=True)
     target = output_dir / f"{source.stem}.ipynb"
+    if timeout is None:
+        timeout = 600 if fast else 3600
     client = nbclient.NotebookClient(
         notebook, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(source.parent)}}
     )
@@ -85,6 +88,8 @@ def run_notebook(name: str, fast: bool = True, timeout: int = 1800, output_dir: 
             client.execute()
     except CellExecutionError as error:
         raise NotebookError(f"notebook {source.name} failed:\n{error}") from None
+    except (CellTimeoutError, DeadKernelError) as error:
+        raise NotebookError(f"notebook {source.name} stopped: {type(error).__name__}: {error}") from None
     finally:
         import nbformat
 

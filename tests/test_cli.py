@@ -59,3 +59,12 @@ def test_fast_mode_flag(monkeypatch):
     assert config.fast_mode() and config.pick(100, 3) == 3
     monkeypatch.setenv("PITREPRO_FAST", "0")
     assert not config.fast_mode() and config.pick(100, 3) == 100
+
+
+def test_a_hung_cell_fails_the_run_instead_of_stalling(tmp_path):
+    from pitrepro.notebooks import NotebookError, run_notebook
+
+    slow = tmp_path / "98_slow.py"
+    slow.write_text("# %%\nimport time\ntime.sleep(30)\n")
+    with pytest.raises(NotebookError, match="98_slow.py stopped: CellTimeoutError"):
+        run_notebook(str(slow), timeout=2, output_dir=tmp_path)
