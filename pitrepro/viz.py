@@ -125,6 +125,13 @@ class Scene:
         if force:
             start_server = True
         if start_server:
+            # import meshcat here, in the caller's thread: importing it in the server thread at the same time as
+            # the commands below import meshcat.commands leaves one of them with a partially initialised module
+            import meshcat  # noqa: F401
+            import meshcat.animation  # noqa: F401
+            import meshcat.commands  # noqa: F401
+            import meshcat.geometry  # noqa: F401
+
             self._thread = threading.Thread(target=self._start_server, daemon=True)
             self._thread.start()
         if world is not None:
@@ -145,6 +152,8 @@ class Scene:
                 self._forward("set_object", path, data)
             for path, data in self._transforms.items():
                 self._forward("set_transform", path, data)
+            for (path, _), data in self._properties.items():
+                self._forward("set_property", path, data)
             if self._animation_packed is not None:
                 self._forward("set_animation", "", self._animation_packed)
 

@@ -177,3 +177,19 @@ def test_camera_position_is_recorded_in_the_static_page():
     assert props[0]["value"] == [1.5, 0.8, 1.0]
     with pytest.raises(ValueError, match="finite"):
         scene.set_camera((np.nan, 0, 0))
+
+
+def test_commands_right_after_starting_the_server_in_a_fresh_process():
+    """First import of meshcat races with the server thread unless Scene imports it up front."""
+    import subprocess
+    import sys
+
+    code = ("from pitrepro.viz import Scene\n"
+            "s = Scene(force=True)\n"
+            "s.set_camera((1.0, -1.0, 1.0))\n"
+            "assert s.wait_for_server(30.0), s.server_error\n"
+            "s.close()\n"
+            "print('ok')\n")
+    for _ in range(4):  # the race showed in about one fresh process in three before the fix
+        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-2000:]
