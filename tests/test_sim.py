@@ -49,10 +49,13 @@ def test_forward_kinematics_matches_dh_table(world):
         world.reset(q)
         ls = p.getLinkState(world.robot_id, fr3.FLANGE_LINK, computeForwardKinematics=1,
                             physicsClientId=world.client)
+        link_q = Q.from_xyzw(ls[5])  # the flange frame is a constant pose in the (merged) link's frame
+        flange_p = np.array(ls[4]) + Q.rotate(link_q, fr3.FLANGE_IN_LINK[0])
+        flange_q = Q.multiply(link_q, fr3.FLANGE_IN_LINK[1])
         T = _dh_flange(q)
-        assert np.linalg.norm(np.array(ls[4]) - T[:3, 3]) <= 1e-6
+        assert np.linalg.norm(flange_p - T[:3, 3]) <= 1e-6
         # PyBullet returns link poses in single precision: compare with an accurate small-angle metric
-        angle = Q.angle_between(Q.from_xyzw(ls[5]), Q.quaternion_from_matrix(T[:3, :3]))
+        angle = Q.angle_between(flange_q, Q.quaternion_from_matrix(T[:3, :3]))
         assert angle <= 1e-6
 
 
@@ -83,15 +86,69 @@ def test_limits_are_fr3_not_panda(world):
     assert np.all(world.robot.torque_limits == fr3.TORQUE_LIMITS)
 
 
+def _tensor(inertia):
+    ixx, iyy, izz, ixy, ixz, iyz = inertia
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
 def test_inertias_come_from_the_file(world):
     for j in range(7):
-        mass, com, inertia = fr3.LINK_INERTIALS[j + 1]
+        if j < 6:
+            mass, com, inertia = fr3.LINK_INERTIALS[j + 1]
+        else:  # arm link 7 with the hand and the fingers merged in
+            mass, com, inertia = _merged_link7_inertial()
+            assert mass == pytest.approx(fr3.LINK_INERTIALS[7][0] + fr3.HAND_MASS + 2 * fr3.FINGER_MASS)
         info = p.getDynamicsInfo(world.robot_id, j, physicsClientId=world.client)
         assert info[0] == pytest.approx(mass)
         assert np.allclose(info[3], com, atol=1e-9)
-        ixx, iyy, izz, ixy, ixz, iyz = inertia
-        tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        assert np.allclose(np.sort(info[2]), np.sort(np.linalg.eigvalsh(tensor)), rtol=1e-4, atol=1e-9)
+        assert np.allclose(np.sort(info[2]), np.sort(np.linalg.eigvalsh(_tensor(inertia))), rtol=1e-4, atol=1e-9)
+
+
+def _merged_link7_inertial():
+    """Link 7 + hand + fingers in the link-7 frame, by point-mass sums of each body's inertia (independent check)."""
+    def rz(a):
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+    flange = np.array([0.0, 0.0, 0.107])
+    hand_R = rz(-np.pi / 4)
+    bodies = [(*fr3.LINK_INERTIALS[7], np.eye(3), np.zeros(3)),
+              (fr3.HAND_MASS, fr3.HAND_COM, fr3.HAND_INERTIA, hand_R, flange)]
+    for sign, yaw in ((1, 0.0), (-1, np.pi)):
+        bodies.append((fr3.FINGER_MASS, (0, 0.01, 0.02), (2.3e-6, 2.3e-6, 7.5e-7, 0, 0, 0), hand_R @ rz(yaw),
+                       flange + hand_R @ [0, sign * fr3.FINGER_OPENING / 2, fr3.FINGER_Z]))
+    # each body as 6 point masses (m/6 at com +- a_k e_k along its principal axes) with the same inertia tensor;
+    # the inertia of the union about its centre of mass is then a plain sum over points
+    points, masses = [], []
+    for m, c, inertia, R, t in bodies:
+        values, axes = np.linalg.eigh(_tensor(inertia))
+        second = (values.sum() / 2 - values) / m  # second moments  sum_i m_i x_k^2 / m  along each principal axis
+        centre = R @ np.asarray(c) + t
+        for k in range(3):
+            for s in (1, -1):
+                points.append(centre + s * np.sqrt(3 * second[k]) * (R @ axes[:, k]))
+                masses.append(m / 6)
+    points, masses = np.array(points), np.array(masses)
+    mass = masses.sum()
+    com = masses @ points / mass
+    d = points - com
+    tensor = sum(mi * (di @ di * np.eye(3) - np.outer(di, di)) for mi, di in zip(masses, d))
+    return mass, com, (tensor[0, 0], tensor[1, 1], tensor[2, 2], tensor[0, 1], tensor[0, 2], tensor[1, 2])
+
+
+def test_combine_inertials_matches_a_split_box():
+    """Two halves of a box (each about its own centre, one rotated by pi about z) give the whole box."""
+    m, a, b, c = 2.0, 0.3, 0.2, 0.1  # full box: mass and edge lengths along x, y, z
+
+    def box(mass, x, y, z):
+        return (mass * (y * y + z * z) / 12, mass * (x * x + z * z) / 12, mass * (x * x + y * y) / 12, 0, 0, 0)
+
+    half = box(m / 2, a / 2, b, c)
+    flip = np.diag([-1.0, -1.0, 1.0])
+    mass, com, inertia = fr3.combine_inertials([(m / 2, (a / 4, 0, 0), half, np.eye(3), (0.5, 0.0, 0.0)),
+                                                (m / 2, (a / 4, 0, 0), half, flip, (0.5, 0.0, 0.0))])
+    assert mass == pytest.approx(m)
+    assert np.allclose(com, [0.5, 0.0, 0.0], atol=1e-12)
+    assert np.allclose(inertia, box(m, a, b, c), rtol=1e-12, atol=1e-15)
 
 
 def test_urdf_is_cached_by_content_and_uses_installed_meshes(tmp_path, monkeypatch):

@@ -8,7 +8,8 @@ Figures (``python -m pitrepro bench sim``):
   along it by a Cartesian impedance with a sideways force that keeps it in contact; only the ``read``,
   ``command`` and ``step`` calls are timed (the tiny test controller is not). Both worlds use the default
   :class:`~pitrepro.sim.world.WorldConfig` (tight 1.5 mm ring clearance, cone friction, wrist sensor and mass
-  matrix on; ``arm_collisions=False``: only the tool collides; ``contact_breaking_threshold=0.01``);
+  matrix on; ``arm_collisions=False``: only the tool collides; ``contact_breaking_threshold=0.01``; the 8-link
+  model with flange, hand and fingers merged into arm link 7, :mod:`pitrepro.sim.fr3`);
 - ``contact_fraction``: share of the contact run's steps with at least one ring/rod contact point;
 - ``contact_penetration_max_mm``: deepest ring/rod penetration over the contact run (a check that the speed
   does not come from softer contacts; the tests require <= 0.3 mm);

@@ -20,9 +20,17 @@ holds a hash of its text, so it is regenerated whenever the generator (or the me
 ``useFixedBase=True`` and ``flags=p.URDF_USE_INERTIA_FROM_FILE`` (otherwise PyBullet recomputes the inertias
 from the collision shapes).
 
-Links of the generated model (PyBullet link index = joint index): ``0..6`` the arm links 1..7 (revolute joints
-``fr3_joint1..7``), ``7`` the flange ``fr3_link8``, ``8`` ``fr3_hand``, ``9``/``10`` the (fixed) fingers, then
-any extra links appended with ``extra_links`` (the tool, see :mod:`pitrepro.sim.world`).
+Links of the generated model (PyBullet link index = joint index): ``0..5`` the arm links 1..6, ``6`` the last
+body ``fr3_link7`` (revolute joints ``fr3_joint1..7``), then any extra links appended with ``extra_links`` (the tool,
+see :mod:`pitrepro.sim.world`). Everything rigidly fixed to arm link 7 -- the flange, the hand and the two (fixed)
+fingers -- is merged into that one link: one inertial (combined mass, centre of mass and inertia tensor by the
+parallel-axis theorem, :func:`combine_inertials`) and the union of the collision and visual shapes. The dynamics
+are those of the chain of fixed links (a fixed joint is rigid in PyBullet's multibody), but each contact row the
+solver builds runs over 8 links instead of 12 (a third fewer). So :data:`FLANGE_LINK` and :data:`HAND_LINK` are
+the same link, whose link frame is the link-7 frame; the flange and hand frames are the constant poses
+:data:`FLANGE_IN_LINK` and :data:`HAND_IN_LINK` in it (:func:`link_to_hand`). PyBullet's own
+``URDF_MERGE_FIXED_LINKS`` is not used: it merges *every* fixed child, the tool too, which removes the tool's
+sensor joint (pybullet 3.2.7: 7 links left, the ring's boxes on ``fr3_link7``).
 """
 
 import hashlib
@@ -83,9 +91,14 @@ FINGER_OPENING = 0.01
 JOINT_DAMPING = 0.003
 JOINT_FRICTION = 0.2
 
-#: PyBullet link indices in the generated model.
-FLANGE_LINK = 7
-HAND_LINK = 8
+#: PyBullet link index of the body carrying the flange (arm link 7 with the flange, hand and fingers merged).
+FLANGE_LINK = 6
+#: PyBullet link index of the body carrying the hand (the same merged link as :data:`FLANGE_LINK`).
+HAND_LINK = 6
+#: Flange frame ``(position (3,), quaternion (w, x, y, z))`` in the link frame of :data:`FLANGE_LINK`.
+FLANGE_IN_LINK = (np.array(FLANGE_ORIGIN[0]), np.array([1.0, 0.0, 0.0, 0.0]))
+#: Hand frame ``fr3_hand`` (flange rotated by :data:`HAND_YAW` about z) in the link frame of :data:`HAND_LINK`.
+HAND_IN_LINK = (np.array(FLANGE_ORIGIN[0]), np.array([np.cos(HAND_YAW / 2), 0.0, 0.0, np.sin(HAND_YAW / 2)]))
 
 
 def mesh_dir() -> Path:
@@ -109,18 +122,63 @@ def inertial_xml(mass, com, inertia, rpy=(0.0, 0.0, 0.0)) -> str:
     )
 
 
-def _mesh_xml(kind, name, mesh, rpy=(0.0, 0.0, 0.0)) -> str:
+def _rz(angle) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rpy_from_matrix(R) -> tuple:
+    """URDF roll-pitch-yaw (``R = Rz(yaw) Ry(pitch) Rx(roll)``) of a rotation matrix."""
+    pitch = np.arcsin(-np.clip(R[2, 0], -1.0, 1.0))
+    return float(np.arctan2(R[2, 1], R[2, 2])), float(pitch), float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def combine_inertials(parts):
+    """Mass, centre of mass and inertia of rigidly joined bodies, all in one common frame.
+
+    Parameters
+    ----------
+    parts : iterable of (mass, com (3,), inertia (Ixx, Iyy, Izz, Ixy, Ixz, Iyz), R (3, 3), t (3,))
+        Each body's inertial in its own frame, whose pose in the common frame is ``(R, t)``.
+
+    Returns
+    -------
+    mass : float
+    com : ndarray, shape (3,)
+    inertia : tuple (Ixx, Iyy, Izz, Ixy, Ixz, Iyz)
+        About the combined centre of mass, common-frame axes (parallel-axis theorem).
+    """
+    parts = [(float(m), np.asarray(R) @ np.asarray(c, dtype=float) + np.asarray(t, dtype=float),
+              np.asarray(R) @ _inertia_matrix(i) @ np.asarray(R).T) for m, c, i, R, t in parts]
+    mass = sum(m for m, _, _ in parts)
+    com = sum(m * c for m, c, _ in parts) / mass
+    inertia = np.zeros((3, 3))
+    for m, c, i in parts:
+        d = c - com
+        inertia += i + m * (d @ d * np.eye(3) - np.outer(d, d))
+    return mass, com, (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2])
+
+
+def _inertia_matrix(inertia) -> np.ndarray:
+    ixx, iyy, izz, ixy, ixz, iyz = (float(v) for v in inertia)
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def _mesh_xml(kind, name, mesh, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> str:
     path = mesh / kind / f"{name}.obj"
     tag = "visual" if kind == "visual" else "collision"
-    return f'<{tag}><origin xyz="0 0 0" rpy="{_fmt(rpy)}"/><geometry><mesh filename="{path}"/></geometry></{tag}>'
+    return (f'<{tag}><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/><geometry><mesh filename="{path}"/></geometry>'
+            f'</{tag}>')
 
 
-def _link_xml(name, inertial, mesh, mesh_name, rpy=(0.0, 0.0, 0.0)) -> str:
+def _link_xml(name, inertial, mesh, meshes=()) -> str:
+    """A link with an inertial and the Panda meshes ``meshes = [(mesh name, xyz, rpy), ...]`` in its frame."""
     parts = [f'<link name="{name}">', inertial]
-    if mesh_name is not None:
+    for mesh_name, xyz, rpy in meshes:
         visual = "visual" if (mesh / "visual" / f"{mesh_name}.obj").exists() else "collision"
-        parts.append(_mesh_xml(visual, mesh_name, mesh, rpy))
-        parts.append(_mesh_xml("collision", mesh_name, mesh, rpy))
+        parts.append(_mesh_xml(visual, mesh_name, mesh, xyz, rpy))
+    for mesh_name, xyz, rpy in meshes:
+        parts.append(_mesh_xml("collision", mesh_name, mesh, xyz, rpy))
     parts.append("</link>")
     return "".join(parts)
 
@@ -136,34 +194,38 @@ def _joint_xml(name, kind, parent, child, xyz, rpy, limits=None) -> str:
 
 
 def urdf_text(extra_links: str = "") -> str:
-    """The FR3 (arm, flange, hand with fixed fingers) as URDF text.
+    """The FR3 (arm; flange, hand and fixed fingers merged into ``fr3_link7``) as URDF text.
 
     Parameters
     ----------
     extra_links : str
-        URDF ``<link>``/``<joint>`` elements appended inside ``<robot>`` (e.g. a tool fixed to ``fr3_hand``).
+        URDF ``<link>``/``<joint>`` elements appended inside ``<robot>`` (e.g. a tool fixed to ``fr3_link7``; the
+        hand frame is :data:`HAND_IN_LINK` in that link's frame).
         Joint damping and friction are written as zero; the world adds them explicitly.
     """
     mesh = mesh_dir()
     parts = ['<?xml version="1.0"?>', '<robot name="fr3">']
-    for i in range(8):
+    zero = (0.0, 0.0, 0.0)
+    for i in range(7):
         mass, com, inertia = LINK_INERTIALS[i]
-        parts.append(_link_xml(f"fr3_link{i}", inertial_xml(mass, com, inertia), mesh, f"link{i}"))
+        parts.append(_link_xml(f"fr3_link{i}", inertial_xml(mass, com, inertia), mesh, [(f"link{i}", zero, zero)]))
+    # arm link 7 + flange (a frame, no mass) + hand + the two fixed fingers as one link in the link-7 frame
+    eye, flange = np.eye(3), np.array(FLANGE_ORIGIN[0])
+    hand_R = _rz(HAND_YAW)
+    bodies = [(*LINK_INERTIALS[7], eye, np.zeros(3), "link7"),
+              (HAND_MASS, HAND_COM, HAND_INERTIA, hand_R, flange, "hand")]
+    finger_inertia = (2.3e-6, 2.3e-6, 7.5e-7, 0, 0, 0)
+    for sign in (1.0, -1.0):
+        yaw = 0.0 if sign > 0 else np.pi
+        offset = np.array([0.0, sign * FINGER_OPENING / 2, FINGER_Z])
+        bodies.append((FINGER_MASS, (0, 0.01, 0.02), finger_inertia, hand_R @ _rz(yaw), flange + hand_R @ offset,
+                       "finger"))
+    mass, com, inertia = combine_inertials([b[:5] for b in bodies])
+    meshes = [(name, t, _rpy_from_matrix(R)) for _, _, _, R, t, name in bodies]
+    parts.append(_link_xml("fr3_link7", inertial_xml(mass, com, inertia), mesh, meshes))
     for i, (xyz, rpy) in enumerate(JOINT_ORIGINS):
         limits = (JOINT_LIMITS_LOWER[i], JOINT_LIMITS_UPPER[i], VELOCITY_LIMITS[i], TORQUE_LIMITS[i])
         parts.append(_joint_xml(f"fr3_joint{i + 1}", "revolute", f"fr3_link{i}", f"fr3_link{i + 1}", xyz, rpy, limits))
-    # flange: a frame with a negligible mass (PyBullet gives inertial-less links a mass of 1 kg)
-    parts.append(_link_xml("fr3_link8", inertial_xml(1e-6, (0, 0, 0), (1e-9, 1e-9, 1e-9, 0, 0, 0)), mesh, None))
-    parts.append(_joint_xml("fr3_joint8", "fixed", "fr3_link7", "fr3_link8", *FLANGE_ORIGIN))
-    parts.append(_link_xml("fr3_hand", inertial_xml(HAND_MASS, HAND_COM, HAND_INERTIA), mesh, "hand"))
-    parts.append(_joint_xml("fr3_hand_joint", "fixed", "fr3_link8", "fr3_hand", (0, 0, 0), (0, 0, HAND_YAW)))
-    finger_inertia = (2.3e-6, 2.3e-6, 7.5e-7, 0, 0, 0)
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        yaw = 0.0 if sign > 0 else np.pi
-        parts.append(_link_xml(f"fr3_{side}finger", inertial_xml(FINGER_MASS, (0, 0.01, 0.02), finger_inertia, ),
-                               mesh, "finger", rpy=(0, 0, 0)))
-        parts.append(_joint_xml(f"fr3_finger_joint_{side}", "fixed", "fr3_hand", f"fr3_{side}finger",
-                                (0, sign * FINGER_OPENING / 2, FINGER_Z), (0, 0, yaw)))
     parts.append(extra_links)
     parts.append("</robot>")
     return "\n".join(parts) + "\n"
@@ -190,6 +252,14 @@ def write_cached(text: str, stem: str) -> Path:
 def urdf_path(extra_links: str = "") -> str:
     """Path of the generated FR3 URDF (optionally with ``extra_links``), written once into the cache."""
     return str(write_cached(urdf_text(extra_links), "fr3"))
+
+
+def link_to_hand(position, quaternion) -> tuple[np.ndarray, np.ndarray]:
+    """Hand frame ``fr3_hand`` in the world from the world pose of :data:`HAND_LINK`'s link frame (w, x, y, z)."""
+    from pitrepro import quaternion as Q
+
+    q = np.asarray(quaternion, dtype=float)
+    return (np.asarray(position, dtype=float) + Q.rotate(q, HAND_IN_LINK[0]), Q.multiply(q, HAND_IN_LINK[1]))
 
 
 def flange_to_tcp() -> tuple[np.ndarray, np.ndarray]:

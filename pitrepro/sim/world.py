@@ -16,11 +16,14 @@ Model
   :meth:`SimRobot.command` calls), gravity ``-9.81 z``, link damping set to zero (PyBullet's default adds 0.04).
   Optional viscous joint damping and Coulomb joint friction (a velocity motor with target 0 whose force is capped
   at the friction torque) are off by default.
-- The tool is an extra URDF link attached to ``fr3_hand`` by a fixed joint ``tool_joint`` that carries the
-  force/torque sensor. Its frame is the *object frame* of the paper: for ``tool="ring"`` the centre of a ring of
-  16 boxes (x axis = ring axis, i.e. along the rod it slides on) hanging ``ring_offset`` below the hand TCP on a
-  massless handle; for ``tool="rod_tip"`` the tip of a cylindrical peg held along the hand's approach axis
-  (object x = hand z). ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
+- The tool is an extra URDF link attached to the hand by a fixed joint ``tool_joint`` that carries the
+  force/torque sensor (its parent is ``fr3_link7``, into which the flange, hand and fingers are merged, see
+  :mod:`pitrepro.sim.fr3`; the joint origin is the hand frame :data:`fr3.HAND_IN_LINK` times the grasp pose).
+  So the robot has 8 links: ``0..6`` arm links 1..7 (``6`` = :data:`fr3.HAND_LINK` with hand and fingers),
+  ``7`` = :attr:`World.tool_link`. The tool's frame is the *object frame* of the paper: for ``tool="ring"`` the
+  centre of a ring of 16 boxes (x axis = ring axis, i.e. along the rod it slides on) hanging ``ring_offset``
+  below the hand TCP on a massless handle; for ``tool="rod_tip"`` the tip of a cylindrical peg held along the
+  hand's approach axis (object x = hand z). ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
 - Grasp offset error: the tool is physically attached at ``nominal * offset(grasp_offset_position,
   grasp_offset_rpy)`` (offset in the nominal object frame, URDF roll-pitch-yaw), while the robot keeps reporting
   the **nominal** object frame, as a real robot that believes the nominal grasp would.
@@ -63,11 +66,14 @@ capsules, one rod link per capsule). Measured on that scene with pybullet 3.2.7:
   this distance (broadphase pairs) and keeps contact points, including *speculative* ones at a positive distance,
   up to about ``threshold x`` the smaller shape's bounding radius (measured at 0.02: a 5 mm sphere gets a contact
   point 0.1 mm above a box, a 0.2 m sphere 2.8 mm above a 0.2 x 0.2 x 0.02 m box; at 0.01 half that). Those become
-  solver rows, and setting up contact rows on the 12-link arm is ~43 % of ``stepSimulation`` on the ring/rod
-  scene. 0.01 takes ~10 % off the instructions of that step with the same physics: ring path along the whole
-  demo rod within 2.3 µm of the 0.02 run, same penetration (0.064 mm) and contact forces; a ring thrown across
-  its clearance with 60 N penetrates at most 0.109 mm (0.093 mm at 0.02). Smaller values weaken the speculative
-  contacts (0.005: 0.165 mm, 0.002: 0.259 mm in that test), so they are not used
+  solver rows, and setting up contact rows on the articulated arm is ~40 % of ``stepSimulation`` on the
+  ring/rod scene (it grows with the number of links; merging the flange, hand and fingers into arm link 7, 12 -> 8
+  links, took 12.9 % off the step's instructions with the same trajectory to ~5 nm, callgrind over 300 contact
+  steps: 132.4 M -> 115.2 M). The threshold 0.01 takes ~10 % off the instructions of the step with the same
+  physics: ring path along the whole demo rod within 2.3 µm of the 0.02 run, same penetration (0.064 mm) and
+  contact forces; a ring thrown across its clearance with 60 N penetrates at most 0.109 mm (0.093 mm at 0.02).
+  Smaller values weaken the speculative contacts (0.005: 0.165 mm, 0.002: 0.259 mm in that test), so they are not
+  used
   (``test_ring_slammed_across_its_clearance_stays_tight``). **The value is process-global in PyBullet** (Bullet's
   ``gContactBreakingThreshold``, not per client): every :class:`World` sets it when created, and worlds alive at
   the same time share the value of the last one created.
@@ -223,6 +229,8 @@ def tool_urdf(config: WorldConfig) -> str:
     error_p = np.asarray(config.grasp_offset_position, dtype=float)
     actual_p = position + Q.rotate(quaternion, error_p)
     actual_q = Q.multiply(quaternion, error_q)
+    hand_p, hand_q = fr3.HAND_IN_LINK  # the hand is merged into fr3_link7: express the grasp in that link's frame
+    actual_p, actual_q = hand_p + Q.rotate(hand_q, actual_p), Q.multiply(hand_q, actual_q)
     shapes, com, inertia = tool_shapes(config)
     parts = ['<link name="tool">', fr3.inertial_xml(config.tool_mass, com, (*inertia, 0.0, 0.0, 0.0))]
     for kind, dims, pos, quat in shapes:
@@ -237,7 +245,7 @@ def tool_urdf(config: WorldConfig) -> str:
         parts.append(f'<visual>{_origin_xml(pos, quat)}<geometry>{geometry}</geometry>'
                      f'<material name="tool"><color rgba="0.85 0.55 0.2 1"/></material></visual>')
     parts.append("</link>")
-    parts.append(f'<joint name="tool_joint" type="fixed"><parent link="fr3_hand"/><child link="tool"/>'
+    parts.append(f'<joint name="tool_joint" type="fixed"><parent link="fr3_link7"/><child link="tool"/>'
                  f'{_origin_xml(actual_p, actual_q)}</joint>')
     return "\n".join(parts)
 
@@ -366,8 +374,11 @@ class World:
             p.changeDynamics(self.robot_id, self.tool_link, lateralFriction=config.tool_friction,
                              spinningFriction=0.0, rollingFriction=0.0, restitution=0.0, physicsClientId=c)
             p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
-        # nominal TCP in the hand frame and the Jacobian point in the hand's inertial frame
-        self._tcp_p, self._tcp_q = tool_nominal_pose(config)
+        # nominal TCP in the link frame of HAND_LINK (the hand frame is HAND_IN_LINK in it) and the Jacobian point
+        # in that link's inertial frame
+        tcp_p, tcp_q = tool_nominal_pose(config)
+        hand_p, hand_q = fr3.HAND_IN_LINK
+        self._tcp_p, self._tcp_q = hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q)
         self._tcp_p_tuple = tuple(float(v) for v in self._tcp_p)
         self._tcp_q_tuple = tuple(float(v) for v in self._tcp_q)
         self._zeros = [0.0] * fr3.N_JOINTS
@@ -420,7 +431,7 @@ class World:
 
     def _hand_pose(self):
         ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
-        return np.array(ls[4]), Q.from_xyzw(ls[5])
+        return fr3.link_to_hand(ls[4], Q.from_xyzw(ls[5]))
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z)."""
@@ -453,7 +464,7 @@ class World:
                           wrench=self.sensor_wrench(), mass_matrix=mass)
 
     def _tcp_from_hand(self, hand_position, hand_xyzw) -> tuple[np.ndarray, np.ndarray]:
-        """Nominal object frame from the hand's link frame (PyBullet tuples); scalar code (hot path)."""
+        """Nominal object frame from the link frame of ``HAND_LINK`` (PyBullet tuples); scalar code (hot path)."""
         x, y, z, w = hand_xyzw
         px, py, pz = hand_position
         vx, vy, vz = self._tcp_p_tuple
