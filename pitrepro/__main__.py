@@ -54,10 +54,10 @@ def _fit(args) -> int:
             n_basis=args.n_basis if args.n_basis is not None else DEFAULT_N_BASIS,
             gamma=args.gamma if args.gamma is not None else DEFAULT_GAMMA,
         )
+        policy.save(args.output)
     except (ValueError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    policy.save(args.output)
     print(f"wrote {args.output}: {policy.n_basis} basis functions, phase length {policy.length:.4f}")
     return 0
 

@@ -134,8 +134,10 @@ def load_demo(path_or_name) -> Demo:
     dt = float(np.median(steps))
     if not dt > 0 or np.any(steps <= 0):
         raise ValueError(f"{path}: time stamps must increase strictly")
-    if np.max(np.abs(steps - dt)) > 0.01 * dt:
-        raise ValueError(f"{path}: time stamps must be uniformly spaced (worst step {np.max(steps):.3g} s vs {dt:.3g} s)")
+    worst = int(np.argmax(np.abs(steps - dt)))
+    if abs(steps[worst] - dt) > 0.01 * dt:
+        raise ValueError(f"{path}: time stamps must be uniformly spaced (step {worst + 1} is {steps[worst]:.3g} s, "
+                         f"the median step {dt:.3g} s)")
     positions, quaternions = check_trajectory(table[:, 1:4], table[:, 4:8])
     return Demo(t=t, positions=positions, quaternions=quaternions, dt=dt)
 

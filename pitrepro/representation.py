@@ -346,14 +346,24 @@ class InvariantPolicy:
         W = np.linalg.solve(A, rhs)
         return cls(centers, widths, W[:, 0], W[:, 1:].T, inv.gamma, length, (len(inv.s) - 1) * inv.dt, inv.dt)
 
+    def _clip(self, s):
+        """Phase clipped to ``[0, length]`` (far outside it every Gaussian would underflow to zero)."""
+        s = np.asarray(s, dtype=float)
+        if not np.all(np.isfinite(s)):
+            raise ValueError("phase contains NaN or inf")
+        return np.clip(s, 0.0, self.length)
+
     def nu(self, s):
-        """Speed ``ν̂(s)`` along the object x axis (Eq. 18); float for scalar ``s``, else shape ``(N,)``."""
-        values = rbf_basis(s, self.centers, self.widths) @ self.w_nu
+        """Speed ``ν̂(s)`` along the object x axis (Eq. 18); float for scalar ``s``, else shape ``(N,)``.
+
+        ``s`` is clipped to ``[0, length]``: past the end the policy keeps its end values.
+        """
+        values = rbf_basis(self._clip(s), self.centers, self.widths) @ self.w_nu
         return float(values[0]) if np.ndim(s) == 0 else values
 
     def omega(self, s):
         """Body angular velocity ``ω̂(s)`` (Eq. 19); shape ``(3,)`` for scalar ``s``, else ``(N, 3)``."""
-        values = rbf_basis(s, self.centers, self.widths) @ self.w_omega.T
+        values = rbf_basis(self._clip(s), self.centers, self.widths) @ self.w_omega.T
         return values[0] if np.ndim(s) == 0 else values
 
     def evaluate(self, s: float):
@@ -364,6 +374,7 @@ class InvariantPolicy:
         nu : float
         omega : ndarray, shape (3,)
         """
+        s = min(max(float(s), 0.0), self.length)  # outside [0, length] the policy holds its edge values
         psi = np.exp(-self.widths * (s - self.centers) ** 2)
         x = psi / max(psi.sum(), 1e-300)
         return float(x @ self.w_nu), self.w_omega @ x

@@ -94,9 +94,10 @@ class Wire:
         quaternions : ndarray, shape (4,) or (N, 4), ``(w, x, y, z)``; x axis = tangent
         """
         scalar = np.ndim(s) == 0
-        s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
+        s = np.atleast_1d(np.asarray(s, dtype=float))
         if not np.all(np.isfinite(s)):
             raise ValueError("arc length contains NaN or inf")
+        s = np.clip(s, 0.0, self.length)
         index = np.clip(np.searchsorted(self._offsets, s, side="right") - 1, 0, len(self.segments) - 1)
         p_local = np.empty((len(s), 3))
         q_local = np.empty((len(s), 4))

@@ -236,3 +236,25 @@ def test_fit_command_line_writes_a_loadable_policy(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "pitrepro", "fit", str(tmp_path / "nope.csv"), "-o", str(out)],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "no demonstration" in bad.stderr
+
+
+def test_policy_holds_its_edge_values_outside_the_phase_range(shipped_policy):
+    _, policy = shipped_policy
+    end_nu, end_omega = policy.evaluate(policy.length)
+    assert policy.nu(policy.length + 0.2) == pytest.approx(end_nu)
+    np.testing.assert_allclose(policy.omega(policy.length + 0.2), end_omega)
+    np.testing.assert_allclose(policy.evaluate(-1.0)[1], policy.omega(0.0))
+    with pytest.raises(ValueError, match="NaN"):
+        policy.nu(np.nan)
+
+
+def test_wire_rejects_infinite_arc_length():
+    wire = demo_wire()
+    with pytest.raises(ValueError, match="NaN or inf"):
+        wire.frame(np.inf)
+
+
+def test_fit_command_reports_an_unwritable_output(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "pitrepro", "fit", "ring_on_wire", "-o",
+                             str(tmp_path / "no_such_dir" / "p.json")], capture_output=True, text=True)
+    assert result.returncode == 2 and result.stderr.startswith("error:")
