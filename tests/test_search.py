@@ -270,3 +270,17 @@ def test_fig4_ergodic_search_beats_sampling_and_spiral():
     assert erg.median_time_all < smp.median_time_all and erg.median_time_all < spi.median_time_all
     assert erg.mean_time_capped < smp.mean_time_capped and erg.mean_time_capped < spi.mean_time_capped
     assert spi.median_time < erg.median_time  # the paper's "faster" does not hold over successes alone
+
+
+def test_review_fixes_in_place_updates_hopeless_sampling_and_bad_dt():
+    gmm = GaussianMixture([1.0], [[0.5, 0.5]], [np.eye(2) * 0.01])
+    controller = ErgodicController(gmm, [[0.0, 0.0], [1.0, 1.0]], n_basis=6, max_speed=0.5, dt=0.01)
+    x = np.array([0.3, 0.6])
+    for _ in range(5):  # the caller updates its own array in place
+        x += controller.step(x) * 0.01
+    assert len(np.unique(controller.trajectory, axis=0)) == 5
+    far = GaussianMixture([1.0], [[5.0, 5.0]], [np.eye(2) * 0.01])
+    with pytest.raises(ValueError, match="no mass inside bounds"):
+        sampling_trajectory(far, [1.0, 1.0], 100, 0.5, 0.01, np.random.default_rng(0), bounds=[[0, 0], [1, 1]])
+    with pytest.raises(ValueError, match="dt must be positive"):
+        evaluate("sampling", gmm, 0.05, 10, 1.0, seed=0, dt=0.0)

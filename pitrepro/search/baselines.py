@@ -59,7 +59,10 @@ def sampling_trajectory(distribution: GaussianMixture, start, n_steps: int, max_
     vertices, length = [start], 0.0
     while length <= need:
         batch = np.clip(distribution.sample(rng, 64), bounds[0], bounds[1])
-        length += np.linalg.norm(np.diff(np.vstack([vertices[-1], batch]), axis=0), axis=1).sum()
+        added = np.linalg.norm(np.diff(np.vstack([vertices[-1], batch]), axis=0), axis=1).sum()
+        if added == 0.0:  # every waypoint clipped onto the current position: the search cannot move
+            raise ValueError("the distribution has no mass inside bounds away from the current position")
+        length += added
         vertices.extend(batch)
     return resample_polyline(np.array(vertices), n_steps, max_speed * dt)
 

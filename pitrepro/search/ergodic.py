@@ -164,7 +164,7 @@ class ErgodicController:
         ``-u_max B/|B|`` is projected so that the next position is clipped to the box (sliding along a wall).
         """
         x = self._check_position(x)
-        self._visited.append(x)
+        self._visited.append(x.copy())  # the caller may update its own array in place
         # 1-D basis factors and their derivatives at x, shape (d, K)
         a, da = self._basis(x)
         if self.method == "dense":
