@@ -139,6 +139,12 @@ class Sway:
     translation: tuple = (0.0, 0.0, 0.02)
     translation_frequency: float = 0.4
 
+    def __post_init__(self):
+        norm = math.sqrt(sum(float(a) * float(a) for a in self.axis))
+        if not (math.isfinite(norm) and norm > 0.0):
+            raise ValueError(f"Sway axis must be a non-zero finite vector, got {self.axis}")
+        object.__setattr__(self, "axis", tuple(float(a) / norm for a in self.axis))
+
     @classmethod
     def out_of_plane(cls, wire: Wire, amplitude=0.2, lift=0.03, frequency=0.25, lift_frequency=0.4) -> "Sway":
         """A sway that never moves the wire along its own tangent nor turns it about the final tangent.
@@ -160,9 +166,8 @@ class Sway:
 
     def __call__(self, t):
         """World placement of the wire start at time ``t``: ``(position (3,), quaternion (4,))``."""
-        ax, ay, az = self.axis
-        norm = math.sqrt(ax * ax + ay * ay + az * az)
-        half = 0.5 * self.amplitude * math.sin(TWO_PI * self.frequency * t) / norm
+        ax, ay, az = self.axis  # unit (normalised at construction)
+        half = 0.5 * self.amplitude * math.sin(TWO_PI * self.frequency * t)
         q = qmul(qexp(half * ax, half * ay, half * az), self.quaternion)
         shift = math.sin(TWO_PI * self.translation_frequency * t)
         p = tuple(self.position[i] + shift * self.translation[i] for i in range(3))
@@ -354,7 +359,9 @@ class RingOnWire:
     def _engage_if_caught(self):
         prm = self.params
         if self._engaged is None and self.sigma >= self._thread_start - prm.thread_lead_in:
-            c = (self.length - self.sigma) / (TWO_PI * prm.thread_turns)
+            # advance per radian that brings the ring home after the thread's turns; at home, the nominal pitch
+            remaining = self.length - self.sigma
+            c = (remaining if remaining > 0.0 else prm.thread_length) / (TWO_PI * prm.thread_turns)
             self._engaged = (self.sigma, self.psi, c)
             self.sigma_dot = c * self.psi_dot
 

@@ -182,3 +182,16 @@ def test_seeded_force_noise_is_reproducible():
         runs.append(run_closed_loop(plant, Hold(state.position, state.quaternion), 0.3).sigma)
     np.testing.assert_array_equal(runs[0], runs[1])
     assert np.ptp(runs[0]) > 0
+
+
+def test_ring_started_home_on_the_thread_stays_there_without_error():
+    wire = demo_wire()
+    plant = RingOnWire(wire, PlantParams(**DEMO_THREAD))
+    state = plant.reset(sigma=wire.length)
+    state = plant.step(state.position, state.quaternion)
+    assert state.sigma == pytest.approx(wire.length) and np.all(np.isfinite(state.position))
+
+
+def test_sway_rejects_a_zero_axis():
+    with pytest.raises(ValueError, match="axis"):
+        Sway((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), axis=(0.0, 0.0, 0.0))
