@@ -386,7 +386,8 @@ class Replay:
     positions : array-like, shape (T, 3)
     quaternions : array-like, shape (T, 4)
     dt : float
-        Sampling interval of the demonstration, which must equal the control period.
+        Sampling interval of the demonstration; one sample is replayed per call of :meth:`step`, so the
+        replay runs at the demonstrated speed only when the control period equals ``dt``.
     """
 
     def __init__(self, positions, quaternions, dt):
@@ -396,7 +397,9 @@ class Replay:
             raise ValueError("positions must have shape (T, 3) matching quaternions (T, 4)")
         if not np.all(np.isfinite(self.positions)):
             raise ValueError("replay positions contain NaN or inf")
-        self.dt = float(dt)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive and finite, got {dt!r}")
+        self.dt = float(dt)  # one demonstrated sample is replayed per control period of this length
         self.k = 0
 
     def reset(self, p=None, q=None) -> None:
