@@ -368,6 +368,8 @@ class AdaptiveImpedanceController:
         if p_d.shape != (3,) or q_d.shape != (4,) or omega.shape != (3,):
             raise ValueError(f"p_d, q_d, omega must have shapes (3,), (4,), (3,), got "
                              f"{p_d.shape}, {q_d.shape}, {omega.shape}")
+        if omega_frame not in ("body", "world"):
+            raise ValueError(f"omega_frame must be 'body' or 'world', got {omega_frame!r}")
         J = state.jacobian
         if J.shape != (6, self.n):
             raise ValueError(f"state.jacobian has shape {J.shape}, expected (6, {self.n})")
@@ -406,12 +408,7 @@ class AdaptiveImpedanceController:
 
         # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
         if P.variable_stiffness:
-            if omega_frame == "body":
-                omega_o = omega
-            elif omega_frame == "world":
-                omega_o = R.T @ omega
-            else:
-                raise ValueError(f"omega_frame must be 'body' or 'world', got {omega_frame!r}")
+            omega_o = omega if omega_frame == "body" else R.T @ omega
             k = self.stiffness(nu, omega_o)
         else:
             k = self._k_max

@@ -508,3 +508,12 @@ def test_control_fr3_tilted_rod_variable_compliance_reduces_lateral_force():
         assert summary["penetration_max_mm"] < 0.5
     with pytest.raises(ValueError, match="start_s"):
         RodScenario(travel=0.3)
+
+
+def test_omega_frame_is_checked_in_constant_stiffness_mode_too():
+    from pitrepro.benchmarks.control import _state
+
+    state = _state()
+    controller = AdaptiveImpedanceController(AICParameters(variable_stiffness=False), [87.0] * 4 + [12.0] * 3, 1e-3)
+    with pytest.raises(ValueError, match="omega_frame"):
+        controller.torques(state, state.position, state.quaternion, 0.0, np.zeros(3), omega_frame="bdy")
