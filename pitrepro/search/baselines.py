@@ -10,14 +10,19 @@ import numpy as np
 from pitrepro.search.gmm import GaussianMixture, check_bounds, check_points, default_bounds
 
 
-def _check_search(distribution, start, n_steps, max_speed, dt, bounds):
-    """Validated ``(n_steps, bounds (2, d), start (d,))`` shared by the baselines."""
-    if int(n_steps) != n_steps or n_steps < 0:
-        raise ValueError(f"n_steps must be a non-negative integer, got {n_steps}")
+def check_motion(max_speed, dt):
+    """``ValueError`` unless the speed limit and the time step are positive and finite."""
     if not (np.isfinite(max_speed) and max_speed > 0):
         raise ValueError(f"max_speed must be positive, got {max_speed}")
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive, got {dt}")
+
+
+def _check_search(distribution, start, n_steps, max_speed, dt, bounds):
+    """Validated ``(n_steps, bounds (2, d), start (d,))`` shared by the baselines."""
+    if int(n_steps) != n_steps or n_steps < 0:
+        raise ValueError(f"n_steps must be a non-negative integer, got {n_steps}")
+    check_motion(max_speed, dt)
     d = distribution.d
     bounds = check_bounds(default_bounds(distribution) if bounds is None else bounds, d)
     return int(n_steps), bounds, check_points(start, d, "start").reshape(d)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pitrepro.search.baselines import sampling_trajectory, spiral_trajectory
+from pitrepro.search.baselines import check_motion, sampling_trajectory, spiral_trajectory
 from pitrepro.search.ergodic import ErgodicController
 from pitrepro.search.gmm import GaussianMixture, check_bounds, check_points, default_bounds
 
@@ -178,10 +178,7 @@ def evaluate(method: str, distribution: GaussianMixture, target_radius: float, n
         raise ValueError(f"target_radius must be positive, got {target_radius}")
     if not (np.isfinite(t_max) and t_max > 0):
         raise ValueError(f"t_max must be positive, got {t_max}")
-    if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be positive, got {dt}")
-    if not (np.isfinite(max_speed) and max_speed > 0):
-        raise ValueError(f"max_speed must be positive, got {max_speed}")
+    check_motion(max_speed, dt)
     d = distribution.d
     bounds = check_bounds(default_bounds(distribution) if bounds is None else bounds, d)
     start = distribution.mean() if start is None else check_points(start, d, "start").reshape(d)
