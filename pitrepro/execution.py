@@ -63,6 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pitrepro import quaternion as Q
+from pitrepro.representation import rbf_basis
 
 #: Default lag-compensation gain δ of Eq. 25 (dimensionless: s* - s = δ × the integrated phase lag).
 DEFAULT_DELTA = 1.0
@@ -224,10 +225,6 @@ class PolicyExecutor:
         self.gamma = float(gamma)
         self.params = params
         self.length = float(policy.length)
-        self._centers = np.asarray(policy.centers, dtype=float)
-        self._widths = np.asarray(policy.widths, dtype=float)
-        # one weight matrix (M, 4): columns nu, omega_x, omega_y, omega_z (Eqs. 18-19)
-        self._weights = np.ascontiguousarray(np.column_stack([policy.w_nu, np.asarray(policy.w_omega).T]))
         self._lag_max = params.max_lead / params.delta if params.delta > 0 else 0.0
         self._build_path(params.path_resolution)
         self._started = False
@@ -243,8 +240,7 @@ class PolicyExecutor:
         n = max(int(math.ceil(self.length / resolution)), 2)
         self._ds = self.length / n
         mid = (np.arange(n) + 0.5) * self._ds
-        psi = np.exp(-self._widths * (mid[:, None] - self._centers) ** 2)
-        values = (psi @ self._weights) / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
+        values = rbf_basis(mid, self.policy.centers, self.policy.widths) @ self.policy.weights  # (n, 4)
         rate = values[:, 0] + self.gamma * np.linalg.norm(values[:, 1:], axis=1)
         dt = np.where(rate > RATE_FLOOR, self._ds / np.maximum(rate, RATE_FLOOR), 0.0)
         half = 0.5 * dt[:, None] * values[:, 1:]
@@ -280,10 +276,8 @@ class PolicyExecutor:
 
     def invariances(self, s: float):
         """``(ν̂(s), ω̂(s))`` of Eqs. 26–27 at phase ``s`` as ``(float, tuple of 3 floats)``."""
-        psi = np.exp(-self._widths * (s - self._centers) ** 2)
-        total = psi.sum()
-        values = (psi @ self._weights) / (total if total > 1e-300 else 1e-300)
-        return float(values[0]), (float(values[1]), float(values[2]), float(values[3]))
+        nu, omega = self.policy.evaluate(s)
+        return nu, (float(omega[0]), float(omega[1]), float(omega[2]))
 
     def reset(self, p, q, s: float = 0.0) -> None:
         """Start (or restart) the execution at the measured pose ``(p (3,), q (4,))`` and phase ``s``."""

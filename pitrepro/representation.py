@@ -295,6 +295,8 @@ class InvariantPolicy:
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"policy {name} must be positive and finite, got {value}")
         _check_gamma(self.gamma)
+        # one weight matrix (M, 4), columns nu, omega_x, omega_y, omega_z: one product evaluates all four
+        self.weights = np.ascontiguousarray(np.column_stack([self.w_nu, self.w_omega.T]))
 
     @property
     def n_basis(self) -> int:
@@ -376,8 +378,8 @@ class InvariantPolicy:
         """
         s = min(max(float(s), 0.0), self.length)  # outside [0, length] the policy holds its edge values
         psi = np.exp(-self.widths * (s - self.centers) ** 2)
-        x = psi / max(psi.sum(), 1e-300)
-        return float(x @ self.w_nu), self.w_omega @ x
+        values = (psi @ self.weights) / max(psi.sum(), 1e-300)
+        return float(values[0]), values[1:]
 
     def phase_rate(self, s):
         """``ds/dt = ν̂(s) + γ |ω̂(s)|`` along the policy (Eq. 16)."""
