@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pitrepro import quaternion as Q
 from pitrepro.config import fast_mode
 
 _GEOM_SPHERE, _GEOM_BOX, _GEOM_CYLINDER, _GEOM_MESH, _GEOM_PLANE, _GEOM_CAPSULE = 2, 3, 4, 5, 6, 7
@@ -38,13 +39,8 @@ _GEOM_SPHERE, _GEOM_BOX, _GEOM_CYLINDER, _GEOM_MESH, _GEOM_PLANE, _GEOM_CAPSULE 
 
 def _pose_matrix(position, quaternion_xyzw) -> np.ndarray:
     """4x4 homogeneous matrix of a PyBullet pose (quaternion ``(x, y, z, w)``)."""
-    x, y, z, w = quaternion_xyzw
     T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
+    T[:3, :3] = Q.matrix_from_quaternion(Q.from_xyzw(quaternion_xyzw))
     T[:3, 3] = position
     return T
 
