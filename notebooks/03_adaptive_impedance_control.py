@@ -228,7 +228,7 @@ plots.draw_fig3_block_scheme(save="fig3_block_scheme")
 # %% [markdown]
 # ## 7. Meshcat view of the run
 #
-# The scene mirrors every PyBullet body (the FR3 meshes, the ring built from 16 boxes, the capsule-chain rod) and
+# The scene mirrors every PyBullet body (the FR3 meshes, the ring of 16 capsules, the capsule-chain rod) and
 # records an animation of the variable-compliance run. It is embedded as static HTML, so it plays in the saved
 # notebook without a Meshcat server (under `PITREPRO_FAST=1` no live server is started at all).
 

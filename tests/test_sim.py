@@ -267,7 +267,7 @@ def test_reset_tcp_places_nominal_and_actual_frames():
             w.reset_tcp([2.0, 0.0, 0.5], target_q)
 
 
-def test_rod_has_one_link_per_capsule_and_follows_the_wire():
+def test_rod_keeps_every_capsule_and_follows_the_wire():
     wire = Wire([Line(0.1), Arc(0.3, 0.1)])
     starts, ends = scene.rod_pieces(wire, max_sag=2e-4)
     assert len(starts) > 16
@@ -279,13 +279,19 @@ def test_rod_has_one_link_per_capsule_and_follows_the_wire():
     assert np.max(dist) <= 2.1e-4
     with World(WorldConfig(tool=None)) as w:
         rod = w.add_rod(wire.placed((0.4, 0, 0.2), (1, 0, 0, 0)), radius=0.005)
-        assert p.getNumJoints(rod.id, physicsClientId=w.client) == len(starts)
-        assert rod.id in w.bodies
+        # more than 16 capsules: split into pieces of at most 16 (createCollisionShapeArray drops the rest)
+        assert len(rod.ids) == -(-len(starts) // scene.MAX_SHAPES_PER_PIECE)
+        kept = sum(len(p.getCollisionShapeData(b, -1, physicsClientId=w.client)) for b in rod.ids)
+        assert kept == len(starts)
+        assert set(rod.ids) <= set(w.bodies)
         rod.set_pose([0.5, 0.1, 0.3], Q.from_rotation_vector([0, 0, 0.2]))
         position, quaternion = rod.pose()
         assert np.allclose(position, [0.5, 0.1, 0.3]) and Q.angle_between(quaternion, Q.from_rotation_vector(
             [0, 0, 0.2])) < 1e-9
         assert np.allclose(rod.current_wire().point(0.0), [0.5, 0.1, 0.3])
+        for b in rod.ids:  # every piece moved with the rod
+            piece_p, piece_q = p.getBasePositionAndOrientation(b, physicsClientId=w.client)
+            assert np.allclose(piece_p, position) and Q.angle_between(Q.from_xyzw(piece_q), quaternion) < 1e-9
 
 
 def _push_down(world, force):
@@ -405,7 +411,7 @@ def test_only_the_tool_collides_unless_arm_collisions():
             hand_p = np.array(p.getLinkState(w.robot_id, fr3.HAND_LINK, physicsClientId=w.client)[4])
             box = w.add_box([0.03, 0.03, 0.03], hand_p)
             p.performCollisionDetection(physicsClientId=w.client)
-            links = {pt[3] for pt in p.getContactPoints(w.robot_id, box.id, physicsClientId=w.client)}
+            links = {pt[3] for pt in p.getContactPoints(w.robot_id, box.ids[0], physicsClientId=w.client)}
             if arm_collisions:
                 assert links - {w.tool_link}  # the hand/fingers are in contact with the box
             else:
@@ -421,7 +427,8 @@ def test_arm_collisions_do_not_change_the_ring_on_rod_run():
 def test_ring_slammed_across_its_clearance_stays_tight():
     """Speculative contacts (``contact_breaking_threshold``) stop a ring thrown onto the rod with 60 N.
 
-    Measured peaks: 0.109 / 0.051 mm at the default 0.01 (0.093 / 0.058 at PyBullet's 0.02; 0.109 / 0.165 at 0.005).
+    Measured peaks (capsule ring): 0.050 / 0.056 mm at the default 0.01 (the same at PyBullet's 0.02; 0.136 / 0.105
+    at 0.005).
     """
     for flip in (150, 200):
         with World(WorldConfig(tool="ring")) as w:

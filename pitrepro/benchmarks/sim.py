@@ -21,8 +21,6 @@ Figures (``python -m pitrepro bench sim``):
 import time
 
 import numpy as np
-import pybullet as p
-
 from pitrepro.config import pick
 from pitrepro.sim import scene
 from pitrepro.sim.world import World, WorldConfig
@@ -43,8 +41,7 @@ def _timed_run(world, n_steps, controller):
         robot.command(tau)
         robot.step()
         times[k] = (middle - start) + (clock() - resume)
-        points = p.getContactPoints(world.robot_id, rod.id, world.tool_link,
-                                    physicsClientId=world.client) if rod is not None else ()
+        points = world.tool_contacts(rod) if rod is not None else ()
         if points:
             in_contact += 1
             deepest = max(deepest, max(-pt[8] for pt in points))

@@ -1,8 +1,12 @@
 """Environment bodies of the PyBullet world: rods built from a :class:`pitrepro.wire.Wire`, boxes, the tool links.
 
-Every environment body is a multibody with a fixed (zero-mass) base and **one link per convex shape**:
-``createCollisionShapeArray`` silently keeps only 16 child shapes, so compound shapes are never used for long
-bodies. Bodies are kinematic: :meth:`Body.set_pose` moves them (teleports the base) during a run.
+Every environment body is kinematic (zero mass; :meth:`Body.set_pose` teleports it during a run) and made of
+convex shapes held as **compound shapes in the base of link-less PyBullet bodies**: ``createCollisionShapeArray``
+silently keeps only 16 child shapes, so a body of more shapes is split into pieces of at most
+:data:`MAX_SHAPES_PER_PIECE` shapes, one PyBullet body each, all sharing the body frame (``Body.ids``).
+Link-less bodies, not one link per shape: a rod built as a fixed multibody with one link per capsule made
+``stepSimulation`` on the ring/rod scene about 30 % slower with the same trajectory (to ~2 µm), because every
+contact with a link sets up solver rows for that multibody as well.
 
 Collision margins: capsules are exact in Bullet (the margin is the radius); boxes and cylinders keep their
 nominal outer dimensions (Bullet shrinks the core by the margin and adds it back, rounding edges by the margin,
@@ -28,21 +32,22 @@ class Body:
 
     Attributes
     ----------
-    id : int
-        PyBullet body unique id.
+    ids : tuple of int
+        PyBullet body unique ids of the pieces (at most :data:`MAX_SHAPES_PER_PIECE` shapes each), all with their
+        base frame at the body frame.
     client : int
         PyBullet client id.
     name : str
     """
 
-    id: int
+    ids: tuple
     client: int
     name: str = "body"
     meta: dict = field(default_factory=dict)
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World pose of the body frame: ``position (3,)``, ``quaternion (4,)`` ``(w, x, y, z)``."""
-        pos, orn = p.getBasePositionAndOrientation(self.id, physicsClientId=self.client)
+        pos, orn = p.getBasePositionAndOrientation(self.ids[0], physicsClientId=self.client)
         return np.array(pos), Q.from_xyzw(orn)
 
     def set_pose(self, position, quaternion) -> None:
@@ -55,8 +60,9 @@ class Body:
         if not np.all(np.isfinite(position)):
             raise ValueError("body position contains NaN or inf")
         quaternion = Q.check_unit(quaternion, "body quaternion")
-        p.resetBasePositionAndOrientation(self.id, position.tolist(), Q.to_xyzw(quaternion).tolist(),
-                                          physicsClientId=self.client)
+        position, xyzw = position.tolist(), Q.to_xyzw(quaternion).tolist()
+        for body in self.ids:
+            p.resetBasePositionAndOrientation(body, position, xyzw, physicsClientId=self.client)
 
 
 @dataclass
@@ -116,9 +122,15 @@ def _quaternion_z_to(direction):
     return q / np.linalg.norm(q)
 
 
-def create_links_body(client, shapes, base_position, base_quaternion, rgba=(0.6, 0.6, 0.65, 1.0),
-                      friction=1.0, name="body", visual=True) -> int:
-    """A fixed multibody with one link per shape.
+#: Child shapes per PyBullet body (``createCollisionShapeArray`` silently drops any beyond 16).
+MAX_SHAPES_PER_PIECE = 16
+
+_GEOMETRY = {"capsule": p.GEOM_CAPSULE, "cylinder": p.GEOM_CYLINDER, "box": p.GEOM_BOX, "sphere": p.GEOM_SPHERE}
+
+
+def create_compound_bodies(client, shapes, base_position, base_quaternion, rgba=(0.6, 0.6, 0.65, 1.0),
+                           friction=1.0, name="body", visual=True) -> tuple:
+    """Fixed link-less bodies holding ``shapes`` as compound shapes, at most 16 per body; returns their ids.
 
     Parameters
     ----------
@@ -126,47 +138,58 @@ def create_links_body(client, shapes, base_position, base_quaternion, rgba=(0.6,
         ``kind`` ``"capsule"`` (dims ``(radius, length)``, axis z), ``"box"`` (dims = half extents ``(3,)``),
         ``"cylinder"`` (``(radius, length)``, axis z) or ``"sphere"`` (``(radius,)``); pose in the body frame,
         quaternion ``(w, x, y, z)``.
+    base_position : array_like, shape (3,)
+    base_quaternion : array_like, shape (4,)
+        Pose of the body frame in the world, ``(w, x, y, z)``.
+
+    Returns
+    -------
+    tuple of int
+        One PyBullet body per :data:`MAX_SHAPES_PER_PIECE` shapes, all with their base at the body frame.
     """
     if len(shapes) == 0:
         raise ValueError(f"{name}: no shapes")
-    cols, vis, pos, orn = [], [], [], []
-    for kind, dims, position, quaternion in shapes:
-        if kind == "capsule":
-            kw = dict(shapeType=p.GEOM_CAPSULE, radius=dims[0], height=dims[1])
-            vkw = dict(shapeType=p.GEOM_CAPSULE, radius=dims[0], length=dims[1])
-        elif kind == "cylinder":
-            kw = dict(shapeType=p.GEOM_CYLINDER, radius=dims[0], height=dims[1])
-            vkw = dict(shapeType=p.GEOM_CYLINDER, radius=dims[0], length=dims[1])
-        elif kind == "box":
-            kw = dict(shapeType=p.GEOM_BOX, halfExtents=list(dims))
-            vkw = dict(kw)
-        elif kind == "sphere":
-            kw = dict(shapeType=p.GEOM_SPHERE, radius=dims[0])
-            vkw = dict(kw)
-        else:
+    for kind, dims, _, _ in shapes:
+        if kind not in _GEOMETRY:
             raise ValueError(f"{name}: unknown shape kind {kind!r}")
-        cols.append(p.createCollisionShape(physicsClientId=client, **kw))
-        vis.append(p.createVisualShape(rgbaColor=list(rgba), physicsClientId=client, **vkw) if visual else -1)
-        pos.append(list(map(float, position)))
-        orn.append(Q.to_xyzw(np.asarray(quaternion, dtype=float)).tolist())
-    n = len(shapes)
-    body = p.createMultiBody(
-        baseMass=0.0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=-1,
-        basePosition=list(map(float, base_position)),
-        baseOrientation=Q.to_xyzw(np.asarray(base_quaternion, dtype=float)).tolist(),
-        linkMasses=[0.0] * n, linkCollisionShapeIndices=cols, linkVisualShapeIndices=vis,
-        linkPositions=pos, linkOrientations=orn,
-        linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n, linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
-        linkParentIndices=[0] * n, linkJointTypes=[p.JOINT_FIXED] * n, linkJointAxis=[[0.0, 0.0, 1.0]] * n,
-        physicsClientId=client)
-    for link in range(-1, n):
-        p.changeDynamics(body, link, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
+        if not (np.all(np.isfinite(dims)) and np.all(np.asarray(dims, dtype=float) > 0)):
+            raise ValueError(f"{name}: {kind} dimensions must be positive, got {dims}")
+    base = dict(basePosition=list(map(float, base_position)),
+                baseOrientation=Q.to_xyzw(np.asarray(base_quaternion, dtype=float)).tolist())
+    ids = []
+    for first in range(0, len(shapes), MAX_SHAPES_PER_PIECE):
+        piece = shapes[first:first + MAX_SHAPES_PER_PIECE]
+        n = len(piece)
+        # every list has an entry per shape; PyBullet reads the ones that the shape type uses
+        arrays = dict(shapeTypes=[_GEOMETRY[kind] for kind, _, _, _ in piece],
+                      radii=[float(dims[0]) for _, dims, _, _ in piece],
+                      lengths=[float(dims[1]) if kind in ("capsule", "cylinder") else 0.0
+                               for kind, dims, _, _ in piece],
+                      halfExtents=[list(map(float, dims)) if kind == "box" else [0.0, 0.0, 0.0]
+                                   for kind, dims, _, _ in piece])
+        frames = [list(map(float, position)) for _, _, position, _ in piece]
+        orientations = [Q.to_xyzw(np.asarray(quaternion, dtype=float)).tolist() for _, _, _, quaternion in piece]
+        col = p.createCollisionShapeArray(collisionFramePositions=frames, collisionFrameOrientations=orientations,
+                                          physicsClientId=client, **arrays)
+        vis = (p.createVisualShapeArray(visualFramePositions=frames, visualFrameOrientations=orientations,
+                                        physicsClientId=client, **arrays) if visual else -1)
+        if col < 0 or vis < -1:
+            raise RuntimeError(f"{name}: PyBullet could not create the shapes")
+        body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+                                 physicsClientId=client, **base)
+        if visual:
+            p.changeVisualShape(body, -1, rgbaColor=list(rgba), physicsClientId=client)
+        p.changeDynamics(body, -1, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
                          restitution=0.0, physicsClientId=client)
-    return body
+        if len(p.getCollisionShapeData(body, -1, physicsClientId=client)) != n:
+            raise RuntimeError(f"{name}: PyBullet kept {len(p.getCollisionShapeData(body, -1, physicsClientId=client))}"
+                               f" of {n} shapes")
+        ids.append(body)
+    return tuple(ids)
 
 
 def rod_shapes(wire: Wire, radius: float, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
-    """Capsule shapes (see :func:`create_links_body`) of a rod of ``radius`` along ``wire``, in its start frame."""
+    """Capsule shapes (see :func:`create_compound_bodies`) of a rod of ``radius`` along ``wire``, in its start frame."""
     if not (np.isfinite(radius) and radius > 0):
         raise ValueError(f"rod radius must be positive, got {radius}")
     starts, ends = rod_pieces(wire, max_sag, max_length)
@@ -179,18 +202,18 @@ def rod_shapes(wire: Wire, radius: float, max_sag: float = DEFAULT_MAX_SAG, max_
 
 def add_rod(client, wire: Wire, radius: float, friction: float = 1.0, max_sag: float = DEFAULT_MAX_SAG,
             max_length: float = 0.1, rgba=(0.7, 0.7, 0.75, 1.0)) -> Rod:
-    """A fixed rod (capsule chain, one link per capsule) of ``radius`` m following ``wire``; see :class:`Rod`."""
+    """A fixed rod (a chain of capsules) of ``radius`` m following ``wire``; see :class:`Rod`."""
     shapes = rod_shapes(wire, radius, max_sag, max_length)
-    body = create_links_body(client, shapes, wire.position, wire.quaternion, rgba, friction, name="rod")
-    return Rod(id=body, client=client, name="rod", meta={"n_links": len(shapes)}, wire=wire, radius=radius)
+    ids = create_compound_bodies(client, shapes, wire.position, wire.quaternion, rgba, friction, name="rod")
+    return Rod(ids=ids, client=client, name="rod", meta={"n_capsules": len(shapes)}, wire=wire, radius=radius)
 
 
 def add_box(client, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction=1.0,
             rgba=(0.5, 0.5, 0.5, 1.0)) -> Body:
     """A fixed box of ``half_extents (3,)`` m at a world pose."""
-    body = create_links_body(client, [("box", half_extents, (0, 0, 0), (1, 0, 0, 0))], position, quaternion, rgba,
-                             friction, name="box")
-    return Body(id=body, client=client, name="box")
+    ids = create_compound_bodies(client, [("box", half_extents, (0, 0, 0), (1, 0, 0, 0))], position, quaternion,
+                                 rgba, friction, name="box")
+    return Body(ids=ids, client=client, name="box")
 
 
 def demo_wire(straight: float = 0.15, arc_length: float = 0.2, arc_radius: float = 0.15,

@@ -21,7 +21,7 @@ Model
   :mod:`pitrepro.sim.fr3`; the joint origin is the hand frame :data:`fr3.HAND_IN_LINK` times the grasp pose).
   So the robot has 8 links: ``0..6`` arm links 1..7 (``6`` = :data:`fr3.HAND_LINK` with hand and fingers),
   ``7`` = :attr:`World.tool_link`. The tool's frame is the *object frame* of the paper: for ``tool="ring"`` the
-  centre of a ring of 16 boxes (x axis = ring axis, i.e. along the rod it slides on) hanging ``ring_offset``
+  centre of a ring bent from wire, 16 capsules forming a polygonal torus (x axis = ring axis, i.e. along the rod it slides on) hanging ``ring_offset``
   below the hand TCP on a massless handle; for ``tool="rod_tip"`` the tip of a cylindrical peg held along the
   hand's approach axis (object x = hand z). ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
 - Grasp offset error: the tool is physically attached at ``nominal * offset(grasp_offset_position,
@@ -43,8 +43,10 @@ Frames and sign conventions of :class:`pitrepro.robot.RobotState`
 
 Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
 ----------------------------------------------------------------------------------------------
-The ring/rod pair is a tight-clearance contact between compound convex shapes (17 boxes of the ring on a chain of
-capsules, one rod link per capsule). Measured on that scene with pybullet 3.2.7:
+The ring/rod pair is a tight-clearance contact between compound convex shapes (the ring's 16 capsules and handle box
+on the rod's chain of capsules, held in link-less bodies, :mod:`pitrepro.sim.scene`). Capsule against capsule is
+Bullet's cheapest convex pair (closed-form closest points): a ring of 16 boxes instead took ~20 % more
+``stepSimulation`` time on the same run. Measured on that scene with pybullet 3.2.7:
 
 - Collision margin: none is added to the nominal geometry. Capsules and spheres are exact; boxes and implicit
   cylinders keep their nominal faces (Bullet shrinks the core by the margin and adds it back). The URDF is loaded
@@ -69,11 +71,10 @@ capsules, one rod link per capsule). Measured on that scene with pybullet 3.2.7:
   solver rows, and setting up contact rows on the articulated arm is ~40 % of ``stepSimulation`` on the
   ring/rod scene (it grows with the number of links; merging the flange, hand and fingers into arm link 7, 12 -> 8
   links, took 12.9 % off the step's instructions with the same trajectory to ~5 nm, callgrind over 300 contact
-  steps: 132.4 M -> 115.2 M). The threshold 0.01 takes ~10 % off the instructions of the step with the same
-  physics: ring path along the whole demo rod within 2.3 µm of the 0.02 run, same penetration (0.064 mm) and
-  contact forces; a ring thrown across its clearance with 60 N penetrates at most 0.109 mm (0.093 mm at 0.02).
-  Smaller values weaken the speculative contacts (0.005: 0.165 mm, 0.002: 0.259 mm in that test), so they are not
-  used
+  steps: 132.4 M -> 115.2 M). The threshold 0.01 took ~10 % off the instructions of the step with the same
+  physics (box ring: ring path along the whole demo rod within 2.3 µm of the 0.02 run, same penetration and
+  contact forces). A ring thrown across its clearance with 60 N penetrates at most 0.056 mm at 0.01 and at 0.02;
+  smaller values weaken the speculative contacts (0.136 mm at 0.005 and at 0.002), so they are not used
   (``test_ring_slammed_across_its_clearance_stays_tight``). **The value is process-global in PyBullet** (Bullet's
   ``gContactBreakingThreshold``, not per client): every :class:`World` sets it when created, and worlds alive at
   the same time share the value of the last one created.
@@ -120,9 +121,8 @@ class WorldConfig:
     q0: tuple = tuple(fr3.HOME_Q)  #: initial joint positions
     # ring tool
     ring_inner_radius: float = 0.0065  #: m (rod radius 5 mm + 1.5 mm clearance)
-    ring_wall: float = 0.004  #: radial wall thickness, m
-    ring_width: float = 0.012  #: length along the ring axis, m
-    ring_segments: int = 16  #: boxes forming the ring
+    ring_wall: float = 0.004  #: diameter of the ring's wire (torus tube), m
+    ring_segments: int = 16  #: capsules forming the ring (a polygonal torus)
     ring_offset: float = 0.03  #: ring centre below the hand TCP along the hand's z axis, m
     # peg tool ("rod_tip")
     peg_radius: float = 0.006  #: m
@@ -156,7 +156,7 @@ class WorldConfig:
                 raise ValueError(f"{name} must be 3 finite numbers, got {getattr(self, name)!r}")
         if len(self.q0) != fr3.N_JOINTS:
             raise ValueError(f"q0 must have {fr3.N_JOINTS} entries, got {len(self.q0)}")
-        for name in ("ring_inner_radius", "ring_wall", "ring_width", "peg_radius", "peg_length", "tool_mass"):
+        for name in ("ring_inner_radius", "ring_wall", "peg_radius", "peg_length", "tool_mass"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.ring_segments < 6:
@@ -173,9 +173,13 @@ def _origin_xml(position, quaternion):
     return f'<origin xyz="{fr3._fmt(position)}" rpy="{fr3._fmt(rpy)}"/>'
 
 
-def _box_xml(half, position, quaternion):
-    size = fr3._fmt(2 * np.asarray(half))
-    return f'<collision>{_origin_xml(position, quaternion)}<geometry><box size="{size}"/></geometry></collision>'
+def _geometry_xml(kind, dims):
+    """URDF geometry element of a tool shape (PyBullet's URDF parser also reads ``<capsule>``)."""
+    if kind == "box":
+        return f'<box size="{fr3._fmt(2 * np.asarray(dims))}"/>'
+    if kind in ("cylinder", "capsule"):
+        return f'<{kind} radius="{dims[0]:.10g}" length="{dims[1]:.10g}"/>'
+    raise ValueError(f"unknown tool shape kind {kind!r}")
 
 
 def tool_nominal_pose(config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -193,22 +197,27 @@ def tool_shapes(config: WorldConfig):
     """Collision boxes/cylinders of the tool in its own (object) frame, and its centre of mass and inertia."""
     m = config.tool_mass
     if config.tool == "ring":
+        # a ring bent from wire of diameter w: a polygonal torus of n capsules whose axes form a regular n-gon
+        # of apothem r + w/2 in the object's y-z plane (the ring axis is object x), so the inner surface is at
+        # r mid-segment and r + (r + w/2)(1/cos(pi/n) - 1) at the joints (0.17 mm more for the defaults)
         r, w, n = config.ring_inner_radius, config.ring_wall, config.ring_segments
-        tangential = (r + w) * np.tan(np.pi / n)  # half length: outer corners of neighbours meet
+        apothem = r + w / 2
+        length = 2 * apothem * np.tan(np.pi / n)  # cylinder part; neighbouring end spheres coincide
         shapes = []
         for k in range(n):
-            theta = 2 * np.pi * k / n
-            qk = np.array([np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0])  # about x: local y -> radial
-            centre = (r + w / 2) * np.array([0.0, np.cos(theta), np.sin(theta)])
-            shapes.append(("box", (config.ring_width / 2, w / 2, tangential), centre, qk))
+            theta = 2 * np.pi * (k + 0.5) / n
+            qk = np.array([np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0])  # about x: capsule z -> tangent
+            centre = apothem * np.array([0.0, np.cos(theta), np.sin(theta)])
+            shapes.append(("capsule", (w / 2, length), centre, qk))
         # massless handle up to the fingers (object -z = towards the hand)
         top = r + w
-        length = config.ring_offset - top + 0.01
-        shapes.append(("box", (config.ring_width / 2, 0.004, length / 2), (0.0, 0.0, -(top + length / 2)),
-                       (1.0, 0.0, 0.0, 0.0)))
-        ro, ri = r + w, r
-        ix = m * (ro ** 2 + ri ** 2) / 2
-        iyz = m * (3 * (ro ** 2 + ri ** 2) + config.ring_width ** 2) / 12
+        handle = config.ring_offset - top + 0.01
+        shapes.append(("box", (w / 2, 0.004, handle / 2), (0.0, 0.0, -(top + handle / 2)), (1.0, 0.0, 0.0, 0.0)))
+        # thin torus of major radius R = r + w/2 and tube radius a = w/2: I_axis = m (R^2 + 3/4 a^2),
+        # I_diameter = m (R^2/2 + 5/8 a^2)
+        a = w / 2
+        ix = m * (apothem ** 2 + 0.75 * a ** 2)
+        iyz = m * (0.5 * apothem ** 2 + 0.625 * a ** 2)
         return shapes, np.zeros(3), (ix, iyz, iyz)
     if config.tool == "rod_tip":
         rad, length = config.peg_radius, config.peg_length
@@ -234,15 +243,9 @@ def tool_urdf(config: WorldConfig) -> str:
     shapes, com, inertia = tool_shapes(config)
     parts = ['<link name="tool">', fr3.inertial_xml(config.tool_mass, com, (*inertia, 0.0, 0.0, 0.0))]
     for kind, dims, pos, quat in shapes:
-        if kind == "box":
-            parts.append(_box_xml(dims, pos, quat))
-        else:
-            parts.append(f'<collision>{_origin_xml(pos, quat)}<geometry><cylinder radius="{dims[0]:.10g}" '
-                         f'length="{dims[1]:.10g}"/></geometry></collision>')
+        parts.append(f'<collision>{_origin_xml(pos, quat)}<geometry>{_geometry_xml(kind, dims)}</geometry></collision>')
     for kind, dims, pos, quat in shapes:  # visuals for the Meshcat mirror / GUI
-        geometry = (f'<box size="{fr3._fmt(2 * np.asarray(dims))}"/>' if kind == "box"
-                    else f'<cylinder radius="{dims[0]:.10g}" length="{dims[1]:.10g}"/>')
-        parts.append(f'<visual>{_origin_xml(pos, quat)}<geometry>{geometry}</geometry>'
+        parts.append(f'<visual>{_origin_xml(pos, quat)}<geometry>{_geometry_xml(kind, dims)}</geometry>'
                      f'<material name="tool"><color rgba="0.85 0.55 0.2 1"/></material></visual>')
     parts.append("</link>")
     parts.append(f'<joint name="tool_joint" type="fixed"><parent link="fr3_link7"/><child link="tool"/>'
@@ -503,7 +506,7 @@ class World:
     # ------------------------------------------------------------------------------------ environment
     def add_rod(self, wire, radius: float = 0.005, friction: float = 1.0, max_sag: float = scene.DEFAULT_MAX_SAG,
                 max_length: float = 0.1) -> scene.Rod:
-        """Add a fixed rod of ``radius`` m following ``wire`` (a capsule chain, one link per capsule).
+        """Add a fixed rod of ``radius`` m following ``wire`` (a chain of capsules, :func:`scene.add_rod`).
 
         Parameters
         ----------
@@ -530,7 +533,7 @@ class World:
         return box
 
     def _register(self, body: scene.Body) -> None:
-        self.bodies.append(body.id)
+        self.bodies.extend(body.ids)
         self.environment.append(body)
         self.robot._state = None
         self._joints = None
@@ -543,9 +546,7 @@ class World:
         """
         if self.tool_link is None:
             return np.zeros(6)
-        body_id = body.id if isinstance(body, scene.Body) else int(body)
-        points = p.getContactPoints(bodyA=self.robot_id, bodyB=body_id, linkIndexA=self.tool_link,
-                                    physicsClientId=self.client)
+        points = self.tool_contacts(body)
         centre = self.tcp_pose()[0]
         f_total, m_total = np.zeros(3), np.zeros(3)
         for pt in points:
@@ -558,10 +559,18 @@ class World:
         """Deepest penetration (m, >= 0) between the tool and ``body`` at the last step."""
         if self.tool_link is None:
             return 0.0
-        body_id = body.id if isinstance(body, scene.Body) else int(body)
-        points = p.getContactPoints(bodyA=self.robot_id, bodyB=body_id, linkIndexA=self.tool_link,
-                                    physicsClientId=self.client)
-        return max([0.0] + [-pt[8] for pt in points])
+        return max([0.0] + [-pt[8] for pt in self.tool_contacts(body)])
+
+    def tool_contacts(self, body) -> list:
+        """PyBullet contact points of the last step between the tool and ``body`` (a :class:`scene.Body` or an id)."""
+        if self.tool_link is None:
+            return []
+        ids = body.ids if isinstance(body, scene.Body) else (int(body),)
+        points = []
+        for body_id in ids:
+            points.extend(p.getContactPoints(bodyA=self.robot_id, bodyB=body_id, linkIndexA=self.tool_link,
+                                             physicsClientId=self.client))
+        return points
 
     # --------------------------------------------------------------------------------------------- IK
     def reset_tcp(self, position, quaternion, actual: bool = False, q_start=None, tolerance: float = 1e-7,
