@@ -95,6 +95,7 @@ initialises :attr:`World.rng` (for disturbances drawn by the caller).
 
 import math
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 import pybullet as p
@@ -358,6 +359,7 @@ class World:
         n_links = p.getNumJoints(self.robot_id, physicsClientId=c)
         self.joints = list(range(fr3.N_JOINTS))
         self.tool_link = n_links - 1 if config.tool is not None else None
+        self._read_joints = self.joints + ([self.tool_link] if self.tool_link is not None else [])
         for link in range(-1, n_links):
             p.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                              physicsClientId=c)
@@ -390,6 +392,7 @@ class World:
         com_q = Q.from_xyzw(p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)[4])
         self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p).tolist()
         self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
+        self._speed_bound = float(config.divergence_factor * np.min(fr3.VELOCITY_LIMITS))
         self.robot = SimRobot(self)
         self.bodies = [self.robot_id]
         self.environment = []
@@ -424,13 +427,15 @@ class World:
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and velocities, shapes (7,), (7,)."""
-        q, dq = self._joint_lists()
+        q, dq, _ = self._joint_lists()
         return np.array(q), np.array(dq)
 
-    def _joint_lists(self) -> tuple[list, list]:
-        """Joint positions and velocities as Python lists (what the PyBullet calls take; no numpy overhead)."""
-        states = p.getJointStates(self.robot_id, self.joints, physicsClientId=self.client)
-        return [s[0] for s in states], [s[1] for s in states]
+    def _joint_lists(self) -> tuple[list, list, tuple | None]:
+        """Joint positions, velocities (Python lists) and the sensor joint's reaction (PyBullet's 6-tuple, or None
+        without a tool), from one ``getJointStates`` call (each call copies the whole body state: hot path)."""
+        states = p.getJointStates(self.robot_id, self._read_joints, physicsClientId=self.client)
+        n = fr3.N_JOINTS
+        return [s[0] for s in states[:n]], [s[1] for s in states[:n]], states[n][2] if len(states) > n else None
 
     def _hand_pose(self):
         ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
@@ -452,19 +457,21 @@ class World:
         # hot path (once per control period): PyBullet's tuples are combined with scalar arithmetic and turned
         # into numpy arrays once; ``self._joints`` holds the joint lists read right after the last step
         c, r = self.client, self.robot_id
-        ql, dql = self._joints if self._joints is not None else self._joint_lists()
+        ql, dql, reaction = self._joints if self._joints is not None else self._joint_lists()
         zeros = self._zeros
         ls = p.getLinkState(r, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=c)
         position, quaternion = self._tcp_from_hand(ls[4], ls[5])
         jl, ja = p.calculateJacobian(r, fr3.HAND_LINK, self._jac_point, ql, dql, zeros, physicsClientId=c)
-        jacobian = np.array((*jl, *ja))
+        n = fr3.N_JOINTS
+        jacobian = np.fromiter(chain(*jl, *ja), float, 6 * n).reshape(6, n)  # faster than np.array of tuples
         dq = np.array(dql)
         twist = jacobian @ dq
         gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
-        mass = np.array(p.calculateMassMatrix(r, ql, physicsClientId=c)) if self.config.mass_matrix else None
+        mass = (np.fromiter(chain(*p.calculateMassMatrix(r, ql, physicsClientId=c)), float, n * n).reshape(n, n)
+                if self.config.mass_matrix else None)
         return RobotState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
                           linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
-                          wrench=self.sensor_wrench(), mass_matrix=mass)
+                          wrench=self.sensor_wrench(reaction), mass_matrix=mass)
 
     def _tcp_from_hand(self, hand_position, hand_xyzw) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame from the link frame of ``HAND_LINK`` (PyBullet tuples); scalar code (hot path)."""
@@ -478,13 +485,18 @@ class World:
                 np.array((w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by,
                           w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw)))
 
-    def sensor_wrench(self) -> np.ndarray:
-        """Wrist sensor reading ``(6,)``: wrench of environment + tool gravity on the tool, about the TCP, tool frame."""
+    def sensor_wrench(self, reaction=None) -> np.ndarray:
+        """Wrist sensor reading ``(6,)``: wrench of environment + tool gravity on the tool, about the TCP, tool frame.
+
+        ``reaction``: the sensor joint's reaction as PyBullet reports it (read now when not given).
+        """
         if self.tool_link is None:
             return np.zeros(6)
         # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame;
         # the reading is minus it, rotated into the TCP frame and moved to the TCP (scalar code: hot path)
-        rx, ry, rz, rmx, rmy, rmz = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
+        if reaction is None:
+            reaction = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
+        rx, ry, rz, rmx, rmy, rmz = reaction
         (a, b, c), (d, e, f), (g, h, i) = self._sensor_R_rows
         fx, fy, fz = -(a * rx + b * ry + c * rz), -(d * rx + e * ry + f * rz), -(g * rx + h * ry + i * rz)
         px, py, pz = self._sensor_in_tcp_p_tuple
@@ -634,12 +646,13 @@ class World:
                                     physicsClientId=self.client)
         p.stepSimulation(physicsClientId=self.client)
         self.t += self.config.dt
-        self._joints = ql, dql = self._joint_lists()
-        # divergence check in scalar code (hot path): NaN or inf anywhere makes the sum non-finite
-        ratio = max([abs(v) * k for v, k in zip(dql, self._inverse_velocity_limits)])
+        self._joints = ql, dql, _ = self._joint_lists()
+        # divergence check in scalar code (hot path): NaN or inf anywhere makes the sum non-finite; the per-joint
+        # ratio is only computed when some speed exceeds the factor times the smallest velocity limit
         if not math.isfinite(sum(ql) + sum(dql)):
             raise SimulationDiverged(f"joint state became NaN/inf at t = {self.t:.4f} s: q={ql}, dq={dql}")
-        if ratio > self.config.divergence_factor:
+        if (max(dql) > self._speed_bound or min(dql) < -self._speed_bound) and max(
+                [abs(v) * k for v, k in zip(dql, self._inverse_velocity_limits)]) > self.config.divergence_factor:
             j = int(np.argmax(np.abs(dql) * self._inverse_velocity_limits))
             raise SimulationDiverged(
                 f"joint {j + 1} velocity {dql[j]:.3g} rad/s exceeds {self.config.divergence_factor:g} x its limit "
