@@ -1,4 +1,4 @@
-"""Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36, in pure numpy.
+"""Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36, in numpy (one LAPACK solve through scipy).
 
 The controller sees the robot only through :class:`pitrepro.robot.RobotState` and returns joint torques; it never
 imports pybullet, so the same code runs on the PyBullet FR3, on the small analytic plants of the tests and, in
@@ -65,6 +65,7 @@ from dataclasses import dataclass, field, fields
 import math
 
 import numpy as np
+from scipy.linalg.lapack import dgesv
 
 from pitrepro.robot import RobotState
 
@@ -286,10 +287,12 @@ class AdaptiveImpedanceController:
             raise ValueError(f"k_n has shape {np.shape(params.k_n)}, expected a scalar or {limits.shape}")
         self.params = params
         self.torque_limits = limits
+        self._neg_limits = -limits
         self.dt = dt
         self.n = limits.size
         self._max_step = params.torque_rate_limit * dt
         self._k_max = np.concatenate([params.k_p_max, params.k_o_max])
+        self._k_max_list = self._k_max.tolist()  # the same bounds as Python floats for the scalar Eqs. 31-33
         self._d_min = np.concatenate([params.d_p_min, params.d_o_min])
         self._k_ff = np.concatenate([params.k_f, params.k_m])
         self._w_d = np.concatenate([params.f_d, params.m_d])
@@ -321,15 +324,22 @@ class AdaptiveImpedanceController:
         ndarray, shape (6,)
             ``min(k_ps |ν|, k_p,max,x), 0, 0, min(k_os |ω_o,i|, k_o,max,i)``; in the constant mode ``k_max``.
         """
-        P = self.params
-        if not P.variable_stiffness:
+        if not self.params.variable_stiffness:
             return self._k_max.copy()
-        k = np.zeros(6)
-        # Eq. 31: stiff only along the commanded tangent, proportional to the commanded speed
-        k[0] = min(P.k_ps * abs(nu), P.k_p_max[0])
-        # Eq. 33: stiff only about the commanded rotation axes (omega_o from Eq. 32)
-        k[3:] = np.minimum(P.k_os * np.abs(omega_o), P.k_o_max)
-        return k
+        return self._variable_stiffness(nu, np.asarray(omega_o, dtype=float))
+
+    def _variable_stiffness(self, nu, omega_o: np.ndarray) -> np.ndarray:
+        """Eqs. 31-33 on Python scalars (a handful of numbers: cheaper than numpy calls)."""
+        P = self.params
+        kp_max_x, _, _, ko_max_x, ko_max_y, ko_max_z = self._k_max_list
+        wx, wy, wz = omega_o.tolist()
+        return np.array([
+            min(P.k_ps * abs(nu), kp_max_x),  # Eq. 31: stiff only along the commanded tangent, ∝ commanded speed
+            0.0, 0.0,  # Eq. 31: compliant laterally
+            min(P.k_os * abs(wx), ko_max_x),  # Eq. 33: stiff only about the commanded rotation axes (Eq. 32)
+            min(P.k_os * abs(wy), ko_max_y),
+            min(P.k_os * abs(wz), ko_max_z),
+        ])
 
     # ------------------------------------------------------------------ one step
     def torques(self, state: RobotState, p_d, q_d, nu: float = 0.0, omega=_ZERO3,
@@ -374,13 +384,14 @@ class AdaptiveImpedanceController:
         if J.shape != (6, self.n):
             raise ValueError(f"state.jacobian has shape {J.shape}, expected (6, {self.n})")
 
-        # object frame R_o from the TCP quaternion (w, x, y, z)
+        # object frame R_o from the TCP quaternion (w, x, y, z); its entries stay Python floats for the 3-vectors.
+        # (Per-call overhead dominates at this size: scalar maths for 3-vectors, ndarray.dot rather than the
+        # matmul operator for the matrix products -- the same BLAS products at about half the call cost.)
         w, x, y, z = state.quaternion.tolist()
-        R = np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ])
+        r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+        r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+        r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        R = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)  # (flat list: fewer conversions)
         T = np.zeros((6, 6))
         T[:3, :3] = R
         T[3:, 3:] = R
@@ -396,20 +407,31 @@ class AdaptiveImpedanceController:
         norm_u = math.sqrt(ex * ex + ey * ey + ez * ez)
         scale = 2.0 * math.atan2(norm_u, ew) / norm_u if norm_u > 1e-12 else 2.0 / max(ew, 1e-300)
 
-        # errors and twist in the object frame: e = [R_oᵀ e_p, e_q], xdot_o = Tᵀ [ṗ; ω]
-        e_p = p_d - state.position
-        error = np.empty(6)
-        error[:3] = R.T @ e_p
-        error[3:] = (scale * ex, scale * ey, scale * ez)
-        twist = np.empty(6)
-        twist[:3] = state.linear_velocity
-        twist[3:] = state.angular_velocity
-        twist_o = T.T @ twist
+        # position error e_p = p_d - p (world frame)
+        px, py, pz = state.position.tolist()
+        pdx, pdy, pdz = p_d.tolist()
+        epx, epy, epz = pdx - px, pdy - py, pdz - pz
+        # errors and twist in the object frame: e = [R_oᵀ e_p, e_q], xdot_o = Tᵀ [ṗ; ω] = [R_oᵀ ṗ; R_oᵀ ω]
+        error = np.array([
+            r00 * epx + r10 * epy + r20 * epz,  # R_oᵀ e_p
+            r01 * epx + r11 * epy + r21 * epz,
+            r02 * epx + r12 * epy + r22 * epz,
+            scale * ex, scale * ey, scale * ez,  # e_q
+        ])
+        vx, vy, vz = state.linear_velocity.tolist()
+        wx, wy, wz = state.angular_velocity.tolist()
+        twist_o = np.array([
+            r00 * vx + r10 * vy + r20 * vz,  # R_oᵀ ṗ
+            r01 * vx + r11 * vy + r21 * vz,
+            r02 * vx + r12 * vy + r22 * vz,
+            r00 * wx + r10 * wy + r20 * wz,  # R_oᵀ ω
+            r01 * wx + r11 * wy + r21 * wz,
+            r02 * wx + r12 * wy + r22 * wz,
+        ])
 
         # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
         if P.variable_stiffness:
-            omega_o = omega if omega_frame == "body" else R.T @ omega
-            k = self.stiffness(nu, omega_o)
+            k = self._variable_stiffness(nu, omega if omega_frame == "body" else R.T.dot(omega))
         else:
             k = self._k_max
 
@@ -422,8 +444,7 @@ class AdaptiveImpedanceController:
                 except np.linalg.LinAlgError:
                     state.check_finite()
                     raise ValueError("state.mass_matrix or state.jacobian is singular") from None
-            inertia = (T * (self._lambda @ T)).sum(axis=0)  # diag(Tᵀ Λ T)
-            np.maximum(inertia, 0.0, out=inertia)
+            inertia = np.maximum(T.T.dot(self._lambda).dot(T).diagonal(), 0.0)  # diag(Tᵀ Λ T)
         else:
             inertia = P.nominal_inertia
         # critical damping with a floor where the stiffness vanishes
@@ -435,7 +456,7 @@ class AdaptiveImpedanceController:
         # Eqs. 34-35: force feedback on the contact wrench (sensor minus tool weight, tool frame)
         contact = state.wrench.astype(float, copy=True)
         if P.tool_mass > 0.0:
-            weight_t = R.T @ self._tool_weight
+            weight_t = R.T.dot(self._tool_weight)
             contact[:3] -= weight_t
             contact[3:] -= np.cross(P.tool_com, weight_t)
         # f = -contact is the wrench the tool exerts on the environment: f_a = K_f (f_d - f)
@@ -445,22 +466,26 @@ class AdaptiveImpedanceController:
         wrench_o = wrench_imp_o + wrench_fb_o
         dither_force = 0.0
         if P.dither and P.kappa > 0.0 and nu != 0.0:
-            magnitude = abs(error[0]) if P.dither_error == "tangential" else float(np.sqrt(e_p @ e_p))
+            if P.dither_error == "tangential":
+                magnitude = abs(error[0])  # |a · e_p|
+            else:
+                magnitude = math.sqrt(epx * epx + epy * epy + epz * epz)  # |e_p|
             dither_force = math.copysign(P.kappa * magnitude * (math.sin(self._k * math.pi / 4.0) + 1.0), nu)
             wrench_o[0] += dither_force
-        wrench = T @ wrench_o
+        wrench = T.dot(wrench_o)
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
         y_n = P.k_n * state.dq
-        try:
-            s = np.linalg.inv(J @ J.T + self._lambda2_eye) @ (J @ y_n)
-        except np.linalg.LinAlgError:
+        # s = (J Jᵀ + λ² I)⁻¹ J y_n, one LU solve (LAPACK dgesv)
+        _, _, s, info = dgesv(J.dot(J.T) + self._lambda2_eye, J.dot(y_n))
+        if info != 0:
             state.check_finite()
-            raise ValueError("state.jacobian gives a singular damped least-squares system") from None
+            raise ValueError("state.jacobian gives a singular damped least-squares system")
         # Jᵀ F + g - (I - J⁺J) K_n θ̇  with  J⁺J y = Jᵀ s
-        tau_desired = J.T @ (wrench + s) + state.gravity - y_n
+        tau_desired = J.T.dot(wrench + s) + state.gravity - y_n
 
-        check = float(tau_desired.sum()) + float(state.q.sum())
+        # one finiteness test of the result and of the state fields it may not see (sums of Python floats)
+        check = sum(tau_desired.tolist()) + sum(state.q.tolist())
         if M is not None:
             check += float(M.sum())  # Λ may be a few steps old: check the current M too
         if not math.isfinite(check):
@@ -474,13 +499,15 @@ class AdaptiveImpedanceController:
         limits = self.torque_limits
         prev = self._tau_prev
         if prev is None:
-            prev = np.minimum(np.maximum(state.gravity, -limits), limits)
+            prev = np.minimum(np.maximum(state.gravity, self._neg_limits), limits)
         low = prev - self._max_step
         high = prev + self._max_step
         tau = np.minimum(np.maximum(tau_desired, low), high)
-        rate_limited = bool((tau != tau_desired).any())
-        tau_sat = np.minimum(np.maximum(tau, -limits), limits)
-        saturated = bool((tau_sat != tau).any())
+        tau_sat = np.minimum(np.maximum(tau, self._neg_limits), limits)
+        # the flags compare element by element (all finite here); lists are cheaper than numpy for n ~ 7
+        tau_list = tau.tolist()
+        rate_limited = tau_list != tau_desired.tolist()
+        saturated = tau_sat.tolist() != tau_list
         self._tau_prev = tau_sat
 
         self.last = AICLog(
