@@ -6,7 +6,7 @@ import pytest
 
 from pitrepro import quaternion as Q
 from pitrepro.sim import fr3, scene
-from pitrepro.sim.world import SimulationDiverged, World, WorldConfig
+from pitrepro.sim.world import SimulationDiverged, World, WorldConfig, tool_shapes
 from pitrepro.wire import Arc, Line, Wire
 
 PANDA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
@@ -292,6 +292,43 @@ def test_rod_keeps_every_capsule_and_follows_the_wire():
         for b in rod.ids:  # every piece moved with the rod
             piece_p, piece_q = p.getBasePositionAndOrientation(b, physicsClientId=w.client)
             assert np.allclose(piece_p, position) and Q.angle_between(Q.from_xyzw(piece_q), quaternion) < 1e-9
+
+
+def test_ring_is_a_capsule_torus_with_the_nominal_clearance():
+    """The ring's inner surface is at the inner radius mid-segment and at most 0.17 mm further out at the joints;
+    centred on a straight rod along its axis, the closest gap is the nominal 1.5 mm clearance."""
+    config = WorldConfig(tool="ring")
+    r, w = config.ring_inner_radius, config.ring_wall
+    shapes, _, _ = tool_shapes(config)
+    capsules = [s for s in shapes if s[0] == "capsule"]
+    assert len(capsules) == config.ring_segments
+    for _, (radius, length), centre, quaternion in capsules:
+        assert radius == w / 2 and abs(centre[0]) < 1e-15  # in the ring plane (object x = ring axis)
+        assert abs(np.linalg.norm(centre) - radius - r) < 1e-12  # mid-segment: exactly the inner radius
+        for sign in (1, -1):
+            end = centre + sign * Q.rotate(quaternion, [0.0, 0.0, length / 2])
+            assert abs(end[0]) < 1e-15
+            inner = np.linalg.norm(end) - radius  # joint between neighbours
+            assert r < inner <= r + (r + w / 2) * (1 / np.cos(np.pi / config.ring_segments) - 1) + 1e-12
+    with World(config) as world:
+        position, quaternion = world.tcp_pose()
+        wire = Wire([Line(0.2)], position - 0.1 * Q.rotate(quaternion, [1.0, 0.0, 0.0]), quaternion)
+        rod = world.add_rod(wire, radius=0.005)
+        gaps = [pt[8] for body in rod.ids for pt in p.getClosestPoints(
+            world.robot_id, body, 0.01, linkIndexA=world.tool_link, physicsClientId=world.client)]
+        assert abs(min(gaps) - (r - 0.005)) < 1e-5
+
+
+def test_compound_bodies_reject_bad_shapes():
+    with World(WorldConfig(tool=None)) as w:
+        with pytest.raises(ValueError, match="unknown shape kind"):
+            scene.create_compound_bodies(w.client, [("cone", (0.1, 0.2), (0, 0, 0), (1, 0, 0, 0))], (0, 0, 0),
+                                         (1, 0, 0, 0))
+        with pytest.raises(ValueError, match="positive"):
+            scene.create_compound_bodies(w.client, [("box", (0.1, 0.0, 0.1), (0, 0, 0), (1, 0, 0, 0))], (0, 0, 0),
+                                         (1, 0, 0, 0))
+        with pytest.raises(ValueError, match="no shapes"):
+            scene.create_compound_bodies(w.client, [], (0, 0, 0), (1, 0, 0, 0))
 
 
 def _push_down(world, force):
