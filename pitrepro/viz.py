@@ -1,7 +1,7 @@
 """Meshcat mirror of a PyBullet world: live view, recorded animation and a static HTML export.
 
 :class:`Scene` reads the visual shapes of PyBullet bodies (``getVisualShapeData``: Panda/FR3 meshes, boxes,
-spheres, cylinders, capsules, compound multi-link bodies) and builds the same objects in a Meshcat scene tree
+spheres, cylinders, capsules, several shapes on one link, multi-link bodies) and builds the same objects in a Meshcat scene tree
 ``/meshcat/pitrepro/body<id>/link<l>/shape<i>``.  Every command is kept by the scene itself, so that
 
 - :meth:`Scene.static_html` always works, with or without a running Meshcat server: it packs the recorded

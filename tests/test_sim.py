@@ -395,6 +395,34 @@ def test_ring_on_rod_is_deterministic_and_tight():
     assert pen_a < 3e-4
 
 
+def test_ring_on_a_rod_of_several_pieces_reads_contacts_of_every_piece():
+    """A rod of 32 capsules (two PyBullet bodies); the ring held at the piece boundary touches both pieces, the
+    contact wrench summed over them equals the wrist sensor, and the cached reading equals a fresh one."""
+    demo = scene.demo_wire()
+    wire = Wire([Line(0.32)], demo.position, demo.quaternion)
+    with World(WorldConfig(tool="ring")) as w:
+        rod = w.add_rod(wire, radius=0.005, max_length=0.01)
+        assert len(rod.ids) == 2
+        target_p, target_q = wire.frame(0.16)  # the boundary between capsule 16 (piece 0) and 17 (piece 1)
+        w.reset_tcp(target_p, target_q, actual=True)
+        side = Q.matrix_from_quaternion(target_q)[:, 1]
+        for _ in range(400):
+            state = w.robot.read()
+            f = 800 * (target_p - state.position) - 40 * state.linear_velocity + 3.0 * side
+            eo = Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(state.quaternion)))
+            m = 20 * eo - 0.5 * state.angular_velocity
+            w.robot.command(state.jacobian.T @ np.concatenate([f, m]) + state.gravity - 0.2 * state.dq)
+            w.robot.step()
+        touched = {pt[2] for pt in w.tool_contacts(rod)}
+        assert touched == set(rod.ids)
+        state = w.robot.read()
+        assert np.array_equal(state.wrench, w.sensor_wrench())  # the reaction cached after the step is current
+        contact = w.contact_wrench(rod)
+        assert np.linalg.norm(contact[:3]) > 2.0
+        measured = state.wrench - w.tool_gravity_wrench()
+        assert np.allclose(Q.rotate(state.quaternion, measured[:3]), contact[:3], atol=0.05)
+
+
 def test_bad_config_is_rejected():
     with pytest.raises(ValueError, match="tool"):
         WorldConfig(tool="hammer")
@@ -402,6 +430,8 @@ def test_bad_config_is_rejected():
         WorldConfig(dt=0.0)
     with pytest.raises(ValueError, match="grasp_offset_position"):
         WorldConfig(grasp_offset_position=(0, 0))
+    with pytest.raises(ValueError, match="divergence_factor"):
+        WorldConfig(divergence_factor=float("nan"))
 
 
 def test_joint_friction_is_coulomb_and_off_by_default():
@@ -483,4 +513,4 @@ def test_ring_slammed_across_its_clearance_stays_tight():
                 w.robot.step()
                 deepest = max(deepest, w.penetration(rod))
                 touched = touched or np.linalg.norm(w.contact_wrench(rod)[:3]) > 10.0
-            assert touched and deepest < 1.5e-4
+            assert touched and deepest < 1e-4  # 0.105-0.136 mm with the weaker 0.005 or 0.002

@@ -173,7 +173,7 @@ def create_compound_bodies(client, shapes, base_position, base_quaternion, rgba=
                                           physicsClientId=client, **arrays)
         vis = (p.createVisualShapeArray(visualFramePositions=frames, visualFrameOrientations=orientations,
                                         physicsClientId=client, **arrays) if visual else -1)
-        if col < 0 or vis < -1:
+        if col < 0 or (visual and vis < 0):
             raise RuntimeError(f"{name}: PyBullet could not create the shapes")
         body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
                                  physicsClientId=client, **base)

@@ -21,8 +21,8 @@ Model
   :mod:`pitrepro.sim.fr3`; the joint origin is the hand frame :data:`fr3.HAND_IN_LINK` times the grasp pose).
   So the robot has 8 links: ``0..6`` arm links 1..7 (``6`` = :data:`fr3.HAND_LINK` with hand and fingers),
   ``7`` = :attr:`World.tool_link`. The tool's frame is the *object frame* of the paper: for ``tool="ring"`` the
-  centre of a ring bent from wire, 16 capsules forming a polygonal torus (x axis = ring axis, i.e. along the rod it slides on) hanging ``ring_offset``
-  below the hand TCP on a massless handle; for ``tool="rod_tip"`` the tip of a cylindrical peg held along the
+  centre of a ring bent from wire (``ring_segments`` capsules forming a polygonal torus; x axis = ring axis, i.e.
+  along the rod it slides on) hanging ``ring_offset`` below the hand TCP on a massless handle; for ``tool="rod_tip"`` the tip of a cylindrical peg held along the
   hand's approach axis (object x = hand z). ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
 - Grasp offset error: the tool is physically attached at ``nominal * offset(grasp_offset_position,
   grasp_offset_rpy)`` (offset in the nominal object frame, URDF roll-pitch-yaw), while the robot keeps reporting
@@ -164,6 +164,8 @@ class WorldConfig:
             raise ValueError(f"ring_segments must be >= 6, got {self.ring_segments}")
         if self.joint_damping < 0 or self.joint_friction < 0:
             raise ValueError("joint_damping and joint_friction must be >= 0")
+        if not (np.isfinite(self.divergence_factor) and self.divergence_factor > 0):
+            raise ValueError(f"divergence_factor must be positive, got {self.divergence_factor}")
         if not (np.isfinite(self.contact_breaking_threshold) and self.contact_breaking_threshold > 0):
             raise ValueError(f"contact_breaking_threshold must be positive, got {self.contact_breaking_threshold}")
 
@@ -195,7 +197,8 @@ def tool_nominal_pose(config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 def tool_shapes(config: WorldConfig):
-    """Collision boxes/cylinders of the tool in its own (object) frame, and its centre of mass and inertia."""
+    """Collision shapes of the tool in its own (object) frame (capsules and a box for the ring, a cylinder for the
+    peg; see :func:`pitrepro.sim.scene.create_compound_bodies` for the tuples), its centre of mass and inertia."""
     m = config.tool_mass
     if config.tool == "ring":
         # a ring bent from wire of diameter w: a polygonal torus of n capsules whose axes form a regular n-gon
@@ -392,7 +395,8 @@ class World:
         com_q = Q.from_xyzw(p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)[4])
         self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p).tolist()
         self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
-        self._speed_bound = float(config.divergence_factor * np.min(fr3.VELOCITY_LIMITS))
+        self._divergence_factor = float(config.divergence_factor)  # read once, like every other config entry
+        self._speed_bound = self._divergence_factor * float(np.min(fr3.VELOCITY_LIMITS))
         self.robot = SimRobot(self)
         self.bodies = [self.robot_id]
         self.environment = []
@@ -652,10 +656,10 @@ class World:
         if not math.isfinite(sum(ql) + sum(dql)):
             raise SimulationDiverged(f"joint state became NaN/inf at t = {self.t:.4f} s: q={ql}, dq={dql}")
         if (max(dql) > self._speed_bound or min(dql) < -self._speed_bound) and max(
-                [abs(v) * k for v, k in zip(dql, self._inverse_velocity_limits)]) > self.config.divergence_factor:
+                [abs(v) * k for v, k in zip(dql, self._inverse_velocity_limits)]) > self._divergence_factor:
             j = int(np.argmax(np.abs(dql) * self._inverse_velocity_limits))
             raise SimulationDiverged(
-                f"joint {j + 1} velocity {dql[j]:.3g} rad/s exceeds {self.config.divergence_factor:g} x its limit "
+                f"joint {j + 1} velocity {dql[j]:.3g} rad/s exceeds {self._divergence_factor:g} x its limit "
                 f"{fr3.VELOCITY_LIMITS[j]} rad/s at t = {self.t:.4f} s (unstable controller or contact)")
 
     def step(self) -> None:
