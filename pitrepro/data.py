@@ -47,6 +47,16 @@ class RingDemoParameters:
     orientation_noise: float = 5e-5  #: standard deviation of the orientation noise, rad
     seed: int = 7
 
+    def __post_init__(self):
+        for name in ("dt", "slide_duration", "screw_duration"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"RingDemoParameters.{name} must be positive, got {value!r}")
+        for name in ("pause", "hold", "screw_turns", "thread_pitch", "position_noise", "orientation_noise"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"RingDemoParameters.{name} must be >= 0, got {value!r}")
+
 
 def demo_wire() -> Wire:
     """The wire of the shipped demonstration, at its pose in the robot base frame.

@@ -186,6 +186,9 @@ def _pq(n=10):
         (lambda: InvariantPolicy.fit(np.zeros((10, 3)), np.tile([1.0, 0, 0, 0], (10, 1)), DT), "does not move"),
         (lambda: decode(np.zeros(3), [1, 0, 0, 0], np.zeros(3), np.zeros((2, 3)), DT), "shape"),
         (lambda: decode(np.zeros(3), [2, 0, 0, 0], np.zeros(3), np.zeros((3, 3)), DT), "unit quaternion"),
+        (lambda: RingDemoParameters(screw_duration=0.0), "screw_duration must be positive"),
+        (lambda: RingDemoParameters(pause=-0.1), "pause must be >= 0"),
+        (lambda: RingDemoParameters(position_noise=float("nan")), "position_noise"),
     ],
 )
 def test_bad_input_raises_naming_the_problem(call, message):
