@@ -111,6 +111,7 @@ scenario = RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.05))
 runs = {
     "constant stiffness": run_tilted_rod(AICParameters(variable_stiffness=False), scenario),
     "variable compliance (Eqs. 31-33)": run_tilted_rod(AICParameters(), scenario),
+    "variable compliance, d_o,min = 0.5": run_tilted_rod(AICParameters(d_o_min=[0.5] * 3), scenario),
 }
 for label, run in runs.items():
     print(f"{label:36s}", {k: round(v, 3) for k, v in run.summary().items()})
@@ -125,7 +126,16 @@ plots.plot_rod_paths(runs, save="aic_tilted_rod_paths")
 # With constant stiffness the lateral force grows with the distance between the believed line and the rod once
 # the clearance is used up (about $k\,(L\sin 3° - 1.5\,\mathrm{mm})$), and a stiff orientation keeps the ring
 # tilted against the rod as well. With the variable compliance the force stays near zero: what is left is the
-# damping of the lateral motion and the contact transients when the ring first touches the rod.
+# damping of the lateral motion and contact transients when the ring touches the rod.
+#
+# **The damping floors matter.** Where a stiffness is zero, only the floor $d_{\min}$ resists motion. The default
+# floors ($d_{o,\min} = 5$ N m s/rad, $d_{p,\min} = 50$ N s/m) were measured on the bent rod of
+# `pitrepro.experiments.wire`, where the hand must not turn by itself: with only the tangent stiff, the arm's task
+# inertia couples the tangential force into a small torque, and with $d_{o,\min} = 0.5$ the ring axis turns 10.8°
+# over 13 cm of straight rod, after which the ring wedges where the bend starts. Here, on a straight rod, the ring
+# has to turn by 3° to line up with the rod, and the rotational floor makes the rod work for that: brief contact
+# transients of a few newtons. With $d_{o,\min} = 0.5$ (third run) the rod turns the ring cheaply and the force
+# stays near 1 N.
 
 # %% [markdown]
 # ## 4. Force feedback (Eqs. 34–35)
@@ -153,8 +163,9 @@ plots.plot_lateral_force(feedback_runs, save="aic_force_feedback_lateral_force")
 
 # %% [markdown]
 # Force feedback acts like a softer spring on every axis where a force is measured: with $K_f = 1$ the constant
-# controller's contact force halves (the commanded force $\mathbf{f}_c$ is met by an equal push-back). It does
-# not remove the cause — the stiff pull towards the wrong line — which the variable compliance does.
+# controller's contact force drops (RMS printed above; part of the commanded force $\mathbf{f}_c$ is met by an
+# equal push-back). It does not remove the cause — the stiff pull towards the wrong line — which the variable
+# compliance does.
 
 # %% [markdown]
 # ## 5. Dithering against friction (Eq. 36)
