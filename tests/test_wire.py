@@ -17,7 +17,7 @@ def policy():
 def test_invariant_policy_threads_the_ring_along_a_displaced_rod(policy, rotation):
     """Rod rotated by up to 20° about its clamp: the ring reaches the end of the rod within the demonstration's
     5 s slide (measured: 4.57-4.58 s; the lag compensation keeps the phase a little ahead), pressing on it with a
-    few newtons (measured over 7 rod poses: p99 1.9-2.9 N, peaks 13-37 N in brief impacts on the bend)."""
+    few newtons (measured over 7 rod poses: p99 1.9-2.9 N, peaks 15-26 N in brief impacts on the bend)."""
     run = run_policy_on_rod(policy, WireScenario(rod_rotation_deg=rotation))
     summary = run.summary()
     assert summary["done_at_s"] is not None and summary["done_at_s"] < 5.0
