@@ -103,7 +103,7 @@ class AICParameters:
         The default 50 was measured on the FR3 threading the ring along the bent demo rod
         (:mod:`pitrepro.experiments.wire`): 200 makes the turning ring fight the rod on the bend (it wedges and
         stalls at 0.31 of 0.35 m with ~40 N), 20 lets the ring turn too little (37° behind the rod tangent, peaks
-        of 70-110 N); 35, 50 and 75 all pass with a 99th-percentile contact force of 2-4 N.
+        of 70-110 N); 35, 50 and 75 all pass with a 99th-percentile contact force of 2-5 N (50: 1.9-2.9 N).
     k_p_max : array (3,)
         Upper bounds of the translational stiffness, N/m (Sec. III: "limited by an upper bound").  In the
         constant-stiffness mode these are the (full diagonal) stiffness.
