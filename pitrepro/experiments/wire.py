@@ -17,8 +17,8 @@ also sways about its clamp during the run (``sway_amplitude_deg``), the disturba
 
 A run ends when the policy (or the replay) is done, after ``t_max``, or with a protective stop when the rod
 pushes the ring harder than ``force_limit`` (150 N; a real arm's collision reflex would stop it too).  The arc
-length reached and the ring/rod misalignment are measured in the rod's own (moving) frame against its curve; the contact force is the total rod force on the ring (PyBullet contact points,
-:meth:`World.contact_wrench`).
+length reached and the ring/rod misalignment are measured in the rod's own (moving) frame against its curve;
+the contact force is the total rod force on the ring (PyBullet contact points, :meth:`World.contact_wrench`).
 """
 
 import math
@@ -35,13 +35,12 @@ from pitrepro.representation import InvariantPolicy
 
 @dataclass
 class WireScenario:
-    """Demonstration, rod displacement and timing of the run (SI units, angles in degrees)."""
+    """Rod displacement and motion, contact and timing of a run (SI units, angles in degrees)."""
 
     rod_rotation_deg: tuple = (0.0, 0.0, 0.0)  #: rotation vector of the rod about its clamp, world axes, deg
     sway_amplitude_deg: float = 0.0  #: amplitude of a sinusoidal rotation of the rod about its clamp, deg
     sway_period: float = 3.0  #: period of the sway, s
     sway_axis: tuple = (0.0, 0.0, 1.0)  #: world axis of the sway
-    slide_duration: float = 5.0  #: duration of the demonstrated slide, s
     rod_radius: float = 0.005  #: m (the ring leaves 1.5 mm of clearance on the default 5 mm)
     tool_friction: float = 0.3  #: ring-rod friction coefficient
     t_max: float = 9.0  #: give up after this long, s
@@ -58,7 +57,7 @@ class WireScenario:
             raise ValueError(f"sway_axis must be a nonzero 3-vector, got {self.sway_axis}")
         if not (0.0 <= self.sway_amplitude_deg <= 20.0):
             raise ValueError(f"sway_amplitude_deg must be in [0, 20], got {self.sway_amplitude_deg}")
-        for name in ("slide_duration", "rod_radius", "t_max", "sway_period", "force_limit"):
+        for name in ("rod_radius", "t_max", "sway_period", "force_limit"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.curve_samples < 100 or self.frame_every < 1:
