@@ -23,7 +23,8 @@ Model
   ``7`` = :attr:`World.tool_link`. The tool's frame is the *object frame* of the paper: for ``tool="ring"`` the
   centre of a ring bent from wire (``ring_segments`` capsules forming a polygonal torus; x axis = ring axis, i.e.
   along the rod it slides on) hanging ``ring_offset`` below the hand TCP on a massless handle; for
-  ``tool="rod_tip"`` the tip of a cylindrical peg held along the hand's approach axis (object x = hand z). ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
+  ``tool="rod_tip"`` the tip of a cylindrical peg held along the hand's approach axis (object x = hand z).
+  ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
 - Grasp offset error: the tool is physically attached at ``nominal * offset(grasp_offset_position,
   grasp_offset_rpy)`` (offset in the nominal object frame, URDF roll-pitch-yaw), while the robot keeps reporting
   the **nominal** object frame, as a real robot that believes the nominal grasp would.
