@@ -93,18 +93,19 @@ class WireRun:
         }
 
 
-def demonstration(slide_duration: float = 5.0) -> Demo:
-    """A noisy demonstration sliding the ring along the demo rod in its home pose (no screw, 0.2 s hold)."""
+def demonstration(slide_duration: float = 5.0, seed: int = 7) -> Demo:
+    """A noisy demonstration sliding the ring along the demo rod in its home pose (no screw, 0.2 s hold);
+    ``seed`` draws the sensor noise."""
     from pitrepro.sim import scene
 
     params = RingDemoParameters(slide_duration=slide_duration, pause=0.0, screw_turns=0.0, screw_duration=0.5,
-                                hold=0.2)
+                                hold=0.2, seed=seed)
     return ring_on_wire_demo(params, wire=scene.demo_wire())
 
 
-def demonstration_policy(slide_duration: float = 5.0) -> InvariantPolicy:
+def demonstration_policy(slide_duration: float = 5.0, seed: int = 7) -> InvariantPolicy:
     """The invariant policy of :func:`demonstration`."""
-    demo = demonstration(slide_duration)
+    demo = demonstration(slide_duration, seed)
     return InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
 
 
