@@ -18,26 +18,18 @@ Conventions (decided for the whole package)
 
 import numpy as np
 
+from pitrepro.checks import finite_rows
+
 #: Largest deviation of ``|q|`` from 1 accepted (and then normalised) by :func:`check_unit`.
 UNIT_TOLERANCE = 1e-3
 
 
-def _as_rows(values, width, name):
-    """``values`` as a float array of shape ``(width,)`` or ``(N, width)``, finite; ``ValueError`` otherwise."""
-    values = np.asarray(values, dtype=float)
-    if values.ndim not in (1, 2) or values.shape[-1] != width:
-        raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {values.shape}")
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return values
-
-
 def _as_quaternions(q, name="q"):
-    return _as_rows(q, 4, name)
+    return finite_rows(q, 4, name)
 
 
 def _as_vectors(v, name="v"):
-    return _as_rows(v, 3, name)
+    return finite_rows(v, 3, name)
 
 
 def multiply(a, b):

@@ -14,3 +14,12 @@ def save_figure(fig: "matplotlib.figure.Figure", name: str, dpi: int = 150) -> P
     path = figures_dir() / f"{name}.png"
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path
+
+
+def finish_figure(fig: "matplotlib.figure.Figure", save: str | None = None, tight: bool = True):
+    """Lay out ``fig`` (unless ``tight=False``), save it with :func:`save_figure` when ``save`` names it; return it."""
+    if tight:
+        fig.tight_layout()
+    if save:
+        save_figure(fig, save)
+    return fig

@@ -10,14 +10,7 @@ import numpy as np
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
-from pitrepro.plots import save_figure
-
-
-def _finish(fig, save):
-    fig.tight_layout()
-    if save:
-        save_figure(fig, save)
-    return fig
+from pitrepro.plots import finish_figure
 
 
 def _check_runs(runs):
@@ -49,7 +42,7 @@ def plot_variable_stiffness(params: AICParameters | None = None, save: str | Non
     for ax in axes:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_rod_paths(runs: dict, save: str | None = None):
@@ -71,7 +64,7 @@ def plot_rod_paths(runs: dict, save: str | None = None):
            title=f"ring on a rod tilted by {first.scenario.tilt_deg:g}°")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_lateral_force(runs: dict, save: str | None = None):
@@ -85,7 +78,7 @@ def plot_lateral_force(runs: dict, save: str | None = None):
     ax.set(xlabel="time [s]", ylabel="lateral contact force [N]", title="ring-rod contact force perpendicular to the rod")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_tracking(runs: dict, save: str | None = None):
@@ -105,7 +98,7 @@ def plot_tracking(runs: dict, save: str | None = None):
     for ax in axes:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_dither_force(run, window: float = 0.05, save: str | None = None):
@@ -120,7 +113,7 @@ def plot_dither_force(run, window: float = 0.05, save: str | None = None):
     ax.set(xlabel="time [ms]", ylabel="dither force [N]",
            title=f"Eq. 36, κ = {run.params.kappa:g} N/m (sin(kπ/4) at 1 kHz)")
     ax.grid(alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def draw_fig3_block_scheme(save: str | None = None):
@@ -194,4 +187,4 @@ def draw_fig3_block_scheme(save: str | None = None):
     ax.text(5.5, 2.2, "$\\mathbf{p}, \\mathbf{q}, \\dot{\\mathbf{p}}, \\omega$, J, g (state)", ha="center",
             fontsize=7.5, color="#555")
     ax.set_title("Fig. 3 — incremental controller block scheme (reconstructed from Secs. II-B and III)", fontsize=10)
-    return _finish(fig, save)
+    return finish_figure(fig, save)

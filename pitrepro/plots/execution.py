@@ -16,15 +16,8 @@ from pitrepro.data import demo_wire
 from pitrepro.execution import DEFAULT_DELTA, ExecutorParams, PolicyExecutor, Replay, world_arc_length
 from pitrepro.plants import DEMO_THREAD, FRICTION, PlantParams, RingOnWire, Sway, Trace, relative_poses, \
     run_closed_loop
-from pitrepro.plots import save_figure
+from pitrepro.plots import finish_figure
 from pitrepro.representation import encode
-
-
-def _finish(fig, save):
-    fig.tight_layout()
-    if save:
-        save_figure(fig, save)
-    return fig
 
 
 def demo_plant(friction=False, motion=None, wire=None, **overrides) -> RingOnWire:
@@ -88,7 +81,7 @@ def plot_phase_tracking(result: PhaseTracking, save=None):
     ax_err.set_yscale("symlog", linthresh=2)
     ax_err.legend(fontsize=8)
     ax_err.set_title("phase error")
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 # ------------------------------------------------------------------ 2. lag compensation
@@ -138,7 +131,7 @@ def plot_lag_compensation(traces: dict, policy, save=None):
         ax.set_xlabel("t [s]  (dotted: demonstrated duration)")
     for ax in axes.ravel():
         ax.legend(fontsize=7)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 # ------------------------------------------------------------------ 3. invariant policy vs replay on a moving wire
@@ -192,4 +185,4 @@ def plot_invariant_vs_replay(result: dict, demo, save=None, n_wires=5):
     ax_s.set_ylabel("σ [m]")
     ax_s.set_title("progress along the wire")
     ax_s.legend(fontsize=7)
-    return _finish(fig, save)
+    return finish_figure(fig, save)

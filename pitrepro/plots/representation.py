@@ -7,15 +7,8 @@ Every ``plot_*`` function returns its matplotlib figure and, given ``save="name"
 import numpy as np
 
 from pitrepro import quaternion as Q
-from pitrepro.plots import save_figure
+from pitrepro.plots import finish_figure
 from pitrepro.representation import InvariantPolicy, encode, fitting_phase
-
-
-def _finish(fig, save):
-    fig.tight_layout()
-    if save:
-        save_figure(fig, save)
-    return fig
 
 
 def _draw_frames(ax, positions, quaternions, every, scale):
@@ -68,7 +61,7 @@ def plot_log_accuracy(save=None):
     ax.set_ylabel("relative angle error")
     ax.legend()
     ax.grid(True, which="major", alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_invariances(t, inv, policy: InvariantPolicy | None = None, save=None):
@@ -102,7 +95,7 @@ def plot_invariances(t, inv, policy: InvariantPolicy | None = None, save=None):
     axes[1].set_ylabel("ν [m/s]")
     axes[2].set_ylabel("ω (body) [rad/s]")
     axes[2].set_xlabel("time [s]")
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def rbf_residuals(demo, n_basis_values, path_length, gamma=None):
@@ -136,7 +129,7 @@ def plot_rbf_residuals(n_basis_values, position_error, angle_error, save=None):
     ax.set_xlabel("number of basis functions")
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_reconstructions(demo, rollouts, labels, save=None):
@@ -155,7 +148,7 @@ def plot_reconstructions(demo, rollouts, labels, save=None):
         points.append(p)
     _equal_3d(ax, np.vstack(points))
     ax.legend(fontsize=8)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def fig1_end_errors(demo, policy, angles, rng):
@@ -196,7 +189,7 @@ def plot_fig1(angles, predefined, invariant, save=None):
     ax.set_ylabel("end position error [mm]")
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
-    return _finish(fig, save)
+    return finish_figure(fig, save)
 
 
 def plot_fig2(wire, demo, n_frames=10, save=None):
@@ -214,4 +207,4 @@ def plot_fig2(wire, demo, n_frames=10, save=None):
     _draw_frames(ax, demo.positions[index], demo.quaternions[index], 1, 0.04)
     _equal_3d(ax, wire.point(s))
     ax.set_title("object frames along the wire (x red, y green, z blue)")
-    return _finish(fig, save)
+    return finish_figure(fig, save)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pitrepro.plots import save_figure
+from pitrepro.plots import finish_figure
 
 
 def _sphere(ax, center, radius, color, alpha):
@@ -37,9 +37,7 @@ def plot_fig4(distribution, ergodic_path, sampling_path, target, target_radius, 
         ax.set_xlabel("x")
         ax.set_ylabel("y")
         ax.set_zlabel("z")
-    if save:
-        save_figure(fig, save)
-    return fig
+    return finish_figure(fig, save, tight=False)  # 3-D axes: keep matplotlib's own layout
 
 
 def plot_time_to_find(results: dict, save: str | None = None):
@@ -68,10 +66,7 @@ def plot_time_to_find(results: dict, save: str | None = None):
         bx.text(i, v + 0.01, f"{v:.2f}", ha="center")
     bx.set_ylim(0, 1)
     bx.set_ylabel(f"success rate within {next(iter(results.values())).t_max:.0f} s")
-    fig.tight_layout()
-    if save:
-        save_figure(fig, save)
-    return fig
+    return finish_figure(fig, save)
 
 
 def plot_coverage_2d(distribution, path, bounds, coefficients=None, n_basis: int | None = None,
@@ -105,10 +100,7 @@ def plot_coverage_2d(distribution, path, bounds, coefficients=None, n_basis: int
         ax.plot(*path.T, color="k", lw=0.7)
         ax.set_title(title)
         ax.set_aspect("equal")
-    fig.tight_layout()
-    if save:
-        save_figure(fig, save)
-    return fig
+    return finish_figure(fig, save)
 
 
 def plot_metric_curves(curves: dict, save: str | None = None):
@@ -121,7 +113,4 @@ def plot_metric_curves(curves: dict, save: str | None = None):
     ax.set_xlabel("time [s]")
     ax.set_ylabel("ergodic metric")
     ax.legend()
-    fig.tight_layout()
-    if save:
-        save_figure(fig, save)
-    return fig
+    return finish_figure(fig, save)

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pitrepro.checks import finite_rows
+
 #: Dimensions handled by :mod:`pitrepro.search`.
 MAX_DIM = 6
 #: Tolerance on ``sum(weights) == 1`` and on the symmetry of the covariances.
@@ -24,12 +26,7 @@ def check_dim(d: int) -> int:
 
 def check_points(x, d: int, name: str = "x") -> np.ndarray:
     """``x`` as a float array of shape ``(d,)`` or ``(N, d)``; ``ValueError`` on a wrong shape or NaN/inf."""
-    x = np.asarray(x, dtype=float)
-    if x.ndim not in (1, 2) or x.shape[-1] != d:
-        raise ValueError(f"{name} must have shape ({d},) or (N, {d}), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return x
+    return finite_rows(x, d, name)
 
 
 @dataclass(frozen=True, init=False, eq=False)
