@@ -36,3 +36,19 @@ def data_dir() -> Path:
 def notebooks_dir() -> Path:
     """Folder of the jupytext notebook sources: ``<repo>/notebooks``."""
     return REPO_ROOT / "notebooks"
+
+
+def live_kernel() -> bool:
+    """True in an interactive Jupyter kernel with a front end (sliders make sense there).
+
+    False under ``PITREPRO_FAST``, under the notebook runner (``PITREPRO_BATCH=1``), and outside IPython, so
+    that batch runs (nbclient, nbconvert, tests) show plain static outputs and can never wait on a widget.
+    """
+    if fast_mode() or os.environ.get("PITREPRO_BATCH", "").strip().lower() in {"1", "true", "yes", "on"}:
+        return False
+    try:
+        from IPython import get_ipython
+    except ImportError:
+        return False
+    shell = get_ipython()
+    return shell is not None and type(shell).__name__ == "ZMQInteractiveShell"
