@@ -1,0 +1,134 @@
+"""Sweep runner: the table does not depend on the executor or the number of workers; Wilson interval; CSV."""
+
+import concurrent.futures
+import math
+
+import numpy as np
+import pytest
+
+from pitrepro.experiments.sweep import (cells, read_csv, run_sweep, summarize, wilson_interval, write_csv)
+
+CONDITIONS = ["replay", "policy_aic_moving"]
+AMPLITUDES = [0.0, 6.0, 12.0]
+
+
+def cheap_trial(condition, amplitude_deg, seed, scale=1.0):
+    """A deterministic stand-in for a simulated run: success odds fall with the amplitude, forces grow."""
+    rng = np.random.default_rng([seed, int(amplitude_deg * 1000), len(condition)])
+    force = scale * (1.0 + amplitude_deg * rng.random()) * (3.0 if condition == "replay" else 1.0)
+    success = bool(rng.random() > amplitude_deg / 20.0)
+    return {"success": success, "failure": None if success else "stuck", "contact_force_p99_N": force,
+            "time_to_seat_s": np.float64(4.0 + rng.random()) if success else None}
+
+
+def failing_trial(condition, amplitude_deg, seed):
+    if seed == 2:
+        raise RuntimeError("simulation diverged")
+    return {"success": True}
+
+
+def test_same_table_with_one_and_two_workers_and_threads(tmp_path):
+    one = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 4, max_workers=1, progress=False)
+    two = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 4, max_workers=2, progress=False,
+                    csv_path=tmp_path / "sweep.csv")
+    with concurrent.futures.ThreadPoolExecutor(3) as pool:
+        threads = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 4, executor=pool, progress=False)
+    serial = [{"condition": c, "amplitude_deg": a, "seed": s, **cheap_trial(c, a, s)}
+              for c, a, s in cells(CONDITIONS, AMPLITUDES, 4)]
+    assert one == two == threads
+    assert [{k: (v.item() if isinstance(v, np.generic) else v) for k, v in r.items()} for r in serial] == one
+    assert [(r["condition"], r["amplitude_deg"], r["seed"]) for r in one] == cells(CONDITIONS, AMPLITUDES, 4)
+    assert read_csv(tmp_path / "sweep.csv") == two  # floats, bools and None survive the CSV exactly
+
+
+def test_trial_kwargs_reach_the_trial():
+    rows = run_sweep(cheap_trial, ["a"], [3.0], [5, 7], executor=concurrent.futures.ThreadPoolExecutor(1),
+                     progress=False, scale=2.0)
+    assert [r["contact_force_p99_N"] for r in rows] == [2.0 * cheap_trial("a", 3.0, s)["contact_force_p99_N"]
+                                                        for s in (5, 7)]
+
+
+def test_dask_executor_gives_the_same_table():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
+            as cluster, distributed.Client(cluster) as client:
+        rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 3, executor=client.get_executor(), progress=False)
+    reference = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 3,
+                          executor=concurrent.futures.ThreadPoolExecutor(1), progress=False)
+    assert rows == reference
+
+
+def test_a_failing_trial_fails_the_sweep():
+    with pytest.raises(RuntimeError, match="diverged"):
+        run_sweep(failing_trial, ["a"], [0.0], 4, executor=concurrent.futures.ThreadPoolExecutor(2),
+                  progress=False)
+
+
+@pytest.mark.parametrize("successes, n, low, high", [
+    (0, 10, 0.0, 0.27753), (10, 10, 0.72247, 1.0), (5, 10, 0.23659, 0.76341), (48, 50, 0.86540, 0.98896)])
+def test_wilson_interval_reference_values(successes, n, low, high):
+    """The closed form with z = 1.959964, rounded to 5 decimals (5/10: the textbook 0.2366-0.7634)."""
+    lo, hi = wilson_interval(successes, n)
+    assert lo == pytest.approx(low, abs=1e-5) and hi == pytest.approx(high, abs=1e-5)
+
+
+def test_wilson_interval_contains_the_rate_and_shrinks():
+    for n in (5, 20, 80, 320):
+        for k in range(0, n + 1, max(1, n // 7)):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
+    widths = [np.subtract(*wilson_interval(n // 2, n)[::-1]) for n in (10, 40, 160)]
+    assert widths[0] > widths[1] > widths[2]
+    assert np.subtract(*wilson_interval(5, 10, 0.99)[::-1]) > np.subtract(*wilson_interval(5, 10)[::-1])
+
+
+def test_summary_per_cell(tmp_path):
+    rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 6, executor=concurrent.futures.ThreadPoolExecutor(2),
+                     progress=False)
+    summary = summarize(rows)
+    assert [(s["condition"], s["amplitude_deg"]) for s in summary] == [(c, a) for c in CONDITIONS
+                                                                       for a in AMPLITUDES]
+    for cell in summary:
+        group = [r for r in rows if (r["condition"], r["amplitude_deg"]) == (cell["condition"],
+                                                                             cell["amplitude_deg"])]
+        assert cell["n"] == 6 and cell["successes"] == sum(r["success"] for r in group)
+        assert (cell["ci_low"], cell["ci_high"]) == wilson_interval(cell["successes"], 6)
+        forces = [r["contact_force_p99_N"] for r in group]
+        assert cell["force_median_N"] == pytest.approx(float(np.median(forces)))
+        assert cell["force_max_N"] == max(forces)
+    # the summary of the table read back from CSV is the same
+    assert summarize(read_csv(write_csv(rows, tmp_path / "t.csv"))) == summary
+
+
+def test_csv_round_trip_of_mixed_columns(tmp_path):
+    rows = [{"a": 1, "b": 0.1 + 0.2, "c": None, "d": "x y"}, {"a": 2, "e": True, "b": math.pi}]
+    path = write_csv(rows, tmp_path / "sub" / "t.csv")
+    back = read_csv(path)
+    assert back[0] == {"a": 1, "b": 0.1 + 0.2, "c": None, "d": "x y", "e": None}
+    assert back[1] == {"a": 2, "b": math.pi, "c": None, "d": None, "e": True}
+
+
+def test_bad_input():
+    pool = concurrent.futures.ThreadPoolExecutor(1)
+    with pytest.raises(ValueError, match="amplitudes"):
+        run_sweep(cheap_trial, ["a"], [float("nan")], 2, executor=pool, progress=False)
+    with pytest.raises(ValueError, match="amplitudes"):
+        run_sweep(cheap_trial, ["a"], [-3.0], 2, executor=pool, progress=False)
+    with pytest.raises(ValueError, match="must not be empty"):
+        run_sweep(cheap_trial, [], [0.0], 2, executor=pool, progress=False)
+    with pytest.raises(ValueError, match="seeds must not repeat"):
+        run_sweep(cheap_trial, ["a"], [0.0], [1, 1], executor=pool, progress=False)
+    with pytest.raises(ValueError, match="max_workers"):
+        run_sweep(cheap_trial, ["a"], [0.0], 2, max_workers=0, progress=False)
+    with pytest.raises(ValueError, match="must return a dict"):
+        run_sweep(lambda c, a, s: 3.0, ["a"], [0.0], 1, executor=pool, progress=False)
+    with pytest.raises(ValueError, match="reserved"):
+        run_sweep(lambda c, a, s: {"seed": 1}, ["a"], [0.0], 1, executor=pool, progress=False)
+    with pytest.raises(ValueError, match="n must be"):
+        wilson_interval(0, 0)
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(11, 10)
+    with pytest.raises(ValueError, match="no 'success'"):
+        summarize([{"condition": "a", "amplitude_deg": 0.0, "seed": 0}])
+    with pytest.raises(ValueError, match="empty"):
+        write_csv([], "unused.csv")
