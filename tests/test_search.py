@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import teneva
 from scipy.linalg import hadamard
 
@@ -22,6 +24,7 @@ from pitrepro.search import (
     trajectory_coefficients,
 )
 from pitrepro.search import tt as tt_module
+from pitrepro.search.ergodic import entry_point, fold_into, interior_bounds
 from pitrepro.search.tt import tt_coefficients
 
 
@@ -152,9 +155,14 @@ def test_controller_speed_bounds_and_bad_input():
         with pytest.raises(ValueError, match=match):
             ErgodicController(g, **kwargs)
     with pytest.raises(ValueError, match="outside"):
-        c.step(b[1] + 1.0)
+        c.gradient(b[1] + 1.0)
     with pytest.raises(ValueError, match="shape"):
         c.step(np.zeros(2))
+    with pytest.raises(ValueError, match="finite"):
+        c.step(np.array([0.5, np.nan, 0.5]))
+    for margin in (0.0, 0.5, np.nan):
+        with pytest.raises(ValueError, match="wall_margin"):
+            ErgodicController(g, wall_margin=margin)
 
 
 def test_ergodic_metric_decreases_and_beats_sampling():
@@ -284,3 +292,106 @@ def test_review_fixes_in_place_updates_hopeless_sampling_and_bad_dt():
         sampling_trajectory(far, [1.0, 1.0], 100, 0.5, 0.01, np.random.default_rng(0), bounds=[[0, 0], [1, 1]])
     with pytest.raises(ValueError, match="dt must be positive"):
         evaluate("sampling", gmm, 0.05, 10, 1.0, seed=0, dt=0.0)
+
+
+# --- start rule (issue 12): starts on a face or outside the box ------------------------------------------------
+
+
+def test_fold_into_reflects_at_the_faces():
+    lo, hi = np.array([0.0, -1.0]), np.array([1.0, 1.0])
+    x = np.array([[0.3, 0.5], [-0.2, 1.5], [1.25, -1.5], [2.5, 4.0]])
+    assert np.allclose(fold_into(x, lo, hi), [[0.3, 0.5], [0.2, 0.5], [0.75, -0.5], [0.5, 0.0]])
+    y = np.random.default_rng(0).uniform(-5, 5, (200, 2))  # 1-Lipschitz: a reflected step is never longer
+    z = np.random.default_rng(1).uniform(0, 1, (200, 2)) * (hi - lo) + lo
+    assert np.all(np.linalg.norm(fold_into(y, lo, hi) - z, axis=1) <= np.linalg.norm(y - z, axis=1) + 1e-12)
+
+
+def test_step_from_outside_is_the_entry_leg_and_records_no_coverage():
+    g = random_gmm(2, 3, 4)
+    b = default_bounds(g)
+    c = ErgodicController(g, b, n_basis=6, max_speed=0.5, dt=0.01)
+    inner = interior_bounds(b, c.wall_margin)
+    assert np.allclose(c.interior, inner) and np.all(inner[0] > b[0]) and np.all(inner[1] < b[1])
+    x0 = np.array([b[0, 0] - 0.3, g.mean()[1]])  # outside the lower x face
+    probe = g.mean()
+    before = c.gradient(probe)
+    u = c.step(x0)
+    assert np.allclose(u, [0.5, 0.0])  # straight in along +x at the speed limit
+    assert np.array_equal(c.gradient(probe), before)  # S_k untouched outside the interior
+    path = c.run(x0, 200)
+    assert np.array_equal(path[0], x0)  # the caller's start is never moved
+    n_in = int(np.ceil((entry_point(x0, b)[0] - x0[0]) / (0.5 * 0.01)))
+    assert np.allclose(path[n_in], entry_point(x0, b)) and not c.inside(path[n_in - 1])
+    assert np.allclose(np.diff(path[:n_in], axis=0), [0.005, 0.0])
+    assert all(c.inside(p) for p in path[n_in:])
+    on_face = np.array([b[0, 0], g.mean()[1]])  # on the face: B has no normal component there
+    assert ErgodicController(g, b, n_basis=6, max_speed=0.5, dt=0.01).step(on_face)[0] > 0
+
+
+def test_issue12_table_face_and_outside_starts_search_like_inside_starts():
+    """The issue's table on the Fig. 4 mixture (300 targets, 60 s): success from the lower x face and from 0.1
+    outside it within 0.03 of the success from just inside, for all three methods, with the time to get in
+    counted (no target is found before the straight-line travel time from the caller's start)."""
+    s = fig4_setting()
+    g = s.distribution
+    b = default_bounds(g)
+    mu = g.mean()
+    inner = interior_bounds(b)
+    starts = {"inside": np.r_[inner[0, 0] + 1e-3, mu[1:]], "just inside the box": np.r_[b[0, 0] + 1e-3, mu[1:]],
+              "face": np.r_[b[0, 0], mu[1:]], "outside": np.r_[b[0, 0] - 0.1, mu[1:]]}
+    for method in METHODS:
+        res = {k: evaluate(method, g, s.target_radius, 300, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt,
+                           start=x0) for k, x0 in starts.items()}
+        ref = res["inside"].success_rate
+        if method == "ergodic":
+            assert ref > 0.4  # the face and outside starts gave 0.00 before the start rule
+        for k, x0 in starts.items():
+            r = res[k]
+            assert abs(r.success_rate - ref) <= 0.03, (method, k, r.success_rate, ref)
+            assert np.array_equal(r.example_path[0], x0)
+            gap = np.linalg.norm(entry_point(x0, b) - x0)
+            assert r.entry_time == pytest.approx(gap / s.max_speed)
+            found = np.isfinite(r.times)
+            reach = (np.linalg.norm(r.targets - x0, axis=1) - s.target_radius) / s.max_speed
+            assert np.all(r.times[found] >= reach[found] - 1e-9)
+        assert res["outside"].entry_time > 0.2  # 0.1 outside plus the wall margin, at 0.5 per second
+
+
+@st.composite
+def search_case(draw):
+    d = draw(st.integers(1, 4))
+    seed = draw(st.integers(0, 2**16))
+    frac = np.array(draw(st.lists(st.floats(-0.25, 1.25), min_size=d, max_size=d)))
+    snap = draw(st.sampled_from(["none", "face", "corner"]))
+    axis, side = draw(st.integers(0, d - 1)), draw(st.integers(0, 1))
+    return d, seed, frac, snap, axis, side
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(search_case())
+def test_searcher_leaves_every_face_it_touches(case):
+    """Random mixtures, random starts in and around the box (some exactly on a face or a corner): after the entry
+    leg the path never leaves the interior, never lies on a face of the box, and no spell within 3 % (of the
+    side) of any face lasts over 2 s of the 15 s run."""
+    d, seed, frac, snap, axis, side = case
+    g = random_gmm(d, 2 + seed % 5, seed)
+    b = default_bounds(g)
+    x0 = b[0] + frac * (b[1] - b[0])
+    if snap == "face":
+        x0[axis] = b[side, axis]
+    elif snap == "corner":
+        x0 = b[(np.arange(d) + side) % 2, np.arange(d)]
+    c = ErgodicController(g, b, n_basis=8 if d < 4 else 5, max_speed=0.5, dt=0.01)
+    path = c.run(x0, 1500)
+    assert np.array_equal(path[0], x0)
+    inside = np.array([c.inside(p) for p in path])
+    entered = int(np.argmax(inside))
+    assert inside[entered:].all()
+    after = path[entered:]
+    assert np.all(after > b[0]) and np.all(after < b[1])
+    rel = np.concatenate([after - b[0], b[1] - after], axis=1) / np.tile(b[1] - b[0], 2)  # (T, 2d)
+    for face in range(2 * d):
+        near = np.r_[0, (rel[:, face] < 0.03).astype(int), 0]
+        edges = np.flatnonzero(np.diff(near))
+        spells = edges[1::2] - edges[::2]  # lengths of runs of consecutive samples near this face
+        assert spells.size == 0 or spells.max() * c.dt <= 2.0, (face, spells.max())

@@ -3,10 +3,16 @@
 Both return positions sampled every ``dt`` along a path travelled at constant speed ``max_speed``, the same
 format as :meth:`pitrepro.search.ergodic.ErgodicController.run`, so that the three methods are compared on the
 same time budget.
+
+Start rule, the same as the ergodic controller's (:mod:`pitrepro.search.ergodic`): a start outside the interior
+``[L + m l, U - m l]`` (on a face, in the margin, or outside the box) first travels straight to the nearest
+interior point (:func:`~pitrepro.search.ergodic.entry_point`) at ``max_speed``; that leg is part of the path
+and of the time budget.  The caller's start is the first sample.
 """
 
 import numpy as np
 
+from pitrepro.search.ergodic import WALL_MARGIN, entry_point
 from pitrepro.search.gmm import GaussianMixture, check_bounds, check_points, default_bounds
 
 
@@ -49,11 +55,12 @@ def resample_polyline(vertices: np.ndarray, n_steps: int, step_length: float) ->
 
 
 def sampling_trajectory(distribution: GaussianMixture, start, n_steps: int, max_speed: float, dt: float,
-                        rng: np.random.Generator, bounds=None) -> np.ndarray:
+                        rng: np.random.Generator, bounds=None, wall_margin: float = WALL_MARGIN) -> np.ndarray:
     """GMM sampling search: draw waypoints ``x_j ~ p`` and move to each in a straight line at ``max_speed``.
 
     Waypoints are clipped to ``bounds`` (default :func:`default_bounds`) and drawn until the path is longer
-    than ``n_steps max_speed dt``.
+    than ``n_steps max_speed dt``.  From a start outside the interior the path first goes to
+    :func:`~pitrepro.search.ergodic.entry_point` (the module's start rule, ``wall_margin`` as there).
 
     Returns
     -------
@@ -61,7 +68,8 @@ def sampling_trajectory(distribution: GaussianMixture, start, n_steps: int, max_
     """
     n_steps, bounds, start = _check_search(distribution, start, n_steps, max_speed, dt, bounds)
     need = n_steps * max_speed * dt
-    vertices, length = [start], 0.0
+    entry = entry_point(start, bounds, wall_margin)
+    vertices, length = [start, entry], float(np.linalg.norm(entry - start))
     while length <= need:
         batch = np.clip(distribution.sample(rng, 64), bounds[0], bounds[1])
         added = np.linalg.norm(np.diff(np.vstack([vertices[-1], batch]), axis=0), axis=1).sum()
@@ -132,15 +140,18 @@ def spiral_vertices(distribution: GaussianMixture, target_radius: float, n_std: 
 
 
 def spiral_trajectory(distribution: GaussianMixture, target_radius: float, start, n_steps: int, max_speed: float,
-                      dt: float, bounds=None) -> np.ndarray:
+                      dt: float, bounds=None, wall_margin: float = WALL_MARGIN) -> np.ndarray:
     """Spiral search from ``start`` (straight to the mixture mean first), sampled every ``dt``.
 
     The pattern of :func:`spiral_vertices` is clipped to ``bounds``; once it is complete the searcher stops.
+    From a start outside the interior the path first goes to :func:`~pitrepro.search.ergodic.entry_point`
+    (the module's start rule, ``wall_margin`` as there).
 
     Returns
     -------
     ndarray, shape (n_steps + 1, d)
     """
     n_steps, bounds, start = _check_search(distribution, start, n_steps, max_speed, dt, bounds)
-    vertices = np.clip(np.vstack([start, spiral_vertices(distribution, target_radius)]), bounds[0], bounds[1])
+    pattern = np.clip(spiral_vertices(distribution, target_radius), bounds[0], bounds[1])
+    vertices = np.vstack([start, entry_point(start, bounds, wall_margin), pattern])
     return resample_polyline(vertices, n_steps, max_speed * dt)

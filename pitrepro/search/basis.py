@@ -94,7 +94,7 @@ def sign_reflections(d: int) -> np.ndarray:
     ``d`` rows of a Hadamard matrix coincide with this set only for d <= 3.
     """
     check_dim(d)
-    rest = np.array(list(itertools.product((1.0, -1.0), repeat=d - 1))).reshape(-1, d - 1)
+    rest = np.array(list(itertools.product((1.0, -1.0), repeat=d - 1))).reshape(2 ** (d - 1), d - 1)
     return np.hstack([np.ones((rest.shape[0], 1)), rest])
 
 

@@ -15,6 +15,25 @@ Paths
   gradient of the basis, the visited points since the last compression are kept as a short buffer.
 
 ``method="auto"`` picks the path measured faster for the size ``K^d`` (dense up to :data:`DENSE_MAX_SIZE`).
+
+Start rule and walls
+
+Every cosine has zero slope normal to every face of the box (``d/dx cos(k pi (x - L)/l) = 0`` at ``x = L``), so
+on a face the normal component of ``B`` is exactly zero and a searcher placed there slides along the face
+forever.  The controller therefore works in the *interior* ``[L + m l, U - m l]`` (``m = wall_margin``, a
+fraction of each side length ``l``, :func:`interior_bounds`), where no normal slope vanishes:
+
+1. *Entry*: from a position outside the interior (on a face, in the margin, or anywhere outside the box) the
+   command is a straight line at ``u_max`` to the nearest interior point (:func:`entry_velocity`); the last
+   step lands on it.  Nothing is recorded in ``S_k`` on the way: coverage counts from the first interior
+   position.  The time spent getting in is part of the search (its samples are part of the path).
+2. *Walls*: inside, a step ``x + u dt`` that would leave the interior is reflected at its faces
+   (:func:`fold_into`), the image of the cosine basis' own mirror symmetry, so that the integrated state never
+   sits on a face of the box and never leaves the interior.
+
+A caller's position is never moved: :meth:`ErgodicController.step` accepts any finite position and returns the
+velocity that applies the rule, so a step-by-step caller (a robot that starts the search wherever it is)
+gets the same behaviour as :meth:`ErgodicController.run`.
 """
 
 from dataclasses import dataclass
@@ -26,6 +45,8 @@ from pitrepro.search.gmm import GaussianMixture, check_bounds, default_bounds
 
 #: Largest number of coefficients ``K^d`` for which ``method="auto"`` uses the dense path (see the benchmark).
 DENSE_MAX_SIZE = 20_000
+#: Default wall margin ``m``: the interior is the box shrunk by ``m`` times each side length on every side.
+WALL_MARGIN = 0.01
 
 
 @dataclass(frozen=True)
@@ -59,6 +80,75 @@ class TTOptions:
     fold_every: int = 16
     phi_every: int = 8
     weighted_phi_tol: float = 1e-8
+
+
+def interior_bounds(bounds, wall_margin: float = WALL_MARGIN) -> np.ndarray:
+    """The box shrunk by ``wall_margin`` times each side length on every side, shape (2, d).
+
+    Parameters
+    ----------
+    bounds : array-like, shape (2, d)
+        Lower and upper corner ``L, U``.
+    wall_margin : float
+        ``0 < m < 0.5``.
+
+    Returns
+    -------
+    ndarray, shape (2, d)
+        ``[L + m l, U - m l]`` with ``l = U - L``.
+    """
+    b = np.asarray(bounds, dtype=float)
+    if not (np.isfinite(wall_margin) and 0 < wall_margin < 0.5):
+        raise ValueError(f"wall_margin must be in (0, 0.5), got {wall_margin}")
+    inset = wall_margin * (b[1] - b[0])
+    return np.stack([b[0] + inset, b[1] - inset])
+
+
+def fold_into(x, lower, upper) -> np.ndarray:
+    """Reflect ``x`` into ``[lower, upper]`` at the faces (mirror images, repeated if needed), shape of ``x``.
+
+    The triangle wave ``lower + w - |((x - lower) mod 2w) - w|`` with ``w = upper - lower``: the identity inside,
+    a mirror at each face; 1-Lipschitz, so a reflected step is never longer than the step.
+    """
+    w = upper - lower
+    return lower + w - np.abs(np.mod(x - lower, 2 * w) - w)
+
+
+def entry_velocity(x, interior, max_speed: float, dt: float) -> np.ndarray:
+    """Velocity of the entry leg: straight to the nearest point of ``interior`` at ``max_speed``, shape (d,).
+
+    Zero inside ``interior``; the last step of the leg is shortened to land on the point (``|u| dt`` never
+    overshoots it).
+    """
+    x = np.asarray(x, dtype=float)
+    gap = np.clip(x, interior[0], interior[1]) - x
+    dist = np.sqrt(gap @ gap)
+    if dist == 0.0:
+        return np.zeros_like(x)
+    return gap * (min(max_speed, dist / dt) / dist)
+
+
+def entry_point(start, bounds, wall_margin: float = WALL_MARGIN) -> np.ndarray:
+    """Nearest interior point to ``start`` (``start`` itself when it is inside), shape (d,)."""
+    interior = interior_bounds(bounds, wall_margin)
+    return np.clip(np.asarray(start, dtype=float), interior[0], interior[1])
+
+
+def progress_bar(iterable, desc: str, unit: str, progress: bool | None = None):
+    """``tqdm.auto`` bar over ``iterable`` that appears only once the loop has taken 2 s.
+
+    ``progress=None`` shows it on a terminal or in a live Jupyter kernel (:func:`pitrepro.config.live_kernel`)
+    and hides it in batch runs (nbclient, tests, pipes); True/False force it on/off.
+    """
+    import sys
+
+    from tqdm.auto import tqdm
+
+    from pitrepro.config import live_kernel
+
+    if progress is None:
+        progress = bool(getattr(sys.stderr, "isatty", lambda: False)()) or live_kernel()
+    return tqdm(iterable, desc=desc, unit=unit, leave=False, delay=2.0, disable=not progress)
 
 
 _FLAT = {d: 2 ** (d - 1 - np.arange(d)) for d in range(1, 7)}  # flat index of (0, .., 1 at i, .., 0) in (2,)*d
@@ -95,10 +185,21 @@ class ErgodicController:
         Step ``dt > 0`` of the caller's integration ``x <- x + u dt``.
     method : {"auto", "dense", "tt"}
     tt_options : TTOptions, optional
+    wall_margin : float
+        ``m`` of the interior ``[L + m l, U - m l]`` (:func:`interior_bounds`), ``0 < m < 0.5``.
+
+    Notes
+    -----
+    Start rule (see the module docstring): any finite position is accepted.  Outside the interior (on a face,
+    in the margin, or outside the box) :meth:`step` returns the entry leg, straight to the nearest interior
+    point at ``max_speed``, and records nothing in ``S_k``; inside, it returns the ergodic command with steps
+    reflected at the interior's faces.  The caller's start is never moved: the time of the entry leg is part
+    of the search, and :meth:`run` returns it as the first samples of the path.
     """
 
     def __init__(self, distribution: GaussianMixture, bounds=None, n_basis: int = 10, max_speed: float = 1.0,
-                 dt: float = 0.01, method: str = "auto", tt_options: TTOptions | None = None):
+                 dt: float = 0.01, method: str = "auto", tt_options: TTOptions | None = None,
+                 wall_margin: float = WALL_MARGIN):
         if not isinstance(distribution, GaussianMixture):
             raise ValueError("distribution must be a GaussianMixture")
         self.distribution = distribution
@@ -119,6 +220,9 @@ class ErgodicController:
         self._visited: list[np.ndarray] = []
         self._omega = frequencies(self.bounds, self.n_basis)  # (d, K)
         self._norm = normalisers(self.bounds, self.n_basis)
+        self.wall_margin = float(wall_margin)
+        #: Interior ``[L + m l, U - m l]`` the ergodic phase stays in, shape (2, d).
+        self.interior = interior_bounds(self.bounds, self.wall_margin)
         self._slack = 1e-9 * (self.bounds[1] - self.bounds[0])
         if method == "dense":
             self.coefficients = gmm_coefficients(distribution, self.bounds, self.n_basis)
@@ -136,13 +240,18 @@ class ErgodicController:
         """Positions passed to :meth:`step` so far, shape (T, d)."""
         return np.array(self._visited).reshape(-1, self.d)
 
-    def _check_position(self, x) -> np.ndarray:
+    def _check_position(self, x, in_bounds: bool = False) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.d,) or not np.all(np.isfinite(x)):
             raise ValueError(f"x must be a finite array of shape ({self.d},), got {x.shape}")
-        if (x < self.bounds[0] - self._slack).any() or (x > self.bounds[1] + self._slack).any():
+        if in_bounds and ((x < self.bounds[0] - self._slack).any() or (x > self.bounds[1] + self._slack).any()):
             raise ValueError(f"x = {x} is outside the bounds {self.bounds.tolist()}")
         return x
+
+    def inside(self, x) -> bool:
+        """True when ``x`` (shape (d,)) is in the interior (up to rounding), i.e. :meth:`step` searches there."""
+        x = self._check_position(x)
+        return bool(np.all(x >= self.interior[0] - self._slack) and np.all(x <= self.interior[1] + self._slack))
 
     def _basis(self, x):
         """Basis factors ``phi_k(x_i)`` and derivatives at ``x``, shape (d, K) each (see basis.basis_1d)."""
@@ -151,20 +260,24 @@ class ErgodicController:
 
     def gradient(self, x) -> np.ndarray:
         """``B(x) = sum_k Lambda_k S_k grad f_k(x)`` for the current ``S`` (no update), shape (d,)."""
-        x = self._check_position(x)
+        x = self._check_position(x, in_bounds=True)
         a, da = self._basis(x)
         if self.method == "dense":
             return _gradient_contraction(self._W, a, da)
         return self._tt.gradient(a, da)
 
     def step(self, x) -> np.ndarray:
-        """Record ``x``, update ``S_k`` and return the velocity command ``u``, shape (d,).
+        """Record ``x`` and return the velocity command ``u``, shape (d,), by the start rule.
 
-        ``|u| <= max_speed`` and ``x + u dt`` lies inside ``bounds``: the unconstrained command
-        ``-u_max B/|B|`` is projected so that the next position is clipped to the box (sliding along a wall).
+        ``x`` may be any finite position.  Outside the interior, ``u`` is the entry leg
+        (:func:`entry_velocity`) and ``S_k`` is left unchanged.  Inside, ``S_k`` is updated with ``x`` and the
+        command ``-u_max B/|B|`` is applied with reflection: ``u = (fold(x + u dt) - x) / dt``, so that
+        ``x + u dt`` stays in the interior.  Always ``|u| <= max_speed``.
         """
         x = self._check_position(x)
         self._visited.append(x.copy())  # the caller may update its own array in place
+        if not self.inside(x):
+            return entry_velocity(x, self.interior, self.max_speed, self.dt)
         # 1-D basis factors and their derivatives at x, shape (d, K)
         a, da = self._basis(x)
         if self.method == "dense":
@@ -182,21 +295,24 @@ class ErgodicController:
         if not norm > 0:
             return np.zeros(self.d)
         u = B * (-self.max_speed / norm)  # control law u = -u_max B / |B|
-        # boundary handling: clip the next position to the box, u = (clip(x + u dt) - x) / dt
+        # walls: reflect the next position at the interior's faces, u = (fold(x + u dt) - x) / dt
         nxt = x + u * self.dt
-        if (nxt < self.bounds[0]).any() or (nxt > self.bounds[1]).any():
-            u = (np.clip(nxt, self.bounds[0], self.bounds[1]) - x) / self.dt
+        if (nxt < self.interior[0]).any() or (nxt > self.interior[1]).any():
+            u = (fold_into(nxt, self.interior[0], self.interior[1]) - x) / self.dt
         return u
 
-    def run(self, x0, n_steps: int) -> np.ndarray:
-        """Integrate ``x <- x + step(x) dt`` for ``n_steps`` steps from ``x0``; positions, shape (n_steps+1, d)."""
+    def run(self, x0, n_steps: int, progress: bool | None = None) -> np.ndarray:
+        """Integrate ``x <- x + step(x) dt`` for ``n_steps`` steps from ``x0``; positions, shape (n_steps+1, d).
+
+        ``x0`` is any finite start (the start rule of :meth:`step`: an entry leg first when it lies outside the
+        interior); ``out[0] == x0``.  ``progress``: see :func:`progress_bar`.
+        """
         if int(n_steps) != n_steps or n_steps < 0:
             raise ValueError(f"n_steps must be a non-negative integer, got {n_steps}")
         x = self._check_position(x0).copy()
         out = np.empty((int(n_steps) + 1, self.d))
         out[0] = x
-        for j in range(int(n_steps)):
+        for j in progress_bar(range(int(n_steps)), "ergodic search", "step", progress):
             x = x + self.step(x) * self.dt
-            x = np.minimum(np.maximum(x, self.bounds[0]), self.bounds[1])  # guard rounding at the walls
             out[j + 1] = x
         return out

@@ -3,7 +3,9 @@
 Per trial a hidden target ``c ~ p`` is drawn; the searcher finds it at the first time its path comes within
 ``target_radius`` of ``c`` (exact segment-sphere test between consecutive samples), or fails at ``t_max``.
 All methods start at the same point (default: the mixture mean), move at the same ``max_speed`` and get the
-same budget ``t_max``; trial ``j`` uses the generator ``SeedSequence(seed).spawn(n_trials)[j]`` for its target
+same budget ``t_max``, and share one start rule (:mod:`pitrepro.search.ergodic`): a start outside the interior
+of the box (on a face, near it, or outside the bounds) is not moved but first travels straight to the nearest
+interior point at ``max_speed``, and that time counts in the time to find; trial ``j`` uses the generator ``SeedSequence(seed).spawn(n_trials)[j]`` for its target
 (and, for sampling search, its waypoints).  The ergodic and the spiral searchers are deterministic given the
 start, so their path is computed once and shared by all trials (exactly the same as recomputing it).
 """
@@ -13,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pitrepro.search.baselines import check_motion, sampling_trajectory, spiral_trajectory
-from pitrepro.search.ergodic import ErgodicController
+from pitrepro.search.ergodic import WALL_MARGIN, ErgodicController, entry_point, progress_bar
 from pitrepro.search.gmm import GaussianMixture, check_bounds, check_points, default_bounds
 
 METHODS = ("ergodic", "sampling", "spiral")
@@ -68,6 +70,8 @@ class SearchResult:
     example_path : ndarray, shape (n_steps + 1, d)
         The searcher's path in trial 0 (shared by all trials for ergodic and spiral search).
     t_max : float
+    entry_time : float
+        Time of the entry leg of the start rule (0 for a start inside the interior), included in ``times``.
     """
 
     method: str
@@ -75,6 +79,7 @@ class SearchResult:
     targets: np.ndarray
     example_path: np.ndarray = field(repr=False)
     t_max: float = np.inf
+    entry_time: float = 0.0
 
     @property
     def success_rate(self) -> float:
@@ -142,7 +147,7 @@ def first_hit_times(path: np.ndarray, dt: float, targets: np.ndarray, radius: fl
 
 def evaluate(method: str, distribution: GaussianMixture, target_radius: float, n_trials: int, t_max: float,
              seed: int, *, max_speed: float = 0.5, dt: float = 0.01, bounds=None, n_basis: int = 10,
-             start=None) -> SearchResult:
+             start=None, wall_margin: float = WALL_MARGIN, progress: bool | None = None) -> SearchResult:
     """Time to find a hidden target drawn from ``distribution``, over ``n_trials`` seeded trials.
 
     Parameters
@@ -162,7 +167,14 @@ def evaluate(method: str, distribution: GaussianMixture, target_radius: float, n
     n_basis : int
         ``K`` of the ergodic controller.
     start : array-like, shape (d,), optional
-        Start position of every searcher, default the mixture mean.
+        Start position of every searcher, default the mixture mean.  Any finite point: it is never moved; from
+        outside the interior ``[L + m l, U - m l]`` every method first travels straight to the nearest interior
+        point at ``max_speed`` (the start rule), and the time to find is counted from ``start``.
+    wall_margin : float
+        ``m`` of the interior (:func:`~pitrepro.search.ergodic.interior_bounds`).
+    progress : bool, optional
+        ``tqdm.auto`` bars on the long loops (the ergodic run, the sampling trials), shown once a loop has taken
+        2 s; None: on a terminal or in a live kernel only (:func:`~pitrepro.search.ergodic.progress_bar`).
 
     Returns
     -------
@@ -186,20 +198,22 @@ def evaluate(method: str, distribution: GaussianMixture, target_radius: float, n
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(int(n_trials))]
     targets = np.array([distribution.sample(rng_j, 1)[0] for rng_j in rngs])
     if method == "ergodic":
-        controller = ErgodicController(distribution, bounds, n_basis=n_basis, max_speed=max_speed, dt=dt)
-        path = controller.run(np.clip(start, bounds[0], bounds[1]), n_steps)
+        controller = ErgodicController(distribution, bounds, n_basis=n_basis, max_speed=max_speed, dt=dt,
+                                       wall_margin=wall_margin)
+        path = controller.run(start, n_steps, progress=progress)
         times = first_hit_times(path, dt, targets, target_radius)
         example = path
     elif method == "spiral":
-        path = spiral_trajectory(distribution, target_radius, start, n_steps, max_speed, dt, bounds)
+        path = spiral_trajectory(distribution, target_radius, start, n_steps, max_speed, dt, bounds, wall_margin)
         times = first_hit_times(path, dt, targets, target_radius)
         example = path
     else:
         times = np.empty(len(rngs))
         example = None
-        for j, rng_j in enumerate(rngs):
-            path = sampling_trajectory(distribution, start, n_steps, max_speed, dt, rng_j, bounds)
+        for j, rng_j in enumerate(progress_bar(rngs, "sampling search", "trial", progress)):
+            path = sampling_trajectory(distribution, start, n_steps, max_speed, dt, rng_j, bounds, wall_margin)
             times[j] = first_hit_times(path, dt, targets[j:j + 1], target_radius)[0]
             example = path if example is None else example
     times = np.where(times <= n_steps * dt, times, np.nan)
-    return SearchResult(method, times, targets, example, t_max=n_steps * dt)
+    entry_time = float(np.linalg.norm(entry_point(start, bounds, wall_margin) - start)) / max_speed
+    return SearchResult(method, times, targets, example, t_max=n_steps * dt, entry_time=entry_time)
