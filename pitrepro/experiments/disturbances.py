@@ -230,6 +230,7 @@ class BandLimitedSignal:
         self.sin_coef = rng.standard_normal((n, 3)) * weights
         self.fade = 1.0 / self.bandwidth
         self.scale, self.rate = 1.0, 1.0
+        self._cache = None
         if self.amplitude == 0.0:
             self.scale = 0.0
             return
@@ -291,7 +292,16 @@ class BandLimitedSignal:
         return _out(self.scale * x, scalar), _out(self.scale * self.rate * dx, scalar)
 
     def _scalar(self, t):
-        """Fast path of :meth:`both` for one time (called once per control step)."""
+        """Fast path of :meth:`both` for one time (called once per control step; the last time is cached, so that
+        ``rotation_vector(t)`` then ``angular_velocity(t)`` evaluates the series once)."""
+        cached = self._cache
+        if cached is not None and cached[0] == t:
+            return cached[1].copy(), cached[2].copy()
+        x, dx = self._evaluate_scalar(t)
+        self._cache = (t, x, dx)
+        return x.copy(), dx.copy()
+
+    def _evaluate_scalar(self, t):
         if self.scale == 0.0:
             return np.zeros(3), np.zeros(3)
         tau = self.rate * t
