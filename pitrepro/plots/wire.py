@@ -1,0 +1,172 @@
+"""Figures of notebook 05 (Sec. V, the ring-on-wire experiment): Fig. 5 left (the mockup), Fig. 6 (the three
+conditions) and the Monte Carlo success rate against the operator's motion.
+
+These functions only draw: runs are :class:`pitrepro.experiments.episode.Run` objects (or anything with ``t``,
+``position``, ``wrench`` and optionally ``done_at``/``ended``), pictures come from :mod:`pitrepro.sim.render`,
+sweep tables from :mod:`pitrepro.experiments.sweep`.  Every function returns its matplotlib figure and, given
+``save="name"``, writes ``figures/name.png`` through :func:`pitrepro.plots.save_figure`.
+"""
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from pitrepro.experiments.sweep import summarize
+from pitrepro.plots import finish_figure
+
+_AXES = ("x", "y", "z")
+_COLOURS = ("tab:red", "tab:green", "tab:blue")
+
+
+def fig5_left_wire_mockup(pictures, titles=None, labels=None, save: str | None = None):
+    """The mockup as rendered pictures (FR3, clamped rod, ring, thread), side by side.
+
+    Parameters
+    ----------
+    pictures : sequence of :class:`pitrepro.sim.render.Render` or ``(H, W, 3)`` arrays
+    titles : sequence of str, optional
+    labels : sequence of ``{text: body ids}``, optional
+        Per picture, names written at the median pixel of those bodies (needs :class:`Render` pictures).
+    """
+    pictures = list(pictures)
+    if not pictures:
+        raise ValueError("pictures must not be empty")
+    titles = list(titles) if titles is not None else [None] * len(pictures)
+    labels = list(labels) if labels is not None else [None] * len(pictures)
+    if len(titles) != len(pictures) or len(labels) != len(pictures):
+        raise ValueError("titles and labels must have one entry per picture")
+    fig, axes = plt.subplots(1, len(pictures), figsize=(5.2 * len(pictures), 4.2), squeeze=False)
+    for ax, picture, title, names in zip(axes[0], pictures, titles, labels):
+        rgb = getattr(picture, "rgb", picture)
+        rgb = np.asarray(rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise ValueError(f"a picture must be an (H, W, 3) image, got shape {rgb.shape}")
+        ax.imshow(rgb)
+        for text, ids in (names or {}).items():
+            if not hasattr(picture, "body"):
+                raise ValueError("labels need Render pictures (with a body mask)")
+            rows, cols = np.nonzero(np.isin(picture.body, np.atleast_1d(ids)))
+            if len(rows) == 0:
+                continue  # not in view: no label
+            k = np.argsort(cols)[len(cols) // 2]
+            ax.annotate(text, (cols[k], rows[k]), xytext=(12, -18), textcoords="offset points", fontsize=9,
+                        arrowprops=dict(arrowstyle="-", color="k", lw=0.8),
+                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.6", alpha=0.9))
+        if title:
+            ax.set_title(title, fontsize=10)
+        ax.axis("off")
+    return finish_figure(fig, save)
+
+
+def _check_run(run, name):
+    for attribute in ("t", "position", "wrench"):
+        if not hasattr(run, attribute):
+            raise ValueError(f"run {name!r} has no {attribute!r}: pass Run objects of pitrepro.experiments.episode")
+    t, position, wrench = np.asarray(run.t), np.asarray(run.position), np.asarray(run.wrench)
+    if t.ndim != 1 or len(t) == 0 or position.shape != (len(t), 3) or wrench.shape != (len(t), 6):
+        raise ValueError(f"run {name!r}: t (n,), position (n, 3) and wrench (n, 6) expected, got "
+                         f"{t.shape}, {position.shape}, {wrench.shape}")
+    return t, position, wrench
+
+
+def fig6_wire_experiment(runs: dict, save: str | None = None, every: int = 5):
+    """Fig. 6: one column per run (the paper: replay; AIC; AIC + invariant policy under operator motion).
+
+    Rows: the measured TCP position ``x, y, z`` against time (relative to the start, mm); the wrist sensor's
+    force in the ring's local frame (environment on the tool, x the rod tangent: the axial force of screwing);
+    the sensor's torque.  Rows share their y range across columns.  A dotted line marks the end of the command
+    (``done_at``); the column title gives the run's verdict when ``run.outcome`` has one.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{column title: Run}``.
+    every : int
+        Plot every this many samples (1 kHz logs).
+    """
+    if not runs:
+        raise ValueError("runs must be a non-empty {title: Run} dictionary")
+    if int(every) < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    checked = {name: _check_run(run, name) for name, run in runs.items()}
+    fig, axes = plt.subplots(3, len(runs), figsize=(4.2 * len(runs), 7.4), sharex="col", sharey="row",
+                             squeeze=False)
+    for col, (name, run) in enumerate(runs.items()):
+        t, position, wrench = (a[::every] for a in checked[name])
+        for i in range(3):
+            axes[0, col].plot(t, (position[:, i] - position[0, i]) * 1e3, color=_COLOURS[i], label=_AXES[i])
+            axes[1, col].plot(t, wrench[:, i], color=_COLOURS[i], lw=0.8, label=f"$F_{_AXES[i]}$")
+            axes[2, col].plot(t, wrench[:, 3 + i], color=_COLOURS[i], lw=0.8, label=f"$M_{_AXES[i]}$")
+        outcome = getattr(run, "outcome", None) or {}
+        verdict = ""
+        if outcome.get("success") is not None:
+            verdict = "\nseated" if outcome["success"] else f"\nfailed: {outcome.get('failure') or '?'}"
+        axes[0, col].set_title(f"{name}{verdict}", fontsize=10)
+        done_at = getattr(run, "done_at", None)
+        for row in range(3):
+            if done_at is not None:
+                axes[row, col].axvline(done_at, color="0.4", ls=":", lw=1)
+            axes[row, col].grid(alpha=0.3)
+        axes[2, col].set_xlabel("t [s]")
+    axes[0, 0].set_ylabel("TCP position − start [mm]")
+    axes[1, 0].set_ylabel("sensor force, ring frame [N]")
+    axes[2, 0].set_ylabel("sensor torque, ring frame [N m]")
+    for row in range(3):
+        axes[row, -1].legend(fontsize=8, loc="upper right")
+    return finish_figure(fig, save)
+
+
+def _cell_summary(table):
+    rows = list(table)
+    if not rows:
+        raise ValueError("the sweep table is empty")
+    return summarize(rows) if "seed" in rows[0] else rows
+
+
+def wire_success_vs_disturbance(table, labels: dict | None = None, save: str | None = None):
+    """Success rate (95 % Wilson interval) and contact force against the operator's amplitude, per condition.
+
+    Parameters
+    ----------
+    table : list of dict
+        A sweep table (:func:`pitrepro.experiments.sweep.run_sweep`: one row per trial, with ``success`` and
+        ``contact_force_p99_N``) or its :func:`~pitrepro.experiments.sweep.summarize` rows.
+    labels : dict, optional
+        ``{condition: legend text}``; also selects and orders the conditions drawn.
+
+    The right panel shows, per cell, the median over the runs of each run's 99th-percentile contact force, the
+    bar reaching the largest.
+    """
+    summary = _cell_summary(table)
+    conditions = list(dict.fromkeys(row["condition"] for row in summary))
+    if labels is not None:
+        missing = [c for c in labels if c not in conditions]
+        if missing:
+            raise ValueError(f"conditions {missing} are not in the table (it has {conditions})")
+        conditions = list(labels)
+    labels = labels or {c: c for c in conditions}
+    fig, (ax_rate, ax_force) = plt.subplots(1, 2, figsize=(11, 3.8))
+    n_conditions = len(conditions)
+    for j, condition in enumerate(conditions):
+        cells = sorted((r for r in summary if r["condition"] == condition), key=lambda r: r["amplitude_deg"])
+        amplitude = np.array([r["amplitude_deg"] for r in cells], dtype=float)
+        offset = 0.12 * (j - (n_conditions - 1) / 2)  # keep the error bars apart
+        rate = np.array([r["success_rate"] for r in cells]) * 100
+        low = rate - np.array([r["ci_low"] for r in cells]) * 100
+        high = np.array([r["ci_high"] for r in cells]) * 100 - rate
+        line = ax_rate.errorbar(amplitude + offset, rate, yerr=[low, high], marker="o", capsize=3,
+                                label=f"{labels[condition]} (n = {cells[0]['n']})")
+        force = [r.get("force_median_N") for r in cells]
+        known = [k for k, f in enumerate(force) if f is not None]
+        if known:
+            med = np.array([force[k] for k in known])
+            top = np.array([cells[k]["force_max_N"] for k in known])
+            ax_force.errorbar(amplitude[known] + offset, med, yerr=[np.zeros_like(med), top - med], marker="o",
+                              capsize=3, color=line[0].get_color(), label=labels[condition])
+    ax_rate.set(xlabel="operator amplitude [deg]", ylabel="success rate [%]", ylim=(-5, 105),
+                title="seated on the thread (95 % Wilson interval)")
+    ax_force.set(xlabel="operator amplitude [deg]", ylabel="p99 contact force [N]", yscale="log",
+                 title="contact force per run: median (bar: largest)")
+    for ax in (ax_rate, ax_force):
+        ax.grid(alpha=0.3, which="both")
+    ax_rate.legend(fontsize=8, loc="lower left")
+    return finish_figure(fig, save)
