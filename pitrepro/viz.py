@@ -13,6 +13,10 @@ spheres, cylinders, capsules, several shapes on one link, multi-link bodies) and
   started in a background thread (the call returns at once; commands issued before it is up are replayed when it
   is) and skipped under ``PITREPRO_FAST=1`` unless ``force=True``.
 
+Camera: framed on the task by default (:meth:`Scene.set_camera`, :func:`frame_box`): the bounding box of the
+environment bodies and the tool fills most of the view, seen across its long axis from the side away from the
+robot's arm.
+
 Frames: PyBullet reports a visual shape's local frame relative to its **link frame** (for the base: the base link
 frame, not the centre of mass that ``getBasePositionAndOrientation`` returns; the two differ by the inertial
 offset of ``getDynamicsInfo``); collision shapes are relative to the link's centre of mass.  Both are used here.
@@ -57,6 +61,82 @@ def _colour(rgba) -> tuple[int, float]:
     value = (int(round(np.clip(r, 0, 1) * 255)) << 16) | (int(round(np.clip(g, 0, 1) * 255)) << 8) \
         | int(round(np.clip(b, 0, 1) * 255))
     return value, float(np.clip(a, 0, 1))
+
+
+#: Vertical field of view of Meshcat's default camera (``PerspectiveCamera(75, ...)`` in its viewer), degrees.
+MESHCAT_FOV_DEG = 75.0
+
+
+def _box(box) -> tuple[np.ndarray, np.ndarray]:
+    lower, upper = (np.asarray(v, dtype=float) for v in box)
+    if lower.shape != (3,) or upper.shape != (3,) or not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ValueError(f"a box is two finite corners (3,), got {box!r}")
+    if np.any(upper < lower):
+        raise ValueError(f"box corners out of order: lower {lower} > upper {upper}")
+    return lower, upper
+
+
+def view_direction(box, avoid=None, elevation_deg: float = 25.0, oblique: float = 0.6) -> np.ndarray:
+    """Unit direction ``(3,)`` from the centre of ``box`` to a camera that shows the task well.
+
+    When the box is longer horizontally in x or y (a rod, a wire), the camera looks across that long axis, from
+    the side away from the point ``avoid`` (the centroid of the robot's links: the arm is then behind the task,
+    not between it and the camera), turned by ``atan(oblique)`` towards the end of the long axis away from
+    ``avoid`` (so that a ring threaded on the rod shows its opening).  Otherwise it looks from the side away from
+    ``avoid``.  Without ``avoid`` the camera is on the -y side.  The direction rises ``elevation_deg`` above the
+    horizontal.
+    """
+    lower, upper = _box(box)
+    centre, extent = 0.5 * (lower + upper), upper - lower
+    away = np.zeros(2) if avoid is None else (centre - np.asarray(avoid, dtype=float))[:2]
+    tiny = 1e-2 * max(np.linalg.norm(away), 1e-9)
+    if max(extent[0], extent[1]) > 1.5 * min(extent[0], extent[1]):
+        long_axis = np.array([1.0, 0.0]) if extent[0] >= extent[1] else np.array([0.0, 1.0])
+        if away @ long_axis < -tiny:
+            long_axis = -long_axis
+        across = np.array([long_axis[1], -long_axis[0]])  # -y for a rod along +x
+        if away @ across < -tiny:
+            across = -across
+        horizontal = across + oblique * long_axis
+    elif np.linalg.norm(away) > 1e-6:
+        horizontal = away
+    else:
+        horizontal = np.array([0.0, -1.0])
+    horizontal = horizontal / np.linalg.norm(horizontal)
+    e = np.radians(elevation_deg)
+    return np.array([np.cos(e) * horizontal[0], np.cos(e) * horizontal[1], np.sin(e)])
+
+
+def frame_box(box, direction, target=None, fill: float = 0.8, aspect: float = 2.0,
+              fov_deg: float = MESHCAT_FOV_DEG, min_distance: float = 0.05) -> np.ndarray:
+    """Camera position ``(3,)`` on ``target + D * direction`` with the smallest ``D`` that keeps ``box`` in view.
+
+    Every corner of the box lies within ``fill`` of the half-height (vertical field of view ``fov_deg``) and
+    of the half-width (``aspect`` times as wide) of a camera looking from there at ``target`` (default: the box
+    centre) with the world z axis up.  ``D`` is at least ``min_distance``.
+    """
+    lower, upper = _box(box)
+    direction = np.asarray(direction, dtype=float)
+    if direction.shape != (3,) or not np.all(np.isfinite(direction)) or np.linalg.norm(direction) == 0:
+        raise ValueError(f"direction must be a finite non-zero (3,) vector, got {direction!r}")
+    if not (0 < fill <= 1) or not aspect > 0 or not 0 < fov_deg < 180:
+        raise ValueError(f"need 0 < fill <= 1, aspect > 0, 0 < fov_deg < 180; got {fill}, {aspect}, {fov_deg}")
+    direction = direction / np.linalg.norm(direction)
+    target = 0.5 * (lower + upper) if target is None else np.asarray(target, dtype=float)
+    forward = -direction
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    if np.linalg.norm(right) < 1e-9:  # looking straight down or up
+        right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    corners = np.array([[x, y, z] for x in (lower[0], upper[0]) for y in (lower[1], upper[1])
+                        for z in (lower[2], upper[2])]) - target
+    tan_v = np.tan(np.radians(fov_deg) / 2) * fill
+    tan_h = tan_v * aspect
+    depth = corners @ direction  # towards the camera
+    needed = np.maximum(depth + np.abs(corners @ right) / tan_h, depth + np.abs(corners @ up) / tan_v)
+    distance = max(float(np.max(needed)), float(min_distance))
+    return target + distance * direction
 
 
 @dataclass
@@ -112,6 +192,12 @@ class Scene:
         self._animation = None  # meshcat.animation.Animation
         self._animation_packed = None
         self.n_frames = 0
+        self._camera = {"fill": 0.8, "aspect": 2.0}  # set_camera() settings; empty = frame the task box
+        self._task_box = None  # (lower, upper) (3,)
+        self._robot = None  # PyBullet body id of the robot (from a World), excluded from the task box
+        self._tool_link = None
+        self._robot_centroid = None
+        self._sent_position = self._sent_target = None
         self._lock = threading.Lock()
         self._vis = None
         self._server_error = None
@@ -219,18 +305,121 @@ class Scene:
 
         self._send(SetTransform(np.asarray(T, dtype=float), Path(tuple(path.strip("/").split("/")))))
 
-    def set_camera(self, position=(1.3, -1.1, 0.9)) -> None:
-        """Place the viewer's camera at a world ``position`` (m, z up); it keeps looking at the origin.
+    def set_camera(self, position=None, target=None, direction=None, fill: float = 0.8,
+                   aspect: float = 2.0) -> None:
+        """Point the viewer's camera at ``target`` from ``position`` (world coordinates, m, z up).
 
-        Meshcat's camera node lives in a y-up frame: the world point ``(x, y, z)`` is ``(x, z, -y)`` there.
+        By default both are chosen by :func:`frame_box` from the *task box* (see :attr:`task_box`): the
+        axis-aligned bounding box of the environment bodies (every mirrored body except the robot) and of the
+        tool link over all recorded frames, or of every mirrored body when the scene mirrors a bare PyBullet
+        client.  The default framing is kept up to date as bodies are mirrored and frames captured, until an
+        explicit ``position`` is given.
+
+        Parameters
+        ----------
+        position : array_like (3,), optional
+            Camera position.  Default: on the line through ``target`` along ``direction``, as close as the task
+            box allows (:func:`frame_box`).
+        target : array_like (3,), optional
+            Point the camera looks at and orbits about.  Default: the centre of the task box.
+        direction : array_like (3,), optional
+            Direction from the target to the camera when ``position`` is not given (default: see
+            :func:`view_direction`).
+        fill : float
+            Fraction of the view's half-width / half-height the task box may fill, in (0, 1].
+        aspect : float
+            Width / height of the view the framing is computed for (the notebook iframes are about 2:1).
+
+        Notes
+        -----
+        Meshcat 0.3's viewer orbits about the origin of its scene and has no command to move the orbit target,
+        so the mirrored bodies (``/meshcat/pitrepro``), the grid and the axes are shifted by ``-target`` and the
+        camera is placed at ``position - target``: the picture is that of a camera at ``position`` looking at
+        ``target``, and dragging orbits about the target.  :meth:`poses` stays in world coordinates.
         """
+        values = {}
+        for name, value in (("position", position), ("target", target), ("direction", direction)):
+            if value is not None:
+                value = np.asarray(value, dtype=float)
+                if value.shape != (3,) or not np.all(np.isfinite(value)):
+                    raise ValueError(f"camera {name} must be 3 finite numbers, got {value!r}")
+                values[name] = value
+        if "direction" in values and np.linalg.norm(values["direction"]) == 0:
+            raise ValueError("camera direction must not be the zero vector")
+        if not (np.isfinite(fill) and 0 < fill <= 1):
+            raise ValueError(f"fill must be in (0, 1], got {fill}")
+        if not (np.isfinite(aspect) and aspect > 0):
+            raise ValueError(f"aspect must be positive, got {aspect}")
+        self._camera = dict(values, fill=float(fill), aspect=float(aspect))
+        self._apply_camera()
+
+    @property
+    def task_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(lower, upper)`` corners ``(3,)`` of the task box (see :meth:`set_camera`), or None before mirroring."""
+        if self._task_box is None:
+            return None
+        return self._task_box[0].copy(), self._task_box[1].copy()
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(position, target)`` ``(3,)`` of the camera as it is set now (world coordinates)."""
+        settings = self._camera
+        box = self._task_box
+        if box is None:
+            box = (np.zeros(3), np.zeros(3))
+        target = settings.get("target", 0.5 * (box[0] + box[1]))
+        if "position" in settings:
+            return settings["position"].copy(), np.array(target, dtype=float)
+        direction = settings.get("direction")
+        if direction is None:
+            direction = view_direction(box, self._robot_centroid)
+        position = frame_box(box, direction, target=target, fill=settings["fill"], aspect=settings["aspect"])
+        return position, np.array(target, dtype=float)
+
+    def _apply_camera(self) -> None:
         from meshcat.commands import SetProperty
+
+        if self._task_box is None and not ({"position", "target"} & set(self._camera)):
+            return  # nothing to frame yet: Meshcat's default camera
+        position, target = self.camera_pose()
+        if np.array_equal(target, self._sent_target) and np.array_equal(position, self._sent_position):
+            return
+        shift = np.eye(4)
+        shift[:3, 3] = -target
+        for path in (self.ROOT, "/Grid", "/Axes"):
+            self._set_transform(path, shift)
+        x, y, z = position - target
         from meshcat.path import Path
 
-        x, y, z = (float(v) for v in position)
-        if not np.all(np.isfinite([x, y, z])):
-            raise ValueError(f"camera position must be finite, got {position}")
         self._send(SetProperty("position", [x, z, -y], Path(("Cameras", "default", "rotated", "<object>"))))
+        self._sent_position, self._sent_target = position, target
+
+    def _grow_task_box(self) -> None:
+        """Add the current bounding boxes of the task bodies (environment + tool link) to :attr:`task_box`."""
+        import pybullet as p
+
+        c = self._client
+        if c is None or not p.isConnected(c):
+            return
+        parts = []
+        for (client, body) in self._mirrored:
+            if body == self._robot:
+                continue
+            for link in range(-1, p.getNumJoints(body, physicsClientId=c)):
+                parts.append(p.getAABB(body, link, physicsClientId=c))
+        if self._robot is not None and self._tool_link is not None:
+            parts.append(p.getAABB(self._robot, self._tool_link, physicsClientId=c))
+        if not parts:
+            return
+        lower = np.min([np.asarray(a, dtype=float) for a, _ in parts], axis=0)
+        upper = np.max([np.asarray(b, dtype=float) for _, b in parts], axis=0)
+        if self._task_box is not None:
+            lower, upper = np.minimum(lower, self._task_box[0]), np.maximum(upper, self._task_box[1])
+        self._task_box = (lower, upper)
+        if self._robot is not None and self._robot_centroid is None:  # where the arm is, at the first frame
+            links = [p.getBasePositionAndOrientation(self._robot, physicsClientId=c)[0]]
+            links += [p.getLinkState(self._robot, link, physicsClientId=c)[0]
+                      for link in range(p.getNumJoints(self._robot, physicsClientId=c))]
+            self._robot_centroid = np.mean(np.asarray(links, dtype=float), axis=0)
 
     # ------------------------------------------------------------------ mirroring
     def mirror(self, world=None, client: int | None = None, bodies=None) -> None:
@@ -243,6 +432,8 @@ class Scene:
         if world is not None:
             client = world.client
             bodies = list(world.bodies) if bodies is None else bodies
+            self._robot = getattr(world, "robot_id", None)
+            self._tool_link = getattr(world, "tool_link", None)
         if client is None:
             raise ValueError("mirror needs a world or a PyBullet client id")
         if self._client is not None and client != self._client:
@@ -255,6 +446,8 @@ class Scene:
                 self._mirror_body(p, client, int(body))
                 self._mirrored.add((client, body))
         self.update()
+        self._grow_task_box()
+        self._apply_camera()
 
     def _mirror_body(self, p, client: int, body: int) -> None:
         visual = p.getVisualShapeData(body, physicsClientId=client)
@@ -387,6 +580,7 @@ class Scene:
             node = AnimationFrameVisualizer(self._animation, Path(tuple(path.strip("/").split("/"))), frame)
             node.set_transform(T)
         self.n_frames += 1
+        self._grow_task_box()
         if self._vis is not None:
             for path, T in poses.items():
                 self._set_transform(path, T)
@@ -398,6 +592,7 @@ class Scene:
 
         if self._animation is None or self.n_frames == 0:
             raise ValueError("no animation frames recorded: call capture() during the run")
+        self._apply_camera()  # frame the task box as it grew over the recorded frames
         self._send(SetAnimation(self._animation, play=play, repetitions=repetitions))
 
     # ------------------------------------------------------------------ export
@@ -405,6 +600,7 @@ class Scene:
         """One self-contained HTML page with Meshcat's viewer and every recorded command (no server needed)."""
         import meshcat
 
+        self._apply_camera()
         viewer_js = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
         with open(viewer_js, encoding="utf-8") as f:
             script = f.read()

@@ -166,17 +166,23 @@ def test_mirrors_the_fr3_world_with_light_meshes():
         assert len(page) < 5e6  # the 1-2 MB Panda visual meshes were replaced by the collision meshes
 
 
-def test_camera_position_is_recorded_in_the_static_page():
+def test_camera_position_and_target_are_recorded_in_the_static_page():
     scene = Scene(start_server=False)
-    scene.set_camera((1.0, -2.0, 0.5))
-    scene.set_camera((1.5, -1.0, 0.8))  # the latest position wins
-    props = [c for c in decoded_commands(scene.static_html()) if c["type"] == "set_property"]
-    assert len(props) == 1
-    assert props[0]["path"] == "/Cameras/default/rotated/<object>" and props[0]["property"] == "position"
-    # Meshcat's camera node is y-up: world (x, y, z) -> (x, z, -y)
-    assert props[0]["value"] == [1.5, 0.8, 1.0]
+    scene.set_camera((1.0, -2.0, 0.5), target=(0.1, 0.2, 0.3))
+    scene.set_camera((1.5, -1.0, 0.8), target=(0.5, 0.0, 0.3))  # the latest setting wins
+    commands = decoded_commands(scene.static_html())
+    props = [c for c in commands if c["type"] == "set_property"]
+    assert props[-1]["path"] == "/Cameras/default/rotated/<object>" and props[-1]["property"] == "position"
+    # relative to the target, in Meshcat's y-up camera frame: world (x, y, z) -> (x, z, -y)
+    np.testing.assert_allclose(props[-1]["value"], [1.0, 0.5, 1.0])
+    root = [c for c in commands if c["type"] == "set_transform" and c["path"] == "/meshcat/pitrepro"]
+    np.testing.assert_allclose(np.array(root[-1]["matrix"]).reshape(4, 4).T[:3, 3], [-0.5, 0.0, -0.3])
     with pytest.raises(ValueError, match="finite"):
         scene.set_camera((np.nan, 0, 0))
+    with pytest.raises(ValueError, match="target"):
+        scene.set_camera(target=(0, 0))
+    with pytest.raises(ValueError, match="zero"):
+        scene.set_camera(direction=(0, 0, 0))
 
 
 def test_commands_right_after_starting_the_server_in_a_fresh_process():
@@ -193,3 +199,84 @@ def test_commands_right_after_starting_the_server_in_a_fresh_process():
     for _ in range(4):  # the race showed in about one fresh process in three before the fix
         result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
         assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-2000:]
+
+
+def _project(points, position, target, fov_deg, aspect):
+    """Normalised screen coordinates (x / half-width, y / half-height) of world points seen by a z-up camera."""
+    forward = (target - position) / np.linalg.norm(target - position)
+    right = np.cross(forward, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = np.asarray(points) - position
+    depth = rel @ forward
+    assert np.all(depth > 0), "a point is behind the camera"
+    tan_v = np.tan(np.radians(fov_deg) / 2)
+    return np.column_stack([(rel @ right) / depth / (tan_v * aspect), (rel @ up) / depth / tan_v])
+
+
+def _corners(lower, upper):
+    return np.array([[x, y, z] for x in (lower[0], upper[0]) for y in (lower[1], upper[1])
+                     for z in (lower[2], upper[2])])
+
+
+def test_frame_box_keeps_every_corner_in_view_and_is_tight():
+    from pitrepro.viz import MESHCAT_FOV_DEG, frame_box, view_direction
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        lower = rng.uniform(-1, 1, 3)
+        upper = lower + rng.uniform(0.01, 0.5, 3)
+        direction = rng.normal(size=3)
+        fill, aspect = rng.uniform(0.3, 1.0), rng.uniform(0.5, 3.0)
+        position = frame_box((lower, upper), direction, fill=fill, aspect=aspect, min_distance=0.0)
+        target = 0.5 * (lower + upper)
+        np.testing.assert_allclose(np.cross(position - target, direction), 0, atol=1e-9)  # on the given line
+        assert (position - target) @ direction > 0
+        screen = np.abs(_project(_corners(lower, upper), position, target, MESHCAT_FOV_DEG, aspect))
+        assert screen.max() <= fill + 1e-9  # every corner within the filled part of the view
+        assert screen.max() == pytest.approx(fill, rel=1e-6)  # and no farther than needed
+    # the default direction looks across a long box (a rod along x), from the side away from the robot
+    d = view_direction(([0.3, -0.01, 0.4], [0.6, 0.01, 0.45]), avoid=[0.0, 0.2, 0.3])
+    assert d[2] > 0 and d[1] < 0 and abs(d[1]) > abs(d[0]) > 0
+    d = view_direction(([0.3, -0.01, 0.4], [0.6, 0.01, 0.45]), avoid=[0.0, -0.2, 0.3])
+    assert d[1] > 0
+    with pytest.raises(ValueError, match="order"):
+        frame_box(([0, 0, 1], [0, 0, 0]), [1, 0, 0])
+    with pytest.raises(ValueError, match="direction"):
+        frame_box(([0, 0, 0], [1, 1, 1]), [0, 0, 0])
+    with pytest.raises(ValueError, match="fill"):
+        frame_box(([0, 0, 0], [1, 1, 1]), [1, 0, 0], fill=1.5)
+
+
+def test_default_camera_frames_the_ring_and_rod_not_the_robot():
+    """Notebook 03's scene: the task box is the rod and the ring; the robot base is out of it."""
+    from pitrepro.experiments.rod import RodScenario, build_world
+    from pitrepro.viz import MESHCAT_FOV_DEG
+
+    world = build_world(RodScenario(tilt_deg=3.0, nu=0.02, travel=0.12))[0]
+    with world:
+        scene = Scene(world, start_server=False)
+        lower, upper = scene.task_box
+        tool_p, _ = world.tool_pose()
+        assert np.all(lower <= tool_p) and np.all(tool_p <= upper)
+        robot_base = np.array(p.getBasePositionAndOrientation(world.robot_id, physicsClientId=world.client)[0])
+        assert not np.all((lower <= robot_base) & (robot_base <= upper))
+        position, target = scene.camera_pose()
+        np.testing.assert_allclose(target, 0.5 * (lower + upper))
+        screen = np.abs(_project(_corners(lower, upper), position, target, MESHCAT_FOV_DEG, 2.0))
+        assert 0.75 < screen.max() <= 0.8 + 1e-9  # the task fills the default 80 % of the view
+        # the ring (tool link) alone spans a good part of the view, not a few pixels
+        ring_lower, ring_upper = (np.array(v) for v in p.getAABB(world.robot_id, world.tool_link,
+                                                                  physicsClientId=world.client))
+        ring = _project(_corners(ring_lower, ring_upper), position, target, MESHCAT_FOV_DEG, 2.0)
+        assert np.ptp(ring[:, 1]) * 480 / 2 > 60  # pixels of a 480 px high view (12 px with the old camera)
+        page = scene.static_html()
+    commands = decoded_commands(page)
+    shifts = {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in commands if c["type"] == "set_transform"
+              and c["path"] in ("/meshcat/pitrepro", "/Grid", "/Axes")}
+    assert set(shifts) == {"/meshcat/pitrepro", "/Grid", "/Axes"}
+    for T in shifts.values():  # the scene is shifted so that the orbit centre (origin) is the target
+        np.testing.assert_allclose(T[:3, 3], -target)
+    camera = [c for c in commands if c["type"] == "set_property"][-1]
+    x, y, z = position - target
+    np.testing.assert_allclose(camera["value"], [x, z, -y])

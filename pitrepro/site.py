@@ -1,0 +1,354 @@
+"""A self-contained static HTML site of the executed notebooks and the figures: ``build/site/``.
+
+:func:`build_site` writes
+
+- ``index.html``: a gallery (every PNG of the figures folder as a thumbnail with its caption, linked to the
+  section of the notebook whose cell saved it) and, when a claims file exists, the claims table;
+- ``notebooks/<name>.html``: every executed notebook (``build/notebooks/*.ipynb``) as HTML, through nbconvert's
+  ``lab`` template, with math typeset by a bundled copy of MathJax 2 (from the ``jupyter-server-mathjax``
+  package), no require.js, no widget state or widget renderer, no other script from a CDN; the static Meshcat
+  scenes (``pitrepro.viz.Scene.show``: an ``<iframe srcdoc>`` with the viewer inlined) stay as they are;
+- ``figures/`` (the PNGs), ``thumbs/`` (thumbnails) and ``_static/mathjax/``.
+
+Every link is relative, so the folder works from ``file://`` and on any static web host as it is.
+
+Opening the site
+----------------
+Open ``build/site/index.html`` in a browser (``xdg-open build/site/index.html``, or drag it into a window). No
+server and no network are needed. To serve it instead: ``python -m http.server -d build/site 8000`` and browse
+``http://localhost:8000``.
+
+Publishing the site
+-------------------
+Upload the folder as it is to any static host. GitHub Pages: push the folder's content to a ``gh-pages``
+branch (for example ``git worktree add /tmp/pages gh-pages``, copy ``build/site/*`` there, add a ``.nojekyll``
+file so that ``_static/`` is served, commit and push) and choose that branch under *Settings → Pages*; or upload
+``build/site`` with the ``actions/upload-pages-artifact`` and ``actions/deploy-pages`` actions.
+"""
+
+import html
+import json
+import re
+import shutil
+from pathlib import Path
+
+from pitrepro.config import REPO_ROOT
+
+#: MathJax configuration file used by the pages (TeX input, HTML-CSS output with the bundled STIX web fonts).
+MATHJAX_CONFIG = "TeX-AMS-MML_HTMLorMML-full,Safe"
+
+_MARKER = ".pitrepro-site"  # only a folder holding this file is ever cleared by build_site
+_WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
+
+# nbconvert's lab template without the CDN scripts (require.js, widgets, mermaid) and with a local MathJax
+_TEMPLATE = r"""{%- extends 'lab/index.html.j2' -%}
+{%- block html_head_js_requirejs -%}{%- endblock html_head_js_requirejs -%}
+{% block jupyter_widgets %}{% endblock jupyter_widgets %}
+{%- block html_head_js_mermaidjs -%}{%- endblock html_head_js_mermaidjs -%}
+{%- block html_head_js_mathjax -%}
+<script type="text/x-mathjax-config">
+MathJax.Hub.Config({
+  tex2jax: {inlineMath: [['$', '$'], ['\\(', '\\)']], displayMath: [['$$', '$$'], ['\\[', '\\]']],
+            processEscapes: true, processEnvironments: true},
+  TeX: {equationNumbers: {autoNumber: "AMS", useLabelIds: true}},
+  "HTML-CSS": {availableFonts: [], webFont: "STIX-Web", imageFont: null, linebreaks: {automatic: true}},
+  displayAlign: "center", messageStyle: "none", showMathMenu: false
+});
+</script>
+<script src="{{ resources.mathjax_url }}"></script>
+<style>
+nav.pitrepro-site {font-family: var(--jp-ui-font-family, sans-serif); padding: 8px 0 16px 0}
+</style>
+{%- endblock html_head_js_mathjax -%}
+{%- block body_header -%}
+{{ super() }}
+<nav class="pitrepro-site"><a href="../index.html">&larr; pitrepro: figures and notebooks</a></nav>
+{%- endblock body_header -%}
+"""
+
+_INDEX_CSS = """
+body {font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; padding: 0 1em; color: #222}
+h1 {font-size: 1.6em} h2 {margin-top: 2em}
+.gallery {display: grid; grid-template-columns: repeat(auto-fill, minmax(260px, 1fr)); gap: 1.2em}
+figure {margin: 0; border: 1px solid #ddd; border-radius: 6px; padding: 0.6em; background: #fafafa}
+figure img {width: 100%; height: auto; display: block; background: white}
+figcaption {font-size: 0.9em; margin-top: 0.5em} figcaption code {font-size: 0.95em}
+figcaption .where {display: block; color: #555; margin-top: 0.3em}
+table {border-collapse: collapse} th, td {border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left}
+ul.notebooks li {margin: 0.3em 0}
+"""
+
+
+def _mathjax_source() -> Path:
+    try:
+        import jupyter_server_mathjax
+    except ImportError as error:  # pragma: no cover - pinned in environment.txt
+        raise RuntimeError("building the site needs the jupyter-server-mathjax package (bundled MathJax)") from error
+    return Path(jupyter_server_mathjax.__file__).parent / "static"
+
+
+def _prepare_output(out: Path) -> None:
+    if out.exists():
+        if not (out / _MARKER).exists():
+            if any(out.iterdir()):
+                raise ValueError(f"{out} exists and is not a pitrepro site folder (no {_MARKER}); "
+                                 "choose an empty or new folder")
+        else:
+            shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / _MARKER).write_text("written by pitrepro.site.build_site; the folder is cleared on every build\n")
+
+
+def _strip_widgets(notebook) -> None:
+    """Drop widget state and widget views (they would need a CDN renderer and a kernel)."""
+    notebook.metadata.pop("widgets", None)
+    for cell in notebook.cells:
+        if cell.cell_type != "code":
+            continue
+        kept = []
+        for output in cell.get("outputs", []):
+            data = output.get("data")
+            if data and _WIDGET_MIME in data:
+                data.pop(_WIDGET_MIME)
+                data.pop("text/plain", None)  # the repr of the widget object, not a result
+                if not data:
+                    continue
+            kept.append(output)
+        cell["outputs"] = kept
+
+
+def heading_anchors(markdown: str) -> list[tuple[str, str]]:
+    """``(anchor id, heading text)`` of every heading in ``markdown``, as nbconvert's HTML export writes them."""
+    from nbconvert.filters.markdown_mistune import markdown2html_mistune
+
+    rendered = markdown2html_mistune(markdown)
+    found = []
+    for match in re.finditer(r"<h([1-6])[^>]*\bid=\"([^\"]*)\"[^>]*>(.*?)</h\1>", rendered, re.S):
+        text = re.sub(r"<[^>]+>", "", match.group(3)).replace("¶", "").strip()
+        found.append((html.unescape(match.group(2)), html.unescape(text)))
+    return found
+
+
+def figure_sections(notebook, figure_names) -> dict[str, tuple[str, str]]:
+    """Map each figure name saved by a code cell of ``notebook`` to ``(anchor, heading)`` of the section above it.
+
+    A cell saves a figure when its source holds the figure's file stem as a string literal (``save="name"``,
+    ``save_figure(fig, "name")``).  The section is the last markdown heading before that cell (``("", "")``
+    when there is none).
+    """
+    names = set(figure_names)
+    current = ("", "")
+    sections = {}
+    for cell in notebook.cells:
+        if cell.cell_type == "markdown":
+            anchors = heading_anchors(cell.source)
+            if anchors:
+                current = anchors[-1]
+        elif cell.cell_type == "code":
+            for literal in re.findall(r"""["']([A-Za-z0-9_.\-]+)["']""", cell.source):
+                stem = literal[:-4] if literal.endswith(".png") else literal
+                if stem in names and stem not in sections:
+                    sections[stem] = current
+    return sections
+
+
+def readme_captions(readme: Path, figure_names) -> dict[str, str]:
+    """Captions from the README's figure table: the first cell of the row that names the figure in backticks."""
+    captions = {}
+    if not readme.exists():
+        return captions
+    for line in readme.read_text(encoding="utf-8").splitlines():
+        if not line.startswith("|"):
+            continue
+        first = line.strip("|").split("|")[0].strip()
+        for name in re.findall(r"`([^`]+)`", first):
+            if name in figure_names and name not in captions:
+                text = re.sub(r"\s*\((?:file in `figures/`\)|`[^)]*`)\)\s*$", "", first)
+                captions[name] = re.sub(r"\s*\([^()]*`" + re.escape(name) + r"`[^()]*\)", "", text).strip()
+    return captions
+
+
+def _png_caption(path: Path) -> str | None:
+    from PIL import Image
+
+    with Image.open(path) as image:
+        for key in ("Description", "Title"):
+            value = image.info.get(key)
+            if isinstance(value, str) and value.strip():
+                return value.strip()
+    return None
+
+
+def _thumbnail(source: Path, target: Path, width: int) -> None:
+    from PIL import Image
+
+    with Image.open(source) as image:
+        image.thumbnail((width, width * 4))
+        image.save(target)
+
+
+def _inline_code(text: str) -> str:
+    escaped = html.escape(text)
+    return re.sub(r"`([^`]+)`", r"<code>\1</code>", escaped)
+
+
+def find_claims(root: Path = REPO_ROOT) -> Path | None:
+    """The claims file beside the README (``claims.json`` or ``claims.md``), or None."""
+    for name in ("claims.json", "claims.md"):
+        if (root / name).exists():
+            return root / name
+    return None
+
+
+def render_claims(path: Path) -> str:
+    """HTML of a claims file: JSON (a list of objects, or an object of objects / values) or markdown."""
+    text = Path(path).read_text(encoding="utf-8")
+    if Path(path).suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}: not valid JSON ({error})") from None
+        if isinstance(data, dict):
+            rows = [dict({"claim": k}, **(v if isinstance(v, dict) else {"value": v})) for k, v in data.items()]
+        elif isinstance(data, list) and all(isinstance(r, dict) for r in data):
+            rows = data
+        else:
+            raise ValueError(f"{path}: expected a list of objects or an object, got {type(data).__name__}")
+        columns = []
+        for row in rows:
+            columns += [c for c in row if c not in columns]
+        head = "".join(f"<th>{html.escape(str(c))}</th>" for c in columns)
+        body = "".join("<tr>" + "".join(f"<td>{_inline_code(_cell_text(row.get(c, '')))}</td>" for c in columns)
+                       + "</tr>\n" for row in rows)
+        return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}</tbody>\n</table>\n"
+    import mistune
+
+    return mistune.create_markdown(plugins=["table"])(text)
+
+
+def _cell_text(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, dict)):
+        return json.dumps(value)
+    return str(value)
+
+
+def export_notebook(notebook_path: Path, target: Path, mathjax_url: str) -> None:
+    """Write one executed notebook as a static HTML page (see the module docstring)."""
+    import jinja2
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    notebook = nbformat.read(notebook_path, as_version=4)
+    _strip_widgets(notebook)
+    exporter = HTMLExporter(template_name="lab", extra_loaders=[jinja2.DictLoader({"pitrepro_site.j2": _TEMPLATE})],
+                            template_file="pitrepro_site.j2", mathjax_url=mathjax_url)
+    body, _ = exporter.from_notebook_node(notebook, resources={"metadata": {"name": notebook_path.stem}})
+    target.write_text(body, encoding="utf-8")
+
+
+def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, readme=None,
+               thumbnail_width: int = 480) -> Path:
+    """Write the static site (see the module docstring) and return the path of its ``index.html``.
+
+    Parameters
+    ----------
+    notebooks_dir : path, optional
+        Executed notebooks ``*.ipynb`` (default ``build/notebooks``).
+    figures_dir : path, optional
+        PNG figures for the gallery (default :func:`pitrepro.config.figures_dir`).
+    out : path, optional
+        Site folder (default ``build/site``); cleared first when it holds a site from an earlier build, refused
+        when it is a non-empty folder of something else.
+    claims : path, optional
+        Claims table (JSON or markdown, see :func:`render_claims`); default :func:`find_claims`; the section is
+        left out when there is none.
+    readme : path, optional
+        README whose figure table supplies captions (default ``<repo>/README.md``).  A PNG's own ``Description``
+        or ``Title`` text chunk takes precedence; the section heading is the fallback.
+    thumbnail_width : int
+        Width in pixels of the gallery thumbnails.
+
+    Raises
+    ------
+    ValueError
+        When there is no executed notebook, ``out`` is a foreign folder, or the claims file is malformed.
+    """
+    import nbformat
+
+    from pitrepro.config import figures_dir as default_figures_dir
+
+    if int(thumbnail_width) < 16:
+        raise ValueError(f"thumbnail_width must be at least 16 pixels, got {thumbnail_width}")
+    notebooks_dir = Path(notebooks_dir or REPO_ROOT / "build" / "notebooks")
+    figures = Path(figures_dir) if figures_dir is not None else default_figures_dir()
+    out = Path(out or REPO_ROOT / "build" / "site")
+    readme = Path(readme or REPO_ROOT / "README.md")
+    claims = Path(claims) if claims is not None else find_claims()
+    notebook_paths = sorted(notebooks_dir.glob("*.ipynb"))
+    if not notebook_paths:
+        raise ValueError(f"no executed notebooks (*.ipynb) in {notebooks_dir}: run `python -m pitrepro figures`")
+    claims_html = render_claims(claims) if claims is not None else None
+
+    _prepare_output(out)
+    shutil.copytree(_mathjax_source(), out / "_static" / "mathjax")
+    mathjax_url = f"../_static/mathjax/MathJax.js?config={MATHJAX_CONFIG}"
+    (out / "notebooks").mkdir()
+    pages = []  # (stem, title, sections)
+    figure_paths = sorted(figures.glob("*.png")) if figures.exists() else []
+    names = [p.stem for p in figure_paths]
+    for path in notebook_paths:
+        export_notebook(path, out / "notebooks" / f"{path.stem}.html", mathjax_url)
+        notebook = nbformat.read(path, as_version=4)
+        title = next((text for cell in notebook.cells if cell.cell_type == "markdown"
+                      for _, text in heading_anchors(cell.source)), path.stem)
+        pages.append((path.stem, title, figure_sections(notebook, names)))
+
+    (out / "figures").mkdir()
+    (out / "thumbs").mkdir()
+    captions = readme_captions(readme, names)
+    cards = []
+    for path in figure_paths:
+        shutil.copy2(path, out / "figures" / path.name)
+        _thumbnail(path, out / "thumbs" / path.name, int(thumbnail_width))
+        where = next(((stem, title, sections[path.stem]) for stem, title, sections in pages
+                      if path.stem in sections), None)
+        caption = _png_caption(path) or captions.get(path.stem)
+        if where is not None:
+            stem, title, (anchor, heading) = where
+            href = f"notebooks/{stem}.html" + (f"#{anchor}" if anchor else "")
+            link = f'<a href="{html.escape(href)}">{html.escape(stem[:2])} &sect; {html.escape(heading or title)}</a>'
+            caption = caption or heading or title
+        else:
+            href = f"figures/{path.name}"
+            link = "saved by no executed notebook"
+        cards.append(
+            f'<figure id="{html.escape(path.stem)}"><a href="{html.escape(href)}"><img src="thumbs/{html.escape(path.name)}" '
+            f'alt="{html.escape(path.stem)}" loading="lazy"></a>\n<figcaption>{_inline_code(caption or path.stem)}'
+            f'<span class="where"><code>{html.escape(path.name)}</code> &middot; {link} &middot; '
+            f'<a href="figures/{html.escape(path.name)}">full size</a></span></figcaption></figure>')
+
+    notebooks_list = "".join(f'<li><a href="notebooks/{html.escape(stem)}.html">{html.escape(title)}</a></li>\n'
+                             for stem, title, _ in pages)
+    parts = [
+        "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>",
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+        "<title>pitrepro: figures and notebooks</title>",
+        "<script type='text/x-mathjax-config'>MathJax.Hub.Config({tex2jax: {inlineMath: [['$','$'], ['\\\\(','\\\\)']],"
+        " processEscapes: true}, 'HTML-CSS': {availableFonts: [], webFont: 'STIX-Web', imageFont: null},"
+        " messageStyle: 'none', showMathMenu: false});</script>",
+        f"<script src='_static/mathjax/MathJax.js?config={MATHJAX_CONFIG}'></script>",
+        f"<style>{_INDEX_CSS}</style></head><body>",
+        "<h1>pitrepro: <i>Robust Execution of Assembly Policies Using a Pose Invariant Task Representation</i>, "
+        "reproduced</h1>",
+        f"<h2 id='notebooks'>Notebooks</h2>\n<ul class='notebooks'>\n{notebooks_list}</ul>",
+        f"<h2 id='figures'>Figures</h2>\n<div class='gallery'>\n" + "\n".join(cards) + "\n</div>"
+        if cards else "<h2 id='figures'>Figures</h2><p>No figures found.</p>",
+    ]
+    if claims_html is not None:
+        parts.append(f"<h2 id='claims'>Claims</h2>\n{claims_html}")
+    parts.append("</body></html>\n")
+    index = out / "index.html"
+    index.write_text("\n".join(parts), encoding="utf-8")
+    return index
