@@ -27,17 +27,26 @@ import time
 
 import numpy as np
 
-from pitrepro.config import pick
-from pitrepro.plots.search import plot_coverage_2d, plot_fig4, plot_metric_curves, plot_time_to_find
+from pitrepro.config import live_kernel, pick
+from pitrepro.plots.search import (
+    plot_coverage_2d,
+    plot_fig4,
+    plot_metric_curves,
+    plot_start_outside,
+    plot_time_to_find,
+)
 from pitrepro.search import (
     METHODS,
+    WALL_MARGIN,
     ErgodicController,
     GaussianMixture,
     default_bounds,
+    entry_point,
     ergodic_metric,
     evaluate,
     fig4_setting,
     gmm_coefficients,
+    interior_bounds,
     sampling_trajectory,
     spiral_trajectory,
 )
@@ -77,24 +86,43 @@ plot_coverage_2d(g2, path2, b2, coefficients=phi2, save="search_coverage_2d")
 #
 # $$ B(x) = \sum_k \Lambda_k S_k \nabla f_k(x), \qquad u = -u_{\max}\, B / \|B\| . $$
 #
-# The robot always moves at full speed, towards the places that are *under-visited* compared with $p$. Because
-# the cosines have zero slope at the walls, it rarely wants to leave the box; when a step would, the command is
-# clipped so that the next position stays on the wall.
+# The robot always moves at full speed, towards the places that are *under-visited* compared with $p$.
 #
-# Try the sliders: fewer basis functions give a coarser, faster sweep; the speed changes how far the robot gets
-# in 15 s. (Under nbconvert the widget only draws its default plot once.)
+# **Walls.** Every cosine has zero slope normal to every face of the box, $\partial_x \cos(k\pi(x-L)/l) = 0$ at
+# $x = L$, so *on* a face the normal component of $B$ is exactly zero: a searcher placed there slides along the
+# face and never comes back in (section 5 shows what that cost). The controller therefore works in the
+# **interior**, the box shrunk by a margin $m$ (`WALL_MARGIN`, a fraction of each side), where no normal slope
+# vanishes, and
+#
+# 1. from any start outside the interior — on a face, in the margin or outside the box — it first travels in a
+#    straight line at $u_{\max}$ to the nearest interior point, recording nothing in $S_k$ on the way; the
+#    caller's start is never moved and the time to get in is part of the search;
+# 2. inside, a step that would leave the interior is reflected at its face (the mirror symmetry the cosine
+#    basis has anyway), so the integrated position never sits on a face.
+#
+# The same rule is applied by `ErgodicController.step`, one call per control step, so a robot can start the
+# search wherever it happens to be; the baselines below share it.
+#
+# With a live Jupyter kernel, sliders re-run the 2-D search: fewer basis functions give a coarser, faster
+# sweep; the speed changes how far the robot gets in the same time. In a batch run (FAST, nbconvert) the cell
+# draws the default plot instead.
 
 # %%
-try:
-    from ipywidgets import IntSlider, FloatSlider, interact
+SLIDER_STEPS, SLIDER_DT = 1500, 0.01
+print(f"wall margin m = {WALL_MARGIN} of each side; slider runs last {SLIDER_STEPS * SLIDER_DT:.0f} s")
 
-    def _show(n_basis=10, speed=0.5):
-        path = ErgodicController(g2, b2, n_basis=n_basis, max_speed=speed, dt=0.01).run(g2.mean(), 1500)
-        plot_coverage_2d(g2, path, b2)
+
+def _show(n_basis=10, speed=0.5):
+    path = ErgodicController(g2, b2, n_basis=n_basis, max_speed=speed, dt=SLIDER_DT).run(g2.mean(), SLIDER_STEPS)
+    return plot_coverage_2d(g2, path, b2)
+
+
+if live_kernel():
+    from ipywidgets import FloatSlider, IntSlider, interact
 
     interact(_show, n_basis=IntSlider(value=10, min=2, max=20), speed=FloatSlider(value=0.5, min=0.1, max=1.0))
-except ImportError:
-    print("ipywidgets not installed: sliders skipped")
+else:
+    _show()
 
 # %% [markdown]
 # The ergodic metric of the ergodic path keeps falling; the GMM sampling search (straight lines between points
@@ -115,6 +143,10 @@ curves = {
     for name, p in [("ergodic", erg3), ("sampling", smp3), ("spiral", spi3)]
 }
 plot_metric_curves(curves, save="search_ergodic_metric")
+final = {name: eps[-1] for name, (_, eps) in curves.items()}
+print("ergodic metric at", n_steps * s.dt, "s:", {name: f"{v:.4f}" for name, v in final.items()})
+assert np.all(np.diff(curves["ergodic"][1]) < 0)  # keeps falling
+assert final["ergodic"] < min(final["sampling"], final["spiral"])
 
 # %% [markdown]
 # ## 3. Fig. 4: ergodic versus sampling-based search in 3-D
@@ -148,17 +180,65 @@ for m, r in results.items():
     print(f"{m:>9}: success {r.success_rate:.3f}  median over successes {r.median_time:5.1f} s  "
           f"median over all {r.median_time_all:5.1f} s  mean (failures = t_max) {r.mean_time_capped:5.1f} s")
 plot_time_to_find(results, save="search_time_to_find")
+erg, smp, spi = results["ergodic"], results["sampling"], results["spiral"]
+assert erg.success_rate > smp.success_rate + 0.05 and erg.success_rate > 2 * spi.success_rate
+assert erg.median_time_all < smp.median_time_all and erg.mean_time_capped < smp.mean_time_capped
+assert spi.median_time < min(erg.median_time, smp.median_time)
+assert abs(erg.median_time - smp.median_time) < 5.0  # "about tied" over the successes
 
 # %% [markdown]
 # **What we find.** Ergodic search finds clearly more targets within the budget than GMM sampling and far more
 # than the spiral, and its time-to-find distribution (the CDF) lies above both: the paper's claim on success
-# rate holds. The paper also says ergodic search is faster. Over *all* trials it is (shorter median and mean
-# with failures counted). Over the *successful* trials alone it is not: the spiral has the shortest median
-# because it only ever finds the targets close to the mean, and ergodic and sampling search are about tied —
-# the ergodic searcher's successes include the hard targets the others never reach. We report this as it is.
+# rate holds (more than 5 points above sampling and more than twice the spiral, asserted above). The paper also
+# says ergodic search is faster. Over *all* trials it is (shorter median and mean with failures counted). Over
+# the *successful* trials alone it is not: the spiral has the shortest median because it only ever finds the
+# targets close to the mean, and ergodic and sampling search are about tied (medians within 5 s of each other)
+# — the ergodic searcher's successes include the hard targets the others never reach. We report this as it is.
+#
+# ## 5. Starting on a face or outside the box
+#
+# Every run so far started at the mixture mean, which never brings the searcher near a face. On the robot the
+# search starts wherever the tool is after the approach, which may well be on or outside the prior's box.
+# Before the start rule of section 2, a start on the lower $x$ face found *no* target on this mixture (the
+# searcher slid along the face for the whole budget), and a start outside was clipped onto that face with the
+# same result. Here is one run of the 2-D mixture from a start outside the box: the entry leg (blue) goes
+# straight to the nearest interior point at the speed limit, then the ergodic search takes over.
+
+# %%
+start_out = b2[0] - np.array([0.2, 0.1])  # below and left of the box
+controller_out = ErgodicController(g2, b2, n_basis=10, max_speed=0.5, dt=0.01)
+path_out = controller_out.run(start_out, 1500)
+assert np.array_equal(path_out[0], start_out)  # the start is not moved
+print(f"start {start_out.round(3)}, entry point {entry_point(start_out, b2).round(3)}, "
+      f"entry leg {np.linalg.norm(entry_point(start_out, b2) - start_out) / 0.5:.2f} s at 0.5/s")
+
+# %%
+plot_start_outside(g2, path_out, b2, controller_out.interior, save="search_start_outside")
 
 # %% [markdown]
-# ## 5. Why tensor trains make 6-D feasible
+# The table for the Fig. 4 mixture, all three methods with the same start rule: from the mean, from
+# just inside the interior, exactly on the lower $x$ face, and 0.1 outside it. The entry time (counted in every
+# time to find) is printed; success from the face and from outside stays within 3 points of the success from
+# just inside (asserted).
+
+# %%
+n_table = int(pick(1000, 300))
+inner3 = interior_bounds(b3)
+mu3 = g3.mean()
+starts3 = {"mean": mu3, "just inside": np.r_[inner3[0, 0] + 1e-3, mu3[1:]], "on the face": np.r_[b3[0, 0], mu3[1:]],
+           "0.1 outside": np.r_[b3[0, 0] - 0.1, mu3[1:]]}
+table = {m: {k: evaluate(m, g3, s.target_radius, n_table, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt,
+                         n_basis=K, start=x0) for k, x0 in starts3.items()} for m in METHODS}
+print(f"success rate, {n_table} targets, {s.t_max:.0f} s; entry time in brackets")
+print(f"{'':>9} " + "".join(f"{k:>20}" for k in starts3))
+for m, row in table.items():
+    print(f"{m:>9} " + "".join(f"{r.success_rate:>12.3f} ({r.entry_time:.2f} s)" for r in row.values()))
+for m, row in table.items():
+    for k in ("on the face", "0.1 outside"):
+        assert abs(row[k].success_rate - row["just inside"].success_rate) <= 0.03, (m, k)
+
+# %% [markdown]
+# ## 6. Why tensor trains make 6-D feasible
 #
 # With $K$ basis functions per dimension there are $K^d$ coefficients: $10^6$ in 6-D. The dense controller
 # updates and contracts all of them at every step. A tensor train stores the coefficient tensor as $d$ small
@@ -179,6 +259,14 @@ for d, K_, method in cases:
           f"step median {r['median_us']:7.1f} µs")
 
 # %% [markdown]
-# The dense path wins as long as $K^d$ is small (up to about $2\cdot10^4$ coefficients, e.g. 6-D with $K = 5$);
-# for 6-D with $K = 10$ the dense tensor alone is 8 MB and each step would touch all of it, so the TT path is the
-# default there (`ErgodicController(..., method="auto")`).
+# The dense path is faster as long as $K^d$ is small; `ErgodicController(..., method="auto")` uses it up to
+# `DENSE_MAX_SIZE` coefficients (printed below, e.g. 6-D with $K = 5$), the crossover measured by
+# `python -m pitrepro bench search`. For 6-D with $K = 10$ the dense tensor alone takes the memory printed below
+# and every step would touch all of it, so the TT path is the default there.
+
+# %%
+from pitrepro.search.ergodic import DENSE_MAX_SIZE  # noqa: E402
+
+print(f"DENSE_MAX_SIZE = {DENSE_MAX_SIZE}; 6-D, K = 5: {5 ** 6} coefficients (dense); "
+      f"6-D, K = 10: {10 ** 6} coefficients, {10 ** 6 * 8 / 1e6:.0f} MB as float64 (tensor train)")
+assert 5**6 <= DENSE_MAX_SIZE < 10**6

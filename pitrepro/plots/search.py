@@ -1,4 +1,5 @@
-"""Figures of Sec. IV: Fig. 4 (ergodic vs sampling trajectory in 3-D), time-to-find CDFs, 2-D coverage views."""
+"""Figures of Sec. IV: Fig. 4 (ergodic vs sampling trajectory in 3-D), time-to-find CDFs, 2-D coverage views,
+a search from a start outside the box."""
 
 import numpy as np
 
@@ -113,4 +114,43 @@ def plot_metric_curves(curves: dict, save: str | None = None):
     ax.set_xlabel("time [s]")
     ax.set_ylabel("ergodic metric")
     ax.legend()
+    return finish_figure(fig, save)
+
+
+def plot_start_outside(distribution, path, bounds, interior, save: str | None = None):
+    """2-D view of a search from a start outside the box: the entry leg, then the ergodic path.
+
+    Parameters
+    ----------
+    distribution : GaussianMixture (d = 2)
+    path : ndarray, shape (T, 2)
+        Positions from the caller's start (``path[0]``), e.g. :meth:`ErgodicController.run`.
+    bounds, interior : ndarray, shape (2, 2)
+        The box of the basis and its interior (:func:`pitrepro.search.ergodic.interior_bounds`); samples before
+        the first one inside ``interior`` are drawn as the entry leg.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    inside = np.all((path >= interior[0] - 1e-9) & (path <= interior[1] + 1e-9), axis=1)
+    entered = int(np.argmax(inside)) if inside.any() else path.shape[0] - 1
+    lo = np.minimum(bounds[0], path.min(axis=0))
+    hi = np.maximum(bounds[1], path.max(axis=0))
+    pad = 0.05 * (hi - lo)
+    xs = np.linspace(lo[0] - pad[0], hi[0] + pad[0], 160)
+    ys = np.linspace(lo[1] - pad[1], hi[1] + pad[1], 160)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    Z = distribution.pdf(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(X.shape)
+    fig, ax = plt.subplots(figsize=(5.6, 5))
+    ax.contourf(X, Y, Z, levels=20, cmap="Reds")
+    for (a, b), style, label in [(bounds, "-", "box of the basis"), (interior, "--", "interior")]:
+        ax.add_patch(Rectangle(a, *(b - a), fill=False, ls=style, lw=1.0, color="0.3", label=label))
+    ax.plot(*path[entered:].T, color="k", lw=0.7, label="ergodic search")
+    ax.plot(*path[:entered + 1].T, color="C0", lw=2.0, label=f"entry leg ({entered} steps)")
+    ax.plot(*path[0], "o", color="C0", ms=7, label="start")
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_ylim(ys[0], ys[-1])
+    ax.set_aspect("equal")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title("search from a start outside the box")
     return finish_figure(fig, save)
