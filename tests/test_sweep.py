@@ -122,8 +122,11 @@ def test_bad_input():
         run_sweep(cheap_trial, ["a"], [0.0], 2, max_workers=0, progress=False)
     with pytest.raises(ValueError, match="must return a dict"):
         run_sweep(lambda c, a, s: 3.0, ["a"], [0.0], 1, executor=pool, progress=False)
-    with pytest.raises(ValueError, match="reserved"):
-        run_sweep(lambda c, a, s: {"seed": 1}, ["a"], [0.0], 1, executor=pool, progress=False)
+    with pytest.raises(ValueError, match="seed different"):
+        run_sweep(lambda c, a, s: {"seed": s + 1}, ["a"], [0.0], 1, executor=pool, progress=False)
+    echo = run_sweep(lambda c, a, s: {"seed": s, "condition": c, "success": True}, ["a"], [0.0], 1,
+                     executor=pool, progress=False)
+    assert echo == [{"condition": "a", "amplitude_deg": 0.0, "seed": 0, "success": True}]
     with pytest.raises(ValueError, match="n must be"):
         wilson_interval(0, 0)
     with pytest.raises(ValueError, match="successes"):

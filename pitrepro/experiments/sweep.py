@@ -76,10 +76,11 @@ def _row(key, result):
         raise ValueError(f"a trial must return a dict, trial {key} returned {type(result).__name__}")
     condition, amplitude, seed = key
     result = {k: _plain(v) for k, v in result.items()}
-    clash = {"condition", "amplitude_deg", "seed"} & set(result)
-    if clash:
-        raise ValueError(f"trial {key} returned the reserved keys {sorted(clash)}")
-    return {"condition": condition, "amplitude_deg": amplitude, "seed": seed, **result}
+    given = {"condition": condition, "amplitude_deg": amplitude, "seed": seed}
+    for name, value in given.items():  # a trial may echo its arguments, but not contradict them
+        if name in result and result.pop(name) != value:
+            raise ValueError(f"trial {key} returned {name} different from its argument")
+    return {**given, **result}
 
 
 def _plain(value):
