@@ -3,7 +3,8 @@
 - ``figures [--fast] [--only NAME ...]``: execute the notebooks (all, or the named ones) and regenerate
   ``figures/``; stops at the first failing notebook with a non-zero exit status.
 - ``bench [NAME ...] [--json]``: run benchmarks, print median / 99th-percentile figures.
-- ``fit demo.csv -o policy.json [--n-basis M] [--gamma G]``: encode a demonstration as an invariant policy.
+- ``fit demo.csv -o policy.json [--axis x|y|z|-x|-y|-z] [--n-basis M] [--gamma G]``: encode a demonstration as an
+  invariant policy; bad input gets one ``error:`` line on stderr and exit status 2.
 """
 
 import argparse
@@ -41,25 +42,71 @@ def _bench(args) -> int:
     return 0
 
 
+def _error(message) -> int:
+    """Print ``error: message`` as one line on stderr; exit status 2 (bad input)."""
+    print("error: " + " ".join(str(message).split()), file=sys.stderr)
+    return 2
+
+
 def _fit(args) -> int:
-    from pitrepro.data import load_demo
+    """Load and validate a demonstration, re-express it along the tool axis, fit a policy and write it as JSON.
+
+    The policy file is :meth:`InvariantPolicy.to_dict` plus ``tool_axis`` and ``object_in_tool``, the constant
+    quaternion ``r`` with ``q_obj = q_tool r`` (:func:`pitrepro.data.tool_axis_quaternion`): a pose of the policy
+    goes back to the tool frame as ``q_tool = q_obj r̄`` (:func:`pitrepro.data.to_tool_frame`).
+    """
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from pitrepro.data import WARN_PHASE_COVERAGE, align_motion_axis, check_n_basis, dominant_tool_axis, load_demo
+    from pitrepro.data import tool_axis_quaternion
     from pitrepro.representation import DEFAULT_GAMMA, DEFAULT_N_BASIS, InvariantPolicy
 
+    gamma = DEFAULT_GAMMA if args.gamma is None else args.gamma
     try:
         demo = load_demo(args.demo)
-        policy = InvariantPolicy.fit(
-            demo.positions,
-            demo.quaternions,
-            demo.dt,
-            n_basis=args.n_basis if args.n_basis is not None else DEFAULT_N_BASIS,
-            gamma=args.gamma if args.gamma is not None else DEFAULT_GAMMA,
-        )
-        policy.save(args.output)
-    except (ValueError, OSError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.output}: {policy.n_basis} basis functions, phase length {policy.length:.4f}")
+        n_basis = check_n_basis(DEFAULT_N_BASIS if args.n_basis is None else args.n_basis, len(demo.t))
+        aligned, coverage = align_motion_axis(demo, args.axis, gamma)
+        policy = InvariantPolicy.fit(aligned.positions, aligned.quaternions, aligned.dt, n_basis=n_basis, gamma=gamma)
+        data = policy.to_dict()
+        data["tool_axis"] = args.axis
+        data["object_in_tool"] = tool_axis_quaternion(args.axis).tolist()
+    except (ValueError, np.linalg.LinAlgError) as error:
+        return _error(error)
+    except MemoryError:
+        return _error(f"out of memory fitting {args.demo} with {args.n_basis} basis functions")
+    try:
+        Path(args.output).write_text(json.dumps(data, indent=1) + "\n")
+    except OSError as error:
+        return _error(f"cannot write {args.output}: {error.strerror or error}")
+    if coverage < WARN_PHASE_COVERAGE:
+        along, share = dominant_tool_axis(demo)
+        print(f"warning: along tool axis {args.axis} the phase covers only {100 * coverage:.0f} % of the path; "
+              f"the motion is mostly along tool axis {along} ({100 * share:.0f} %)", file=sys.stderr)
+    print(f"wrote {args.output}: {policy.n_basis} basis functions, phase length {policy.length:.4f}, tool axis "
+          f"{args.axis} as the object x axis (phase covers {100 * min(coverage, 1.0):.0f} % of the path)")
     return 0
+
+
+def _one_line_errors(parser):
+    """Make ``parser`` report every usage error as one ``error: ...`` line on stderr with exit status 2."""
+
+    def error(message):
+        parser.exit(2, "error: " + " ".join(str(message).split()) + f" (see {parser.prog} --help)\n")
+
+    parse_known_args = parser.parse_known_args
+
+    def parse_known_args_strictly(args=None, namespace=None):
+        namespace, extras = parse_known_args(args, namespace)
+        if extras:
+            error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+    parser.error = error
+    parser.parse_known_args = parse_known_args_strictly
+    return parser
 
 
 def main(argv=None) -> int:
@@ -76,11 +123,22 @@ def main(argv=None) -> int:
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(func=_bench)
 
-    fit = sub.add_parser("fit", help="encode a demonstration CSV as an invariant policy JSON")
+    from pitrepro.data import MAX_N_BASIS, TOOL_AXES
+
+    fit = sub.add_parser(
+        "fit", help="encode a demonstration CSV as an invariant policy JSON",
+        description="Encode a demonstration CSV (header t,x,y,z,qw,qx,qy,qz; uniformly sampled; tool poses) as an "
+        "invariant policy. The tool axis of the motion (--axis) becomes the policy's object x axis: every "
+        "orientation is right-multiplied by the constant quaternion r stored as object_in_tool in the policy file; "
+        "q_tool = q_obj * conj(r) gives the tool frame back.")
     fit.add_argument("demo", help="CSV with header t,x,y,z,qw,qx,qy,qz (or a shipped demo name)")
     fit.add_argument("-o", "--output", required=True, help="policy file to write (JSON)")
-    fit.add_argument("--n-basis", type=int, default=None)
-    fit.add_argument("--gamma", type=float, default=None)
+    fit.add_argument("--axis", default="x", choices=TOOL_AXES,
+                     help="tool axis the demonstrated motion runs along (default: x)")
+    fit.add_argument("--n-basis", type=int, default=None,
+                     help=f"number of basis functions, 2 to {MAX_N_BASIS} and fewer than the samples (default: 60)")
+    fit.add_argument("--gamma", type=float, default=None, help="weight of rotation in the phase, m/rad (default 0.01)")
+    _one_line_errors(fit)
     fit.set_defaults(func=_fit)
 
     args = parser.parse_args(argv)

@@ -16,7 +16,8 @@ import numpy as np
 
 from pitrepro import quaternion as Q
 from pitrepro.config import data_dir
-from pitrepro.representation import MIN_SAMPLES, check_trajectory
+from pitrepro.representation import (DEFAULT_GAMMA, DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, check_trajectory, encode,
+                                     fitting_phase)
 from pitrepro.wire import Arc, Line, Wire
 
 HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
@@ -111,45 +112,294 @@ def save_demo(path, demo: Demo) -> Path:
     return path
 
 
-def load_demo(path_or_name) -> Demo:
-    """Read a demonstration CSV, or a shipped demo by name (``"ring_on_wire"``).
+#: Largest magnitude accepted for a time stamp (s) and a position coordinate (m) in a demonstration file.
+MAX_TIME = 1e9
+MAX_POSITION = 1e3
+#: Range of the sampling interval accepted from a file, s.
+DT_RANGE = (1e-6, 10.0)
+#: Relative deviation of one time step from the median step accepted by :func:`load_demo`.
+DT_TOLERANCE = 0.01
+
+
+def _header_problem(header):
+    """One sentence naming the first column of ``header`` that differs from :data:`HEADER`."""
+    expected = ",".join(HEADER)
+    for column, name in enumerate(HEADER):
+        if column >= len(header):
+            break
+        if header[column] != name:
+            return f"header column {column + 1} is {header[column][:20]!r}, expected {name!r} (header {expected})"
+    return f"the header has {len(header)} columns, expected {len(HEADER)} ({expected})"
+
+
+def _number_table(rows, where):
+    """``rows`` (list of (line number, list of str)) as a float array (R, 8); ``ValueError`` naming the field."""
+    try:
+        return np.array([fields for _, fields in rows], dtype=float)
+    except ValueError:
+        pass
+    for line, fields in rows:
+        for column, text in zip(HEADER, fields):
+            try:
+                float(text)
+            except ValueError:
+                raise ValueError(f"{where}, line {line}, column {column}: {text.strip()[:40]!r} is not a number") \
+                    from None
+    raise ValueError(f"{where}: cannot parse the rows as numbers")  # pragma: no cover (float() agreed with numpy)
+
+
+def parse_demo(text: str, where: str = "demonstration") -> Demo:
+    """Parse and validate the text of a demonstration CSV (see the module docstring for the format).
+
+    Every problem raises ``ValueError`` with one line that names ``where`` and the offending line number (the
+    header is line 1) and column. Blank lines are skipped.
 
     Raises
     ------
     ValueError
-        For a wrong header, rows of the wrong length, non-numeric values, NaN, non-uniform or non-increasing
-        time stamps, too few samples, or quaternions off unit norm by more than 1e-3.
+        For an empty file, a wrong header, no data rows, rows of the wrong length, text in a number field, NaN or
+        inf, values out of range (``|t| <= MAX_TIME``, ``|x|, |y|, |z| <= MAX_POSITION``), time stamps that do
+        not increase or are not uniformly spaced (within ``DT_TOLERANCE`` of the median step, which must lie in
+        ``DT_RANGE``), fewer than ``MIN_SAMPLES`` rows, or quaternions whose norm is off 1 by more than
+        :data:`pitrepro.quaternion.UNIT_TOLERANCE`.
+    """
+    lines = [(number, line) for number, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    if not lines:
+        raise ValueError(f"{where} is empty (expected the header {','.join(HEADER)} and one row per sample)")
+    header_line, header_text = lines[0]
+    header = [h.strip() for h in header_text.split(",")]
+    if header != HEADER:
+        raise ValueError(f"{where}, line {header_line}: {_header_problem(header)}")
+    rows = [(number, line.split(",")) for number, line in lines[1:]]
+    if not rows:
+        raise ValueError(f"{where} has the header but no data rows")
+    for number, fields in rows:
+        if len(fields) != len(HEADER):
+            raise ValueError(f"{where}, line {number}: {len(fields)} columns, expected {len(HEADER)} ({','.join(HEADER)})")
+    table = _number_table(rows, where)
+    lines_of = np.array([number for number, _ in rows])
+    bad = ~np.isfinite(table)
+    if np.any(bad):
+        row, column = np.argwhere(bad)[0]
+        raise ValueError(f"{where}, line {lines_of[row]}, column {HEADER[column]}: {table[row, column]} is not a "
+                         f"finite number")
+    limits = np.array([MAX_TIME] + [MAX_POSITION] * 3 + [np.inf] * 4)
+    far = np.abs(table) > limits
+    if np.any(far):
+        row, column = np.argwhere(far)[0]
+        raise ValueError(f"{where}, line {lines_of[row]}, column {HEADER[column]}: {table[row, column]:.6g} is out of "
+                         f"range (|{HEADER[column]}| <= {limits[column]:g} {'s' if column == 0 else 'm'})")
+    if len(table) < MIN_SAMPLES:
+        raise ValueError(f"{where}: a demonstration needs at least {MIN_SAMPLES} samples, got {len(table)} row(s)")
+    norms = np.linalg.norm(table[:, 4:8], axis=1)
+    off = np.abs(norms - 1.0) > Q.UNIT_TOLERANCE
+    if np.any(off):
+        row = int(np.argmax(off))
+        raise ValueError(f"{where}, line {lines_of[row]}, columns qw,qx,qy,qz: the quaternion has norm "
+                         f"{norms[row]:.6g}, not a unit quaternion (tolerance {Q.UNIT_TOLERANCE:g})")
+    t = table[:, 0]
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        row = int(np.argmax(steps <= 0)) + 1
+        raise ValueError(f"{where}, line {lines_of[row]}, column t: time stamps must increase strictly "
+                         f"({t[row]:.9g} s after {t[row - 1]:.9g} s)")
+    dt = float(np.median(steps))
+    if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
+        raise ValueError(f"{where}, column t: the sampling interval {dt:.3g} s is outside [{DT_RANGE[0]:g}, "
+                         f"{DT_RANGE[1]:g}] s")
+    worst = int(np.argmax(np.abs(steps - dt)))
+    if abs(steps[worst] - dt) > DT_TOLERANCE * dt:
+        raise ValueError(f"{where}, line {lines_of[worst + 1]}, column t: time stamps must be uniformly spaced (this "
+                         f"step is {steps[worst]:.6g} s, the median step {dt:.6g} s)")
+    positions, quaternions = check_trajectory(table[:, 1:4], table[:, 4:8])
+    return Demo(t=t, positions=positions, quaternions=quaternions, dt=dt)
+
+
+def load_demo(path_or_name) -> Demo:
+    """Read a demonstration CSV, or a shipped demo by name (``"ring_on_wire"``), validated by :func:`parse_demo`.
+
+    Raises
+    ------
+    ValueError
+        For a missing file, a directory, a file that is not UTF-8 text, and every problem :func:`parse_demo`
+        finds; the message is one line naming the file, the line and the column.
     """
     path = Path(path_or_name)
     if not path.suffix and not path.exists():
         path = data_dir() / f"{path_or_name}.csv"
     if not path.exists():
         raise ValueError(f"no demonstration file {path}")
-    with open(path) as handle:
-        header = [h.strip() for h in handle.readline().strip().split(",")]
-    if header != HEADER:
-        raise ValueError(f"{path}: header must be {','.join(HEADER)}, got {','.join(header)}")
+    if not path.is_file():
+        raise ValueError(f"{path} is not a file")
     try:
-        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as error:
-        raise ValueError(f"{path}: cannot parse the rows: {error}") from None
-    if table.shape[1] != len(HEADER):
-        raise ValueError(f"{path}: rows must have {len(HEADER)} columns, got {table.shape[1]}")
-    if len(table) < MIN_SAMPLES:
-        raise ValueError(f"{path}: a demonstration needs at least {MIN_SAMPLES} samples, got {len(table)}")
-    if not np.all(np.isfinite(table)):
-        raise ValueError(f"{path}: contains NaN or inf")
-    t = table[:, 0]
-    steps = np.diff(t)
-    dt = float(np.median(steps))
-    if not dt > 0 or np.any(steps <= 0):
-        raise ValueError(f"{path}: time stamps must increase strictly")
-    worst = int(np.argmax(np.abs(steps - dt)))
-    if abs(steps[worst] - dt) > 0.01 * dt:
-        raise ValueError(f"{path}: time stamps must be uniformly spaced (step {worst + 1} is {steps[worst]:.3g} s, "
-                         f"the median step {dt:.3g} s)")
-    positions, quaternions = check_trajectory(table[:, 1:4], table[:, 4:8])
-    return Demo(t=t, positions=positions, quaternions=quaternions, dt=dt)
+        raw = path.read_bytes()
+    except OSError as error:
+        raise ValueError(f"cannot read {path}: {error.strerror or error}") from None
+    try:
+        if b"\0" in raw:
+            raise UnicodeDecodeError("utf-8", raw, raw.index(b"\0"), raw.index(b"\0") + 1, "NUL byte")
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path} is not a text CSV file (binary data at byte {error.start})") from None
+    return parse_demo(text, str(path))
+
+
+# ------------------------------------------------------------------ the tool axis of motion
+
+#: Tool axes a demonstration may move along (``--axis`` of ``python -m pitrepro fit``).
+TOOL_AXES = ("x", "y", "z", "-x", "-y", "-z")
+#: Smallest share of the path length that the phase along the chosen axis must cover (:func:`align_motion_axis`).
+MIN_PHASE_COVERAGE = 0.05
+#: Below this share the command line warns that much of the motion is not along the chosen axis.
+WARN_PHASE_COVERAGE = 0.5
+
+# rotation vectors of the smallest rotation taking e_x to each axis (for -x, half a turn about z)
+_AXIS_ROTATION_VECTORS = {
+    "x": (0.0, 0.0, 0.0), "-x": (0.0, 0.0, np.pi),
+    "y": (0.0, 0.0, np.pi / 2), "-y": (0.0, 0.0, -np.pi / 2),
+    "z": (0.0, -np.pi / 2, 0.0), "-z": (0.0, np.pi / 2, 0.0),
+}
+
+
+def tool_axis_quaternion(axis: str) -> np.ndarray:
+    """Orientation ``r`` (4,) of the object frame in the tool frame when the tool ``axis`` is the object x axis.
+
+    ``r`` is the smallest rotation with ``R(r) e_x = axis`` (for ``"-x"`` half a turn about z): identity for
+    ``"x"``, +-90 deg about z for ``"y"``/``"-y"``, -+90 deg about y for ``"z"``/``"-z"``. A demonstration recorded
+    as tool orientations ``q_tool`` becomes the object orientations ``q_obj = q_tool r`` (a constant
+    right-multiplication, so the positions, the path and every invariance other than ``omega``'s coordinates stay
+    the same); a pose of the object frame (a policy rollout) goes back to the tool frame as ``q_tool = q_obj r̄``
+    (:func:`to_tool_frame`).
+    """
+    if axis not in _AXIS_ROTATION_VECTORS:
+        raise ValueError(f"tool axis must be one of {', '.join(TOOL_AXES)}, got {axis!r}")
+    return Q.from_rotation_vector(_AXIS_ROTATION_VECTORS[axis])
+
+
+def to_object_frame(demo: Demo, axis: str) -> Demo:
+    """The demonstration with its orientations re-expressed so that the tool ``axis`` is the object x axis."""
+    r = tool_axis_quaternion(axis)
+    return Demo(t=demo.t, positions=demo.positions, quaternions=Q.canonical(Q.multiply(demo.quaternions, r)),
+                dt=demo.dt)
+
+
+def to_tool_frame(quaternions, axis: str) -> np.ndarray:
+    """Object-frame orientations (4,) or (N, 4) back in the tool frame: ``q_tool = q_obj r̄`` (see
+    :func:`tool_axis_quaternion`)."""
+    return Q.multiply(quaternions, Q.conjugate(tool_axis_quaternion(axis)))
+
+
+def _smoothed_steps(demo: Demo, smoothing: float) -> np.ndarray:
+    """Position steps (T-1, 3) in the frame of the previous sample, after a Gaussian low-pass of ``smoothing`` s."""
+    from scipy.ndimage import gaussian_filter1d
+
+    p = demo.positions
+    if smoothing > 0:
+        p = gaussian_filter1d(p, smoothing / demo.dt, axis=0, mode="nearest")
+    return Q.rotate(Q.conjugate(demo.quaternions[:-1]), np.diff(p, axis=0))
+
+
+def dominant_tool_axis(demo: Demo, smoothing: float = DEFAULT_PHASE_SMOOTHING):
+    """The tool axis the demonstrated translation runs along, and the share of the path length it covers.
+
+    Sums the (low-pass filtered) position steps expressed in the tool frame of the previous sample; the axis is
+    the largest component of that sum with its sign.
+
+    Returns
+    -------
+    axis : str
+        One of :data:`TOOL_AXES`.
+    share : float
+        That component divided by the path length (1 for a motion exactly along the axis; 0 without motion).
+    """
+    steps = _smoothed_steps(demo, smoothing)
+    total = steps.sum(axis=0)
+    index = int(np.argmax(np.abs(total)))
+    path = float(np.linalg.norm(steps, axis=1).sum())
+    axis = ("-" if total[index] < 0 else "") + "xyz"[index]
+    return axis, (abs(float(total[index])) / path if path > 0 else 0.0)
+
+
+def phase_coverage(demo: Demo, gamma: float = DEFAULT_GAMMA, smoothing: float = DEFAULT_PHASE_SMOOTHING) -> float:
+    """Share of the path that the fitting phase covers: ``s_end / sum(|Δp| + γ |ω| Δt)``, in [0, 1] up to noise.
+
+    The phase (:func:`pitrepro.representation.fitting_phase`) counts only the translation along the object x
+    axis; the path counts all of it. Both are computed on invariances low-pass filtered over ``smoothing`` s, so
+    that sensor noise does not inflate the path. A demonstration that rotates only has a coverage near 1.
+    """
+    if not (np.isfinite(gamma) and gamma >= 0):
+        raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
+    from scipy.ndimage import gaussian_filter1d
+
+    inv = encode(demo.positions, demo.quaternions, demo.dt, gamma)
+    omega = inv.omega
+    if smoothing > 0:
+        omega = gaussian_filter1d(omega, smoothing / demo.dt, axis=0, mode="nearest")
+    path = (np.linalg.norm(_smoothed_steps(demo, smoothing), axis=1).sum()
+            + gamma * np.linalg.norm(omega, axis=1).sum() * demo.dt)
+    if not path > 0:
+        raise ValueError("the demonstration does not move (its path length is zero)")
+    return float(fitting_phase(inv, smoothing)[-1] / path)
+
+
+def align_motion_axis(demo: Demo, axis: str = "x", gamma: float = DEFAULT_GAMMA,
+                      minimum: float = MIN_PHASE_COVERAGE):
+    """Re-express a tool-frame demonstration along the tool ``axis`` and check that the phase covers its path.
+
+    Parameters
+    ----------
+    demo : Demo
+        Orientations of the tool frame.
+    axis : str
+        Tool axis of the motion, one of :data:`TOOL_AXES`; it becomes the object x axis
+        (:func:`to_object_frame`).
+    gamma : float
+        Weight of rotation in the phase, m/rad.
+    minimum : float
+        Smallest :func:`phase_coverage` accepted.
+
+    Returns
+    -------
+    demo : Demo
+        Object-frame demonstration.
+    coverage : float
+        Its :func:`phase_coverage`.
+
+    Raises
+    ------
+    ValueError
+        When the phase covers less than ``minimum`` of the path, naming the tool axis the motion is along.
+    """
+    aligned = to_object_frame(demo, axis)
+    coverage = phase_coverage(aligned, gamma)
+    if coverage < minimum:
+        along, share = dominant_tool_axis(demo)
+        raise ValueError(f"along tool axis {axis} the phase covers only {100 * coverage:.1f} % of the path "
+                         f"(minimum {100 * minimum:g} %): the motion is along tool axis {along} "
+                         f"({100 * share:.0f} % of the path); use axis {along}")
+    return aligned, coverage
+
+
+#: Most basis functions a policy may have (the fit builds a dense (T-1) x n_basis matrix).
+MAX_N_BASIS = 1000
+
+
+def check_n_basis(n_basis, n_samples: int) -> int:
+    """Validate a number of basis functions for a demonstration of ``n_samples`` samples.
+
+    Raises
+    ------
+    ValueError
+        Unless ``2 <= n_basis <= min(MAX_N_BASIS, n_samples - 1)`` (no more basis functions than increments).
+    """
+    if not isinstance(n_basis, (int, np.integer)) or isinstance(n_basis, bool) or n_basis < 2:
+        raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
+    if n_basis > MAX_N_BASIS:
+        raise ValueError(f"n_basis {n_basis} is more than the maximum {MAX_N_BASIS}")
+    if n_basis > n_samples - 1:
+        raise ValueError(f"n_basis {n_basis} is more than the {n_samples - 1} increments of a demonstration of "
+                         f"{n_samples} samples")
+    return int(n_basis)
 
 
 def write_shipped_demo() -> Path:
