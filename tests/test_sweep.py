@@ -135,3 +135,15 @@ def test_bad_input():
         summarize([{"condition": "a", "amplitude_deg": 0.0, "seed": 0}])
     with pytest.raises(ValueError, match="empty"):
         write_csv([], "unused.csv")
+
+
+def test_markdown_table():
+    from pitrepro.experiments.sweep import markdown_table
+
+    text = markdown_table([{"a": 0.25, "b": None, "c": "x|y"}, {"a": 1.0, "c": "z"}],
+                          {"a": ("rate", ".0%"), "b": "force", "c": "why"})
+    lines = text.splitlines()
+    assert lines[0] == "| rate | force | why |" and lines[1] == "|---|---|---|"
+    assert lines[2] == "| 25% | – | x\\|y |" and lines[3] == "| 100% | – | z |"
+    with pytest.raises(ValueError, match="empty"):
+        markdown_table([])

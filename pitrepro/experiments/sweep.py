@@ -238,3 +238,31 @@ def read_csv(path) -> list[dict]:
     """Read a table written by :func:`write_csv` (ints, floats, bools and None restored, the rest as strings)."""
     with Path(path).open(newline="") as handle:
         return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+
+
+def markdown_table(rows, columns: dict | None = None) -> str:
+    """A table (list of dicts) as a Markdown table, for a notebook (``IPython.display.Markdown``).
+
+    ``columns`` maps a key to its header, or to ``(header, format)`` with a :func:`format` spec (e.g. ``".1f"``,
+    ``".0%"``); default: every key, as is.  Missing values and None print as ``–``.
+    """
+    rows = list(rows)
+    if not rows:
+        raise ValueError("cannot format an empty table")
+    if columns is None:
+        columns = {k: k for row in rows for k in row}
+    specs = {k: (v if isinstance(v, tuple) else (v, "")) for k, v in columns.items()}
+
+    def cell(row, key):
+        value = _plain(row.get(key))
+        if value is None:
+            return "–"
+        spec = specs[key][1]
+        try:
+            return format(value, spec) if spec else str(value)
+        except (TypeError, ValueError):
+            return str(value)
+
+    lines = ["| " + " | ".join(h for h, _ in specs.values()) + " |", "|" + "---|" * len(specs)]
+    lines += ["| " + " | ".join(cell(row, k).replace("|", "\\|") for k in specs) + " |" for row in rows]
+    return "\n".join(lines)
