@@ -1,7 +1,9 @@
 """Command line: ``python -m pitrepro {figures,bench,fit} ...``.
 
-- ``figures [--fast] [--only NAME ...]``: execute the notebooks (all, or the named ones) and regenerate
-  ``figures/``; stops at the first failing notebook with a non-zero exit status.
+- ``figures [--fast] [--only NAME ...] [--check]``: execute the notebooks (all, or the named ones) and regenerate
+  ``figures/`` (``--fast``: short runs into ``build/figures-fast/``); stops at the first failing notebook with a
+  non-zero exit status; ``--check`` then compares the recorded numbers with the committed ones
+  (:mod:`pitrepro.numbers`) and exits 1 naming every number outside its tolerance.
 - ``bench [NAME ...] [--json]``: run benchmarks, print median / 99th-percentile figures.
 - ``fit demo.csv -o policy.json [--axis x|y|z|-x|-y|-z] [--n-basis M] [--gamma G]``: encode a demonstration as an
   invariant policy; bad input gets one ``error:`` line on stderr and exit status 2.
@@ -12,6 +14,10 @@ import sys
 
 
 def _figures(args) -> int:
+    import json
+
+    from pitrepro import numbers
+    from pitrepro.config import figures_dir, numbers_dir
     from pitrepro.notebooks import NotebookError, find_notebook, list_notebooks, run_notebook
 
     try:
@@ -19,15 +25,38 @@ def _figures(args) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    mode = "fast" if args.fast else "full"
+    numbers_folder = numbers_dir(args.fast)
+    # the numbers files as they were before this run (for full runs: the committed ones)
+    reference = {p.stem: p.read_text() for p in numbers_folder.glob("*.json")} if args.check else {}
+    print(f"{len(sources)} notebook(s), {mode} mode; figures -> {figures_dir(args.fast)}", flush=True)
     for source in sources:
-        print(f"running {source.name} ({'fast' if args.fast else 'full'} mode) ...", flush=True)
+        print(f"running {source.name} ({mode} mode) ...", flush=True)
         try:
             target = run_notebook(str(source), fast=args.fast)
         except NotebookError as error:
             print(f"FAILED: {source.name}\n{error}", file=sys.stderr)
             return 1
         print(f"  ok -> {target}", flush=True)
-    return 0
+    if not args.check:
+        return 0
+    failures = []
+    for source in sources:
+        fresh = numbers_folder / f"{source.stem}.json"
+        if source.stem not in reference:
+            if fresh.exists():
+                failures.append(f"{source.stem}: no numbers file before this run (commit {fresh})")
+            continue
+        if not fresh.exists():
+            failures.append(f"{source.stem}: this run wrote no numbers file")
+            continue
+        old = json.loads(reference[source.stem])
+        failures += numbers.compare(old, numbers.load(fresh))
+    for line in failures:
+        print(f"NUMBER CHANGED {line}", file=sys.stderr)
+    print(f"numbers check: {'FAILED, ' + str(len(failures)) + ' problem(s)' if failures else 'ok'} "
+          f"({numbers_folder})", flush=True)
+    return 1 if failures else 0
 
 
 def _bench(args) -> int:
@@ -114,8 +143,12 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
 
     figures = sub.add_parser("figures", help="execute the notebooks and regenerate figures/")
-    figures.add_argument("--fast", action="store_true", help="short runs (sets PITREPRO_FAST=1)")
+    figures.add_argument("--fast", action="store_true",
+                         help="short runs (sets PITREPRO_FAST=1); figures go to build/figures-fast/, never figures/")
     figures.add_argument("--only", nargs="+", metavar="NAME", help="notebook name or number prefix, e.g. 01")
+    figures.add_argument("--check", action="store_true",
+                         help="compare the numbers the notebooks record (figures/numbers/*.json) with those present "
+                              "before the run; exit 1 naming every number outside its tolerance")
     figures.set_defaults(func=_figures)
 
     bench = sub.add_parser("bench", help="run benchmarks")

@@ -1,19 +1,46 @@
 """Project-wide switches and paths.
 
-``PITREPRO_FAST=1`` in the environment asks every notebook and long-running library call for a short run
-(fewer trials, shorter simulations) so that the whole notebook set executes in a few minutes in CI.
+Switches (environment variables, true for ``1``, ``true``, ``yes``, ``on``):
+
+- ``PITREPRO_FAST=1`` asks every notebook and long-running library call for a short run (fewer trials, shorter
+  simulations) so that the whole notebook set executes in a few minutes in CI. FAST figures never go to
+  ``figures/``: they are written to ``build/figures-fast/`` and carry a visible "FAST" stamp.
+- ``PITREPRO_BATCH=1`` marks a batch run (set by :mod:`pitrepro.notebooks` for every kernel it starts):
+  notebooks show static outputs instead of widgets.
+- ``PITREPRO_FIGURES=DIR`` overrides the figure folder (its ``numbers/`` subfolder holds the numbers files of
+  :mod:`pitrepro.numbers`).
+
+Paths are those of the checkout this module was imported from (:data:`REPO_ROOT`), so a run from a second clone
+writes into that clone's folders.
 """
 
+import importlib
 import os
+import sys
 from pathlib import Path
 
 #: Root of the source checkout (the folder that holds ``pitrepro/``, ``notebooks/``, ``figures/``...).
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
+_TRUE = {"1", "true", "yes", "on"}
+
+#: Words in the command line of the process that started a kernel which mark a batch executor (nbconvert,
+#: ``jupyter execute`` of nbclient, papermill, ``jupytext --execute``, pytest plug-ins such as nbmake/nbval).
+BATCH_LAUNCHERS = ("nbconvert", "jupyter-execute", "nbclient", "papermill", "jupytext", "pytest", "nbmake")
+
+
+def _flag(name: str) -> bool:
+    return os.environ.get(name, "").strip().lower() in _TRUE
+
 
 def fast_mode() -> bool:
-    """True when ``PITREPRO_FAST`` is set to a true value (``1``, ``true``, ``yes``)."""
-    return os.environ.get("PITREPRO_FAST", "").strip().lower() in {"1", "true", "yes", "on"}
+    """True when ``PITREPRO_FAST`` is set to a true value (``1``, ``true``, ``yes``, ``on``)."""
+    return _flag("PITREPRO_FAST")
+
+
+def batch_mode() -> bool:
+    """True when ``PITREPRO_BATCH`` is set to a true value (the notebook runner sets it for its kernels)."""
+    return _flag("PITREPRO_BATCH")
 
 
 def pick(full, fast):
@@ -21,11 +48,35 @@ def pick(full, fast):
     return fast if fast_mode() else full
 
 
-def figures_dir() -> Path:
-    """Folder the paper figures are written to: ``$PITREPRO_FIGURES`` or ``<repo>/figures``; created on demand."""
-    path = Path(os.environ.get("PITREPRO_FIGURES", REPO_ROOT / "figures"))
+def figures_dir(fast: bool | None = None) -> Path:
+    """Folder the figures are written to; created on demand.
+
+    ``$PITREPRO_FIGURES`` when set; otherwise ``<repo>/figures`` for full runs and ``<repo>/build/figures-fast``
+    for FAST runs (``fast`` defaults to :func:`fast_mode`), so that a short run never overwrites a published
+    figure.
+    """
+    override = os.environ.get("PITREPRO_FIGURES", "").strip()
+    path = Path(override) if override else default_figures_dir(fast)
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def default_figures_dir(fast: bool | None = None) -> Path:
+    """``<repo>/figures`` for full runs, ``<repo>/build/figures-fast`` for FAST runs (``$PITREPRO_FIGURES`` ignored)."""
+    fast = fast_mode() if fast is None else fast
+    return REPO_ROOT / "build" / "figures-fast" if fast else REPO_ROOT / "figures"
+
+
+def numbers_dir(fast: bool | None = None) -> Path:
+    """Folder of the numbers files (:mod:`pitrepro.numbers`): ``numbers/`` beside the figures; created on demand."""
+    path = figures_dir(fast) / "numbers"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def build_dir() -> Path:
+    """Folder of build output (executed notebooks, FAST figures, the HTML site): ``<repo>/build``."""
+    return REPO_ROOT / "build"
 
 
 def data_dir() -> Path:
@@ -38,17 +89,97 @@ def notebooks_dir() -> Path:
     return REPO_ROOT / "notebooks"
 
 
-def live_kernel() -> bool:
-    """True in an interactive Jupyter kernel with a front end (sliders make sense there).
+def _launcher_command_line() -> str:
+    """Command line of the process that started this kernel (``$JPY_PARENT_PID``), or ``""`` when unknown."""
+    pid = os.environ.get("JPY_PARENT_PID", "").strip()
+    if not pid.isdigit():
+        return ""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
 
-    False under ``PITREPRO_FAST``, under the notebook runner (``PITREPRO_BATCH=1``), and outside IPython, so
-    that batch runs (nbclient, nbconvert, tests) show plain static outputs and can never wait on a widget.
+
+def live_kernel() -> bool:
+    """True in an interactive Jupyter kernel with a front end, where sliders make sense.
+
+    The rule, checked in this order:
+
+    1. False under ``PITREPRO_FAST=1`` and under ``PITREPRO_BATCH=1`` (which :mod:`pitrepro.notebooks` sets for
+       every kernel it starts);
+    2. False outside a Jupyter kernel (plain Python, a terminal IPython: no ``ZMQInteractiveShell``);
+    3. False when the process that started the kernel is a known batch executor: its command line (read from
+       ``/proc/$JPY_PARENT_PID/cmdline``, Linux only) contains one of :data:`BATCH_LAUNCHERS`, which covers a
+       plain ``jupyter nbconvert --execute``, ``jupyter execute``, papermill and ``jupytext --execute``;
+    4. True otherwise (JupyterLab, Notebook 7, VS Code, Voilà).
+
+    No environment variable tells the two apart by itself: jupyter_server sets ``JPY_SESSION_NAME`` for the
+    kernels of its sessions, but nbconvert's ``--execute`` sets it too, and jupyter_client sets
+    ``JPY_PARENT_PID`` for every kernel it launches. Hence step 3; where it cannot tell (no ``/proc``), a batch
+    run outside :mod:`pitrepro.notebooks` should set ``PITREPRO_BATCH=1``.
     """
-    if fast_mode() or os.environ.get("PITREPRO_BATCH", "").strip().lower() in {"1", "true", "yes", "on"}:
+    if fast_mode() or batch_mode():
         return False
     try:
         from IPython import get_ipython
     except ImportError:
         return False
     shell = get_ipython()
-    return shell is not None and type(shell).__name__ == "ZMQInteractiveShell"
+    if shell is None or type(shell).__name__ != "ZMQInteractiveShell":
+        return False
+    launcher = _launcher_command_line().lower()
+    return not any(word in launcher for word in BATCH_LAUNCHERS)
+
+
+def import_quietly(name: str):
+    """Import module ``name`` with the process's standard output and error (file descriptors 1 and 2) sent to
+    ``/dev/null``.
+
+    For extension modules that print from C at import (pybullet prints its build time on standard error):
+    under Jupyter such lines reach the cell's output through the kernel's captured file descriptors. The C
+    library's buffers are flushed before the descriptors are restored, so nothing printed during the import
+    leaks out later; a Python exception raised by the import propagates as usual. An already imported module
+    is returned as is.
+    """
+    if name in sys.modules:
+        return sys.modules[name]
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        saved = [os.dup(1), os.dup(2)]
+    except (OSError, ValueError, AttributeError):  # no usable descriptors (embedded interpreters)
+        return importlib.import_module(name)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        return importlib.import_module(name)
+    finally:
+        _flush_c_stdio()
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None) if os.name != "nt" else ctypes.cdll.msvcrt
+        libc.fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+def stamp_fast(fig) -> None:
+    """Write a large, translucent "FAST" across a matplotlib figure when :func:`fast_mode` is on (else nothing).
+
+    Called on every saved figure so that a short-run figure can never pass for a published one.
+    """
+    if not fast_mode():
+        return
+    if any(getattr(t, "get_gid", lambda: None)() == "pitrepro-fast-stamp" for t in fig.texts):
+        return
+    fig.text(0.5, 0.5, "FAST run, not a published figure", gid="pitrepro-fast-stamp", ha="center",
+             va="center", rotation=20, fontsize=28, color="red", alpha=0.35, weight="bold", zorder=1000)
