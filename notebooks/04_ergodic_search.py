@@ -182,13 +182,24 @@ for m, r in results.items():
 plot_time_to_find(results, save="search_time_to_find")
 erg, smp, spi = results["ergodic"], results["sampling"], results["spiral"]
 assert erg.success_rate > smp.success_rate + 0.05 and erg.success_rate > 2 * spi.success_rate
-assert erg.median_time_all < smp.median_time_all and erg.mean_time_capped < smp.mean_time_capped
+for other in (smp, spi):  # faster over all trials, failures counted as never found / as t_max
+    assert erg.median_time_all < other.median_time_all and erg.mean_time_capped < other.mean_time_capped
 assert spi.median_time < min(erg.median_time, smp.median_time)
 assert abs(erg.median_time - smp.median_time) < 5.0  # "about tied" over the successes
+late = np.linspace(s.t_max / 3, s.t_max, 200)  # the CDFs from a third of the budget on
+
+
+def found_by(r, t):
+    return (r.times[:, None] <= t).mean(axis=0)  # NaN (not found) compares False
+
+
+assert np.all(found_by(erg, late) >= np.maximum(found_by(smp, late), found_by(spi, late)))
+print(f"from t = {s.t_max / 3:.0f} s on, ergodic search has found at least as many targets as either baseline")
 
 # %% [markdown]
 # **What we find.** Ergodic search finds clearly more targets within the budget than GMM sampling and far more
-# than the spiral, and its time-to-find distribution (the CDF) lies above both: the paper's claim on success
+# than the spiral, and from a third of the budget on its time-to-find distribution (the CDF) lies above both
+# (early on, sampling search's straight dashes find some near targets sooner): the paper's claim on success
 # rate holds (more than 5 points above sampling and more than twice the spiral, asserted above). The paper also
 # says ergodic search is faster. Over *all* trials it is (shorter median and mean with failures counted). Over
 # the *successful* trials alone it is not: the spiral has the shortest median because it only ever finds the

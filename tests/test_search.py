@@ -263,11 +263,10 @@ def test_evaluate_is_seeded_and_validates():
 def test_fig4_ergodic_search_beats_sampling_and_spiral():
     """Fig. 4 setting, 1000 seeded trials per method, same targets, speed and budget for all three methods.
 
-    Measured (seeds 0, 1, 2026; see the notebook): ergodic search finds more targets than both baselines
-    (about 0.60 against 0.49 and 0.22) and has the shorter median over all trials (failures counted as never)
-    and the shorter mean with failures counted as t_max.  The median over the *successful* trials alone does not
-    follow the paper: spiral search is fastest there (it only ever finds targets near the mean) and ergodic and
-    sampling search are statistically tied (about 20 s each).
+    Ergodic search finds more targets than both baselines and has the shorter median over all trials (failures
+    counted as never) and the shorter mean with failures counted as t_max.  The median over the *successful*
+    trials alone does not follow the paper: spiral search is fastest there (it only ever finds targets near the
+    mean); the notebook prints the numbers.
     """
     s = fig4_setting()
     res = {m: evaluate(m, s.distribution, s.target_radius, 1000, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt,

@@ -224,6 +224,7 @@ class ErgodicController:
         #: Interior ``[L + m l, U - m l]`` the ergodic phase stays in, shape (2, d).
         self.interior = interior_bounds(self.bounds, self.wall_margin)
         self._slack = 1e-9 * (self.bounds[1] - self.bounds[0])
+        self._inner_lo, self._inner_hi = self.interior[0] - self._slack, self.interior[1] + self._slack
         if method == "dense":
             self.coefficients = gmm_coefficients(distribution, self.bounds, self.n_basis)
             self._P = weights_lambda(self.d, self.n_basis) * self.coefficients  # Lambda * phi
@@ -251,7 +252,7 @@ class ErgodicController:
     def inside(self, x) -> bool:
         """True when ``x`` (shape (d,)) is in the interior (up to rounding), i.e. :meth:`step` searches there."""
         x = self._check_position(x)
-        return bool(np.all(x >= self.interior[0] - self._slack) and np.all(x <= self.interior[1] + self._slack))
+        return bool(np.all(x >= self._inner_lo) and np.all(x <= self._inner_hi))
 
     def _basis(self, x):
         """Basis factors ``phi_k(x_i)`` and derivatives at ``x``, shape (d, K) each (see basis.basis_1d)."""
@@ -276,7 +277,7 @@ class ErgodicController:
         """
         x = self._check_position(x)
         self._visited.append(x.copy())  # the caller may update its own array in place
-        if not self.inside(x):
+        if (x < self._inner_lo).any() or (x > self._inner_hi).any():  # not self.inside(x), without re-checking x
             return entry_velocity(x, self.interior, self.max_speed, self.dt)
         # 1-D basis factors and their derivatives at x, shape (d, K)
         a, da = self._basis(x)
