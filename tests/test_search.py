@@ -225,6 +225,10 @@ def test_tt_controller_follows_dense_controller_in_4d():
     path = ErgodicController(g, b, n_basis=5, max_speed=0.5, dt=0.01, method="tt").run(g.mean(), 600)
     _, eps = ergodic_metric_curve(path, g, b, 5, n_points=6)
     assert eps[-1] < 0.3 * eps[0]
+    Bt = tt.gradient(x)
+    gap = entry_point(b[0] - 0.1, b) - (b[0] - 0.1)
+    assert np.allclose(tt.step(b[0] - 0.1), 0.5 * gap / np.linalg.norm(gap))  # the start rule on the TT path
+    assert np.array_equal(tt.gradient(x), Bt)  # nothing recorded outside the interior
 
 
 # --- baselines and evaluation --------------------------------------------------------------------------------
