@@ -309,6 +309,15 @@ class AdaptiveImpedanceController:
         self._lambda2_eye = params.jacobian_damping ** 2 * np.eye(6)
         self._two_zeta = 2.0 * params.damping_ratio
         self._tool_weight = params.tool_mass * params.gravity
+        # the same as Python floats for the scalar per-step code
+        self._d_min_list = self._d_min.tolist()
+        self._k_ff_list = self._k_ff.tolist()
+        self._w_d_list = self._w_d.tolist()
+        self._feedback = bool(np.any(self._k_ff != 0.0))
+        self._nominal_list = params.nominal_inertia.tolist()
+        self._tool_weight_list = self._tool_weight.tolist()
+        self._tool_com_list = params.tool_com.tolist()
+        self._limits_list = limits.tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -337,6 +346,13 @@ class AdaptiveImpedanceController:
         if not self.params.variable_stiffness:
             return self._k_max.copy()
         return self._variable_stiffness(nu, np.asarray(omega_o, dtype=float))
+
+    def _scalar_stiffness(self, nu, wx, wy, wz) -> list:
+        """Eqs. 31-33 on Python floats (the per-step path)."""
+        P = self.params
+        kp_max_x, _, _, ko_max_x, ko_max_y, ko_max_z = self._k_max_list
+        return [min(P.k_ps * abs(nu), kp_max_x), 0.0, 0.0, min(P.k_os * abs(wx), ko_max_x),
+                min(P.k_os * abs(wy), ko_max_y), min(P.k_os * abs(wz), ko_max_z)]
 
     def _variable_stiffness(self, nu, omega_o: np.ndarray) -> np.ndarray:
         """Eqs. 31-33 on Python scalars (a handful of numbers: cheaper than numpy calls)."""
@@ -382,9 +398,9 @@ class AdaptiveImpedanceController:
             On NaN/inf in the state or the command (naming the field), or on wrong shapes.
         """
         P = self.params
-        p_d = np.asarray(p_d, dtype=float)
-        q_d = np.asarray(q_d, dtype=float)
-        omega = np.asarray(omega, dtype=float)
+        p_d = _as3(p_d, 3)
+        q_d = _as3(q_d, 4)
+        omega = _as3(omega, 3)
         if p_d.shape != (3,) or q_d.shape != (4,) or omega.shape != (3,):
             raise ValueError(f"p_d, q_d, omega must have shapes (3,), (4,), (3,), got "
                              f"{p_d.shape}, {q_d.shape}, {omega.shape}")
@@ -394,17 +410,13 @@ class AdaptiveImpedanceController:
         if J.shape != (6, self.n):
             raise ValueError(f"state.jacobian has shape {J.shape}, expected (6, {self.n})")
 
-        # object frame R_o from the TCP quaternion (w, x, y, z); its entries stay Python floats for the 3-vectors.
-        # (Per-call overhead dominates at this size: scalar maths for 3-vectors, ndarray.dot rather than the
-        # matmul operator for the matrix products -- the same BLAS products at about half the call cost.)
+        # Per-call overhead dominates at this size: every 3- and 6-vector is handled as Python floats, and numpy
+        # is used only for the products with the (6, n) Jacobian and the task inertia.
+        # object frame R_o from the TCP quaternion (w, x, y, z)
         w, x, y, z = state.quaternion.tolist()
         r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
         r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
         r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-        R = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)  # (flat list: fewer conversions)
-        T = np.zeros((6, 6))
-        T[:3, :3] = R
-        T[3:, 3:] = R
 
         # orientation error e_q = 2 log(q̄ * q_d), a rotation vector in the object (body) frame (Eq. 30)
         dw, dx, dy, dz = q_d.tolist()
@@ -417,63 +429,70 @@ class AdaptiveImpedanceController:
         norm_u = math.sqrt(ex * ex + ey * ey + ez * ez)
         scale = 2.0 * math.atan2(norm_u, ew) / norm_u if norm_u > 1e-12 else 2.0 / max(ew, 1e-300)
 
-        # position error e_p = p_d - p (world frame)
+        # position error e_p = p_d - p (world frame); errors and twist in the object frame:
+        # e = [R_oᵀ e_p, e_q], xdot_o = [R_oᵀ ṗ; R_oᵀ ω]
         px, py, pz = state.position.tolist()
         pdx, pdy, pdz = p_d.tolist()
         epx, epy, epz = pdx - px, pdy - py, pdz - pz
-        # errors and twist in the object frame: e = [R_oᵀ e_p, e_q], xdot_o = Tᵀ [ṗ; ω] = [R_oᵀ ṗ; R_oᵀ ω]
-        error = np.array([
-            r00 * epx + r10 * epy + r20 * epz,  # R_oᵀ e_p
-            r01 * epx + r11 * epy + r21 * epz,
-            r02 * epx + r12 * epy + r22 * epz,
-            scale * ex, scale * ey, scale * ez,  # e_q
-        ])
+        error = [r00 * epx + r10 * epy + r20 * epz, r01 * epx + r11 * epy + r21 * epz,
+                 r02 * epx + r12 * epy + r22 * epz, scale * ex, scale * ey, scale * ez]
         vx, vy, vz = state.linear_velocity.tolist()
         wx, wy, wz = state.angular_velocity.tolist()
-        twist_o = np.array([
-            r00 * vx + r10 * vy + r20 * vz,  # R_oᵀ ṗ
-            r01 * vx + r11 * vy + r21 * vz,
-            r02 * vx + r12 * vy + r22 * vz,
-            r00 * wx + r10 * wy + r20 * wz,  # R_oᵀ ω
-            r01 * wx + r11 * wy + r21 * wz,
-            r02 * wx + r12 * wy + r22 * wz,
-        ])
+        twist_o = [r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz,
+                   r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz, r02 * wx + r12 * wy + r22 * wz]
 
         # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
         if P.variable_stiffness:
-            k = self._variable_stiffness(nu, omega if omega_frame == "body" else R.T.dot(omega))
+            ox, oy, oz = omega.tolist()
+            if omega_frame == "world":
+                ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
+                              r02 * ox + r12 * oy + r22 * oz)
+            k = self._scalar_stiffness(nu, ox, oy, oz)
         else:
-            k = self._k_max
+            k = self._k_max_list
 
-        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia
+        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia (Λ refreshed every
+        # inertia_update_period steps)
         M = state.mass_matrix
+        if M is not None and (self._lambda is None or self._k % P.inertia_update_period == 0):
+            try:  # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame
+                self._lambda = np.linalg.inv(J.dot(np.linalg.solve(M, J.T)))
+            except np.linalg.LinAlgError:
+                state.check_finite()
+                raise ValueError("state.mass_matrix or state.jacobian is singular") from None
         if M is not None:
-            if self._lambda is None or self._k % P.inertia_update_period == 0:
-                try:  # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame
-                    self._lambda = np.linalg.inv(J @ np.linalg.solve(M, J.T))
-                except np.linalg.LinAlgError:
-                    state.check_finite()
-                    raise ValueError("state.mass_matrix or state.jacobian is singular") from None
-            inertia = np.maximum(T.T.dot(self._lambda).dot(T).diagonal(), 0.0)  # diag(Tᵀ Λ T)
+            L = self._lambda
+            Rm = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)
+            lp = np.einsum("ji,jk,ki->i", Rm, L[:3, :3], Rm).tolist()  # diag(R_oᵀ Λ_pp R_o)
+            lo = np.einsum("ji,jk,ki->i", Rm, L[3:, 3:], Rm).tolist()
+            inertia = [max(v, 0.0) for v in lp + lo]
         else:
-            inertia = P.nominal_inertia
-        # critical damping with a floor where the stiffness vanishes
-        damping = np.maximum(self._two_zeta * np.sqrt(k * inertia), self._d_min)
-
-        # Eqs. 29-30 in the object frame: K e - D xdot_o
-        wrench_imp_o = k * error - damping * twist_o
+            Rm = None
+            inertia = self._nominal_list
+        # critical damping with a floor where the stiffness vanishes; Eqs. 29-30 in the object frame: K e - D xdot_o
+        two_zeta = self._two_zeta
+        damping = [max(two_zeta * math.sqrt(ki * li), di) for ki, li, di in zip(k, inertia, self._d_min_list)]
+        wrench_imp_o = [ki * ei - di * vi for ki, ei, di, vi in zip(k, error, damping, twist_o)]
 
         # Eqs. 34-35: force feedback on the contact wrench (sensor minus tool weight, tool frame)
-        contact = state.wrench.astype(float, copy=True)
+        contact = state.wrench.tolist()
         if P.tool_mass > 0.0:
-            weight_t = R.T.dot(self._tool_weight)
-            contact[:3] -= weight_t
-            contact[3:] -= np.cross(P.tool_com, weight_t)
+            gx, gy, gz = self._tool_weight_list
+            fx = r00 * gx + r10 * gy + r20 * gz
+            fy = r01 * gx + r11 * gy + r21 * gz
+            fz = r02 * gx + r12 * gy + r22 * gz
+            cx, cy, cz = self._tool_com_list
+            contact = [contact[0] - fx, contact[1] - fy, contact[2] - fz, contact[3] - (cy * fz - cz * fy),
+                       contact[4] - (cz * fx - cx * fz), contact[5] - (cx * fy - cy * fx)]
         # f = -contact is the wrench the tool exerts on the environment: f_a = K_f (f_d - f)
-        wrench_fb_o = self._k_ff * (self._w_d + contact)
+        if self._feedback:
+            wrench_fb_o = [kf * (wd + c) for kf, wd, c in zip(self._k_ff_list, self._w_d_list, contact)]
+            wrench_o = [a + b for a, b in zip(wrench_imp_o, wrench_fb_o)]
+        else:
+            wrench_fb_o = [0.0] * 6
+            wrench_o = list(wrench_imp_o)
 
         # Eq. 36: tangential dither along ±x of the object frame
-        wrench_o = wrench_imp_o + wrench_fb_o
         dither_force = 0.0
         if P.dither and P.kappa > 0.0 and nu != 0.0:
             if P.dither_error == "tangential":
@@ -482,20 +501,24 @@ class AdaptiveImpedanceController:
                 magnitude = math.sqrt(epx * epx + epy * epy + epz * epz)  # |e_p|
             dither_force = math.copysign(P.kappa * magnitude * (math.sin(self._k * math.pi / 4.0) + 1.0), nu)
             wrench_o[0] += dither_force
-        wrench = T.dot(wrench_o)
+        a0, a1, a2, b0, b1, b2 = wrench_o
+        wrench = np.array((r00 * a0 + r01 * a1 + r02 * a2, r10 * a0 + r11 * a1 + r12 * a2,
+                           r20 * a0 + r21 * a1 + r22 * a2, r00 * b0 + r01 * b1 + r02 * b2,
+                           r10 * b0 + r11 * b1 + r12 * b2, r20 * b0 + r21 * b1 + r22 * b2))
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
         y_n = P.k_n * state.dq
-        # s = (J Jᵀ + λ² I)⁻¹ J y_n, one LU solve (LAPACK dgesv)
+        # s = (J Jᵀ + λ² I)⁻¹ J y_n, one LU solve (LAPACK dgesv); Jᵀ s = J⁺J y_n
         _, _, s, info = dgesv(J.dot(J.T) + self._lambda2_eye, J.dot(y_n))
         if info != 0:
             state.check_finite()
             raise ValueError("state.jacobian gives a singular damped least-squares system")
-        # Jᵀ F + g - (I - J⁺J) K_n θ̇  with  J⁺J y = Jᵀ s
+        # Jᵀ F + g - (I - J⁺J) K_n θ̇
         tau_desired = J.T.dot(wrench + s) + state.gravity - y_n
 
         # one finiteness test of the result and of the state fields it may not see (sums of Python floats)
-        check = sum(tau_desired.tolist()) + sum(state.q.tolist())
+        tau_list = tau_desired.tolist()
+        check = sum(tau_list) + sum(state.q.tolist()) + sum(contact)
         if M is not None:
             check += float(M.sum())  # Λ may be a few steps old: check the current M too
         if not math.isfinite(check):
@@ -505,26 +528,33 @@ class AdaptiveImpedanceController:
                     raise ValueError(f"command {name} contains NaN or inf")
             raise ValueError("the controller produced a non-finite torque from a finite state")
 
-        # rate limit against the previous command, then saturation (both hold afterwards)
-        limits = self.torque_limits
+        # rate limit against the previous command, then saturation (both hold afterwards), on Python floats
+        limits = self._limits_list
         prev = self._tau_prev
         if prev is None:
-            prev = np.minimum(np.maximum(state.gravity, self._neg_limits), limits)
-        low = prev - self._max_step
-        high = prev + self._max_step
-        tau = np.minimum(np.maximum(tau_desired, low), high)
-        tau_sat = np.minimum(np.maximum(tau, self._neg_limits), limits)
-        # the flags compare element by element (all finite here); lists are cheaper than numpy for n ~ 7
-        tau_list = tau.tolist()
-        rate_limited = tau_list != tau_desired.tolist()
-        saturated = tau_sat.tolist() != tau_list
+            prev = [min(max(g, -l), l) for g, l in zip(state.gravity.tolist(), limits)]
+        step = self._max_step
+        rated = [min(max(t, a - step), a + step) for t, a in zip(tau_list, prev)]
+        tau_sat = [min(max(t, -l), l) for t, l in zip(rated, limits)]
+        rate_limited = rated != tau_list
+        saturated = tau_sat != rated
         self._tau_prev = tau_sat
+        tau = np.array(tau_sat)
 
+        if Rm is None:
+            Rm = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)
         self.last = AICLog(
-            step=self._k, rotation=R, stiffness=k, damping=damping, inertia=inertia, error=error,
-            wrench_impedance=wrench_imp_o, wrench_feedback=wrench_fb_o, dither_force=dither_force,
-            contact_wrench=contact, tau_desired=tau_desired, tau=tau_sat, saturated=saturated,
-            rate_limited=rate_limited,
+            step=self._k, rotation=Rm, stiffness=np.array(k), damping=np.array(damping), inertia=np.array(inertia),
+            error=np.array(error), wrench_impedance=np.array(wrench_imp_o), wrench_feedback=np.array(wrench_fb_o),
+            dither_force=dither_force, contact_wrench=np.array(contact), tau_desired=tau_desired, tau=tau,
+            saturated=saturated, rate_limited=rate_limited,
         )
         self._k += 1
-        return tau_sat.copy()
+        return tau.copy()
+
+
+def _as3(value, n):
+    """``value`` as a float64 array (no copy for one already)."""
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        return value
+    return np.asarray(value, dtype=float)

@@ -53,8 +53,8 @@ Each :meth:`PolicyExecutor.step` does:
    remaining translation of one part of the task into the next (the end of the slide into the screw). The lead
    never reaches past the end of the policy, so nothing is commanded after it.
 
-All per-step arithmetic is scalar (``math``) and the RBFs are evaluated in one small numpy product, so a step takes
-a few tens of microseconds (``python -m pitrepro bench execution``).
+All per-step arithmetic is scalar (``math``): the policy's path and its invariances are tabulated once on a fine
+phase grid and interpolated (``python -m pitrepro bench execution`` times one step).
 """
 
 import math
@@ -63,7 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pitrepro import quaternion as Q
-from pitrepro.representation import rbf_basis
+from pitrepro.representation import DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, encode, rbf_basis
 
 #: Default lag-compensation gain δ of Eq. 25 (dimensionless: s* - s = δ × the integrated phase lag).
 DEFAULT_DELTA = 1.0
@@ -163,20 +163,26 @@ def rotation_vector(q):
 
 # ------------------------------------------------------------------ the executor
 def _check_position(p):
-    p = np.asarray(p, dtype=float)
-    if p.shape != (3,):
-        raise ValueError(f"measured position must have shape (3,), got {p.shape}")
-    x, y, z = float(p[0]), float(p[1]), float(p[2])
+    if type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64:
+        x, y, z = p.tolist()  # the usual case, cheaply
+    else:
+        p = np.asarray(p, dtype=float)
+        if p.shape != (3,):
+            raise ValueError(f"measured position must have shape (3,), got {p.shape}")
+        x, y, z = float(p[0]), float(p[1]), float(p[2])
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"measured position contains NaN or inf: {p}")
     return (x, y, z)
 
 
 def _check_quaternion(q, tolerance=Q.UNIT_TOLERANCE):
-    q = np.asarray(q, dtype=float)
-    if q.shape != (4,):
-        raise ValueError(f"measured quaternion must have shape (4,), got {q.shape}")
-    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    if type(q) is np.ndarray and q.shape == (4,) and q.dtype == np.float64:
+        w, x, y, z = q.tolist()  # the usual case, cheaply
+    else:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (4,):
+            raise ValueError(f"measured quaternion must have shape (4,), got {q.shape}")
+        w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not math.isfinite(n):
         raise ValueError(f"measured quaternion contains NaN or inf: {q}")
@@ -257,6 +263,9 @@ class PolicyExecutor:
         self.path_positions, self.path_quaternions = P, Qs
         self._P = [tuple(row) for row in P]
         self._Qs = [tuple(row) for row in Qs]
+        # the invariances on the nodes of the same grid, interpolated linearly by invariances() (scalar code)
+        nodes = rbf_basis(np.arange(n + 1) * self._ds, self.policy.centers, self.policy.widths) @ self.policy.weights
+        self._V = [tuple(row) for row in nodes.tolist()]
 
     def path_pose(self, s: float):
         """Pose ``(position, quaternion)`` of the policy's path at phase ``s``, in the frame of phase 0 (tuples)."""
@@ -275,9 +284,17 @@ class PolicyExecutor:
         return self.params.delta
 
     def invariances(self, s: float):
-        """``(ν̂(s), ω̂(s))`` of Eqs. 26–27 at phase ``s`` as ``(float, tuple of 3 floats)``."""
-        nu, omega = self.policy.evaluate(s)
-        return nu, (float(omega[0]), float(omega[1]), float(omega[2]))
+        """``(ν̂(s), ω̂(s))`` of Eqs. 26–27 at phase ``s`` as ``(float, tuple of 3 floats)``.
+
+        Interpolated linearly between the RBF values (Eqs. 18–22) on the grid of the tabulated path (spacing
+        ``path_resolution``, far below the basis widths), clipped to ``[0, L]``.
+        """
+        x = min(max(s, 0.0), self.length) / self._ds
+        i = min(int(x), len(self._V) - 2)
+        f = x - i
+        a, b = self._V[i], self._V[i + 1]
+        return (a[0] + f * (b[0] - a[0]),
+                (a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * (b[3] - a[3])))
 
     def reset(self, p, q, s: float = 0.0) -> None:
         """Start (or restart) the execution at the measured pose ``(p (3,), q (4,))`` and phase ``s``."""
@@ -361,12 +378,15 @@ class PolicyExecutor:
 
 @dataclass(slots=True)
 class ReplayCommand:
-    """What :meth:`Replay.step` returns: the demonstrated world pose of the current sample."""
+    """What :meth:`Replay.step` returns: the demonstrated world pose of the current sample and the
+    demonstration's own invariances there."""
 
     p_d: np.ndarray  #: (3,)
     q_d: np.ndarray  #: (4,)
     k: int  #: sample index
     done: bool  #: the last sample is being commanded
+    nu: float = 0.0  #: the demonstration's ν at this sample (Eq. 13, low-pass filtered), m/s
+    omega: tuple = (0.0, 0.0, 0.0)  #: the demonstration's body-frame ω at this sample (Eq. 14, filtered), rad/s
 
 
 class Replay:
@@ -382,9 +402,20 @@ class Replay:
     dt : float
         Sampling interval of the demonstration; one sample is replayed per call of :meth:`step`, so the
         replay runs at the demonstrated speed only when the control period equals ``dt``.
+    smoothing : float
+        Standard deviation (s) of the Gaussian low-pass applied to the demonstration's invariances ν, ω that
+        :meth:`step` yields with each sample (the same filter as the fitting phase of
+        :func:`pitrepro.representation.fitting_phase`; 0: the raw Eqs. 13-14, sensor noise included).
+
+    Attributes
+    ----------
+    nu : ndarray, shape (T,)
+        The demonstration's ν at each sample (the increment into the sample; sample 0 takes the first).
+    omega : ndarray, shape (T, 3)
+        Its body-frame ω at each sample.
     """
 
-    def __init__(self, positions, quaternions, dt):
+    def __init__(self, positions, quaternions, dt, smoothing: float = DEFAULT_PHASE_SMOOTHING):
         self.positions = np.asarray(positions, dtype=float)
         self.quaternions = Q.check_unit(np.asarray(quaternions, dtype=float), "replay quaternions")
         if self.positions.ndim != 2 or self.positions.shape[1] != 3 or len(self.positions) != len(self.quaternions):
@@ -394,6 +425,11 @@ class Replay:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
         self.dt = float(dt)  # one demonstrated sample is replayed per control period of this length
+        if not (math.isfinite(smoothing) and smoothing >= 0):
+            raise ValueError(f"smoothing must be >= 0, got {smoothing!r}")
+        self.nu, self.omega = _sample_invariances(self.positions, self.quaternions, self.dt, smoothing)
+        self._nu = self.nu.tolist()
+        self._omega = [tuple(row) for row in self.omega.tolist()]
         self.k = 0
 
     def reset(self, p=None, q=None) -> None:
@@ -404,7 +440,24 @@ class Replay:
         """The next demonstrated sample (the last one is held)."""
         k = min(self.k, len(self.positions) - 1)
         self.k += 1
-        return ReplayCommand(self.positions[k], self.quaternions[k], k, k == len(self.positions) - 1)
+        last = k == len(self.positions) - 1
+        return ReplayCommand(self.positions[k], self.quaternions[k], k, last, self._nu[k], self._omega[k])
+
+
+def _sample_invariances(positions, quaternions, dt, smoothing):
+    """ν (T,) and ω (T, 3) of a sampled trajectory per sample: Eqs. 13-14 of the increment into each sample
+    (sample 0 takes the first increment), low-pass filtered over ``smoothing`` seconds."""
+    from scipy.ndimage import gaussian_filter1d
+
+    if len(positions) < MIN_SAMPLES:
+        return np.zeros(len(positions)), np.zeros((len(positions), 3))
+    inv = encode(positions, quaternions, dt)
+    nu = np.concatenate([inv.nu[:1], inv.nu])
+    omega = np.vstack([inv.omega[:1], inv.omega])
+    if smoothing > 0:
+        nu = gaussian_filter1d(nu, smoothing / dt, mode="nearest")
+        omega = gaussian_filter1d(omega, smoothing / dt, axis=0, mode="nearest")
+    return nu, omega
 
 
 # ------------------------------------------------------------------ phases of recorded trajectories (analysis)

@@ -39,6 +39,10 @@ DEFAULT_N_BASIS = 60
 DEFAULT_REGULARIZATION = 1e-6
 #: Standard deviation (s) of the Gaussian filter applied before computing the fitting phase.
 DEFAULT_PHASE_SMOOTHING = 0.02
+#: Weight of the demonstrator's rests at the start and end in the RBF fit, in basis spacings of phase.
+DEFAULT_END_REST_WEIGHT = 10.0
+#: Increments of the fitting phase below this fraction of the median increment count as rest (at the ends).
+REST_RATE_FRACTION = 0.1
 #: Fewest samples a demonstration may have (two increments).
 MIN_SAMPLES = 3
 #: Version written into policy files and required on load.
@@ -224,6 +228,27 @@ def fitting_phase(inv: Invariances, smoothing=DEFAULT_PHASE_SMOOTHING):
     return np.concatenate([[0.0], np.cumsum(rate * inv.dt)])
 
 
+def _rest_weights(s, spacing, weight):
+    """Fit weights (T-1,) of the increments in the rests at both ends of the phase ``s`` (T,): ``weight *
+    spacing`` shared by the increments before the phase first moves and by those after it last moves.
+
+    An increment moves when it covers more than :data:`REST_RATE_FRACTION` of the median increment (the
+    filtered sensor noise of a resting demonstrator still advances the phase a little)."""
+    ds = np.diff(s)
+    rest = np.zeros_like(ds)
+    positive = ds[ds > 0]
+    if len(positive) == 0:
+        return rest
+    moving = np.flatnonzero(ds > REST_RATE_FRACTION * np.median(positive))
+    if weight == 0 or len(moving) == 0:
+        return rest
+    for part in (slice(0, moving[0]), slice(moving[-1] + 1, len(ds))):
+        n = len(rest[part])
+        if n:
+            rest[part] = weight * spacing / n
+    return rest
+
+
 def printed_world_omega(quaternions, dt):
     """ω as printed in Eq. 14, ``2 log(q(k) q̄(k-1)) / dt``: the *world-frame* increment, for comparison only.
 
@@ -304,12 +329,21 @@ class InvariantPolicy:
 
     @classmethod
     def fit(cls, positions, quaternions, dt, n_basis=DEFAULT_N_BASIS, gamma=DEFAULT_GAMMA,
-            regularization=DEFAULT_REGULARIZATION, phase_smoothing=DEFAULT_PHASE_SMOOTHING) -> "InvariantPolicy":
+            regularization=DEFAULT_REGULARIZATION, phase_smoothing=DEFAULT_PHASE_SMOOTHING,
+            end_rest_weight=DEFAULT_END_REST_WEIGHT) -> "InvariantPolicy":
         """Learn the RBF weights from a demonstration by regularised least squares over the phase.
 
         Each increment is weighted by its phase length ``Δs``, so the fit approximates
         ``∫ (ν̂(s) - ν(s))² ds``: samples recorded while the demonstrator paused (``Δs = 0``) carry no weight, and
         slow and fast parts count by the path they cover, not by the time spent on them.
+
+        The rests at the start and at the end of the demonstration (the samples before the fitting phase first
+        moves and after it last moves) are the exception: they carry the weight ``end_rest_weight`` times one
+        basis spacing of phase, shared among their samples, at ``s = 0`` and ``s = length``. Without them the
+        last basis functions only see the end of the motion, where the invariances fall steeply to zero over a
+        few millimetres of phase (the end of a minimum-jerk screw), and the fit holds a speed the demonstration
+        does not have at the end of the policy; with them ``ν̂(length)`` and ``ω̂(length)`` are the
+        demonstrator's rest, zero within its noise.
 
         .. math:: \\mathbf{w} = (X^T W X + \\lambda I)^{-1} X^T W \\mathbf{y}
 
@@ -324,7 +358,11 @@ class InvariantPolicy:
             Ridge weight ``λ`` relative to the mean diagonal of ``X^T W X``.
         phase_smoothing : float, >= 0
             Time constant (s) of the low-pass filter used for the fitting phase, see :func:`fitting_phase`.
+        end_rest_weight : float, >= 0
+            Weight of the rests at both ends of the demonstration, in basis spacings of phase (0: none).
         """
+        if not (np.isfinite(end_rest_weight) and end_rest_weight >= 0):
+            raise ValueError(f"end_rest_weight must be >= 0, got {end_rest_weight!r}")
         if not (np.isfinite(phase_smoothing) and phase_smoothing >= 0):
             raise ValueError(f"phase_smoothing must be >= 0, got {phase_smoothing!r}")
         if not (isinstance(n_basis, (int, np.integer)) and n_basis >= 2):
@@ -341,7 +379,7 @@ class InvariantPolicy:
         s_mid = 0.5 * (s[:-1] + s[1:])
         centers, widths = _rbf_layout(length, n_basis)
         X = rbf_basis(s_mid, centers, widths)
-        XtW = X.T * ds
+        XtW = X.T * (ds + _rest_weights(s, length / (n_basis - 1), end_rest_weight))
         A = XtW @ X
         A += regularization * np.mean(np.diag(A)) * np.eye(n_basis)
         rhs = XtW @ np.column_stack([inv.nu, inv.omega])

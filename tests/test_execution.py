@@ -30,11 +30,18 @@ def demo_plant(wire=None, friction=False, motion=None):
 
 # ------------------------------------------------------------------ the executor alone
 def test_invariances_are_the_policy_rbfs(policy):
+    """Tabulated and interpolated: exact on the grid nodes, within 1e-4 of the largest value between them."""
     executor = PolicyExecutor(policy, 1e-3)
-    for s in np.linspace(0, policy.length, 7):
+    scale_nu = np.abs(policy.nu(np.linspace(0, policy.length, 2001))).max()
+    scale_omega = np.abs(policy.omega(np.linspace(0, policy.length, 2001))).max()
+    rng = np.random.default_rng(3)
+    for s in np.concatenate([np.linspace(0, policy.length, 7), rng.uniform(0, policy.length, 50)]):
         nu, omega = executor.invariances(s)
-        assert nu == pytest.approx(policy.nu(s), abs=1e-12)
-        np.testing.assert_allclose(omega, policy.omega(s), atol=1e-12)
+        assert nu == pytest.approx(policy.nu(s), abs=1e-4 * scale_nu)
+        np.testing.assert_allclose(omega, policy.omega(s), atol=1e-4 * scale_omega)
+    node = 17 * executor._ds
+    assert executor.invariances(node)[0] == pytest.approx(policy.nu(node), abs=1e-12)
+    assert executor.invariances(-1.0)[0] == pytest.approx(policy.nu(0.0), abs=1e-12)
 
 
 def test_tabulated_path_is_the_policy_rollout(policy):
