@@ -58,10 +58,18 @@ def test_dask_executor_gives_the_same_table():
     assert rows == reference
 
 
-def test_a_failing_trial_fails_the_sweep():
+def test_a_failing_trial_fails_the_sweep_unless_its_error_is_recorded():
     with pytest.raises(RuntimeError, match="diverged"):
         run_sweep(failing_trial, ["a"], [0.0], 4, executor=concurrent.futures.ThreadPoolExecutor(2),
                   progress=False)
+    with pytest.raises(RuntimeError, match="diverged"):  # only the named types are recorded
+        run_sweep(failing_trial, ["a"], [0.0], 4, executor=concurrent.futures.ThreadPoolExecutor(2),
+                  progress=False, record_errors=(KeyError,))
+    rows = run_sweep(failing_trial, ["a"], [0.0], 4, max_workers=2, progress=False,
+                     record_errors=(RuntimeError,))
+    assert [r["success"] for r in rows] == [True, True, False, True]
+    assert rows[2]["failure"] == "RuntimeError: simulation diverged"
+    assert summarize(rows)[0]["successes"] == 3
 
 
 @pytest.mark.parametrize("successes, n, low, high", [

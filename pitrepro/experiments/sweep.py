@@ -11,7 +11,8 @@ condition, amplitude and seed, never by completion.
   ``tqdm.auto`` progress bar, and writes the table as CSV;
 - :func:`summarize` gives one row per cell: success rate with its 95 % Wilson interval
   (:func:`wilson_interval`) and contact-force statistics;
-- :func:`write_csv` / :func:`read_csv` store the table (a list of dicts) as CSV and read it back with types.
+- :func:`write_csv` / :func:`read_csv` store the table (a list of dicts) as CSV and read it back with types;
+  :func:`markdown_table` prints it in a notebook.
 """
 
 import concurrent.futures
@@ -92,7 +93,7 @@ def _plain(value):
 
 def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures.Executor | None = None,
               max_workers: int | None = None, csv_path=None, progress: bool = True, desc: str = "trials",
-              **trial_kwargs) -> list[dict]:
+              record_errors: tuple = (), **trial_kwargs) -> list[dict]:
     """Run ``trial(condition, amplitude_deg, seed, **trial_kwargs)`` for every cell and seed.
 
     Parameters
@@ -112,6 +113,9 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
         Write the table there (:func:`write_csv`).
     progress : bool
         Show a ``tqdm.auto`` progress bar.
+    record_errors : tuple of exception types
+        A trial raising one of these becomes a failed row, ``success=False`` and ``failure="<Type>: <message>"``
+        (e.g. ``(SimulationDiverged,)``: a physical outcome); any other exception ends the sweep.
 
     Returns
     -------
@@ -134,7 +138,10 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
         bar = _progress(len(keys), desc, progress)
         try:
             for future in concurrent.futures.as_completed(futures):
-                results[futures[future]] = future.result()
+                try:
+                    results[futures[future]] = future.result()
+                except tuple(record_errors) as error:
+                    results[futures[future]] = {"success": False, "failure": f"{type(error).__name__}: {error}"}
                 bar.update(1)
         finally:
             bar.close()
