@@ -1,0 +1,9 @@
+"""Vision for the initial-pose prior (Sec. IV): a simulated RGB-D camera, point-cloud registration, the GMM prior.
+
+- :mod:`pitrepro.vision.camera`: ``Camera``, ``CameraIntrinsics.d435i()``, ``look_at`` -- PyBullet depth images
+  to metric point clouds in world coordinates, cropped to given bodies by the segmentation mask.
+- :mod:`pitrepro.vision.registration`: ``register(P0, P1)`` -- FPFH + RANSAC global registration with several
+  seeds, then ICP; ``RegistrationError`` when it fails (never a silent result).
+- :mod:`pitrepro.vision.prior`: 32 views at the teaching pose -> centres and principal axes -> a
+  :class:`pitrepro.search.GaussianMixture` prior; moved by ``T_a T_b T_a^-1``.
+"""
