@@ -65,7 +65,7 @@ from dataclasses import dataclass, field, fields
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dgesv
+from scipy.linalg.lapack import dgesv, dposv
 
 from pitrepro.robot import RobotState
 
@@ -318,6 +318,7 @@ class AdaptiveImpedanceController:
         self._tool_weight_list = self._tool_weight.tolist()
         self._tool_com_list = params.tool_com.tolist()
         self._limits_list = limits.tolist()
+        self._eye6 = np.eye(6)
         self.reset()
 
     def reset(self) -> None:
@@ -454,20 +455,22 @@ class AdaptiveImpedanceController:
         # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia (Λ refreshed every
         # inertia_update_period steps)
         M = state.mass_matrix
-        if M is not None and (self._lambda is None or self._k % P.inertia_update_period == 0):
-            try:  # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame
-                self._lambda = np.linalg.inv(J.dot(np.linalg.solve(M, J.T)))
-            except np.linalg.LinAlgError:
-                state.check_finite()
-                raise ValueError("state.mass_matrix or state.jacobian is singular") from None
+        Rm = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)
         if M is not None:
-            L = self._lambda
-            Rm = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)
-            lp = np.einsum("ji,jk,ki->i", Rm, L[:3, :3], Rm).tolist()  # diag(R_oᵀ Λ_pp R_o)
-            lo = np.einsum("ji,jk,ki->i", Rm, L[3:, 3:], Rm).tolist()
-            inertia = [max(v, 0.0) for v in lp + lo]
+            if self._lambda is None or self._k % P.inertia_update_period == 0:
+                # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame (Cholesky solve, then one LU inverse), and its
+                # object-frame diagonal diag(Tᵀ Λ T), both kept for inertia_update_period steps
+                _, x_sol, info = dposv(M, J.T)
+                if info == 0:
+                    _, _, self._lambda, info = dgesv(J.dot(x_sol), self._eye6)
+                if info != 0 or not math.isfinite(float(self._lambda.sum())):
+                    state.check_finite()
+                    raise ValueError("state.mass_matrix or state.jacobian is singular")
+                L = self._lambda
+                diagonal = np.concatenate([(Rm * L[:3, :3].dot(Rm)).sum(axis=0), (Rm * L[3:, 3:].dot(Rm)).sum(axis=0)])
+                self._inertia = [max(v, 0.0) for v in diagonal.tolist()]
+            inertia = self._inertia
         else:
-            Rm = None
             inertia = self._nominal_list
         # critical damping with a floor where the stiffness vanishes; Eqs. 29-30 in the object frame: K e - D xdot_o
         two_zeta = self._two_zeta
@@ -541,8 +544,6 @@ class AdaptiveImpedanceController:
         self._tau_prev = tau_sat
         tau = np.array(tau_sat)
 
-        if Rm is None:
-            Rm = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)
         self.last = AICLog(
             step=self._k, rotation=Rm, stiffness=np.array(k), damping=np.array(damping), inertia=np.array(inertia),
             error=np.array(error), wrench_impedance=np.array(wrench_imp_o), wrench_feedback=np.array(wrench_fb_o),

@@ -111,7 +111,8 @@ def build_world(scenario: RodScenario, seed: int = 0):
 
 def run_tilted_rod(params: AICParameters, scenario: RodScenario | None = None, on_frame=None,
                    seed: int = 0) -> RodRun:
-    """Run the tilted-rod scenario with the AIC and log it.
+    """Run the tilted-rod scenario with the AIC and log it (a scenario of
+    :func:`pitrepro.experiments.episode.run_episode` with a :class:`~pitrepro.experiments.episode.LineSource`).
 
     Parameters
     ----------
@@ -128,58 +129,39 @@ def run_tilted_rod(params: AICParameters, scenario: RodScenario | None = None, o
     -------
     RodRun
     """
+    from pitrepro.experiments.episode import LineSource, run_episode
+
     scenario = scenario or RodScenario()
     world, rod, p0, q0, a_believed, a_true = build_world(scenario, seed)
     try:
         robot = world.robot
-        params = params.replace(tool_mass=0.0)  # the tool weight is removed from the sensor below, by the world
+        params = params.replace(tool_mass=0.0)  # the tool weight is removed from the sensor by the episode
         controller = AdaptiveImpedanceController(params, robot.torque_limits, robot.dt)
-        dt = robot.dt
-        n_settle = int(round(scenario.settle / dt))
-        n_move = int(round(scenario.travel / scenario.nu / dt))
-        n = n_settle + n_move
-        log = {k: [] for k in ("t", "position", "desired", "lateral", "axial", "sensor", "stiffness", "dither",
-                               "tau", "penetration", "commanded")}
-        frames = []
-        rod_start = rod.wire.position
-        s_start = float((p0 - rod_start) @ a_true)
-        zero3 = np.zeros(3)
-        for k in range(n):
-            t = (k - n_settle) * dt
-            moving = t >= 0
-            commanded = min(max(t, 0.0) * scenario.nu, scenario.travel)
-            p_d = p0 + commanded * a_believed
-            nu = scenario.nu if moving else 0.0
-            state = robot.read()
-            # the wrist sensor without the tool's weight: the world knows the tool (a calibrated sensor offset)
-            tool_weight = world.tool_gravity_wrench(state.quaternion)
-            state.wrench = state.wrench - tool_weight
-            tau = controller.torques(state, p_d, q0, nu, zero3)
-            robot.command(tau)
-            if on_frame is not None and k % scenario.frame_every == 0:
-                frames.append(on_frame(world, t))
-            robot.step()
+        source = LineSource(scenario.nu, scenario.travel, scenario.settle)
+        n = int(round(scenario.settle / robot.dt)) + int(round(scenario.travel / scenario.nu / robot.dt))
+
+        def measure(world, t):  # every step: the contact force split along the true axis, the penetration
             contact = world.contact_wrench(rod)[:3]
             axial = float(contact @ a_true)
-            log["t"].append(t)
-            log["position"].append(state.position)
-            log["desired"].append(p_d)
-            log["lateral"].append(float(np.linalg.norm(contact - axial * a_true)))
-            log["axial"].append(axial)
-            log["sensor"].append(state.wrench)
-            log["stiffness"].append(controller.last.stiffness)
-            log["dither"].append(controller.last.dither_force)
-            log["tau"].append(tau)
-            log["penetration"].append(world.penetration(rod))
-            log["commanded"].append(commanded)
-        position = np.array(log["position"])
+            return {"lateral": float(np.linalg.norm(contact - axial * a_true)), "axial": axial,
+                    "penetration": world.penetration(rod), "dither": controller.last.dither_force}
+
+        def stop(step):
+            return "done" if step.k + 1 >= n else None
+
+        shifted = None if on_frame is None else (lambda world, t: on_frame(world, t - scenario.settle))
+        run = run_episode(world, source, controller, stop=stop, t_max=(n + 1) * robot.dt, measure=measure,
+                          measure_every=1, contact_bodies=[rod], on_frame=shifted, frame_every=scenario.frame_every)
+        m = run.measurements
+        rod_start = rod.wire.position
+        s_start = float((p0 - rod_start) @ a_true)
+        position = run.position
         return RodRun(
-            scenario=scenario, params=params, t=np.array(log["t"]), position=position,
-            desired=np.array(log["desired"]), progress=(position - rod_start) @ a_true - s_start,
-            commanded_progress=np.array(log["commanded"]), lateral_force=np.array(log["lateral"]),
-            axial_force=np.array(log["axial"]), sensor_wrench=np.array(log["sensor"]),
-            stiffness=np.array(log["stiffness"]), dither_force=np.array(log["dither"]), tau=np.array(log["tau"]),
-            penetration=np.array(log["penetration"]), rod_axis=a_true, believed_axis=a_believed, frames=frames,
+            scenario=scenario, params=params, t=run.t - robot.dt - scenario.settle, position=position,
+            desired=run.desired, progress=(position - rod_start) @ a_true - s_start,
+            commanded_progress=run.phase, lateral_force=m["lateral"][:len(run.t)], axial_force=m["axial"][:len(run.t)],
+            sensor_wrench=run.wrench, stiffness=run.stiffness, dither_force=m["dither"][:len(run.t)], tau=run.tau,
+            penetration=m["penetration"][:len(run.t)], rod_axis=a_true, believed_axis=a_believed, frames=run.frames,
         )
     finally:
         world.close()

@@ -1,0 +1,355 @@
+"""One episode of a closed-loop experiment: a world, a command source, a controller, a disturbance and a stop rule,
+run together once per control period and logged as one :class:`Run`.
+
+Every experiment on the simulated FR3 is a *scenario* of :func:`run_episode` (:mod:`pitrepro.experiments.rod`,
+:mod:`pitrepro.experiments.wire`): the scenario builds the world and the sources, says when to stop and judges
+the run (success and why it failed) once; the loop itself knows nothing of rods, rings or threads.
+
+Each period ``k`` (simulated time ``t`` before the step):
+
+1. ``disturbance.apply(t + dt)`` moves the environment through the dynamics (e.g. :class:`RodDrive`: an
+   operator turning a rod about its clamp; the motion is the one at the end of the coming step);
+2. the robot is read; the command source turns the measured state into ``(p_d, q_d, ν, ω, phase, done)``
+   (:class:`PolicySource`: the invariant policy's executor, Sec. II-B; :class:`ReplaySource`: a replay of the
+   demonstrated world poses; :class:`LineSource`: a straight line);
+3. the tool's weight is removed from the wrist sensor (a calibrated offset) and the controller
+   (:class:`pitrepro.control.AdaptiveImpedanceController`, Sec. III) returns joint torques;
+4. the physics steps; the contact force of the environment bodies on the tool is summed from the contact points;
+5. every ``measure_every`` periods ``measure(world, t)`` logs what the scenario wants to know of the world (what
+   the robot does not see: the ring's arc length along the rod, the thread state); then ``stop(step)`` may end
+   the episode with a reason.
+
+The per-period arithmetic outside the simulator and the controller is scalar Python: at 1 kHz the overhead of
+numpy calls on 3-vectors costs more than the physics.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+import pybullet as p
+
+from pitrepro import quaternion as Q
+from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay
+
+
+# ------------------------------------------------------------------------------------------------ sources
+class CommandSource(Protocol):
+    """What :func:`run_episode` asks of a reference: ``start`` once, then one call per period."""
+
+    def start(self, robot, state) -> None:
+        """Called once with the robot and its first state before the loop."""
+
+    def __call__(self, state) -> tuple:
+        """``(p_d (3,), q_d (4,), nu, omega (3,), phase, done)`` for the measured ``state``."""
+
+
+class PolicySource:
+    """The invariant policy executed online from the measured TCP pose (:class:`pitrepro.execution.PolicyExecutor`).
+
+    ``phase`` is the executor's measured phase ``s`` (Eq. 23); ``done`` its end flag.
+    """
+
+    def __init__(self, policy, params: ExecutorParams | None = None):
+        self.policy = policy
+        self.params = params or ExecutorParams()
+        self.executor = None
+
+    def start(self, robot, state) -> None:
+        self.executor = PolicyExecutor(self.policy, dt=robot.dt, params=self.params)
+        self.executor.reset(state.position, state.quaternion)
+
+    def __call__(self, state):
+        c = self.executor.step(state.position, state.quaternion)
+        return c.p_d, c.q_d, c.nu, c.omega, c.s, c.done
+
+
+class ReplaySource:
+    """A replay of demonstrated world poses, one sample per period (:class:`pitrepro.execution.Replay`).
+
+    Parameters
+    ----------
+    positions, quaternions : array-like, shapes (T, 3), (T, 4)
+    dt : float
+        Sampling interval; must equal the control period.
+    invariances : bool
+        Command the demonstration's own (filtered) ``ν, ω`` at the replayed sample, so that the AIC's variable
+        stiffness (Eqs. 31-33) is driven as the demonstration moved; False: ``ν = 0, ω = 0`` (only meaningful with
+        a constant stiffness).
+
+    ``phase`` is the replayed sample's time, s.
+    """
+
+    def __init__(self, positions, quaternions, dt, invariances: bool = True):
+        self.replay = Replay(positions, quaternions, dt)
+        self.invariances = bool(invariances)
+        self._zero = np.zeros(3)
+
+    def start(self, robot, state) -> None:
+        if abs(self.replay.dt - robot.dt) > 1e-12:
+            raise ValueError(f"the demonstration is sampled at {self.replay.dt} s, the robot runs at {robot.dt} s")
+        self.replay.reset()
+
+    def __call__(self, state):
+        c = self.replay.step()
+        if self.invariances:
+            return c.p_d, c.q_d, c.nu, np.array(c.omega), c.k * self.replay.dt, c.done
+        return c.p_d, c.q_d, 0.0, self._zero, c.k * self.replay.dt, c.done
+
+
+class LineSource:
+    """A straight line from the first measured pose: ``p_d = p_0 + ν t a``, ``q_d = q_0``, after ``settle`` s at
+    rest, for ``travel`` m (``a``: the initial object x axis). ``phase`` is the commanded progress ``ν t``, m."""
+
+    def __init__(self, nu: float, travel: float, settle: float = 0.0):
+        if not (nu > 0 and travel > 0 and settle >= 0):
+            raise ValueError(f"nu and travel must be positive and settle >= 0, got {nu}, {travel}, {settle}")
+        self.nu, self.travel, self.settle = float(nu), float(travel), float(settle)
+        self._zero = np.zeros(3)
+
+    def start(self, robot, state) -> None:
+        self.p0, self.q0 = state.position.copy(), state.quaternion.copy()
+        self.axis = Q.rotate(self.q0, np.array([1.0, 0.0, 0.0]))
+        self.dt = robot.dt
+        self.k = 0
+        self.n_settle = int(round(self.settle / robot.dt))
+        self.n_move = int(round(self.travel / self.nu / robot.dt))
+
+    def __call__(self, state):
+        t = (self.k - self.n_settle) * self.dt
+        self.k += 1
+        commanded = min(max(t, 0.0) * self.nu, self.travel)
+        done = self.k >= self.n_settle + self.n_move
+        return self.p0 + commanded * self.axis, self.q0, (self.nu if t >= 0 else 0.0), self._zero, commanded, done
+
+
+# ------------------------------------------------------------------------------------------------ disturbances
+class RodDrive:
+    """An operator moving a rod about its clamp: ``rod.drive(r(t), ω(t))`` once per period.
+
+    ``motion`` has ``rotation_vector(t) (3,)`` rad and ``angular_velocity(t) (3,)`` rad/s (world axes, relative
+    to the rod's placed pose), e.g. :class:`pitrepro.experiments.disturbances.OperatorMotion`.
+    """
+
+    def __init__(self, rod, motion):
+        self.rod, self.motion = rod, motion
+
+    def apply(self, t: float) -> None:
+        self.rod.drive(self.motion.rotation_vector(t), self.motion.angular_velocity(t))
+
+
+# ------------------------------------------------------------------------------------------------ the run
+@dataclass
+class Step:
+    """What a stop rule sees after each period."""
+
+    k: int  #: period index
+    t: float  #: simulated time after the step, s
+    done: bool  #: the command source reported its end
+    done_at: float | None  #: first time it did
+    contact_force: float  #: |contact force on the tool| of this step, N
+    measurement: dict | None  #: the scenario's measurement of this step (None between measurements)
+
+
+@dataclass
+class Run:
+    """Logged arrays of one episode (``n`` rows, one per control period) and its outcome."""
+
+    t: np.ndarray  #: (n,) simulated time after each step, s
+    phase: np.ndarray  #: (n,) the command source's phase
+    position: np.ndarray  #: (n, 3) measured TCP position (nominal object frame), world, m
+    quaternion: np.ndarray  #: (n, 4) measured TCP orientation (w, x, y, z)
+    desired: np.ndarray  #: (n, 3) commanded position p_d, m
+    wrench: np.ndarray  #: (n, 6) wrist sensor minus the tool weight (environment on tool), tool frame, N and N·m
+    contact_force: np.ndarray  #: (n,) |force of the environment bodies on the tool| from the contact points, N
+    tau: np.ndarray  #: (n, 7) commanded joint torques, N·m
+    q: np.ndarray  #: (n, 7) joint positions, rad
+    stiffness: np.ndarray  #: (n, 6) object-frame stiffness diagonal used by the controller (zeros if unknown)
+    saturated: np.ndarray  #: (n,) bool, a joint torque hit its limit
+    nu: np.ndarray  #: (n,) commanded ν
+    omega: np.ndarray  #: (n, 3) commanded body ω
+    measurements: dict  #: name -> (m,) or (m, ...) arrays of the scenario's measurements, with "t"
+    ended: str  #: why the loop ended ("t_max" or the stop rule's reason)
+    done_at: float | None  #: first time the command source reported done, s
+    wall_time: float  #: wall-clock time of the loop, s
+    outcome: dict = field(default_factory=dict)  #: the scenario's verdict (success, failure, time to seat ...)
+    info: dict = field(default_factory=dict)  #: scenario data (geometry, condition, seed ...)
+    frames: list = field(default_factory=list)  #: what ``on_frame`` returned
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated time / wall time of the loop."""
+        return float(self.t[-1] / self.wall_time) if len(self.t) and self.wall_time > 0 else 0.0
+
+    def summary(self) -> dict:
+        """The outcome plus contact-force peak and 99th percentile and the sensor's peaks per tool-frame axis."""
+        f = self.contact_force if len(self.contact_force) else np.zeros(1)
+        w = np.abs(self.wrench) if len(self.wrench) else np.zeros((1, 6))
+        out = {"success": None, "failure": None, **self.outcome}
+        out.update({
+            "ended": self.ended,
+            "duration_s": float(self.t[-1]) if len(self.t) else 0.0,
+            "done_at_s": self.done_at,
+            "contact_force_peak_N": float(f.max()),
+            "contact_force_p99_N": float(np.percentile(f, 99)),
+        })
+        for i, name in enumerate(("fx", "fy", "fz")):
+            out[f"sensor_{name}_peak_N"] = float(w[:, i].max())
+            out[f"sensor_{name}_p99_N"] = float(np.percentile(w[:, i], 99))
+        for i, name in enumerate(("mx", "my", "mz")):
+            out[f"sensor_{name}_peak_Nm"] = float(w[:, 3 + i].max())
+            out[f"sensor_{name}_p99_Nm"] = float(np.percentile(w[:, 3 + i], 99))
+        out["real_time_factor"] = self.real_time_factor
+        return out
+
+
+def _tool_weight(world):
+    """Tool weight in the world ``(0, 0, -m g)`` and its centre of mass in the TCP frame, as tuples (the gravity
+    wrench ``f = Rᵀ g m``, ``m = c × f`` is linear: two readings of :meth:`World.tool_gravity_wrench` give ``c``)."""
+    if world.tool_link is None:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    w0 = world.tool_gravity_wrench(np.array([1.0, 0.0, 0.0, 0.0]))  # f = (0, 0, -W): m = (-W c_y, W c_x, 0)
+    weight = -float(w0[2])
+    if weight == 0.0:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    s = math.sqrt(0.5)
+    w1 = world.tool_gravity_wrench(np.array([s, s, 0.0, 0.0]))  # about x by 90°: f = Rᵀ(0,0,-W) = (0, -W, 0)
+    cx, cy = float(w0[4]) / weight, -float(w0[3]) / weight
+    cz = float(w1[3]) / weight  # m_x = c_y f_z - c_z f_y = c_z W
+    return (0.0, 0.0, -weight), (cx, cy, cz)
+
+
+def run_episode(world, source, controller, disturbance=None, stop: Callable | None = None, t_max: float = 10.0,
+                measure: Callable | None = None, measure_every: int = 10, contact_bodies=None,
+                on_frame: Callable | None = None, frame_every: int = 40) -> Run:
+    """Run one closed-loop episode on ``world`` and log it.
+
+    Parameters
+    ----------
+    world : pitrepro.sim.world.World
+        Built and placed by the scenario; not closed here.
+    source : CommandSource
+        E.g. :class:`PolicySource`, :class:`ReplaySource`, :class:`LineSource`.
+    controller : object with ``torques(state, p_d, q_d, nu, omega) -> tau``
+        E.g. :class:`pitrepro.control.AdaptiveImpedanceController` (its ``last.stiffness`` and ``last.saturated``
+        are logged when present).
+    disturbance : object with ``apply(t)``, optional
+        Called once per period before the step with the time at its end (e.g. :class:`RodDrive`).
+    stop : callable ``stop(step: Step) -> str | None``, optional
+        Ends the episode when it returns a reason.
+    t_max : float
+        Longest simulated time, s.
+    measure : callable ``measure(world, t) -> dict[str, float | array]``, optional
+        The scenario's measurement of the world every ``measure_every`` periods (and after the last one).
+    contact_bodies : list of scene.Body, optional
+        The bodies whose contact force on the tool is logged (default: all of ``world.environment``).
+    on_frame : callable ``on_frame(world, t)``, optional
+        Every ``frame_every`` periods (e.g. :meth:`pitrepro.viz.Scene.capture`); its returns are kept.
+
+    Returns
+    -------
+    Run
+        ``outcome`` is empty: the scenario judges the run.
+    """
+    if not (math.isfinite(t_max) and t_max > 0):
+        raise ValueError(f"t_max must be positive and finite, got {t_max!r}")
+    if int(measure_every) < 1 or int(frame_every) < 1:
+        raise ValueError(f"measure_every and frame_every must be >= 1, got {measure_every}, {frame_every}")
+    robot = world.robot
+    dt = robot.dt
+    n_max = int(round(t_max / dt))
+    bodies = list(world.environment if contact_bodies is None else contact_bodies)
+    body_ids = [i for body in bodies for i in body.ids]
+    client, robot_id, tool_link = world.client, world.robot_id, world.tool_link
+    (gx, gy, gz), (cx, cy, cz) = _tool_weight(world)
+    log_t = np.empty(n_max)
+    log_phase = np.empty(n_max)
+    log_force = np.empty(n_max)
+    log_nu = np.empty(n_max)
+    log_sat = np.zeros(n_max, dtype=bool)
+    log_pos, log_quat, log_des = np.empty((n_max, 3)), np.empty((n_max, 4)), np.empty((n_max, 3))
+    log_wrench, log_tau, log_q = np.empty((n_max, 6)), np.empty((n_max, 7)), np.empty((n_max, 7))
+    log_k, log_omega = np.zeros((n_max, 6)), np.empty((n_max, 3))
+    measured, frames = [], []
+    done_at, ended = None, "t_max"
+    state = robot.read()
+    source.start(robot, state)
+    get_contacts = p.getContactPoints
+    k = -1
+    started = time.perf_counter()
+    for k in range(n_max):
+        t = world.t
+        if disturbance is not None:
+            disturbance.apply(t + dt)
+        state = robot.read()
+        p_d, q_d, nu, omega, phase, done = source(state)
+        # the wrist sensor without the tool's weight: f = m Rᵀ g, m = c × f (scalar: hot path)
+        w, x, y, z = state.quaternion.tolist()
+        fx = (1 - 2 * (y * y + z * z)) * gx + 2 * (x * y + w * z) * gy + 2 * (x * z - w * y) * gz
+        fy = 2 * (x * y - w * z) * gx + (1 - 2 * (x * x + z * z)) * gy + 2 * (y * z + w * x) * gz
+        fz = 2 * (x * z + w * y) * gx + 2 * (y * z - w * x) * gy + (1 - 2 * (x * x + y * y)) * gz
+        s0, s1, s2, s3, s4, s5 = state.wrench.tolist()
+        wrench = np.array((s0 - fx, s1 - fy, s2 - fz, s3 - (cy * fz - cz * fy), s4 - (cz * fx - cx * fz),
+                           s5 - (cx * fy - cy * fx)))
+        state.wrench = wrench
+        tau = controller.torques(state, p_d, q_d, nu, omega)
+        robot.command(tau)
+        if on_frame is not None and k % frame_every == 0:
+            frames.append(on_frame(world, t))
+        robot.step()
+        # contact force of the environment on the tool (normal plus both friction directions), scalar sums
+        ax = ay = az = 0.0
+        for body_id in body_ids:
+            for pt in get_contacts(bodyA=robot_id, bodyB=body_id, linkIndexA=tool_link, physicsClientId=client):
+                n, f1, f2 = pt[9], pt[10], pt[12]
+                a, b, c = pt[7], pt[11], pt[13]
+                ax += n * a[0] + f1 * b[0] + f2 * c[0]
+                ay += n * a[1] + f1 * b[1] + f2 * c[1]
+                az += n * a[2] + f1 * b[2] + f2 * c[2]
+        force = math.sqrt(ax * ax + ay * ay + az * az)
+        log_t[k] = world.t
+        log_phase[k] = phase
+        log_force[k] = force
+        log_nu[k] = nu
+        log_pos[k] = state.position
+        log_quat[k] = state.quaternion
+        log_des[k] = p_d
+        log_wrench[k] = wrench
+        log_tau[k] = tau
+        log_q[k] = state.q
+        log_omega[k] = omega
+        last = getattr(controller, "last", None)
+        if last is not None:
+            log_k[k] = last.stiffness
+            log_sat[k] = last.saturated
+        if done and done_at is None:
+            done_at = world.t
+        measurement = None
+        if measure is not None and (k % measure_every == 0):
+            measurement = measure(world, world.t)
+            measured.append((world.t, measurement))
+        if stop is not None:
+            reason = stop(Step(k, world.t, bool(done), done_at, force, measurement))
+            if reason:
+                ended = reason
+                break
+    wall = time.perf_counter() - started
+    n = k + 1
+    if measure is not None and n > 0 and (not measured or measured[-1][0] != log_t[n - 1]):
+        measured.append((log_t[n - 1], measure(world, log_t[n - 1])))
+    return Run(t=log_t[:n], phase=log_phase[:n], position=log_pos[:n], quaternion=log_quat[:n], desired=log_des[:n],
+               wrench=log_wrench[:n], contact_force=log_force[:n], tau=log_tau[:n], q=log_q[:n],
+               stiffness=log_k[:n], saturated=log_sat[:n], nu=log_nu[:n], omega=log_omega[:n],
+               measurements=_stack(measured), ended=ended, done_at=done_at, wall_time=wall, frames=frames)
+
+
+def _stack(measured) -> dict:
+    """``[(t, {name: value})]`` -> ``{"t": (m,), name: (m, ...)}``."""
+    if not measured:
+        return {"t": np.zeros(0)}
+    out = {"t": np.array([t for t, _ in measured])}
+    for name in measured[0][1]:
+        out[name] = np.array([m[name] for _, m in measured])
+    return out
