@@ -2,13 +2,15 @@
 
 The mixture ``p(x) = sum_m w_m N(x; mu_m, Sigma_m)`` is the input of the ergodic controller and of the
 baselines.  :meth:`GaussianMixture.transformed` moves it rigidly, as the paper does with
-``T_a T_b T_a^-1`` after registering the point clouds (Sec. IV).
+``T_a T_b T_a^-1`` after registering the point clouds (Sec. IV); its docstring states the coordinate convention
+of a pose prior (position, then object-frame angles for d = 4, 5 or the rotation vector ``2 log q`` for d = 6).
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from pitrepro import quaternion as Q
 from pitrepro.checks import finite_rows
 
 #: Dimensions handled by :mod:`pitrepro.search`.
@@ -125,17 +127,42 @@ class GaussianMixture:
         z = rng.standard_normal((int(n), self.d))
         return self.means[comp] + np.einsum("nij,nj->ni", self._chol[comp], z)
 
-    def transformed(self, T) -> "GaussianMixture":
-        """Mixture moved by the rigid transform ``T`` acting on the positional part.
+    def transformed(self, T, orientation: str = "auto") -> "GaussianMixture":
+        """Mixture of the poses moved by the rigid transform ``T`` (the paper's ``T_a T_b T_a^-1``, Sec. IV).
 
-        ``T`` is homogeneous: shape (3, 3) for d = 2, (4, 4) for d >= 3 (acting on the first three coordinates,
-        the others, e.g. orientation coordinates, are left alone).  With ``A = blockdiag(R, I)``:
-        ``mu' = A mu + (p, 0)``, ``Sigma' = A Sigma A^T``.
+        The coordinates of a pose prior (the convention of :mod:`pitrepro.search` and :mod:`pitrepro.vision`):
+
+        - d = 2: a planar position ``(x, y)``; ``T`` of shape (3, 3).
+        - d = 3: a position ``p``; ``T`` of shape (4, 4) for this and every larger d.
+        - d = 4, 5: ``p`` and one or two angles about axes of the object's own frame (e.g. the rotation about
+          the bulb's axis relative to a reference orientation).  A rigid motion of the object moves its frame
+          and leaves such angles alone (``orientation="object"``); the caller moves the reference orientation.
+        - d = 6: ``p`` and the rotation vector ``r = 2 log(q)`` of the world orientation ``q``
+          (``orientation="rotation_vector"``, the default for d = 6).  A pose ``(p, R)`` moves to
+          ``(R_T p + t, R_T R)``: each mean exactly, ``r' = log(R_T exp(r))``, and each covariance to first
+          order, ``Sigma' = A Sigma A^T`` with ``A = blockdiag(R_T, J_l(r')^-1 R_T J_l(r))`` (``J_l`` the left
+          Jacobian of SO(3), :func:`left_jacobian`).  This composes exactly:
+          ``g.transformed(T1).transformed(T2) == g.transformed(T2 @ T1)``.  The coordinates are only meaningful
+          while a component stays clear of the cut at ``|r| = pi``.
+
+        Parameters
+        ----------
+        T : array_like, shape (3, 3) for d = 2, else (4, 4)
+            Homogeneous rigid transform (rotation ``R_T``, translation ``t``).
+        orientation : {"auto", "object", "rotation_vector"}
+            How the coordinates after the position move: ``"auto"`` is ``"rotation_vector"`` for d = 6 and
+            ``"object"`` for d = 4, 5.
         """
         T = np.asarray(T, dtype=float)
-        n = 2 if self.d == 2 else 3
         if self.d == 1:
             raise ValueError("a rigid transform of the positional part needs d >= 2")
+        if orientation not in ("auto", "object", "rotation_vector"):
+            raise ValueError(f"orientation must be 'auto', 'object' or 'rotation_vector', got {orientation!r}")
+        if orientation == "auto":
+            orientation = "rotation_vector" if self.d == 6 else "object"
+        if orientation == "rotation_vector" and self.d != 6:
+            raise ValueError(f"rotation-vector coordinates need d = 6 (position + rotation vector), got d = {self.d}")
+        n = 2 if self.d == 2 else 3
         if T.shape != (n + 1, n + 1) or not np.all(np.isfinite(T)):
             raise ValueError(f"T must be a finite homogeneous matrix of shape ({n + 1}, {n + 1}), got {T.shape}")
         R, p = T[:n, :n], T[:n, n]
@@ -143,11 +170,39 @@ class GaussianMixture:
             raise ValueError("the last row of T must be (0, ..., 0, 1)")
         if not np.allclose(R.T @ R, np.eye(n), atol=1e-6) or np.linalg.det(R) <= 0:
             raise ValueError("the rotation part of T must be orthonormal with determinant +1")
-        A = np.eye(self.d)
-        A[:n, :n] = R
-        shift = np.zeros(self.d)
-        shift[:n] = p
-        return GaussianMixture(self.weights, self.means @ A.T + shift, A @ self.covariances @ A.T)
+        A = np.tile(np.eye(self.d), (self.n_components, 1, 1))
+        A[:, :n, :n] = R
+        means = self.means.copy()
+        means[:, :n] = self.means[:, :n] @ R.T + p
+        if orientation == "rotation_vector":
+            r = self.means[:, 3:]
+            q_T = Q.quaternion_from_matrix(R)
+            r_new = Q.to_rotation_vector(Q.multiply(np.tile(q_T, (self.n_components, 1)), Q.from_rotation_vector(r)))
+            means[:, 3:] = r_new
+            A[:, 3:, 3:] = np.linalg.solve(left_jacobian(r_new), R @ left_jacobian(r))
+        covariances = A @ self.covariances @ A.transpose(0, 2, 1)
+        return GaussianMixture(self.weights, means, 0.5 * (covariances + covariances.transpose(0, 2, 1)))
+
+
+def left_jacobian(r) -> np.ndarray:
+    """Left Jacobian of SO(3) at rotation vectors ``r (3,)`` or ``(N, 3)``: ``exp(r + dr) ~ exp(J_l(r) dr) exp(r)``.
+
+    ``J_l(r) = I + (1 - cos a) / a^2 [r]x + (a - sin a) / a^3 [r]x^2`` with ``a = |r|`` (series below 1e-4 rad);
+    shape (3, 3) or (N, 3, 3).
+    """
+    r = finite_rows(r, 3, "rotation vectors")
+    single = r.ndim == 1
+    r = np.atleast_2d(r)
+    a = np.linalg.norm(r, axis=1)
+    small = a < 1e-4
+    a_safe = np.where(small, 1.0, a)
+    c1 = np.where(small, 0.5 - a**2 / 24.0, (1.0 - np.cos(a_safe)) / a_safe**2)
+    c2 = np.where(small, 1.0 / 6.0 - a**2 / 120.0, (a_safe - np.sin(a_safe)) / a_safe**3)
+    K = np.zeros((len(r), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
+    J = np.eye(3) + c1[:, None, None] * K + c2[:, None, None] * (K @ K)
+    return J[0] if single else J
 
 
 def default_bounds(distribution: GaussianMixture, n_std: float = 4.0) -> np.ndarray:
