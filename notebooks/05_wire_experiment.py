@@ -1,0 +1,247 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 05 — The ring on the wire (Sec. V, Figs. 5 left and 6)
+#
+# The paper's first experiment puts everything of Secs. II–III together on a robot: a sliding bearing (the
+# *ring*) carried by the arm is threaded along a bent rod clamped at one end, then screwed onto a thread at the
+# rod's free end, while an operator may move the rod by hand. The claim is that a policy written in the
+# object's own frame (the invariances $\nu(s)$, $\omega(s)$ of Sec. II) and executed with the adaptive impedance
+# controller (Sec. III) finishes the task even when the rod moves, where a replay of the demonstrated
+# trajectory does not.
+#
+# Here the robot is the simulated Franka Research 3 (PyBullet, 1 kHz torque control), and this notebook goes
+# through the experiment in that order:
+#
+# 1. the mockup (Fig. 5 left): the FR3, the clamped rod, the ring and the thread;
+# 2. the demonstration and its invariances;
+# 3. the paper's conditions, one run each, and Fig. 6;
+# 4. a Meshcat animation of the invariant policy under operator motion;
+# 5. Monte Carlo: success rate and contact force against the operator's amplitude.
+#
+# The library does the work: `pitrepro.experiments.wire` (the scenario: world, conditions, success),
+# `pitrepro.experiments.disturbances` (the operator), `pitrepro.experiments.sweep` (seeded trials over a
+# process pool), `pitrepro.sim.render` and `pitrepro.plots.wire` (pictures and figures). Under
+# `PITREPRO_FAST=1` the sweep has a handful of seeds per cell; every number quoted below is printed by a cell.
+
+# %%
+import numpy as np
+from IPython.display import Markdown, display
+
+from pitrepro.config import fast_mode, figures_dir, pick
+from pitrepro.experiments import sweep, wire
+from pitrepro.experiments.disturbances import OperatorMotion
+from pitrepro.plots import wire as plots
+from pitrepro.plots.representation import plot_invariances
+from pitrepro.representation import InvariantPolicy, encode
+from pitrepro.sim.render import render
+from pitrepro.sim.world import SimulationDiverged
+
+print("fast mode:", fast_mode())
+
+# %% [markdown]
+# ## 1. The mockup (Fig. 5 left)
+#
+# The rod is the demo rod of the earlier notebooks (0.15 m straight, then a 0.2 m arc of radius 0.15 m), clamped
+# at its start; any `pitrepro.wire.Wire` can replace it (`WireScenario(wire=...)`), and the demonstration is
+# then taught on that shape. Its free end carries a right-handed thread of pitch 5 mm and 2.5 turns (12.5 mm).
+# The ring starts threaded at the clamp. In PyBullet the rod is a *driven* body: an operator's motion moves it
+# through a constraint, so the contacts see a rod with a velocity rather than a teleported one.
+#
+# The picture is PyBullet's own offscreen renderer (`getCameraImage`, tiny renderer), framed on the task.
+
+# %%
+world, rod = wire.build_world(wire.WireScenario())
+try:
+    overview = render(world, yaw=135.0, pitch=-25.0, robot_links="all")
+    closeup = render(world, yaw=-160.0, pitch=-25.0)
+    names = {"FR3 with the ring": [world.robot_id], "clamped rod with thread": list(rod.ids)}
+    print(f"rod pixels: overview {overview.pixels_of(rod.ids)}, close-up {closeup.pixels_of(rod.ids)}")
+finally:
+    world.close()
+plots.fig5_left_wire_mockup([overview, closeup], titles=["the FR3 and the rod", "ring, rod and thread"],
+                            labels=[names, names], save="fig5_left_wire_mockup");
+
+# %% [markdown]
+# ## 2. The demonstration and its invariances
+#
+# The kinesthetic demonstration is simulated (`pitrepro.data.ring_on_wire_demo`): the ring slides along the rod,
+# pauses, is screwed the 2.5 turns onto the thread and held, with sensor noise on the recorded poses. It is
+# encoded once as an invariant policy; every condition below uses this one demonstration.
+#
+# The invariances must not invent motion the demonstration does not have: at the end of the policy, $\hat\nu$
+# and $\hat\omega$ should be zero within the demonstration's own noise, and the screw the policy turns should be
+# the demonstrated one.
+
+# %%
+demo = wire.demonstration(seed=wire.TrialSettings().demo_seed)
+policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+inv = encode(demo.positions, demo.quaternions, demo.dt)
+plot_invariances(demo.t, inv, policy, save="wire_demonstration_invariances");
+
+# %%
+nu_end, omega_end = policy.evaluate(policy.length)
+rest = demo.t[1:] >= demo.t[-1] - 0.25  # the last quarter second: the ring is held still
+noise_nu, noise_omega = float(np.std(inv.nu[rest])), float(np.std(inv.omega[rest], axis=0).max())
+screw_turns = wire.THREAD_TURNS
+print(f"demonstration: {demo.t[-1]:.2f} s, {len(demo.t)} samples, screw {screw_turns} turns at "
+      f"{1e3 * wire.THREAD_PITCH:g} mm pitch = {360 * screw_turns:.0f} deg")
+print(f"policy at its end: |nu| = {1e3 * abs(nu_end):.2f} mm/s against the noise of the resting samples "
+      f"{1e3 * noise_nu:.2f} mm/s; |omega| = {np.linalg.norm(omega_end):.3f} rad/s against {noise_omega:.3f} rad/s"
+      f" -> {'within' if abs(nu_end) <= noise_nu and np.linalg.norm(omega_end) <= noise_omega else 'outside'}"
+      " the noise")
+
+# %% [markdown]
+# ## 3. The conditions and Fig. 6
+#
+# All with the same demonstration, and every rod placed with a small seeded error between teaching and
+# execution (a couple of mm and degrees, `wire.TrialSettings`), as in the paper:
+#
+# | | condition | command | stiffness | rod | the paper |
+# |---|---|---|---|---|---|
+# | (a) | `replay` | demonstrated world poses | constant, stiff | static | "got stuck in the curved part" |
+# | (b) | `replay_aic` | demonstrated world poses, with their own ν, ω | AIC (Eqs. 31–33) | static | succeeds |
+# | (c) | `replay_aic_moving` | as (b) | AIC | moved by the operator | fails "if we randomly moved the other end of the rod extensively" |
+# | (d) | `policy_aic_moving` | invariant policy, incremental updates (Sec. II-B) | AIC | moved by the operator | succeeds, "contact forces didn't increase substantially" |
+# | (e) | `policy_aic_displaced` | as (d) | AIC | displaced by an unknown rotation, static | (pose invariance) |
+#
+# The operator is `OperatorMotion`: a seeded, band-limited random rotation of the rod about its clamp, with
+# a peak angle (the *amplitude*), a bandwidth of 0.5 Hz and a speed cap of 30°/s, starting from rest.
+# **Success is defined once, in the library** (`wire.judge`): the ring is seated on the thread before `t_max`,
+# with no protective stop (contact force above 150 N), the joints inside the FR3's position limits and no
+# torque at its limit.
+
+# %%
+AMPLITUDE = 12.0  # deg: the operator's peak angle in (c) and (d), the static displacement in (e)
+SEED = 0
+motion = OperatorMotion(AMPLITUDE, bandwidth=0.5, speed_cap_deg=30.0, rng=np.random.default_rng([SEED, 11]))
+t_grid = np.linspace(0.0, 15.0, 15001)
+peak = np.degrees(np.linalg.norm(motion.rotation_vector(t_grid), axis=1).max())
+speed = np.degrees(np.linalg.norm(motion.angular_velocity(t_grid), axis=1).max())
+print(f"operator motion of seed {SEED}: peak {peak:.2f} deg, peak speed {speed:.1f} deg/s over 15 s")
+assert peak <= AMPLITUDE + 1e-6 and speed <= 30.0 + 1e-6
+
+# %% [markdown]
+# Run (d) also records a Meshcat animation (section 4), so it gets the scene's `capture` as `on_frame`.
+
+# %%
+from pitrepro.viz import Scene  # noqa: E402
+
+scene = Scene(fps=25)  # returns at once; a live server (full mode only) starts in the background
+runs = {
+    "replay": wire.run_condition("replay", 0.0, SEED),
+    "replay_aic": wire.run_condition("replay_aic", 0.0, SEED),
+    "replay_aic_moving": wire.run_condition("replay_aic_moving", AMPLITUDE, SEED),
+    "policy_aic_moving": wire.run_condition("policy_aic_moving", AMPLITUDE, SEED, on_frame=scene.capture),
+    "policy_aic_displaced": wire.run_condition("policy_aic_displaced", AMPLITUDE, SEED),
+}
+LETTERS = dict(zip(wire.CONDITIONS, "abcde"))
+single = [{"condition": f"({LETTERS[name]}) {name}", **run.summary()} for name, run in runs.items()]
+display(Markdown(sweep.markdown_table(single, {
+    "condition": "condition", "success": "success", "failure": "why not", "time_to_seat_s": ("seated at [s]", ".2f"),
+    "contact_force_peak_N": ("peak force [N]", ".1f"), "contact_force_p99_N": ("p99 force [N]", ".1f"),
+    "sensor_fx_peak_N": ("peak |F_x| [N]", ".1f"), "turns_executed": ("turns", ".2f"),
+    "real_time_factor": ("× real time", ".1f")})))
+
+# %% [markdown]
+# Fig. 6 shows three of these runs as the paper does: the replay (a), the replay with the AIC (b), and the
+# invariant policy with the AIC while the operator moves the rod (d). Rows: the measured TCP position against
+# time (relative to the start), the wrist sensor's force and its torque, both in the ring's own frame ($x$
+# along the rod: the axial force of screwing shows there). A dotted line marks the end of the command.
+
+# %%
+plots.fig6_wire_experiment({"(a) replay, constant stiffness": runs["replay"],
+                            "(b) replay with the AIC": runs["replay_aic"],
+                            f"(d) policy + AIC, operator {AMPLITUDE:g}°": runs["policy_aic_moving"]},
+                           save="fig6_wire_experiment");
+
+# %% [markdown]
+# The paper's verdicts against these single runs (one seed; the Monte Carlo of section 5 gives the rates):
+
+# %%
+PAPER = {"replay": False, "replay_aic": True, "replay_aic_moving": False, "policy_aic_moving": True,
+         "policy_aic_displaced": True}
+for name, run in runs.items():
+    ok = bool(run.outcome["success"])
+    print(f"({LETTERS[name]}) {name:22s} paper: {'succeeds' if PAPER[name] else 'fails':8s} "
+          f"simulation: {'succeeds' if ok else 'fails: ' + str(run.outcome['failure'])}"
+          f"{'' if ok == PAPER[name] else '   <- differs from the paper'}")
+d = runs["policy_aic_moving"].outcome
+print(f"(d) executed {d['turns_executed']:.2f} turns of the demonstrated {screw_turns}: "
+      f"{360 * (d['turns_executed'] - screw_turns):+.0f} deg")
+
+# %% [markdown]
+# ## 4. Meshcat animation of run (d)
+#
+# The scene mirrors every PyBullet body (the FR3 meshes, the ring, the rod and its thread) and plays the
+# recorded run (d). It is embedded as static HTML, so it plays in the saved notebook without a Meshcat server.
+
+# %%
+scene.publish_animation(repetitions=2)
+print(f"{scene.n_frames} frames recorded")
+scene.show(height=480)
+
+# %% [markdown]
+# ## 5. Monte Carlo: success rate against the operator's amplitude
+#
+# Each cell (condition, amplitude) runs the same seeds: seed $k$ gives the same placement error and the same
+# operator motion (scaled to the cell's amplitude) in every condition, so the conditions are compared on the
+# same rods. Condition (b) at amplitude 0 is the static rod; at an amplitude above 0 it is (c). The trials are
+# mapped over a process pool with one worker per core (`sweep.run_sweep`; a `dask.distributed`
+# `Client.get_executor()` works the same and gives the same table), and the table is written as CSV beside the
+# figure. A 95 % Wilson interval bounds each success rate. A trial whose simulation diverges (a joint faster than
+four times its limit) counts as a failure, with the reason in the table.
+
+# %%
+SWEEP_CONDITIONS = ["replay", "replay_aic_moving", "policy_aic_moving"]
+AMPLITUDES = pick([0.0, 3.0, 6.0, 9.0, 12.0, 15.0], [0.0, 12.0])
+SEEDS = pick(50, 3)
+csv_path = figures_dir() / "wire_success_vs_disturbance.csv"
+table = sweep.run_sweep(wire.run_trial, SWEEP_CONDITIONS, AMPLITUDES, SEEDS, csv_path=csv_path,
+                        desc="wire trials", record_errors=(SimulationDiverged,))
+diverged = [row for row in table if str(row["failure"]).startswith("SimulationDiverged")]
+summary = sweep.summarize(table)
+print(f"{len(table)} trials ({len(SWEEP_CONDITIONS)} conditions x {len(AMPLITUDES)} amplitudes x {SEEDS} seeds)"
+      f" written to {csv_path.name}; {len(diverged)} diverged (counted as failures)")
+
+# %%
+LABELS = {"replay": "(a) replay", "replay_aic_moving": "(b)/(c) replay + AIC",
+          "policy_aic_moving": "(d) policy + AIC"}
+plots.wire_success_vs_disturbance(table, labels=LABELS, save="wire_success_vs_disturbance");
+
+# %%
+display(Markdown(sweep.markdown_table(summary, {
+    "condition": "condition", "amplitude_deg": ("amplitude [deg]", ".0f"), "n": "n", "success_rate":
+    ("success", ".0%"), "ci_low": ("95 % CI low", ".0%"), "ci_high": ("95 % CI high", ".0%"),
+    "force_median_N": ("median p99 force [N]", ".1f"), "force_max_N": ("largest p99 force [N]", ".1f")})))
+
+# %% [markdown]
+# The issue's goal for the invariant policy (d): a success rate of at least 95 % at every amplitude up to 12°,
+# with the p99 contact force at 12° at most twice its static value. The cell below measures both; it reports,
+# it does not tune (with a handful of seeds in FAST mode the rates are coarse).
+
+# %%
+cells = {(row["condition"], row["amplitude_deg"]): row for row in summary}
+d_cells = [cells[("policy_aic_moving", a)] for a in AMPLITUDES if a <= 12.0]
+worst = min(d_cells, key=lambda row: row["success_rate"])
+print(f"(d) lowest success rate up to 12 deg: {worst['success_rate']:.0%} at {worst['amplitude_deg']:g} deg "
+      f"(95 % CI {worst['ci_low']:.0%}-{worst['ci_high']:.0%}, n = {worst['n']})"
+      f" -> goal >= 95 %: {'met' if worst['success_rate'] >= 0.95 else 'not met'}")
+static, moving = cells[("policy_aic_moving", 0.0)], cells[("policy_aic_moving", 12.0)]
+if static["force_median_N"] and moving["force_median_N"]:
+    ratio = moving["force_median_N"] / static["force_median_N"]
+    print(f"(d) median p99 contact force: {static['force_median_N']:.1f} N static, {moving['force_median_N']:.1f} N"
+          f" at 12 deg: ratio {ratio:.2f} -> goal <= 2: {'met' if ratio <= 2.0 else 'not met'}")
+for condition in ("replay", "replay_aic_moving"):
+    rates = ", ".join(f"{cells[(condition, a)]['success_rate']:.0%}" for a in AMPLITUDES)
+    print(f"{LABELS[condition]}: success {rates} at {', '.join(f'{a:g}' for a in AMPLITUDES)} deg")
