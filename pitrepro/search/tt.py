@@ -66,7 +66,8 @@ def _diagonal_train(distribution: GaussianMixture, bounds, n_basis: int) -> list
 
 
 def tt_coefficients(distribution: GaussianMixture, bounds, n_basis: int, tol: float = 1e-5, sweeps: int = 8,
-                    round_tol: float = 1e-6, info: dict | None = None) -> list[np.ndarray]:
+                    round_tol: float = 1e-6, info: dict | None = None,
+                    progress: bool | None = None) -> list[np.ndarray]:
     """Fourier coefficients ``phi_k`` of a mixture as a tensor train (TT-cross of the closed form).
 
     Parameters
@@ -82,16 +83,27 @@ def tt_coefficients(distribution: GaussianMixture, bounds, n_basis: int, tol: fl
         Relative accuracy of the final rounding (``teneva.truncate``).
     info : dict, optional
         Filled by ``teneva.cross`` (number of evaluations ``m``, sweeps, stop reason).
+    progress : bool, optional
+        A ``tqdm.auto`` counter of the coefficient evaluations, shown once the cross has taken 2 s (None: on a
+        terminal or in a live kernel only; see :func:`pitrepro.search.ergodic.progress_bar`).
 
     Returns
     -------
     list of ndarray
         Cores of shapes ``(r_{i-1}, K, r_i)``.
     """
-    f = _coefficient_function(distribution, bounds, n_basis)
+    from pitrepro.search.ergodic import progress_bar
+
+    exact = _coefficient_function(distribution, bounds, n_basis)
     start = _diagonal_train(distribution, bounds, n_basis)
     info = {} if info is None else info
-    cores = teneva.cross(f, start, e=tol, nswp=sweeps, dr_min=1, dr_max=2, info=info)
+    with progress_bar(None, "TT-cross of the coefficients", " evaluations", progress) as bar:
+
+        def f(I):
+            bar.update(I.shape[0])
+            return exact(I)
+
+        cores = teneva.cross(f, start, e=tol, nswp=sweeps, dr_min=1, dr_max=2, info=info)
     return teneva.truncate(cores, round_tol)
 
 
