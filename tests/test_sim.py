@@ -289,9 +289,10 @@ def test_rod_keeps_every_capsule_and_follows_the_wire():
         assert np.allclose(position, [0.5, 0.1, 0.3]) and Q.angle_between(quaternion, Q.from_rotation_vector(
             [0, 0, 0.2])) < 1e-9
         assert np.allclose(rod.current_wire().point(0.0), [0.5, 0.1, 0.3])
-        for b in rod.ids:  # every piece moved with the rod
-            piece_p, piece_q = p.getBasePositionAndOrientation(b, physicsClientId=w.client)
-            assert np.allclose(piece_p, position) and Q.angle_between(Q.from_xyzw(piece_q), quaternion) < 1e-9
+        for b, (com_p, com_q) in zip(rod.ids, rod.inertials):  # every piece moved with the rod
+            piece_p, piece_q = p.getBasePositionAndOrientation(b, physicsClientId=w.client)  # its centre of mass
+            assert np.allclose(piece_p, position + Q.rotate(quaternion, com_p))
+            assert Q.angle_between(Q.from_xyzw(piece_q), Q.multiply(quaternion, com_q)) < 1e-9
 
 
 def test_ring_is_a_capsule_torus_with_the_nominal_clearance():
@@ -514,3 +515,91 @@ def test_ring_slammed_across_its_clearance_stays_tight():
                 deepest = max(deepest, w.penetration(rod))
                 touched = touched or np.linalg.norm(w.contact_wrench(rod)[:3]) > 10.0
             assert touched and deepest < 1e-4  # 0.105-0.136 mm with the weaker 0.005 or 0.002
+
+
+def test_driven_rod_moves_at_the_commanded_velocity():
+    """A rod driven through its constraints follows a rotation about its clamp with the commanded angular velocity
+    (read back from PyBullet), reaching the commanded pose at the end of each step."""
+    omega = np.array([0.1, 0.2, np.radians(30)])
+    with World(WorldConfig(tool="ring")) as w:
+        wire = scene.demo_wire()
+        rod = w.add_rod(wire, radius=0.005)
+        assert rod.driven and len(rod.constraints) == len(rod.ids)
+        for k in range(300):
+            rod.drive(omega * (k + 1) * w.config.dt, omega)
+            w.robot.command(w.robot.read().gravity)
+            w.step()
+        v, measured = rod.velocity()
+        assert np.allclose(measured, omega, rtol=0.02, atol=1e-3)
+        assert np.linalg.norm(v) < 1e-4  # the clamp point stays put
+        position, quaternion = rod.pose()
+        assert np.linalg.norm(position - wire.position) < 1e-5
+        assert Q.angle_between(quaternion, Q.multiply(Q.from_rotation_vector(omega * 0.3), wire.quaternion)) < 1e-4
+        # without the velocity, the drive takes it from the previous call and still follows
+        for k in range(300, 400):
+            rod.drive(omega * (k + 1) * w.config.dt)
+            w.robot.command(w.robot.read().gravity)
+            w.step()
+        assert np.allclose(rod.velocity()[1], omega, rtol=0.02, atol=1e-3)
+        with pytest.raises(ValueError, match="NaN"):
+            rod.drive([0.0, np.nan, 0.0])
+        box = w.add_box([0.01, 0.01, 0.01], [0.6, 0.3, 0.1])
+        with pytest.raises(ValueError, match="static"):
+            box.drive_pose([0.6, 0.3, 0.1], [1.0, 0.0, 0.0, 0.0])
+
+
+def _ring_on_swinging_rod(driven, rate_deg=20.0, n=1200):
+    """The ring pressed sideways (3 N) against the rod while the rod swings about its clamp (speed ramped up over
+    0.2 s): deepest penetration (m) and 99th-percentile contact force (N) while moving."""
+    with World(WorldConfig(tool="ring")) as w:
+        wire = scene.demo_wire()
+        rod = w.add_rod(wire, radius=0.005, driven=driven)
+        w.reset_tcp(*wire.frame(0.12), actual=True)
+        axis, top = np.array([0.0, 0.0, 1.0]), np.radians(rate_deg)
+        penetration, forces = [], []
+        for k in range(n):
+            t = (k + 1) * w.config.dt
+            rate = top * min(t / 0.2, 1.0)
+            angle = top * (t ** 2 / 0.4 if t < 0.2 else t - 0.1)
+            if driven:
+                rod.drive(angle * axis, rate * axis)
+            else:
+                rod.rotate_about_clamp(angle * axis)
+            state = w.robot.read()
+            target_p, target_q = rod.current_wire().frame(0.12)
+            f = 200 * (target_p - state.position) - 30 * state.linear_velocity + 3.0 * Q.rotate(target_q, [0, 1, 0])
+            m = -0.5 * state.angular_velocity
+            w.robot.command(state.gravity + state.jacobian.T @ np.concatenate([f, m]) - 0.2 * state.dq)
+            w.robot.step()
+            penetration.append(w.penetration(rod))
+            forces.append(np.linalg.norm(w.contact_wrench(rod)[:3]))
+        return max(penetration), float(np.percentile(forces, 99))
+
+
+def test_a_driven_rod_pushes_the_ring_without_penetration_spikes():
+    """Moved through the dynamics, the rod's contact with the ring sees its velocity; teleported every step, the
+    solver sees penetrations instead (measured at 20 deg/s: see the assertion margins)."""
+    driven_depth, driven_p99 = _ring_on_swinging_rod(True)
+    teleport_depth, teleport_p99 = _ring_on_swinging_rod(False)
+    assert driven_depth < 1e-4  # the contact slop is 0.05 mm
+    assert teleport_depth > 2 * driven_depth
+    assert driven_p99 < 10.0
+
+
+def test_a_driven_rod_at_rest_holds_a_50_newton_push():
+    """The constraints are stiff: the ring pushing the rod sideways with 50 N, 0.3 m from the clamp, moves it by
+    less than 0.1 mm there."""
+    with World(WorldConfig(tool="ring")) as w:
+        wire = scene.demo_wire()
+        rod = w.add_rod(wire, radius=0.005)
+        position, quaternion = wire.frame(0.3)
+        w.reset_tcp(position, quaternion, actual=True)
+        side = Q.rotate(quaternion, [0.0, 1.0, 0.0])
+        for k in range(800):
+            state = w.robot.read()
+            f = 50.0 * min(k / 200, 1.0) * side - 20 * state.linear_velocity
+            m = -0.5 * state.angular_velocity
+            w.robot.command(state.gravity + state.jacobian.T @ np.concatenate([f, m]) - 0.2 * state.dq)
+            w.robot.step()
+        assert np.linalg.norm(w.contact_wrench(rod)[:3]) == pytest.approx(50.0, rel=0.02)
+        assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < 1e-4

@@ -14,6 +14,7 @@ nominal outer dimensions (Bullet shrinks the core by the margin and adds it back
 added to the nominal geometry; see :mod:`pitrepro.sim.world` for the contact parameters.
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,65 +27,244 @@ from pitrepro.wire import Arc, Line, Wire
 DEFAULT_MAX_SAG = 2e-4
 
 
+def _qmul(a, b) -> tuple:
+    """Hamilton product of two quaternions given as 4-tuples (w, x, y, z); scalar code (hot path)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _qexp(vx, vy, vz) -> tuple:
+    """Unit quaternion (w, x, y, z) of the rotation vector ``(vx, vy, vz)`` (rad); scalar code (hot path)."""
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle < 1e-9:
+        w, s = 1.0, 0.5
+    else:
+        w, s = math.cos(0.5 * angle), math.sin(0.5 * angle) / angle
+    q = (w, vx * s, vy * s, vz * s)
+    n = math.sqrt(sum(c * c for c in q))
+    return tuple(c / n for c in q)
+
+
+def _finite3(value, name) -> tuple:
+    x, y, z = (float(v) for v in value)
+    if not math.isfinite(x + y + z):
+        raise ValueError(f"{name} contains NaN or inf: {value!r}")
+    return x, y, z
+
+
 @dataclass
 class Body:
-    """A kinematic environment body.
+    """An environment body: static (kinematic, zero mass) or *driven* (moved through the dynamics).
+
+    A static body is placed with :meth:`set_pose`, which teleports it. A driven body (``driven=True`` when it is
+    created) has the mass and inertia of its shapes and is held by one fixed constraint per piece
+    (``createConstraint(JOINT_FIXED)`` to the world); :meth:`drive_pose` moves the constraints' targets, so the
+    solver moves the body with a real velocity and contacts see that velocity instead of a penetration.
+
+    The constraint corrects the fraction ``erp`` (PyBullet's global ``erp``, :attr:`WorldConfig.contact_erp`) of
+    its position error per step (a velocity-level correction: the body moves at ``erp / dt`` times its error to
+    the target), so a target moving at a constant velocity would be followed a step behind plus ``v dt (1/erp -
+    1)``. :meth:`drive_pose` therefore places the target ``lead = dt (1/erp - 1)`` ahead along the commanded
+    velocity: the body then reaches the commanded pose at the end of the step, moving at the commanded velocity.
 
     Attributes
     ----------
     ids : tuple of int
         PyBullet body unique ids of the pieces (at most :data:`MAX_SHAPES_PER_PIECE` shapes each), all with their
-        base frame at the body frame.
+        link frame at the body frame.
     client : int
         PyBullet client id.
     name : str
+    inertials : tuple
+        Per piece, the pose ``(position (3,), quaternion (4,))`` of its centre-of-mass frame in the body frame
+        (empty for a static body: the identity). PyBullet reports and resets a base by that frame.
+    constraints : tuple of int
+        Per piece, the fixed constraint that drives it (empty for a static body).
+    lead : float
+        ``dt (1/erp - 1)``, s (driven bodies).
+    max_force : float
+        Largest force (N) and torque (N m) of each driving constraint.
     """
 
     ids: tuple
     client: int
     name: str = "body"
     meta: dict = field(default_factory=dict)
+    inertials: tuple = ()
+    constraints: tuple = ()
+    lead: float = 0.0
+    dt: float = 0.0
+    max_force: float = 0.0
+    _placed: tuple = field(default=None, init=False, repr=False)
+    _last: tuple = field(default=None, init=False, repr=False)
+
+    def __post_init__(self):
+        self._placed = self.pose()
+
+    @property
+    def driven(self) -> bool:
+        """True when the body is moved through the dynamics (:meth:`drive_pose`)."""
+        return bool(self.constraints)
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World pose of the body frame: ``position (3,)``, ``quaternion (4,)`` ``(w, x, y, z)``."""
         pos, orn = p.getBasePositionAndOrientation(self.ids[0], physicsClientId=self.client)
-        return np.array(pos), Q.from_xyzw(orn)
+        q = Q.from_xyzw(orn)
+        if not self.inertials:
+            return np.array(pos), q
+        ip, iq = self.inertials[0]
+        q = Q.multiply(q, Q.conjugate(iq))
+        return np.array(pos) - Q.rotate(q, ip), q
+
+    def velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """World velocity of the body frame's origin ``(3,)`` m/s and angular velocity ``(3,)`` rad/s (zeros for a
+        static body)."""
+        if not self.driven:
+            return np.zeros(3), np.zeros(3)
+        v, w = (np.array(a) for a in p.getBaseVelocity(self.ids[0], physicsClientId=self.client))
+        position, quaternion = self.pose()
+        com = position + Q.rotate(quaternion, self.inertials[0][0])
+        return v + np.cross(w, position - com), w
+
+    def placed_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pose given to the last :meth:`set_pose` (or the creation pose): the reference of motions."""
+        return self._placed[0].copy(), self._placed[1].copy()
 
     def set_pose(self, position, quaternion) -> None:
-        """Move the body (kinematically) so that its frame is at ``position (3,)``, ``quaternion (4,)`` (w,x,y,z).
+        """Place the body frame at ``position (3,)``, ``quaternion (4,)`` (w, x, y, z), at rest, by teleporting it.
 
-        Call between steps; contacts resolve the motion over the next steps, so keep per-step motions small
-        (well below the tool clearance, e.g. < 0.1 mm per 1 ms step).
+        Use it to place a body before a run. Moving a body this way during contact teleports it (the solver sees
+        a penetration, not a velocity); move a driven body with :meth:`drive_pose` instead. The pose becomes the
+        :meth:`placed_pose`.
         """
         position = np.asarray(position, dtype=float).reshape(3)
         if not np.all(np.isfinite(position)):
             raise ValueError("body position contains NaN or inf")
         quaternion = Q.check_unit(quaternion, "body quaternion")
-        position, xyzw = position.tolist(), Q.to_xyzw(quaternion).tolist()
-        for body in self.ids:
-            p.resetBasePositionAndOrientation(body, position, xyzw, physicsClientId=self.client)
+        self._placed = (position.copy(), quaternion.copy())
+        self._last = None
+        for k, body in enumerate(self.ids):
+            if self.inertials:
+                ip, iq = self.inertials[k]
+                com_p, com_q = position + Q.rotate(quaternion, ip), Q.multiply(quaternion, iq)
+            else:
+                com_p, com_q = position, quaternion
+            p.resetBasePositionAndOrientation(body, com_p.tolist(), Q.to_xyzw(com_q).tolist(),
+                                              physicsClientId=self.client)
+            if self.driven:
+                p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.client)
+        if self.driven:
+            self._set_targets(tuple(position.tolist()), tuple(quaternion.tolist()))
+
+    def _set_targets(self, position, quaternion) -> None:
+        xyzw = [quaternion[1], quaternion[2], quaternion[3], quaternion[0]]
+        for constraint in self.constraints:
+            p.changeConstraint(constraint, jointChildPivot=list(position), jointChildFrameOrientation=xyzw,
+                               maxForce=self.max_force, physicsClientId=self.client)
+
+    def drive_pose(self, position, quaternion, linear_velocity=None, angular_velocity=None) -> None:
+        """Drive the body frame to a world pose through the dynamics; call once per step, before stepping.
+
+        Parameters
+        ----------
+        position : array_like, shape (3,)
+        quaternion : array_like, shape (4,)
+            Pose of the body frame that it should reach at the end of the coming step (w, x, y, z).
+        linear_velocity, angular_velocity : array_like, shape (3,), optional
+            World velocity of the body frame's origin (m/s) and angular velocity (rad/s) at that pose; when
+            omitted, the difference to the previous call's pose over ``dt`` (zero at the first call).
+
+        Raises
+        ------
+        ValueError
+            If the body is static, or an input has a wrong shape, NaN or inf, or the quaternion is not unit.
+        """
+        if not self.driven:
+            raise ValueError(f"{self.name} is static (created with driven=False): place it with set_pose")
+        px, py, pz = _finite3(position, "position")
+        qw, qx, qy, qz = (float(v) for v in quaternion)
+        norm = qw * qw + qx * qx + qy * qy + qz * qz
+        if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-6):
+            raise ValueError(f"quaternion must be a finite unit quaternion, got {quaternion!r}")
+        q = (qw, qx, qy, qz)
+        if linear_velocity is None or angular_velocity is None:
+            if self._last is None:
+                v_fd, w_fd = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+            else:
+                (lx, ly, lz), lq = self._last
+                v_fd = ((px - lx) / self.dt, (py - ly) / self.dt, (pz - lz) / self.dt)
+                d = _qmul(q, (lq[0], -lq[1], -lq[2], -lq[3]))  # world-frame increment q q_last^-1
+                sign = 1.0 if d[0] >= 0.0 else -1.0
+                s = math.sqrt(d[1] * d[1] + d[2] * d[2] + d[3] * d[3])
+                scale = 0.0 if s < 1e-15 else sign * 2.0 * math.atan2(s, abs(d[0])) / s / self.dt
+                w_fd = (d[1] * scale, d[2] * scale, d[3] * scale)
+        vx, vy, vz = v_fd if linear_velocity is None else _finite3(linear_velocity, "linear_velocity")
+        wx, wy, wz = w_fd if angular_velocity is None else _finite3(angular_velocity, "angular_velocity")
+        self._last = ((px, py, pz), q)
+        lead = self.lead
+        target_q = _qmul(_qexp(wx * lead, wy * lead, wz * lead), q)
+        self._set_targets((px + vx * lead, py + vy * lead, pz + vz * lead), target_q)
 
 
 @dataclass
 class Rod(Body):
-    """A rigid rod following a wire; its body frame is the wire's start frame (the clamped end)."""
+    """A rigid rod following a wire; its body frame is the wire's start frame (the clamped end).
+
+    Attributes
+    ----------
+    wire : pitrepro.wire.Wire
+        The rod's shape at its creation pose.
+    radius : float
+    thread : pitrepro.sim.thread.ThreadSpec or None
+        The thread at the free end (see :meth:`pitrepro.sim.world.World.add_rod`).
+    """
 
     wire: Wire | None = None
     radius: float = 0.0
+    thread: object = None
 
     def current_wire(self) -> Wire:
-        """The wire at the rod's current pose (the rod may have been moved with :meth:`set_pose`)."""
+        """The wire at the rod's current pose."""
         position, quaternion = self.pose()
         return self.wire.placed(position, quaternion)
 
     def rotate_about_clamp(self, rotation_vector) -> None:
-        """Pose the rod rotated by ``rotation_vector (3,)`` (world axes, rad) about its clamped start point.
+        """Place the rod rotated by ``rotation_vector (3,)`` (world axes, rad) about its clamped start point.
 
-        The rotation is relative to the wire's original pose, so calling it with a slowly varying vector
-        moves the free end along a smooth path (the disturbance of the paper's Fig. 6 right).
+        The rotation is relative to the wire's creation pose and the result becomes the rod's placed pose (the
+        reference of :meth:`drive`). For a placement before a run: it teleports the rod (see :meth:`Body.set_pose`).
         """
         dq = Q.from_rotation_vector(np.asarray(rotation_vector, dtype=float).reshape(3))
         self.set_pose(self.wire.position, Q.multiply(dq, self.wire.quaternion))
+
+    def drive(self, rotation_vector, angular_velocity=None, translation=None, velocity=None) -> None:
+        """Move a driven rod through the dynamics: rotated about its clamp relative to its placed pose.
+
+        Call once per step before ``robot.step()`` with the operator's motion at the *end* of that step.
+
+        Parameters
+        ----------
+        rotation_vector : array_like, shape (3,)
+            Rotation about the clamp (the placed pose's origin), world axes, rad, applied on the left of the
+            placed orientation.
+        angular_velocity : array_like, shape (3,), optional
+            World angular velocity of that rotation, rad/s (default: from the previous call).
+        translation, velocity : array_like, shape (3,), optional
+            An additional displacement of the clamp, m, and its velocity, m/s (default: no displacement; the
+            velocity from the previous call).
+        """
+        place_p, place_q = self._placed
+        rx, ry, rz = _finite3(rotation_vector, "rotation_vector")
+        q = _qmul(_qexp(rx, ry, rz), tuple(place_q.tolist()))
+        position = place_p if translation is None else place_p + np.asarray(_finite3(translation, "translation"))
+        if angular_velocity is None or (translation is not None and velocity is None):
+            linear, angular = None, None  # both from the previous call
+        else:
+            angular = angular_velocity
+            linear = (0.0, 0.0, 0.0) if velocity is None else velocity
+        self.drive_pose(position, q, linear, angular)
 
 
 def rod_pieces(wire: Wire, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
@@ -128,6 +308,131 @@ MAX_SHAPES_PER_PIECE = 16
 _GEOMETRY = {"capsule": p.GEOM_CAPSULE, "cylinder": p.GEOM_CYLINDER, "box": p.GEOM_BOX, "sphere": p.GEOM_SPHERE}
 
 
+#: Density of steel, kg/m^3 (default of driven rods).
+STEEL_DENSITY = 7850.0
+#: Default force (N) and torque (N m) cap of the constraints that drive a body.
+DEFAULT_DRIVE_FORCE = 1000.0
+
+
+def mass_properties(shapes, density: float):
+    """Mass, centre of mass and principal inertia of solid ``shapes`` of uniform ``density`` (kg/m^3).
+
+    Parameters
+    ----------
+    shapes : list of (kind, dims, position, quaternion)
+        As for :func:`create_compound_bodies`; overlaps (the end spheres shared by neighbouring capsules) are
+        counted twice, a small excess for thin rods.
+    density : float
+
+    Returns
+    -------
+    mass : float
+    com : ndarray, shape (3,)
+        In the shapes' frame.
+    principal : ndarray, shape (4,)
+        Quaternion ``(w, x, y, z)`` of the principal axes in the shapes' frame.
+    moments : ndarray, shape (3,)
+        Principal moments of inertia about the centre of mass, kg m^2.
+    """
+    if not (np.isfinite(density) and density > 0):
+        raise ValueError(f"density must be positive, got {density}")
+    masses, centres, tensors = [], [], []
+    for kind, dims, position, quaternion in shapes:
+        if kind == "capsule":
+            r, length = dims
+            m_cyl, m_caps = density * np.pi * r * r * length, density * 4.0 / 3.0 * np.pi * r ** 3
+            axial = m_cyl * r * r / 2 + m_caps * 2 * r * r / 5
+            cross = (m_cyl * (length ** 2 / 12 + r * r / 4)
+                     + m_caps * (2 * r * r / 5 + length ** 2 / 4 + 3 * length * r / 8))
+            m, diagonal = m_cyl + m_caps, (cross, cross, axial)
+        elif kind == "cylinder":
+            r, length = dims
+            m = density * np.pi * r * r * length
+            diagonal = (m * (3 * r * r + length ** 2) / 12,) * 2 + (m * r * r / 2,)
+        elif kind == "box":
+            a, b, c = dims
+            m = density * 8 * a * b * c
+            diagonal = (m * (b * b + c * c) / 3, m * (a * a + c * c) / 3, m * (a * a + b * b) / 3)
+        elif kind == "sphere":
+            m = density * 4.0 / 3.0 * np.pi * dims[0] ** 3
+            diagonal = (2 * m * dims[0] ** 2 / 5,) * 3
+        else:
+            raise ValueError(f"unknown shape kind {kind!r}")
+        R = Q.matrix_from_quaternion(np.asarray(quaternion, dtype=float))
+        masses.append(m)
+        centres.append(np.asarray(position, dtype=float))
+        tensors.append(R @ np.diag(diagonal) @ R.T)
+    masses, centres = np.array(masses), np.array(centres)
+    mass = float(masses.sum())
+    com = masses @ centres / mass
+    tensor = np.zeros((3, 3))
+    for m, c, inertia in zip(masses, centres, tensors):
+        d = c - com
+        tensor += inertia + m * (d @ d * np.eye(3) - np.outer(d, d))
+    moments, axes = np.linalg.eigh(tensor)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] = -axes[:, 0]
+    return mass, com, Q.quaternion_from_matrix(axes), moments
+
+
+def _check_shapes(shapes, name):
+    if len(shapes) == 0:
+        raise ValueError(f"{name}: no shapes")
+    for kind, dims, _, _ in shapes:
+        if kind not in _GEOMETRY:
+            raise ValueError(f"{name}: unknown shape kind {kind!r}")
+        if not (np.all(np.isfinite(dims)) and np.all(np.asarray(dims, dtype=float) > 0)):
+            raise ValueError(f"{name}: {kind} dimensions must be positive, got {dims}")
+
+
+def _create_pieces(client, shapes, base_position, base_quaternion, rgba, friction, name, visual, density):
+    """PyBullet bodies of at most 16 shapes each; returns ``[(id, inertial or None), ...]``."""
+    _check_shapes(shapes, name)
+    base_quaternion = np.asarray(base_quaternion, dtype=float)
+    base = dict(basePosition=list(map(float, base_position)), baseOrientation=Q.to_xyzw(base_quaternion).tolist())
+    pieces = []
+    for first in range(0, len(shapes), MAX_SHAPES_PER_PIECE):
+        piece = shapes[first:first + MAX_SHAPES_PER_PIECE]
+        n = len(piece)
+        # every list has an entry per shape; PyBullet reads the ones that the shape type uses
+        arrays = dict(shapeTypes=[_GEOMETRY[kind] for kind, _, _, _ in piece],
+                      radii=[float(dims[0]) for _, dims, _, _ in piece],
+                      lengths=[float(dims[1]) if kind in ("capsule", "cylinder") else 0.0
+                               for kind, dims, _, _ in piece],
+                      halfExtents=[list(map(float, dims)) if kind == "box" else [0.0, 0.0, 0.0]
+                                   for kind, dims, _, _ in piece])
+        frames = [list(map(float, position)) for _, _, position, _ in piece]
+        orientations = [Q.to_xyzw(np.asarray(quaternion, dtype=float)).tolist() for _, _, _, quaternion in piece]
+        col = p.createCollisionShapeArray(collisionFramePositions=frames, collisionFrameOrientations=orientations,
+                                          physicsClientId=client, **arrays)
+        vis = (p.createVisualShapeArray(visualFramePositions=frames, visualFrameOrientations=orientations,
+                                        physicsClientId=client, **arrays) if visual else -1)
+        if col < 0 or (visual and vis < 0):
+            raise RuntimeError(f"{name}: PyBullet could not create the shapes")
+        if density is None:
+            inertial = None
+            body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+                                     physicsClientId=client, **base)
+        else:
+            mass, com, principal, moments = mass_properties(piece, density)
+            inertial = (com, principal)
+            body = p.createMultiBody(baseMass=mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+                                     baseInertialFramePosition=com.tolist(),
+                                     baseInertialFrameOrientation=Q.to_xyzw(principal).tolist(),
+                                     physicsClientId=client, **base)
+            p.changeDynamics(body, -1, localInertiaDiagonal=moments.tolist(), linearDamping=0.0,
+                             angularDamping=0.0, physicsClientId=client)
+        if visual:
+            p.changeVisualShape(body, -1, rgbaColor=list(rgba), physicsClientId=client)
+        p.changeDynamics(body, -1, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
+                         restitution=0.0, physicsClientId=client)
+        if len(p.getCollisionShapeData(body, -1, physicsClientId=client)) != n:
+            raise RuntimeError(f"{name}: PyBullet kept {len(p.getCollisionShapeData(body, -1, physicsClientId=client))}"
+                               f" of {n} shapes")
+        pieces.append((body, inertial))
+    return pieces
+
+
 def create_compound_bodies(client, shapes, base_position, base_quaternion, rgba=(0.6, 0.6, 0.65, 1.0),
                            friction=1.0, name="body", visual=True) -> tuple:
     """Fixed link-less bodies holding ``shapes`` as compound shapes, at most 16 per body; returns their ids.
@@ -147,45 +452,51 @@ def create_compound_bodies(client, shapes, base_position, base_quaternion, rgba=
     tuple of int
         One PyBullet body per :data:`MAX_SHAPES_PER_PIECE` shapes, all with their base at the body frame.
     """
-    if len(shapes) == 0:
-        raise ValueError(f"{name}: no shapes")
-    for kind, dims, _, _ in shapes:
-        if kind not in _GEOMETRY:
-            raise ValueError(f"{name}: unknown shape kind {kind!r}")
-        if not (np.all(np.isfinite(dims)) and np.all(np.asarray(dims, dtype=float) > 0)):
-            raise ValueError(f"{name}: {kind} dimensions must be positive, got {dims}")
-    base = dict(basePosition=list(map(float, base_position)),
-                baseOrientation=Q.to_xyzw(np.asarray(base_quaternion, dtype=float)).tolist())
-    ids = []
-    for first in range(0, len(shapes), MAX_SHAPES_PER_PIECE):
-        piece = shapes[first:first + MAX_SHAPES_PER_PIECE]
-        n = len(piece)
-        # every list has an entry per shape; PyBullet reads the ones that the shape type uses
-        arrays = dict(shapeTypes=[_GEOMETRY[kind] for kind, _, _, _ in piece],
-                      radii=[float(dims[0]) for _, dims, _, _ in piece],
-                      lengths=[float(dims[1]) if kind in ("capsule", "cylinder") else 0.0
-                               for kind, dims, _, _ in piece],
-                      halfExtents=[list(map(float, dims)) if kind == "box" else [0.0, 0.0, 0.0]
-                                   for kind, dims, _, _ in piece])
-        frames = [list(map(float, position)) for _, _, position, _ in piece]
-        orientations = [Q.to_xyzw(np.asarray(quaternion, dtype=float)).tolist() for _, _, _, quaternion in piece]
-        col = p.createCollisionShapeArray(collisionFramePositions=frames, collisionFrameOrientations=orientations,
-                                          physicsClientId=client, **arrays)
-        vis = (p.createVisualShapeArray(visualFramePositions=frames, visualFrameOrientations=orientations,
-                                        physicsClientId=client, **arrays) if visual else -1)
-        if col < 0 or (visual and vis < 0):
-            raise RuntimeError(f"{name}: PyBullet could not create the shapes")
-        body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-                                 physicsClientId=client, **base)
-        if visual:
-            p.changeVisualShape(body, -1, rgbaColor=list(rgba), physicsClientId=client)
-        p.changeDynamics(body, -1, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
-                         restitution=0.0, physicsClientId=client)
-        if len(p.getCollisionShapeData(body, -1, physicsClientId=client)) != n:
-            raise RuntimeError(f"{name}: PyBullet kept {len(p.getCollisionShapeData(body, -1, physicsClientId=client))}"
-                               f" of {n} shapes")
-        ids.append(body)
-    return tuple(ids)
+    pieces = _create_pieces(client, shapes, base_position, base_quaternion, rgba, friction, name, visual, None)
+    return tuple(body for body, _ in pieces)
+
+
+def make_body(client, shapes, position, quaternion, *, cls=Body, name="body", rgba=(0.6, 0.6, 0.65, 1.0),
+              friction=1.0, driven=False, density=STEEL_DENSITY, max_force=DEFAULT_DRIVE_FORCE, dt=1e-3,
+              erp=0.2, **attributes) -> Body:
+    """An environment body (``cls``, :class:`Body` or a subclass) made of ``shapes`` at a world pose.
+
+    Parameters
+    ----------
+    shapes, position, quaternion
+        As for :func:`create_compound_bodies`.
+    driven : bool
+        False: static (zero mass, placed by :meth:`Body.set_pose`). True: solid of ``density`` kg/m^3 held by
+        fixed constraints of at most ``max_force`` N (and N m) per piece, moved by :meth:`Body.drive_pose`.
+    dt, erp : float
+        The world's time step and its global ``erp`` (the drive's lead is ``dt (1/erp - 1)``).
+    attributes
+        Further fields of ``cls`` (e.g. ``wire``, ``radius`` of a :class:`Rod`).
+    """
+    if driven and not (np.isfinite(max_force) and max_force > 0):
+        raise ValueError(f"max_force must be positive, got {max_force}")
+    if driven and not (np.isfinite(dt) and dt > 0 and np.isfinite(erp) and 0 < erp <= 1):
+        raise ValueError(f"dt must be positive and erp in (0, 1], got {dt}, {erp}")
+    pieces = _create_pieces(client, shapes, position, quaternion, rgba, friction, name, True,
+                            density if driven else None)
+    ids = tuple(body for body, _ in pieces)
+    if not driven:
+        return cls(ids=ids, client=client, name=name, **attributes)
+    quaternion = Q.check_unit(quaternion, f"{name} quaternion")
+    constraints = []
+    for body, (com, principal) in pieces:
+        # the joint frame is the body frame, expressed in the piece's centre-of-mass frame
+        inverse = Q.conjugate(principal)
+        constraints.append(p.createConstraint(
+            body, -1, -1, -1, p.JOINT_FIXED, [0.0, 0.0, 0.0], parentFramePosition=(-Q.rotate(inverse, com)).tolist(),
+            childFramePosition=list(map(float, position)), parentFrameOrientation=Q.to_xyzw(inverse).tolist(),
+            childFrameOrientation=Q.to_xyzw(quaternion).tolist(), physicsClientId=client))
+        p.changeConstraint(constraints[-1], maxForce=float(max_force), physicsClientId=client)
+    for i, a in enumerate(ids):  # the pieces overlap at their joints: no contacts between them
+        for b in ids[i + 1:]:
+            p.setCollisionFilterPair(a, b, -1, -1, 0, physicsClientId=client)
+    return cls(ids=ids, client=client, name=name, inertials=tuple(inertial for _, inertial in pieces),
+               constraints=tuple(constraints), lead=dt * (1.0 / erp - 1.0), dt=dt, max_force=float(max_force), **attributes)
 
 
 def rod_shapes(wire: Wire, radius: float, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
@@ -201,19 +512,21 @@ def rod_shapes(wire: Wire, radius: float, max_sag: float = DEFAULT_MAX_SAG, max_
 
 
 def add_rod(client, wire: Wire, radius: float, friction: float = 1.0, max_sag: float = DEFAULT_MAX_SAG,
-            max_length: float = 0.1, rgba=(0.7, 0.7, 0.75, 1.0)) -> Rod:
-    """A fixed rod (a chain of capsules) of ``radius`` m following ``wire``; see :class:`Rod`."""
+            max_length: float = 0.1, rgba=(0.7, 0.7, 0.75, 1.0), **drive) -> Rod:
+    """A rod (a chain of capsules) of ``radius`` m following ``wire``; see :class:`Rod`.
+
+    ``drive``: ``driven``, ``density``, ``max_force``, ``dt``, ``erp`` of :func:`make_body` (default static).
+    """
     shapes = rod_shapes(wire, radius, max_sag, max_length)
-    ids = create_compound_bodies(client, shapes, wire.position, wire.quaternion, rgba, friction, name="rod")
-    return Rod(ids=ids, client=client, name="rod", meta={"n_capsules": len(shapes)}, wire=wire, radius=radius)
+    return make_body(client, shapes, wire.position, wire.quaternion, cls=Rod, name="rod", rgba=rgba,
+                     friction=friction, meta={"n_capsules": len(shapes)}, wire=wire, radius=radius, **drive)
 
 
 def add_box(client, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction=1.0,
-            rgba=(0.5, 0.5, 0.5, 1.0)) -> Body:
-    """A fixed box of ``half_extents (3,)`` m at a world pose."""
-    ids = create_compound_bodies(client, [("box", half_extents, (0, 0, 0), (1, 0, 0, 0))], position, quaternion,
-                                 rgba, friction, name="box")
-    return Body(ids=ids, client=client, name="box")
+            rgba=(0.5, 0.5, 0.5, 1.0), **drive) -> Body:
+    """A box of ``half_extents (3,)`` m at a world pose (static unless ``driven=True``, see :func:`make_body`)."""
+    return make_body(client, [("box", half_extents, (0, 0, 0), (1, 0, 0, 0))], position, quaternion, name="box",
+                     rgba=rgba, friction=friction, **drive)
 
 
 def demo_wire(straight: float = 0.15, arc_length: float = 0.2, arc_radius: float = 0.15,

@@ -103,7 +103,7 @@ import pybullet as p
 
 from pitrepro import quaternion as Q
 from pitrepro.robot import RobotState
-from pitrepro.sim import fr3, scene
+from pitrepro.sim import fr3, scene, tools
 
 
 class SimulationDiverged(RuntimeError):
@@ -116,7 +116,8 @@ class WorldConfig:
 
     dt: float = 1e-3  #: physics and control period, s
     seed: int = 0  #: seed of :attr:`World.rng`
-    tool: str | None = "ring"  #: "ring", "rod_tip" or None
+    #: a :class:`pitrepro.sim.tools.Tool`, or the shorthands "ring" / "rod_tip" (built from the fields below), or None
+    tool: object = "ring"
     grasp_offset_position: tuple = (0.0, 0.0, 0.0)  #: grasp error, m, in the nominal object frame
     grasp_offset_rpy: tuple = (0.0, 0.0, 0.0)  #: grasp error, rad (URDF roll-pitch-yaw)
     gravity: float = 9.81  #: m/s^2, along -z
@@ -150,8 +151,8 @@ class WorldConfig:
     def __post_init__(self):
         if not (np.isfinite(self.dt) and 0 < self.dt <= 0.01):
             raise ValueError(f"dt must be in (0, 0.01] s, got {self.dt}")
-        if self.tool not in ("ring", "rod_tip", None):
-            raise ValueError(f"tool must be 'ring', 'rod_tip' or None, got {self.tool!r}")
+        if not (self.tool in ("ring", "rod_tip", None) or isinstance(self.tool, tools.Tool)):
+            raise ValueError(f"tool must be 'ring', 'rod_tip', a pitrepro.sim.tools.Tool or None, got {self.tool!r}")
         for name in ("grasp_offset_position", "grasp_offset_rpy"):
             value = np.asarray(getattr(self, name), dtype=float)
             if value.shape != (3,) or not np.all(np.isfinite(value)):
@@ -188,70 +189,40 @@ def _geometry_xml(kind, dims):
 
 def tool_nominal_pose(config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
     """Nominal object frame in the hand frame ``fr3_hand``: ``position (3,)``, ``quaternion (4,)``."""
-    tcp = np.array([0.0, 0.0, fr3.HAND_TCP_Z])
-    if config.tool == "ring":
-        return tcp + [0.0, 0.0, config.ring_offset], np.array([1.0, 0.0, 0.0, 0.0])
-    if config.tool == "rod_tip":
-        half = -np.pi / 4  # rotation about y by -pi/2: object x = hand z
-        return tcp + [0.0, 0.0, config.peg_protrusion], np.array([np.cos(half), 0.0, np.sin(half), 0.0])
-    return tcp, np.array([1.0, 0.0, 0.0, 0.0])
+    tool = tools.from_config(config)
+    if tool is None:
+        return np.array([0.0, 0.0, fr3.HAND_TCP_Z]), np.array([1.0, 0.0, 0.0, 0.0])
+    return tool.position.copy(), tool.quaternion.copy()
 
 
 def tool_shapes(config: WorldConfig):
-    """Collision shapes of the tool in its own (object) frame (capsules and a box for the ring, a cylinder for the
-    peg; see :func:`pitrepro.sim.scene.create_compound_bodies` for the tuples), its centre of mass and inertia."""
-    m = config.tool_mass
-    if config.tool == "ring":
-        # a ring bent from wire of diameter w: a polygonal torus of n capsules whose axes form a regular n-gon
-        # of apothem r + w/2 in the object's y-z plane (the ring axis is object x), so the inner surface is at
-        # r mid-segment and r + (r + w/2)(1/cos(pi/n) - 1) at the joints (0.17 mm more for the defaults)
-        r, w, n = config.ring_inner_radius, config.ring_wall, config.ring_segments
-        apothem = r + w / 2
-        length = 2 * apothem * np.tan(np.pi / n)  # cylinder part; neighbouring end spheres coincide
-        shapes = []
-        for k in range(n):
-            theta = 2 * np.pi * (k + 0.5) / n
-            qk = np.array([np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0])  # about x: capsule z -> tangent
-            centre = apothem * np.array([0.0, np.cos(theta), np.sin(theta)])
-            shapes.append(("capsule", (w / 2, length), centre, qk))
-        # massless handle up to the fingers (object -z = towards the hand)
-        top = r + w
-        handle = config.ring_offset - top + 0.01
-        shapes.append(("box", (w / 2, 0.004, handle / 2), (0.0, 0.0, -(top + handle / 2)), (1.0, 0.0, 0.0, 0.0)))
-        # thin torus of major radius R = r + w/2 and tube radius a = w/2: I_axis = m (R^2 + 3/4 a^2),
-        # I_diameter = m (R^2/2 + 5/8 a^2)
-        a = w / 2
-        ix = m * (apothem ** 2 + 0.75 * a ** 2)
-        iyz = m * (0.5 * apothem ** 2 + 0.625 * a ** 2)
-        return shapes, np.zeros(3), (ix, iyz, iyz)
-    if config.tool == "rod_tip":
-        rad, length = config.peg_radius, config.peg_length
-        q = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])  # cylinder z -> object x
-        shapes = [("cylinder", (rad, length), (-length / 2, 0.0, 0.0), q)]
-        ix = m * rad ** 2 / 2
-        iyz = m * (3 * rad ** 2 + length ** 2) / 12
-        return shapes, np.array([-length / 2, 0.0, 0.0]), (ix, iyz, iyz)
-    return [], np.zeros(3), (0.0, 0.0, 0.0)
+    """Collision shapes of the config's tool in its own (object) frame (:attr:`tools.Tool.shapes`), its centre of
+    mass and principal-axis inertia ``(ixx, iyy, izz)`` (empty for no tool)."""
+    tool = tools.from_config(config)
+    if tool is None:
+        return [], np.zeros(3), (0.0, 0.0, 0.0)
+    return tool.shapes, tool.com, tool.inertia[:3]
 
 
 def tool_urdf(config: WorldConfig) -> str:
-    """URDF text of the tool link and its sensor joint (empty for ``tool=None``)."""
-    if config.tool is None:
+    """URDF text of the tool link and its sensor joint (empty without a tool)."""
+    tool = tools.from_config(config)
+    if tool is None:
         return ""
-    position, quaternion = tool_nominal_pose(config)
+    position, quaternion = tool.position, tool.quaternion
     error_q = Q.from_xyzw(p.getQuaternionFromEuler(list(map(float, config.grasp_offset_rpy))))
     error_p = np.asarray(config.grasp_offset_position, dtype=float)
     actual_p = position + Q.rotate(quaternion, error_p)
     actual_q = Q.multiply(quaternion, error_q)
     hand_p, hand_q = fr3.HAND_IN_LINK  # the hand is merged into fr3_link7: express the grasp in that link's frame
     actual_p, actual_q = hand_p + Q.rotate(hand_q, actual_p), Q.multiply(hand_q, actual_q)
-    shapes, com, inertia = tool_shapes(config)
-    parts = ['<link name="tool">', fr3.inertial_xml(config.tool_mass, com, (*inertia, 0.0, 0.0, 0.0))]
-    for kind, dims, pos, quat in shapes:
+    parts = ['<link name="tool">', fr3.inertial_xml(tool.mass, tool.com, tool.inertia)]
+    for kind, dims, pos, quat in tool.shapes:
         parts.append(f'<collision>{_origin_xml(pos, quat)}<geometry>{_geometry_xml(kind, dims)}</geometry></collision>')
-    for kind, dims, pos, quat in shapes:  # visuals for the Meshcat mirror / GUI
+    rgba = " ".join(f"{v:.6g}" for v in tool.rgba)
+    for kind, dims, pos, quat in tool.shapes:  # visuals for the Meshcat mirror / GUI
         parts.append(f'<visual>{_origin_xml(pos, quat)}<geometry>{_geometry_xml(kind, dims)}</geometry>'
-                     f'<material name="tool"><color rgba="0.85 0.55 0.2 1"/></material></visual>')
+                     f'<material name="tool"><color rgba="{rgba}"/></material></visual>')
     parts.append("</link>")
     parts.append(f'<joint name="tool_joint" type="fixed"><parent link="fr3_link7"/><child link="tool"/>'
                  f'{_origin_xml(actual_p, actual_q)}</joint>')
@@ -357,13 +328,15 @@ class World:
             frictionERP=config.contact_erp, contactSlop=config.contact_slop, enableConeFriction=1,
             contactBreakingThreshold=config.contact_breaking_threshold,
             physicsClientId=c)
+        self.tool = tools.from_config(config)
         self.urdf = fr3.urdf_path(tool_urdf(config))
         self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
                                    physicsClientId=c)
         n_links = p.getNumJoints(self.robot_id, physicsClientId=c)
         self.joints = list(range(fr3.N_JOINTS))
-        self.tool_link = n_links - 1 if config.tool is not None else None
-        self._read_joints = self.joints + ([self.tool_link] if self.tool_link is not None else [])
+        self.tool_link = n_links - 1 if self.tool is not None else None
+        self._sensor_link = self.tool_link if self.tool is not None and self.tool.sensor else None
+        self._read_joints = self.joints + ([self._sensor_link] if self._sensor_link is not None else [])
         for link in range(-1, n_links):
             p.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                              physicsClientId=c)
@@ -380,9 +353,10 @@ class World:
                 if link != self.tool_link:
                     p.setCollisionFilterGroupMask(self.robot_id, link, 0, 0, physicsClientId=c)
         if self.tool_link is not None:
-            p.changeDynamics(self.robot_id, self.tool_link, lateralFriction=config.tool_friction,
+            p.changeDynamics(self.robot_id, self.tool_link, lateralFriction=self.tool.friction,
                              spinningFriction=0.0, rollingFriction=0.0, restitution=0.0, physicsClientId=c)
-            p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
+            if self.tool.sensor:
+                p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
         # nominal TCP in the link frame of HAND_LINK (the hand frame is HAND_IN_LINK in it) and the Jacobian point
         # in that link's inertial frame
         tcp_p, tcp_q = tool_nominal_pose(config)
@@ -401,6 +375,10 @@ class World:
         self.robot = SimRobot(self)
         self.bodies = [self.robot_id]
         self.environment = []
+        self._threads = []
+        self._weights = []
+        self._steps = 0
+        self._resets = 0
         self.t = 0.0
         self.reset(config.q0)
         # PyBullet reports the reaction of the sensor joint about the child's centre of mass, in the child's
@@ -429,6 +407,7 @@ class World:
         self.robot._state = None
         self._joints = None
         self.t = 0.0
+        self._resets += 1
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and velocities, shapes (7,), (7,)."""
@@ -495,7 +474,7 @@ class World:
 
         ``reaction``: the sensor joint's reaction as PyBullet reports it (read now when not given).
         """
-        if self.tool_link is None:
+        if self._sensor_link is None:
             return np.zeros(6)
         # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame;
         # the reading is minus it, rotated into the TCP frame and moved to the TCP (scalar code: hot path)
@@ -517,39 +496,68 @@ class World:
         if quaternion is None:
             quaternion = self.tcp_pose()[1]
         com_tcp = self._sensor_in_tcp_p
-        f = Q.rotate(Q.conjugate(quaternion), np.array([0.0, 0.0, -self.config.tool_mass * self.config.gravity]))
+        f = Q.rotate(Q.conjugate(quaternion), np.array([0.0, 0.0, -self.tool.mass * self.config.gravity]))
         return np.concatenate([f, np.cross(com_tcp, f)])
 
     # ------------------------------------------------------------------------------------ environment
     def add_rod(self, wire, radius: float = 0.005, friction: float = 1.0, max_sag: float = scene.DEFAULT_MAX_SAG,
-                max_length: float = 0.1) -> scene.Rod:
-        """Add a fixed rod of ``radius`` m following ``wire`` (a chain of capsules, :func:`scene.add_rod`).
+                max_length: float = 0.1, thread=None, driven: bool = True, density: float = scene.STEEL_DENSITY,
+                max_force: float = scene.DEFAULT_DRIVE_FORCE) -> scene.Rod:
+        """Add a rod of ``radius`` m following ``wire`` (a chain of capsules, :func:`scene.add_rod`).
 
         Parameters
         ----------
         wire : pitrepro.wire.Wire
+            The rod's shape and pose; its start frame is the clamp.
         radius : float
         friction : float
-            Body friction coefficient (the pair coefficient is this times ``tool_friction``).
+            Body friction coefficient (the pair coefficient is this times the tool's friction).
         max_sag, max_length : float
             Largest arc-to-chord deviation and capsule length, m (see :func:`scene.rod_pieces`).
+        thread : pitrepro.sim.thread.ThreadSpec, optional
+            A thread at the rod's free end (:mod:`pitrepro.sim.thread`); its state is :meth:`thread_state`.
+        driven : bool
+            True (default): a solid rod of ``density`` held at its pose by fixed constraints of at most
+            ``max_force`` N (and N m), moved through the dynamics by :meth:`scene.Rod.drive`. False: a static
+            (kinematic) rod.
 
         Returns
         -------
         scene.Rod
-            With ``set_pose``/``pose``/``rotate_about_clamp`` to move it during a run.
+            ``rotate_about_clamp``/``set_pose`` place it before a run, ``drive`` moves it during a run.
         """
-        rod = scene.add_rod(self.client, wire, radius, friction, max_sag, max_length)
+        rod = scene.add_rod(self.client, wire, radius, friction, max_sag, max_length, driven=driven,
+                            density=density, max_force=max_force, dt=self.config.dt, erp=self.config.contact_erp)
         self._register(rod)
+        if thread is not None:
+            from pitrepro.sim.thread import Thread
+
+            rod.thread = Thread(self, rod, thread)
+            self._threads.append(rod.thread)
         return rod
 
-    def add_box(self, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction: float = 1.0) -> scene.Body:
-        """Add a fixed box of ``half_extents (3,)`` m at a world pose (w, x, y, z)."""
-        box = scene.add_box(self.client, half_extents, position, quaternion, friction)
+    def add_box(self, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction: float = 1.0,
+                driven: bool = False, density: float = 1000.0,
+                max_force: float = scene.DEFAULT_DRIVE_FORCE) -> scene.Body:
+        """Add a box of ``half_extents (3,)`` m at a world pose (w, x, y, z); static unless ``driven`` (then a
+        solid of ``density`` moved by :meth:`scene.Body.drive_pose`, see :meth:`add_rod`)."""
+        box = scene.add_box(self.client, half_extents, position, quaternion, friction, driven=driven,
+                            density=density, max_force=max_force, dt=self.config.dt, erp=self.config.contact_erp)
         self._register(box)
         return box
 
+    def thread_state(self, rod):
+        """The :class:`pitrepro.sim.thread.ThreadState` of ``rod``'s thread at the current state."""
+        if getattr(rod, "thread", None) is None:
+            raise ValueError("this rod has no thread (add it with add_rod(..., thread=ThreadSpec(...)))")
+        return rod.thread.state()
+
     def _register(self, body: scene.Body) -> None:
+        c = self.client
+        for piece in body.ids if body.driven else ():
+            mass = p.getDynamicsInfo(piece, -1, physicsClientId=c)[0]
+            point = (lambda piece=piece: p.getBasePositionAndOrientation(piece, physicsClientId=c)[0])
+            self._weights.append((piece, point, [0.0, 0.0, mass * self.config.gravity]))
         self.bodies.extend(body.ids)
         self.environment.append(body)
         self.robot._state = None
@@ -649,7 +657,12 @@ class World:
     def _step(self, tau) -> None:
         p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau.tolist(),
                                     physicsClientId=self.client)
+        for body, point, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
+            p.applyExternalForce(body, -1, force, point(), p.WORLD_FRAME, physicsClientId=self.client)
+        for thread in self._threads:
+            thread.apply()
         p.stepSimulation(physicsClientId=self.client)
+        self._steps += 1
         self.t += self.config.dt
         self._joints = ql, dql, _ = self._joint_lists()
         # divergence check in scalar code (hot path): NaN or inf anywhere makes the sum non-finite; the per-joint

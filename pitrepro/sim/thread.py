@@ -1,0 +1,251 @@
+"""A screw thread at a rod's free end, onto which the ring tool is screwed (the paper's Fig. 5 mockup).
+
+Model
+-----
+The thread is not contact geometry but a **helical constraint as a force law**, active on the thread zone: the
+last ``ThreadSpec.length = pitch * turns`` of the rod (a straight helix along the chord of the wire over that
+length; on the demo rod's arc the chord is within ``length^2 / (8 R)`` of the arc). In the thread's frame (its
+axis ``t``, pointing to the free end), the ring's centre has the advance ``a`` (m, from the thread's start along
+``t``) and the ring has the turn ``psi`` about ``t`` (rad, unwrapped, measured on the ring's y axis). While
+engaged, the thread enforces ``a = pitch (psi - psi_0) / (2 pi)`` (right-handed: turning the ring positively
+about its x axis, the rod tangent, advances it toward the free end) with a stiff spring-damper on the helix
+error ``e = a - pitch (psi - psi_0) / (2 pi)``::
+
+    lambda = stiffness e + damping de/dt,    f_axial = -lambda,    torque_about_t = +lambda pitch / (2 pi)
+
+(the generalised forces of the potential ``stiffness e^2 / 2`` in ``(a, psi)``: the flank's normal force of a
+frictionless thread). At the thread's end (``a = length``) an end stop pushes back (``stop_stiffness``), so
+that turning further tightens the ring against it. "Seated" is ``a >= length - seat_tolerance`` while engaged.
+
+- **Engagement.** The ring engages when its centre enters the zone (``0 <= a <= length``) within
+  ``capture_radius`` of the axis and with its x axis within ``capture_angle`` of ``t``; ``psi_0`` is set so
+  that the helix error is zero at that moment (the thread catches wherever the ring is). Pushing without turning
+  then meets the helix spring; turning at the pitch advances the ring. It disengages when it is turned back out
+  of the zone or leaves the axis.
+- **Forces** act on the tool link (an axial force at the ring's centre and the torque as a couple of two forces,
+  ``applyExternalForce`` in world coordinates), so the wrist sensor reads them (``f_axial`` is along the ring's
+  local x); the reaction acts on the rod's last piece when the rod is driven (a static rod takes it implicitly).
+  They are computed from the state at the start of each step (explicit), which is stable for
+  ``stiffness dt^2 << m`` and ``damping dt << m`` with ``m`` the tool's mass.
+- Velocities for the damping are relative to the rod (a driven rod carries its thread with it).
+
+Usage::
+
+    rod = world.add_rod(wire, radius=0.005, thread=ThreadSpec(pitch=0.005, turns=2.5))
+    state = world.thread_state(rod)   # ThreadState(engaged, advance, turns, seated, axial_force, error)
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from pitrepro import quaternion as Q
+
+
+@dataclass(frozen=True)
+class ThreadSpec:
+    """A thread at the rod's free end (SI units); see the module docstring."""
+
+    pitch: float = 0.005  #: advance per turn, m
+    turns: float = 2.5  #: turns from the thread's start to its end stop
+    stiffness: float = 5e4  #: N/m on the helix error
+    damping: float = 20.0  #: N s/m on the helix error rate
+    stop_stiffness: float = 2e5  #: N/m of the end stop
+    capture_radius: float = 0.003  #: m, ring centre within this distance of the thread axis to engage
+    capture_angle: float = 0.35  #: rad, ring axis within this angle of the thread axis to engage
+    seat_tolerance: float = 5e-4  #: m, seated when within this of the end stop
+    couple_arm: float = 0.01  #: m, half distance between the two forces of the torque couple
+
+    def __post_init__(self):
+        for name in ("pitch", "turns", "stiffness", "stop_stiffness", "capture_radius", "capture_angle",
+                     "seat_tolerance", "couple_arm"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"ThreadSpec.{name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.damping) and self.damping >= 0):
+            raise ValueError(f"ThreadSpec.damping must be >= 0, got {self.damping!r}")
+        if self.seat_tolerance >= self.length:
+            raise ValueError(f"seat_tolerance {self.seat_tolerance} must be below the thread length {self.length}")
+
+    @property
+    def length(self) -> float:
+        """Length of the thread, ``pitch * turns``, m."""
+        return self.pitch * self.turns
+
+
+@dataclass(frozen=True)
+class ThreadState:
+    """The ring on the thread at one instant.
+
+    Attributes
+    ----------
+    engaged : bool
+        The ring is on the thread (the helical constraint is active).
+    advance : float
+        Ring centre along the thread axis from the thread's start, m (``length`` at the end stop; negative
+        before the thread).
+    turns : float
+        Turns of the ring about the thread axis since engagement (0 when not engaged).
+    seated : bool
+        Engaged and within ``seat_tolerance`` of the end stop: fully screwed on.
+    axial_force : float
+        Force of the thread (and end stop) on the ring along the thread axis, N (positive toward the free end).
+    error : float
+        Helix error ``a - pitch * turns`` (m, 0 when not engaged).
+    """
+
+    engaged: bool
+    advance: float
+    turns: float
+    seated: bool
+    axial_force: float
+    error: float
+
+
+def _rotate(q, v):
+    """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)``."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+class Thread:
+    """The thread of one rod in one :class:`pitrepro.sim.world.World` (created by ``World.add_rod``)."""
+
+    def __init__(self, world, rod, spec: ThreadSpec):
+        if not isinstance(spec, ThreadSpec):
+            raise ValueError(f"thread must be a ThreadSpec, got {spec!r}")
+        wire = rod.wire
+        if spec.length >= wire.length:
+            raise ValueError(f"the thread ({spec.length} m) must be shorter than the rod ({wire.length} m)")
+        self.world, self.rod, self.spec = world, rod, spec
+        local = wire.placed((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+        start, end = local.point(wire.length - spec.length), local.point(wire.length)
+        axis = (end - start) / np.linalg.norm(end - start)
+        y = Q.rotate(local.frame(wire.length - spec.length)[1], np.array([0.0, 1.0, 0.0]))
+        y = y - (y @ axis) * axis
+        y /= np.linalg.norm(y)
+        # the thread frame in the rod's body frame (start point, axis t, reference y, z = t x y)
+        self._origin, self._axis, self._y = tuple(start.tolist()), tuple(axis.tolist()), tuple(y.tolist())
+        self._z = tuple(np.cross(axis, y).tolist())
+        self._piece = rod.ids[-1]
+        self._inertial = rod.inertials[-1] if rod.inertials else None
+        self._engaged = False
+        self._psi = None  # unwrapped turn angle of the last evaluation, and its raw value
+        self._psi_raw = 0.0
+        self._psi0 = 0.0
+        self._key = None
+        self._state = ThreadState(False, -math.inf, 0.0, False, 0.0, 0.0)
+        self._forces = None
+
+    # -------------------------------------------------------------------------------------------------- frames
+    def _rod_frame(self):
+        """Rod body frame (position tuple, xyzw tuple) and the velocity (v, w) of its centre of mass."""
+        c = self.world.client
+        pos, orn = p.getBasePositionAndOrientation(self._piece, physicsClientId=c)
+        if self._inertial is None:
+            return pos, orn, None
+        ip, iq = self._inertial
+        body_q = Q.to_xyzw(Q.multiply(Q.from_xyzw(orn), Q.conjugate(iq)))
+        offset = _rotate(body_q, ip)
+        return (pos[0] - offset[0], pos[1] - offset[1], pos[2] - offset[2]), tuple(body_q), pos
+
+    def state(self) -> ThreadState:
+        """The state at the current simulation state (evaluated at most once per step)."""
+        world = self.world
+        key = (world._steps, world._resets)
+        if key != self._key:
+            self._key = key
+            self._evaluate()
+        return self._state
+
+    def _evaluate(self) -> None:
+        world, spec = self.world, self.spec
+        c = world.client
+        self._forces = None
+        if world.tool_link is None:
+            return
+        rod_p, rod_q, rod_com = self._rod_frame()
+        t = _rotate(rod_q, self._axis)
+        o = _rotate(rod_q, self._origin)
+        o = (rod_p[0] + o[0], rod_p[1] + o[1], rod_p[2] + o[2])
+        ls = p.getLinkState(world.robot_id, world.tool_link, computeLinkVelocity=1, computeForwardKinematics=1,
+                            physicsClientId=c)
+        ring_p, ring_q = ls[4], ls[5]
+        d = (ring_p[0] - o[0], ring_p[1] - o[1], ring_p[2] - o[2])
+        a = _dot(d, t)
+        radial = math.sqrt(max(_dot(d, d) - a * a, 0.0))
+        if not self._engaged and (a < -0.02 or a > spec.length + 0.02 or radial > 0.02):
+            self._psi = None  # far from the thread: nothing to track
+            self._state = ThreadState(False, a, 0.0, False, 0.0, 0.0)
+            return
+        y_w, z_w = _rotate(rod_q, self._y), _rotate(rod_q, self._z)
+        ring_y = _rotate(ring_q, (0.0, 1.0, 0.0))
+        raw = math.atan2(_dot(ring_y, z_w), _dot(ring_y, y_w))
+        if self._psi is None:
+            psi = raw
+        else:
+            psi = self._psi + math.remainder(raw - self._psi_raw, 2.0 * math.pi)
+        self._psi, self._psi_raw = psi, raw
+        aligned = _dot(_rotate(ring_q, (1.0, 0.0, 0.0)), t) > math.cos(spec.capture_angle)
+        if self._engaged:
+            if a < -spec.capture_radius or radial > 2.0 * spec.capture_radius:
+                self._engaged = False
+        elif 0.0 <= a <= spec.length and radial < spec.capture_radius and aligned:
+            self._engaged = True
+            self._psi0 = psi - 2.0 * math.pi * a / spec.pitch
+        if not self._engaged:
+            self._state = ThreadState(False, a, 0.0, False, 0.0, 0.0)
+            return
+        lead = spec.pitch / (2.0 * math.pi)
+        turns = (psi - self._psi0) / (2.0 * math.pi)
+        error = a - spec.pitch * turns
+        # velocities of the ring's centre and of the rod's material point there, relative, along t
+        v_com, w_ring = ls[6], ls[7]
+        com = ls[0]
+        r = (ring_p[0] - com[0], ring_p[1] - com[1], ring_p[2] - com[2])
+        v_ring = (v_com[0] + w_ring[1] * r[2] - w_ring[2] * r[1], v_com[1] + w_ring[2] * r[0] - w_ring[0] * r[2],
+                  v_com[2] + w_ring[0] * r[1] - w_ring[1] * r[0])
+        if rod_com is not None:
+            v_rod, w_rod = p.getBaseVelocity(self._piece, physicsClientId=c)
+            q = (ring_p[0] - rod_com[0], ring_p[1] - rod_com[1], ring_p[2] - rod_com[2])
+            v_rod = (v_rod[0] + w_rod[1] * q[2] - w_rod[2] * q[1], v_rod[1] + w_rod[2] * q[0] - w_rod[0] * q[2],
+                     v_rod[2] + w_rod[0] * q[1] - w_rod[1] * q[0])
+        else:
+            v_rod, w_rod = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        a_dot = _dot(v_ring, t) - _dot(v_rod, t)
+        spin = _dot(w_ring, t) - _dot(w_rod, t)
+        force = spec.stiffness * error + spec.damping * (a_dot - lead * spin)
+        axial = -force
+        if a > spec.length:  # end stop (compressive only)
+            axial -= max(spec.stop_stiffness * (a - spec.length) + spec.damping * a_dot, 0.0)
+        torque = force * lead
+        seated = a >= spec.length - spec.seat_tolerance
+        self._state = ThreadState(True, a, turns, seated, axial, error)
+        self._forces = (ring_p, t, y_w, z_w, axial, torque)
+
+    def apply(self) -> None:
+        """Apply the thread's forces for the coming step (called by the world before each physics step)."""
+        self.state()
+        if self._forces is None:
+            return
+        ring_p, t, y_w, z_w, axial, torque = self._forces
+        arm = self.spec.couple_arm
+        f = torque / (2.0 * arm)  # a couple of +-f z_w at ring_p +- arm y_w: torque 2 arm f (y x z = t)
+        half = 0.5 * axial
+        c, world = self.world.client, self.world
+        targets = [(world.robot_id, world.tool_link, 1.0)]
+        if self.rod.driven:
+            targets.append((self._piece, -1, -1.0))
+        for sign_point in (1.0, -1.0):
+            point = [ring_p[i] + sign_point * arm * y_w[i] for i in range(3)]
+            force = [half * t[i] + sign_point * f * z_w[i] for i in range(3)]
+            for body, link, sign in targets:
+                p.applyExternalForce(body, link, [sign * v for v in force], point, p.WORLD_FRAME, physicsClientId=c)

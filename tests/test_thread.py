@@ -1,0 +1,167 @@
+"""Tests of the thread at the rod's free end (pitrepro.sim.thread).
+
+The ring used here is held with its axis along the hand's z axis (a :class:`pitrepro.sim.tools.Tool` built by
+``tools.ring(quaternion=...)``), so that turning it about its axis is a turn of joint 7; the rod hangs vertically
+through it with its threaded free end down.
+"""
+
+import numpy as np
+import pytest
+
+from pitrepro import quaternion as Q
+from pitrepro.sim import tools
+from pitrepro.sim.thread import ThreadSpec
+from pitrepro.sim.world import World, WorldConfig
+from pitrepro.wire import Line, Wire
+
+DOWN = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])  # x axis -> world -z
+SPEC = ThreadSpec(pitch=0.005, turns=2.5)
+WIRE = Wire([Line(0.15)], (0.45, 0.0, 0.45), DOWN)
+THREAD_START = WIRE.length - SPEC.length
+
+
+def _world(spec=SPEC):
+    nut = tools.ring(quaternion=np.array([np.cos(-np.pi / 4), 0.0, np.sin(-np.pi / 4), 0.0]))  # ring x = hand z
+    world = World(WorldConfig(tool=nut))
+    rod = world.add_rod(WIRE, radius=0.005, thread=spec)
+    return world, rod
+
+
+def _place(world, s, turn=0.0):
+    position, quaternion = WIRE.frame(s)
+    quaternion = Q.multiply(quaternion, Q.from_rotation_vector([turn, 0.0, 0.0]))
+    q_start = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 1.9, -2.4])
+    world.reset_tcp(position, quaternion, actual=True, q_start=q_start)
+
+
+def _run(world, rod, n, target, push=0.0, k_o=8.0, on_step=None):
+    """Cartesian impedance to ``target(k) -> (position, quaternion)``, plus ``push`` N along the rod axis."""
+    robot = world.robot
+    log = []
+    for k in range(n):
+        state = robot.read()
+        p_d, q_d = target(k)
+        axis = Q.rotate(q_d, np.array([1.0, 0.0, 0.0]))
+        f = 1500.0 * (p_d - state.position) - 60.0 * state.linear_velocity + push * axis
+        e_o = Q.to_rotation_vector(Q.multiply(q_d, Q.conjugate(state.quaternion)))
+        m = k_o * e_o - 0.4 * state.angular_velocity
+        robot.command(state.jacobian.T @ np.concatenate([f, m]) + state.gravity - 0.3 * state.dq)
+        if on_step is not None:
+            on_step(k)
+        robot.step()
+        thread = world.thread_state(rod)
+        wrench = robot.read().wrench - world.tool_gravity_wrench()
+        log.append((thread.engaged, thread.advance, thread.turns, thread.seated, thread.axial_force, wrench[0]))
+    return np.array(log, dtype=float)
+
+
+def test_pushing_without_turning_does_not_advance():
+    """The ring pushed onto the thread with about 30 N without turning advances < 1 mm; the thread's reaction is
+    the wrist sensor's local x force."""
+    world, rod = _world()
+    try:
+        _place(world, THREAD_START - 0.004)
+        frame = WIRE.frame(WIRE.length)  # the target is the end of the thread: 1500 N/m x 16.5 mm, plus 5 N
+        log = _run(world, rod, 2500, lambda k: frame, push=5.0)
+        engaged, advance, turns, _, axial, sensor_x = log[-1]
+        # the frictionless flank turns the ring a little against the robot's rotational stiffness
+        assert engaged and 0.0 <= advance <= 1e-3 and abs(turns) < 0.05
+        assert axial < -15.0  # the thread holds the ring back (the rest of the push goes into friction)
+        assert sensor_x == pytest.approx(axial, abs=0.3)  # and the sensor reads it along the ring's x
+    finally:
+        world.close()
+
+
+def test_turning_at_the_pitch_advances_and_the_screw_force_shows_in_sensor_x():
+    world, rod = _world()
+    try:
+        _place(world, THREAD_START - 0.002)
+        speed, dt = 0.002, world.config.dt  # 2 mm/s, 0.4 turn/s
+
+        def target(k):
+            s = THREAD_START - 0.002 + speed * k * dt
+            turn = 2.0 * np.pi * max(s - THREAD_START, 0.0) / SPEC.pitch
+            position, quaternion = WIRE.frame(s)
+            return position, Q.multiply(quaternion, Q.from_rotation_vector([turn, 0.0, 0.0]))
+
+        log = _run(world, rod, 2500, target)  # 3 mm of thread, 0.6 turns
+        engaged, advance, turns, seated, axial, sensor_x = log[-1]
+        assert engaged and not seated
+        assert advance == pytest.approx(SPEC.pitch * turns, abs=2e-4)  # on the helix
+        assert 0.5 < turns < 0.7 and advance > 2.5e-3
+        # the thread pulls or holds the ring along its axis; the sensor's local x sees that force
+        on = log[:, 0] == 1.0
+        assert np.max(np.abs(log[on, 4])) > 0.5
+        assert np.allclose(log[on, 5], log[on, 4], atol=0.5)
+    finally:
+        world.close()
+
+
+def test_seated_at_the_end_stop():
+    """Started on the thread 1.5 mm from its end and turned 0.5 turns, the ring is seated against the stop."""
+    world, rod = _world()
+    try:
+        start = WIRE.length - 0.0015
+        _place(world, start)
+        assert world.thread_state(rod).engaged and not world.thread_state(rod).seated
+        n = 2000
+
+        def target(k):
+            turn = np.pi * min(k / 1500, 1.0)
+            position, quaternion = WIRE.frame(min(start + SPEC.pitch * turn / (2 * np.pi), WIRE.length + 1e-3))
+            return position, Q.multiply(quaternion, Q.from_rotation_vector([turn, 0.0, 0.0]))
+
+        log = _run(world, rod, n, target)
+        engaged, advance, turns, seated, axial, _ = log[-1]
+        assert engaged and seated and not log[0, 3]
+        assert SPEC.length - SPEC.seat_tolerance <= advance <= SPEC.length + 3e-4  # held by the stop
+        # turned 0.1 turn further than the stop lets it advance: the helix winds up (the tightening torque)
+        assert world.thread_state(rod).error < -2e-4
+    finally:
+        world.close()
+
+
+def test_thread_moves_with_a_driven_rod():
+    """An engaged ring on a rod swung by 0.05 rad about its clamp stays on the same point of the thread."""
+    world, rod = _world()
+    try:
+        _place(world, THREAD_START + 0.002)
+        start = world.thread_state(rod)
+        assert start.engaged
+        moved_p, _ = world.tool_pose()
+
+        def target(k):  # a soft hold that follows the ring's actual pose
+            return world.tool_pose()
+
+        axis = np.array([1.0, 0.0, 0.0])
+
+        def drive(k):
+            angle = 0.05 * min(k / 1000, 1.0)
+            rod.drive(angle * axis, 0.05e3 / 1000 * axis if k < 1000 else np.zeros(3))
+
+        log = _run(world, rod, 1500, target, k_o=2.0, on_step=drive)
+        end = world.thread_state(rod)
+        assert end.engaged and abs(end.advance - start.advance) < 3e-4
+        ring_p, _ = world.tool_pose()
+        assert np.linalg.norm(ring_p - moved_p) > 4e-3  # the ring went with the rod
+        assert np.all(log[:, 0] == 1.0)
+    finally:
+        world.close()
+
+
+def test_thread_spec_rejects_bad_input():
+    with pytest.raises(ValueError, match="pitch"):
+        ThreadSpec(pitch=0.0)
+    with pytest.raises(ValueError, match="turns"):
+        ThreadSpec(turns=float("nan"))
+    with pytest.raises(ValueError, match="seat_tolerance"):
+        ThreadSpec(pitch=0.001, turns=0.2, seat_tolerance=5e-4)
+    world = World(WorldConfig(tool="ring"))
+    try:
+        with pytest.raises(ValueError, match="shorter than the rod"):
+            world.add_rod(Wire([Line(0.01)]), thread=SPEC)
+        rod = world.add_rod(WIRE)
+        with pytest.raises(ValueError, match="no thread"):
+            world.thread_state(rod)
+    finally:
+        world.close()
