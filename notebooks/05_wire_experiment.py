@@ -63,14 +63,17 @@ print("fast mode:", fast_mode())
 # %%
 world, rod = wire.build_world(wire.WireScenario())
 try:
-    overview = render(world, yaw=135.0, pitch=-25.0, robot_links="all")
-    closeup = render(world, yaw=-160.0, pitch=-25.0)
-    names = {"FR3 with the ring": [world.robot_id], "clamped rod with thread": list(rod.ids)}
+    overview = render(world, yaw=135.0, pitch=-25.0, width=640, height=480, robot_links="all")
+    closeup = render(world, yaw=-160.0, pitch=-25.0, width=640, height=480)
+    placed = rod.current_wire()
+    names = {"FR3 carrying the ring": [world.robot_id], "rod": list(rod.ids)}
+    marks = {"clamp": placed.frame(0.0)[0],
+             "thread": placed.frame(placed.length - 0.5 * wire.THREAD_PITCH * wire.THREAD_TURNS)[0]}
     print(f"rod pixels: overview {overview.pixels_of(rod.ids)}, close-up {closeup.pixels_of(rod.ids)}")
 finally:
     world.close()
 plots.fig5_left_wire_mockup([overview, closeup], titles=["the FR3 and the rod", "ring, rod and thread"],
-                            labels=[names, names], save="fig5_left_wire_mockup");
+                            labels=[names, names], points=[marks, marks], save="fig5_left_wire_mockup");
 
 # %% [markdown]
 # ## 2. The demonstration and its invariances

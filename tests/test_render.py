@@ -29,6 +29,11 @@ def test_picture_shows_rod_ring_and_arm(world, yaw, pitch):
     assert image.pixels_of(world.robot_id) > 0.01 * image.body.size  # the arm (with the ring) too
     assert image.pixels_of(-1) > 0.1 * image.body.size  # and it is framed with some room
     # the rod's pixels are drawn in the rod's grey, not the background's colour
+    # the rod's midpoint, projected with the picture's own matrices, lands on a rod pixel (or right next to one)
+    middle = rod.current_wire().frame(0.5 * rod.current_wire().length)[0]
+    column, row = np.round(image.pixel(middle)).astype(int)
+    window = image.body[max(row - 2, 0):row + 3, max(column - 2, 0):column + 3]
+    assert np.isin(window, rod.ids).any()
     background = np.median(image.rgb[image.body == -1], axis=0)
     rod_colour = np.median(image.rgb[np.isin(image.body, rod.ids)], axis=0)
     assert np.abs(rod_colour - background).max() > 30

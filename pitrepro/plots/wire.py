@@ -17,7 +17,7 @@ _AXES = ("x", "y", "z")
 _COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 
-def fig5_left_wire_mockup(pictures, titles=None, labels=None, save: str | None = None):
+def fig5_left_wire_mockup(pictures, titles=None, labels=None, points=None, save: str | None = None):
     """The mockup as rendered pictures (FR3, clamped rod, ring, thread), side by side.
 
     Parameters
@@ -26,16 +26,19 @@ def fig5_left_wire_mockup(pictures, titles=None, labels=None, save: str | None =
     titles : sequence of str, optional
     labels : sequence of ``{text: body ids}``, optional
         Per picture, names written at the median pixel of those bodies (needs :class:`Render` pictures).
+    points : sequence of ``{text: world point (3,)}``, optional
+        Per picture, names written at world points (projected with :meth:`Render.pixel`; skipped off-image).
     """
     pictures = list(pictures)
     if not pictures:
         raise ValueError("pictures must not be empty")
     titles = list(titles) if titles is not None else [None] * len(pictures)
     labels = list(labels) if labels is not None else [None] * len(pictures)
-    if len(titles) != len(pictures) or len(labels) != len(pictures):
-        raise ValueError("titles and labels must have one entry per picture")
+    points = list(points) if points is not None else [None] * len(pictures)
+    if len(titles) != len(pictures) or len(labels) != len(pictures) or len(points) != len(pictures):
+        raise ValueError("titles, labels and points must have one entry per picture")
     fig, axes = plt.subplots(1, len(pictures), figsize=(5.2 * len(pictures), 4.2), squeeze=False)
-    for ax, picture, title, names in zip(axes[0], pictures, titles, labels):
+    for ax, picture, title, names, marks in zip(axes[0], pictures, titles, labels, points):
         rgb = getattr(picture, "rgb", picture)
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3:
@@ -48,13 +51,23 @@ def fig5_left_wire_mockup(pictures, titles=None, labels=None, save: str | None =
             if len(rows) == 0:
                 continue  # not in view: no label
             k = np.argsort(cols)[len(cols) // 2]
-            ax.annotate(text, (cols[k], rows[k]), xytext=(12, -18), textcoords="offset points", fontsize=9,
-                        arrowprops=dict(arrowstyle="-", color="k", lw=0.8),
-                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.6", alpha=0.9))
+            _label(ax, text, (cols[k], rows[k]))
+        for text, point in (marks or {}).items():
+            if not hasattr(picture, "pixel"):
+                raise ValueError("points need Render pictures (with their camera)")
+            column, row = picture.pixel(point)
+            if 0 <= column < rgb.shape[1] and 0 <= row < rgb.shape[0]:
+                _label(ax, text, (column, row))
         if title:
             ax.set_title(title, fontsize=10)
         ax.axis("off")
     return finish_figure(fig, save)
+
+
+def _label(ax, text, xy):
+    ax.annotate(text, xy, xytext=(12, -18), textcoords="offset points", fontsize=9,
+                arrowprops=dict(arrowstyle="-", color="k", lw=0.8),
+                bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.6", alpha=0.9))
 
 
 def _check_run(run, name):

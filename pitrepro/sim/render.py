@@ -24,6 +24,20 @@ class Render:
     distance: float  #: camera distance to the target, m
     yaw: float  #: deg
     pitch: float  #: deg
+    view: np.ndarray = None  #: (4, 4) view matrix (world to camera, OpenGL convention)
+    projection: np.ndarray = None  #: (4, 4) projection matrix
+
+    def pixel(self, points) -> np.ndarray:
+        """Image coordinates ``(column, row)`` of world ``points`` ``(3,)`` or ``(n, 3)`` (may lie outside the image)."""
+        points = np.asarray(points, dtype=float)
+        flat = np.atleast_2d(points)
+        if flat.shape[1] != 3 or not np.all(np.isfinite(flat)):
+            raise ValueError(f"points must be finite (3,) or (n, 3), got shape {points.shape}")
+        clip = np.c_[flat, np.ones(len(flat))] @ (self.projection @ self.view).T
+        ndc = clip[:, :2] / clip[:, 3:]
+        height, width = self.body.shape
+        uv = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * width, (1.0 - ndc[:, 1]) * 0.5 * height])
+        return uv[0] if points.ndim == 1 else uv
 
     def pixels_of(self, body_ids) -> int:
         """Number of pixels where one of ``body_ids`` (an int or a sequence) is the nearest surface."""
@@ -111,7 +125,8 @@ def camera_image(client: int, target, distance: float, yaw: float = 45.0, pitch:
     body = np.asarray(segmentation, dtype=np.int64).reshape(height, width)
     body = np.where(body < 0, -1, body & ((1 << 24) - 1))  # without the link index, if PyBullet packed it
     return Render(rgb=rgb, body=body, target=target, distance=float(distance), yaw=float(yaw),
-                  pitch=float(pitch))
+                  pitch=float(pitch), view=np.asarray(view, dtype=float).reshape(4, 4).T,
+                  projection=np.asarray(projection, dtype=float).reshape(4, 4).T)
 
 
 def render(world, yaw: float = 45.0, pitch: float = -25.0, width: int = 800, height: int = 600,
