@@ -360,6 +360,28 @@ def test_issue12_table_face_and_outside_starts_search_like_inside_starts():
         assert res["outside"].entry_time > 0.2  # 0.1 outside plus the wall margin, at 0.5 per second
 
 
+def test_baselines_share_the_start_rule():
+    """From a start outside the box, sampling and spiral search first go straight to the same entry point at the
+    speed limit, like the ergodic controller; the start itself is the first sample."""
+    s = fig4_setting()
+    g = s.distribution
+    b = default_bounds(g)
+    x0 = b[1] + np.array([0.1, -0.3, 0.05])  # outside the upper x and z faces
+    entry = entry_point(x0, b)
+    step = s.max_speed * s.dt
+    n_in = np.linalg.norm(entry - x0) / step  # steps of the entry leg
+    ergodic = ErgodicController(g, b, max_speed=s.max_speed, dt=s.dt).run(x0, 300)
+    for path in (ergodic, sampling_trajectory(g, x0, 300, s.max_speed, s.dt, np.random.default_rng(5), b),
+                 spiral_trajectory(g, s.target_radius, x0, 300, s.max_speed, s.dt, b)):
+        assert np.array_equal(path[0], x0)
+        leg = path[:int(np.floor(n_in)) + 1]
+        along = (leg - x0) @ (entry - x0) / np.linalg.norm(entry - x0)
+        assert np.allclose(along, step * np.arange(leg.shape[0]))  # straight at the speed limit
+        assert np.allclose(leg, x0 + along[:, None] * (entry - x0) / np.linalg.norm(entry - x0))
+        k = int(np.ceil(n_in))
+        assert np.linalg.norm(path[k] - entry) <= step + 1e-12  # at the entry point within one step
+
+
 @st.composite
 def search_case(draw):
     d = draw(st.integers(1, 4))
@@ -370,7 +392,7 @@ def search_case(draw):
     return d, seed, frac, snap, axis, side
 
 
-@settings(max_examples=30, deadline=None, derandomize=True)
+@settings(max_examples=30, deadline=None, derandomize=True, database=None)
 @given(search_case())
 def test_searcher_leaves_every_face_it_touches(case):
     """Random mixtures, random starts in and around the box (some exactly on a face or a corner): after the entry
