@@ -7,6 +7,8 @@ sweep tables from :mod:`pitrepro.experiments.sweep`.  Every function returns its
 ``save="name"``, writes ``figures/name.png`` through :func:`pitrepro.plots.save_figure`.
 """
 
+import textwrap
+
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -112,7 +114,8 @@ def fig6_wire_experiment(runs: dict, save: str | None = None, every: int = 5):
         outcome = getattr(run, "outcome", None) or {}
         verdict = ""
         if outcome.get("success") is not None:
-            verdict = "\nseated" if outcome["success"] else f"\nfailed: {outcome.get('failure') or '?'}"
+            verdict = "seated" if outcome["success"] else f"failed: {outcome.get('failure') or '?'}"
+            verdict = "\n" + "\n".join(textwrap.wrap(verdict, 44))
         axes[0, col].set_title(f"{name}{verdict}", fontsize=10)
         done_at = getattr(run, "done_at", None)
         for row in range(3):
