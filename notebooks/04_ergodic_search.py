@@ -263,7 +263,8 @@ for m, row in table.items():
 # %%
 from pitrepro.benchmarks.search import time_controller  # noqa: E402
 
-cases = pick([(3, 10, "dense"), (6, 5, "dense"), (6, 5, "tt"), (6, 10, "tt")], [(3, 10, "dense"), (4, 6, "dense"), (4, 6, "tt")])
+cases = pick([(3, 10, "dense"), (6, 5, "dense"), (6, 5, "tt"), (6, 10, "tt")],
+             [(3, 10, "dense"), (4, 6, "dense"), (4, 6, "tt")])
 for d, K_, method in cases:
     r = time_controller(d, K_, method, n_calls=int(pick(300, 60)))
     print(f"d = {d}, K = {K_:2d}, {method:>5}: {K_ ** d:>8} coefficients, set-up {r['setup_s']:6.2f} s, "

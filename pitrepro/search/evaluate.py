@@ -5,9 +5,10 @@ Per trial a hidden target ``c ~ p`` is drawn; the searcher finds it at the first
 All methods start at the same point (default: the mixture mean), move at the same ``max_speed`` and get the
 same budget ``t_max``, and share one start rule (:mod:`pitrepro.search.ergodic`): a start outside the interior
 of the box (on a face, near it, or outside the bounds) is not moved but first travels straight to the nearest
-interior point at ``max_speed``, and that time counts in the time to find; trial ``j`` uses the generator ``SeedSequence(seed).spawn(n_trials)[j]`` for its target
-(and, for sampling search, its waypoints).  The ergodic and the spiral searchers are deterministic given the
-start, so their path is computed once and shared by all trials (exactly the same as recomputing it).
+interior point at ``max_speed``, and that time counts in the time to find.  Trial ``j`` uses the generator
+``SeedSequence(seed).spawn(n_trials)[j]`` for its target (and, for sampling search, its waypoints).  The
+ergodic and the spiral searchers are deterministic given the start, so their path is computed once and shared
+by all trials (exactly the same as recomputing it).
 """
 
 from dataclasses import dataclass, field
