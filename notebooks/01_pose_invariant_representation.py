@@ -23,15 +23,23 @@
 # frame**, $\Delta\mathbf q(k) = \bar{\mathbf q}(k-1)\,\mathbf q(k)$ — see "Where we differ from the printed
 # equations" below.
 
+# %% [markdown]
+# Every number this notebook states is printed or checked by a cell (`numbers.record` prints a value and stores
+# it, with a tolerance, in the notebook's numbers file beside the figures; `numbers.claim` asserts a sentence of
+# the text), so the text holds for the run shown, in full and in `PITREPRO_FAST=1` mode.
+
 # %%
 import numpy as np
 
+from pitrepro import numbers
 from pitrepro import quaternion as Q
-from pitrepro.config import pick
-from pitrepro.data import demo_wire, load_demo, ring_on_wire_demo
+from pitrepro.config import live_kernel, pick
+from pitrepro.data import RingDemoParameters, demo_wire, load_demo, ring_on_wire_demo
 from pitrepro.plots import representation as plots
 from pitrepro.representation import (DEFAULT_GAMMA, DEFAULT_N_BASIS, InvariantPolicy, decode, encode,
                                      integrate_printed_eq10, printed_world_omega)
+
+numbers.start("01_pose_invariant_representation")
 
 # %% [markdown]
 # ## 1. Quaternion exponential and logarithm (Eqs. 12 and 15)
@@ -49,21 +57,31 @@ plots.plot_log_accuracy(save="log_accuracy_atan2_vs_arccos");
 # %%
 q = Q.from_rotation_vector([1e-9, 0.0, 0.0])
 print("rotation of 1e-9 rad:  2 log(q) =", Q.to_rotation_vector(q)[0], "  2 arccos(w) =", 2 * np.arccos(q[0]))
+ours, printed = plots.log_accuracy(np.array([1e-12, 1e-9, 1e-6]))
+numbers.record("log.atan2_relative_error_max", ours.max(), tol=1e-12)
+numbers.record("log.arccos_relative_error[1e-9 rad]", printed[1], tol=1e-6)
+numbers.claim("atan2 recovers rotations down to 1e-12 rad (relative error < 1e-6)", ours.max() < 1e-6)
 
 # %% [markdown]
 # ## 2. The demonstration and the object frame (Fig. 2)
 #
 # The demonstration (`data/ring_on_wire.csv`, regenerated bit for bit by `ring_on_wire_demo()`) is analytic: the
-# ring slides 0.41 m along a wire made of a straight part, a quarter circle and another straight part, with a
-# human-like minimum-jerk speed profile, pauses for 0.3 s, and is then screwed two turns onto a thread (1.5 mm
-# pitch). It is sampled at 1 kHz with small sensor noise (5 µm, 5e-5 rad). The **object frame** rides on the
-# ring; its x axis is the tangent of the wire.
+# ring slides along a wire made of a straight part, a quarter circle and another straight part, with a
+# human-like minimum-jerk speed profile, pauses, and is then screwed onto a thread. It is sampled with small
+# sensor noise. The cell prints the parameters: length, durations, turns, pitch, rate and noise. The **object
+# frame** rides on the ring; its x axis is the tangent of the wire.
 
 # %%
 demo = load_demo("ring_on_wire")
 wire = demo_wire()
 assert np.allclose(demo.positions, ring_on_wire_demo().positions, atol=1e-9)  # the file is regenerable
-print(f"{len(demo.t)} samples at {1 / demo.dt:.0f} Hz, {demo.t[-1]:.1f} s, wire length {wire.length:.3f} m")
+demo_params = RingDemoParameters()
+print(f"{len(demo.t)} samples at {1 / demo.dt:.0f} Hz, {demo.t[-1]:.1f} s")
+print(f"slide {demo_params.slide_duration} s, pause {demo_params.pause} s, screw {demo_params.screw_turns:g} turns "
+      f"of {1e3 * demo_params.thread_pitch:g} mm pitch in {demo_params.screw_duration} s, hold {demo_params.hold} s; "
+      f"noise {1e6 * demo_params.position_noise:g} µm, {demo_params.orientation_noise:g} rad")
+numbers.record("demo.wire_length_m", wire.length, tol=1e-6, unit="m")
+numbers.record("demo.samples", len(demo.t), tol=0)
 
 # %%
 plots.plot_fig2(wire, demo, n_frames=12, save="fig2_object_frames_along_wire");
@@ -85,6 +103,8 @@ inv = encode(demo.positions, demo.quaternions, demo.dt)
 p_rec, q_rec = decode(demo.positions[0], demo.quaternions[0], inv.nu, inv.omega, demo.dt)
 print(f"decode(encode(demo)): largest position error {np.abs(p_rec - demo.positions).max() * 1e3:.3f} mm, "
       f"largest orientation error {np.degrees(Q.angle_between(q_rec, demo.quaternions).max()):.4f} deg")
+numbers.record("decode_encode.position_error_max_mm", np.abs(p_rec - demo.positions).max() * 1e3, tol=0.01,
+               unit="mm", quiet=True)
 
 # %% [markdown]
 # The small residual is the part of each step that is *not* along the x axis — sensor noise and the chord of
@@ -98,12 +118,16 @@ print(f"decode(encode(demo)): largest position error {np.abs(p_rec - demo.positi
 # invariance. The body-frame increment $\bar{\mathbf q}(k-1)\,\mathbf q(k)$ is:
 
 # %%
-g = Q.from_rotation_vector([0.3, -0.5, 0.2])  # rotate the demonstration by 36 degrees
+g = Q.from_rotation_vector([0.3, -0.5, 0.2])  # rotate the demonstration
 moved = Q.rotate(g, demo.positions), Q.multiply(g, demo.quaternions)
 printed_change = np.abs(printed_world_omega(moved[1], demo.dt) - printed_world_omega(demo.quaternions, demo.dt))
 ours_change = np.abs(encode(*moved, demo.dt).omega - inv.omega)
+print(f"rotation of the demonstration: {np.degrees(np.linalg.norm(Q.to_rotation_vector(g))):.0f} deg")
 print(f"change of omega under the rotation: printed Eq. 14 {printed_change.max():.3f} rad/s, "
       f"body frame {ours_change.max():.1e} rad/s")
+numbers.record("invariance.printed_eq14_omega_change_rad_s", printed_change.max(), rel=1e-3, unit="rad/s",
+               quiet=True)
+numbers.claim("the body-frame omega is unchanged by the rotation (< 1e-9 rad/s)", ours_change.max() < 1e-9)
 
 # %% [markdown]
 # **Eq. 10** writes $\Delta\mathbf q = \exp(\boldsymbol\omega\Delta t)$. With Eq. 12's $\exp$ that rotates by
@@ -115,14 +139,29 @@ screw = slice(4300, 6800)  # the screwing part of the demonstration
 q_ours = decode(demo.positions[0], demo.quaternions[screw.start], inv.nu[screw], inv.omega[screw], demo.dt)[1]
 q_printed = integrate_printed_eq10(demo.quaternions[screw.start], inv.omega[screw], demo.dt)
 true_turn = np.sum(inv.omega[screw, 0]) * demo.dt
+turn_ours = np.degrees(np.sum(2 * Q.log(Q.multiply(Q.conjugate(q_ours[:-1]), q_ours[1:]))[:, 0]))
+turn_printed = np.degrees(np.sum(2 * Q.log(Q.multiply(Q.conjugate(q_printed[:-1]), q_printed[1:]))[:, 0]))
 print(f"demonstrated screw turn {np.degrees(true_turn):.0f} deg; rotation rate of the composition: "
-      f"exp(omega dt/2) {np.degrees(np.sum(2 * Q.log(Q.multiply(Q.conjugate(q_ours[:-1]), q_ours[1:]))[:, 0])):.0f} deg, "
-      f"printed exp(omega dt) {np.degrees(np.sum(2 * Q.log(Q.multiply(Q.conjugate(q_printed[:-1]), q_printed[1:]))[:, 0])):.0f} deg")
+      f"exp(omega dt/2) {turn_ours:.0f} deg, printed exp(omega dt) {turn_printed:.0f} deg")
+numbers.record("eq10.turn_ours_deg", turn_ours, tol=0.5, unit="deg", quiet=True)
+numbers.record("eq10.turn_printed_deg", turn_printed, tol=1.0, unit="deg", quiet=True)
+numbers.claim("the printed Eq. 10 turns twice the demonstrated angle", abs(turn_printed - 2 * turn_ours) < 1.0)
 
 # %% [markdown]
 # Eq. 13 takes $\nu = \|\Delta\mathbf p\|/\Delta t$. We use the signed projection on the x axis instead: the
-# norm of sensor noise never averages out (at 1 kHz, 5 µm of noise would add about 0.05 m to a 0.4 m path),
-# and the online phase of Eq. 23 uses the same projection.
+# norm of sensor noise never averages out (the cell below adds up the norms of the noisy steps of the
+# demonstration: they add centimetres to the wire's length), and the online phase of Eq. 23 uses the same
+# projection.
+
+# %%
+norm_path = np.linalg.norm(np.diff(demo.positions, axis=0), axis=1).sum()
+projected_path = np.sum(inv.nu) * demo.dt
+print(f"wire length {wire.length:.3f} m; path as the sum of step norms (Eq. 13) {norm_path:.3f} m, "
+      f"as the sum of projected steps {projected_path:.3f} m")
+numbers.record("eq13.norm_path_excess_m", norm_path - wire.length, tol=0.002, unit="m")
+numbers.record("eq13.projected_path_excess_m", projected_path - wire.length, tol=0.002, unit="m")
+numbers.claim("the norms of the noisy steps add centimetres to the path, the projections less than a millimetre",
+              norm_path - wire.length > 0.01 and abs(projected_path - wire.length) < 0.001)
 #
 # ## 5. Invariances and the phase (Eqs. 16–17; the analogue of Fig. 5, right)
 #
@@ -133,6 +172,7 @@ print(f"demonstrated screw turn {np.degrees(true_turn):.0f} deg; rotation rate o
 # %%
 policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
 print(f"gamma = {DEFAULT_GAMMA} m/rad, phase length {policy.length:.3f} m, {policy.n_basis} basis functions")
+numbers.record("policy.phase_length_m", policy.length, tol=1e-4, unit="m", quiet=True)
 plots.plot_invariances(demo.t, inv, policy, save="fig5_right_invariances_ring_on_wire");
 
 # %% [markdown]
@@ -149,23 +189,31 @@ n_basis_values = pick([5, 10, 20, 30, 40, 60, 80, 120], [10, 30, 60])
 position_error, angle_error = plots.rbf_residuals(demo, n_basis_values, wire.length)
 for n, e, a in zip(n_basis_values, position_error, angle_error):
     print(f"n_basis = {n:4d}: end position error {100 * e:6.3f} % of path, orientation {np.degrees(a):6.2f} deg")
+    numbers.record(f"rbf.end_position_error_pct[n={n}]", 100 * e, tol=0.01, rel=0.05, quiet=True)
+    numbers.record(f"rbf.end_orientation_error_deg[n={n}]", np.degrees(a), tol=0.05, rel=0.05, quiet=True)
+numbers.claim(f"with the default {DEFAULT_N_BASIS} basis functions the end error is below 1 % of the path",
+              position_error[list(n_basis_values).index(DEFAULT_N_BASIS)] < 0.01)
 plots.plot_rbf_residuals(n_basis_values, position_error, angle_error, save="rbf_residual_vs_n_basis");
 
 # %% [markdown]
-# Try it: the sliders refit the policy for a number of basis functions and a $\gamma$ and draw the encoded
-# invariances (under nbconvert the cell runs once with the defaults).
+# Try it: in a live Jupyter session the sliders refit the policy for a number of basis functions and a
+# $\gamma$ and draw the encoded invariances. In an executed copy of this notebook (nbconvert, the HTML site,
+# `PITREPRO_FAST=1`) the cell draws the same plot once, with a coarser fit (20 basis functions) than the
+# default, so that the difference to the figure above is visible.
 
 # %%
-import ipywidgets as widgets
-
-
 def show_fit(n_basis=DEFAULT_N_BASIS, gamma=DEFAULT_GAMMA):
     fitted = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt, n_basis=n_basis, gamma=gamma)
     plots.plot_invariances(demo.t, encode(demo.positions, demo.quaternions, demo.dt, gamma), fitted)
 
 
-widgets.interact(show_fit, n_basis=widgets.IntSlider(DEFAULT_N_BASIS, 5, 150, 5),
-                 gamma=widgets.FloatLogSlider(DEFAULT_GAMMA, base=10, min=-3, max=-1, step=0.25));
+if live_kernel():
+    import ipywidgets as widgets
+
+    widgets.interact(show_fit, n_basis=widgets.IntSlider(DEFAULT_N_BASIS, 5, 150, 5),
+                     gamma=widgets.FloatLogSlider(DEFAULT_GAMMA, base=10, min=-3, max=-1, step=0.25));
+else:
+    show_fit(n_basis=20)
 
 # %% [markdown]
 # ## 7. Reconstruction from other start poses
@@ -183,6 +231,27 @@ rollouts = [policy.rollout(p0, q0) for p0, q0 in starts]
 plots.plot_reconstructions(demo, rollouts, ["rollout from start pose A", "rollout from start pose B"],
                            save="reconstruction_from_two_start_poses");
 
+
+# %% [markdown]
+# "The same motion" exactly: moving the demonstration rigidly onto each start pose, the rollout ends as far from
+# the moved demonstration's end as the rollout from the demonstration's own start does from its end.
+
+# %%
+def end_error(rollout_end, p0, q0):
+    """Distance of a rollout's end from the end of the demonstration moved rigidly onto (p0, q0)."""
+    g = Q.multiply(q0, Q.conjugate(demo.quaternions[0]))
+    return np.linalg.norm(rollout_end - (p0 + Q.rotate(g, demo.positions[-1] - demo.positions[0])))
+
+
+own = end_error(policy.rollout(demo.positions[0], demo.quaternions[0])[0][-1], demo.positions[0],
+                demo.quaternions[0])
+others = [end_error(p[-1], p0, q0) for (p, _), (p0, q0) in zip(rollouts, starts)]
+print(f"end error from the demonstration's start {1e3 * own:.3f} mm; from A and B "
+      + ", ".join(f"{1e3 * e:.3f} mm" for e in others))
+numbers.record("reconstruction.end_error_mm", 1e3 * own, tol=0.01, rel=0.05, unit="mm", quiet=True)
+numbers.claim("rollouts from other start poses end exactly as the moved demonstration (within 1 µm)",
+              all(abs(e - own) < 1e-6 for e in others))
+
 # %% [markdown]
 # ## 8. Fig. 1, quantitatively
 #
@@ -195,6 +264,12 @@ angles = np.radians(pick([0.5, 1, 2, 3, 5], [1, 5]))
 predefined, invariant = plots.fig1_end_errors(demo, policy, angles, rng=3)
 for a, e1, e2 in zip(angles, predefined, invariant):
     print(f"{np.degrees(a):.1f} deg: predefined {1e3 * e1:5.1f} mm, invariant policy {1e3 * e2:4.2f} mm")
+numbers.record("fig1.predefined_end_error_mm", 1e3 * predefined, tol=0.01, rel=0.01, unit="mm", quiet=True)
+numbers.record("fig1.invariant_end_error_mm", 1e3 * invariant, tol=0.01, rel=0.05, unit="mm", quiet=True)
+numbers.claim("the predefined trajectory's end error grows with the orientation error",
+              bool(np.all(np.diff(predefined) > 0)))
+numbers.claim("the invariant policy ends closer than the predefined trajectory at every angle",
+              bool(np.all(invariant < predefined)))
 plots.plot_fig1(angles, predefined, invariant, save="fig1_orientation_error_end_error");
 
 # %% [markdown]

@@ -27,23 +27,28 @@
 # thread), pulled toward the desired pose by an impedance law (a spring and a damper, as Eqs. 29–30 of the paper
 # with constant stiffness), with Coulomb and viscous friction along and about the wire. The wire can be moved
 # and turned while the ring runs, and the plant reports the force the wire has to take (the *constraint force*).
-# Every run below takes well under a second.
+# Every run below simulates the whole task at 1 kHz in numpy; every number the text states is printed or
+# checked (`numbers.record`, `numbers.claim`) by the cells, in full and in `PITREPRO_FAST=1` mode.
 
 # %%
 import numpy as np
 
-from pitrepro.config import pick
+from pitrepro import numbers
+from pitrepro.config import live_kernel, pick
 from pitrepro.data import demo_wire, load_demo
 from pitrepro.execution import DEFAULT_DELTA, DEFAULT_LEAD_TIME, ExecutorParams, PolicyExecutor
 from pitrepro.plants import FRICTION
 from pitrepro.plots import execution as plots
 from pitrepro.representation import InvariantPolicy
 
+numbers.start("02_phase_and_lag_compensation")
 demo = load_demo("ring_on_wire")
 policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+plant_params = plots.demo_plant().params
 print(f"policy: phase length {policy.length:.3f} m, demonstrated duration {policy.duration:.1f} s, "
-      f"gamma = {policy.gamma} m/rad")
-print("plant:", plots.demo_plant().params)
+      f"gamma = {policy.gamma} m/rad; control period {1e3 * demo.dt:g} ms")
+print("plant:", plant_params)
+print("executor defaults:", ExecutorParams())
 
 # %% [markdown]
 # ## 1. Why the offline phase (Eq. 17) cannot serve online
@@ -74,15 +79,23 @@ print("plant:", plots.demo_plant().params)
 # other axis. Where the policy commands almost no rotation ($\|\hat{\boldsymbol\omega}\| < \omega_{ref}$ =
 # 0.05 rad/s) its axis is noise, and the rotation term fades out.
 #
-# The experiment: the wire sways while the policy runs — it rolls by ±0.1 rad about its first straight part
-# (the free end swings out of the plane of the wire) and is lifted by ±3 cm. Both motions are orthogonal to the
-# wire everywhere, as the paper requires ("the assembled object must never move in the direction of the current
-# tangent"). The *true* phase is Eq. 17 applied to the ring's motion relative to the wire.
+# The experiment: the wire sways while the policy runs — it rolls about its first straight part (the free end
+# swings out of the plane of the wire) and is lifted and lowered (amplitudes printed below). Both motions are
+# orthogonal to the wire everywhere, as the paper requires ("the assembled object must never move in the
+# direction of the current tangent"). The *true* phase is Eq. 17 applied to the ring's motion relative to the
+# wire.
 
 # %%
-tracking = plots.run_phase_tracking(policy, amplitude=0.1, lift=0.03)
+roll, lift = 0.1, 0.03
+print(f"the wire rolls by ±{roll} rad and is lifted by ±{100 * lift:g} cm")
+tracking = plots.run_phase_tracking(policy, amplitude=roll, lift=lift)
 print(f"largest error, as a fraction of the phase length: projection (Eq. 23) {100 * tracking.projected_error:.2f} %, "
       f"world arc length (Eq. 17) {100 * tracking.world_error:.0f} %")
+numbers.record("phase.projected_error_pct", 100 * tracking.projected_error, tol=0.05, rel=0.05, quiet=True)
+numbers.record("phase.world_error_pct", 100 * tracking.world_error, tol=0.5, rel=0.05, quiet=True)
+numbers.claim("the projected phase stays within about 1 % (< 1.5 %) of the true phase",
+              tracking.projected_error < 0.015)
+numbers.claim("the world arc length is off by more than ten times as much", tracking.world_error > 10 * tracking.projected_error)
 
 # %%
 plots.plot_phase_tracking(tracking, save="execution_phase_on_moving_wire");
@@ -101,8 +114,8 @@ plots.plot_phase_tracking(tracking, save="execution_phase_on_moving_wire");
 # spring force balances the damping.
 #
 # We place the desired pose `lead_time` × (commanded phase rate) ahead, with `lead_time` a named parameter
-# (default 10 samples = 10 ms). That alone still does not do it, as the table shows (δ = 0 switches the lag
-# compensation of the next section off):
+# (default `DEFAULT_LEAD_TIME`, printed in the table). That alone still does not do it, as the table shows
+# (δ = 0 switches the lag compensation of the next section off):
 
 # %%
 def run_without_compensation(friction, lead_time):
@@ -111,20 +124,32 @@ def run_without_compensation(friction, lead_time):
 
 
 wire_length = demo_wire().length
+stalls = {}
 for friction in (False, True):
     for lead_time in pick((1e-3, DEFAULT_LEAD_TIME, 0.05, 0.1), (1e-3, DEFAULT_LEAD_TIME, 0.1)):
         trace = run_without_compensation(friction, lead_time)
         result = (f"end reached at {trace.reached_at:.2f} s" if trace.reached_at
                   else f"after {trace.t[-1]:.0f} s the ring is at {100 * trace.sigma[-1] / wire_length:.0f} % of the wire")
         print(f"{'with' if friction else 'without'} friction, δ = 0, lead_time = {1e3 * lead_time:4.0f} ms: {result}")
+        key = f"{'friction' if friction else 'frictionless'}, lead {1e3 * lead_time:g} ms"
+        numbers.record(f"stall.reached[{key}]", trace.reached_at is not None, quiet=True)
+        numbers.record(f"stall.progress_pct[{key}]", 100 * trace.sigma[-1] / wire_length, tol=0.5, quiet=True)
+        stalls[friction, lead_time] = trace
 print(f"(demonstrated duration {policy.duration:.1f} s; friction: {FRICTION})")
+numbers.claim("with friction, the default lead alone does not bring the ring to the end",
+              stalls[True, DEFAULT_LEAD_TIME].reached_at is None)
 
 # %% [markdown]
 # Without friction the ring moves at the speed where the spring force of the lead balances the damper,
-# $K_p\,\hat\nu\,t_{lead} = D\,v$: it follows the policy's speed only if $t_{lead} \approx D/K_p$ (52 ms for
-# this plant); shorter, it creeps, longer, it runs ahead of the demonstrated speed. Friction adds a dead band on
-# top. A fixed lead would have to be tuned to the robot's stiffness,
-# damping and friction, which change with the task.
+# $K_p\,\hat\nu\,t_{lead} = D\,v$: it follows the policy's speed only if $t_{lead} \approx D/K_p$ (printed
+# below for this plant); shorter, it creeps, longer, it runs ahead of the demonstrated speed. Friction adds a
+# dead band on top. A fixed lead would have to be tuned to the robot's stiffness, damping and friction, which
+# change with the task.
+
+# %%
+damping = 2 * plant_params.damping_ratio * np.sqrt(plant_params.stiffness * plant_params.mass)
+print(f"D / K_p = {1e3 * damping / plant_params.stiffness:.1f} ms (D = {damping:.0f} N s/m, "
+      f"K_p = {plant_params.stiffness:g} N/m)")
 #
 # ## 3. Adaptive lag compensation (Eqs. 24–25)
 #
@@ -140,8 +165,8 @@ print(f"(demonstrated duration {policy.duration:.1f} s; friction: {FRICTION})")
 # \boldsymbol\omega\|$? A norm is never negative: its integral only grows, so $s^*$ would run away as soon as the
 # robot moves faster than commanded or the wire moves sideways. With the sign, Eq. 25 is an integral controller on
 # the phase lag: the lag stops growing when the robot moves at the commanded rate. The floor $\dot s_{min}$
-# (0.01 m/s) lets $s^*$ cross a point where the policy's invariances vanish (a pause), where the measured phase
-# alone would never advance.
+# (`min_phase_rate` of the executor defaults printed at the top) lets $s^*$ cross a point where the policy's
+# invariances vanish (a pause), where the measured phase alone would never advance.
 #
 # **Where the compensation acts.** The invariances are read at $s^*$ (Eqs. 26–27), and the desired pose is placed
 # `lead_time` × $\dot s_d$ **plus** $s^* - s$ ahead of the measured pose along the policy's path: the measured pose
@@ -154,68 +179,110 @@ print(f"(demonstrated duration {policy.duration:.1f} s; friction: {FRICTION})")
 lag = plots.run_lag_compensation(policy, deltas=(0.0, DEFAULT_DELTA), friction=True)
 for delta, trace in lag.items():
     reached = f"at {trace.reached_at:.2f} s" if trace.reached_at else "never"
-    print(f"δ = {delta:g}: end reached {reached}; largest s* - s = {1e3 * np.max(trace.commands['s_star'] - trace.commands['s']):.1f} mm")
+    lead_max = np.max(trace.commands['s_star'] - trace.commands['s'])
+    print(f"δ = {delta:g}: end reached {reached}; largest s* - s = {1e3 * lead_max:.1f} mm")
+    numbers.record(f"lag.reached[delta={delta:g}]", trace.reached_at is not None, quiet=True)
+    numbers.record(f"lag.largest_lead_mm[delta={delta:g}]", 1e3 * lead_max, tol=0.2, rel=0.05, quiet=True)
+    if trace.reached_at is not None:
+        numbers.record(f"lag.reached_at_s[delta={delta:g}]", trace.reached_at, tol=0.05, quiet=True)
+compensated = lag[DEFAULT_DELTA]
+compensated_lead = np.max(compensated.commands['s_star'] - compensated.commands['s'])
+numbers.claim("with δ = 0 the ring never reaches the end", lag[0.0].reached_at is None)
+numbers.claim(f"with δ = {DEFAULT_DELTA:g} the compensated phase runs millimetres (1-20 mm) ahead",
+              1e-3 < compensated_lead < 2e-2)
+numbers.claim(f"with δ = {DEFAULT_DELTA:g} the ring reaches the end within the demonstrated duration",
+              compensated.reached_at is not None and compensated.reached_at < policy.duration)
 
 # %%
 plots.plot_lag_compensation(lag, policy, save="execution_lag_compensation");
 
 # %% [markdown]
-# With δ = 0 the desired pose sits 10 ms ahead of a ring that does not move: the spring pulls with a fraction of
-# a newton, friction holds, the measured phase never advances, and the commanded invariances stay those of the
-# very start. With δ = 1 the compensated phase runs a few millimetres ahead of the measured one while the ring
-# accelerates (top right), and shrinks again when the demonstration slows down: the ring slides, turns the
-# two-turn thread and reaches the end well within the demonstrated time. (It is even faster than the
-# demonstration: phase-driven execution skips the demonstrator's pause and hold, and the RBF fit does not
-# reproduce the very slow start and end of a minimum-jerk motion.)
-#
-# Try other gains: the slider re-runs the friction scenario for one δ (under nbconvert the cell runs once with
-# the default).
+# With δ = 0 the desired pose sits `lead_time` ahead of a ring that does not move: the spring pulls with a
+# fraction of a newton (the cell below prints it), friction holds, the measured phase never advances, and the
+# commanded invariances stay those of the very start. With δ = 1 the compensated phase runs millimetres ahead
+# of the measured one while the ring accelerates (top right; the largest lead is printed above), and shrinks
+# again when the demonstration slows down: the ring slides, turns the thread and reaches the end within the
+# demonstrated time. (It is even faster than the demonstration: phase-driven execution skips the
+# demonstrator's pause and hold, and the RBF fit does not reproduce the very slow start and end of a
+# minimum-jerk motion.)
 
 # %%
-import ipywidgets as widgets
+uncompensated = PolicyExecutor(policy, demo.dt, params=ExecutorParams(delta=0.0))
+uncompensated.reset(demo.positions[0], demo.quaternions[0])
+first = uncompensated.step(demo.positions[0], demo.quaternions[0])  # the ring has not moved
+spring = plant_params.stiffness * first.lead
+print(f"δ = 0: desired pose {1e3 * first.lead:.3f} mm ahead, spring force {spring:.2f} N; "
+      f"Coulomb friction {FRICTION['coulomb_force']} N")
+numbers.claim("the default lead's spring force at the start is a fraction of a newton, below the friction",
+              spring < 1.0 and spring < FRICTION["coulomb_force"])
 
+# %% [markdown]
+# Try other gains: in a live Jupyter session the slider re-runs the friction scenario for one δ. In an executed
+# copy of this notebook the cell draws the same plot once, for δ = 3.
 
+# %%
 def show_delta(delta=DEFAULT_DELTA):
     traces = plots.run_lag_compensation(policy, deltas=(0.0, delta), friction=True)
     plots.plot_lag_compensation(traces, policy)
 
 
-widgets.interact(show_delta, delta=widgets.FloatSlider(DEFAULT_DELTA, min=0.0, max=5.0, step=0.25,
-                                                       continuous_update=False));
+if live_kernel():
+    import ipywidgets as widgets
+
+    widgets.interact(show_delta, delta=widgets.FloatSlider(DEFAULT_DELTA, min=0.0, max=5.0, step=0.25,
+                                                           continuous_update=False));
+else:
+    show_delta(3.0)
 
 # %% [markdown]
 # ## 4. The same policy on a moving wire: invariant execution versus replay
 #
 # The point of the whole representation: the policy never refers to where the wire is. We let the wire sway
-# harder (roll ±0.2 rad, lift ±3 cm) and compare
+# harder (twice the roll of §1; amplitudes printed below) and compare
 #
 # * the invariant policy, executed as above, and
 # * a **replay** of the demonstrated world-frame trajectory, sample by sample — what a position-controlled robot
 #   taught by demonstration would do.
 #
 # The plant's wire takes the part of the impedance force orthogonal to it (the constraint force); past
-# `jam_force` = 100 N the ring wedges on the wire and cannot move for that step (cf. the stuck replay of the
-# paper's Fig. 6, left).
+# `jam_force` (printed below) the ring wedges on the wire and cannot move for that step (cf. the stuck replay of
+# the paper's Fig. 6, left).
 
 # %%
-versus = plots.run_invariant_vs_replay(policy, demo, amplitude=0.2, lift=0.03)
+roll, lift = 0.2, 0.03
+print(f"the wire rolls by ±{roll} rad and is lifted by ±{100 * lift:g} cm; jam_force = {plant_params.jam_force:g} N")
+versus = plots.run_invariant_vs_replay(policy, demo, amplitude=roll, lift=lift)
 for name in ("invariant", "replay"):
     trace = versus[name]
     reached = f"at {trace.reached_at:.2f} s" if trace.reached_at else "never"
     print(f"{name:9s}: end reached {reached}; constraint force max {trace.constraint_force.max():6.1f} N, "
           f"median {np.median(trace.constraint_force):5.1f} N; jammed {100 * trace.jammed.mean():4.1f} % of the time")
-print(f"ratio of the largest constraint forces: {versus['replay'].constraint_force.max() / versus['invariant'].constraint_force.max():.1f}")
+    numbers.record(f"versus.{name}.reached", trace.reached_at is not None, quiet=True)
+    numbers.record(f"versus.{name}.constraint_force_max_N", trace.constraint_force.max(), tol=0.5, rel=0.05,
+                   quiet=True)
+    numbers.record(f"versus.{name}.constraint_force_median_N", np.median(trace.constraint_force), tol=0.5,
+                   rel=0.05, quiet=True)
+    numbers.record(f"versus.{name}.jammed_pct", 100 * trace.jammed.mean(), tol=1.0, rel=0.05, quiet=True)
+ratio = versus['replay'].constraint_force.max() / versus['invariant'].constraint_force.max()
+print(f"ratio of the largest constraint forces: {ratio:.1f}")
+replay, invariant = versus["replay"], versus["invariant"]
+numbers.claim("the replay pulls with well over the jam force and does not finish",
+              replay.constraint_force.max() > plant_params.jam_force and replay.reached_at is None)
+numbers.claim("the invariant policy reaches the end and never jams",
+              invariant.reached_at is not None and not invariant.jammed.any())
+numbers.claim("the invariant policy's largest constraint force is at most a fifth of the replay's", ratio >= 5)
 
 # %%
 plots.plot_invariant_vs_replay(versus, demo, save="execution_invariant_vs_replay_moving_wire");
 
 # %% [markdown]
-# The replay pulls the ring toward where the wire *was*; the wire has to push back with up to a couple of hundred
-# newtons, the ring jams again and again and does not finish the screw. The invariant policy follows the wire:
+# The replay pulls the ring toward where the wire *was*; the wire has to push back with well over the jam
+# force, the ring jams again and again and does not finish the screw. The invariant policy follows the wire:
 # its desired pose is always a few millimetres ahead of where the ring *is*, along the policy's own path. The
-# force it leaves to the wire, about 10–20 N, is not the policy's doing: it is the plant's damper resisting the
-# motion of the wire that carries the ring (the damping acts on the absolute velocity, as in Eq. 29). A fully
-# compliant controller in the directions orthogonal to the task, as Sec. III proposes, would remove most of it.
+# force it leaves to the wire (printed above, a fraction of the replay's) is not the policy's doing: it is the
+# plant's damper resisting the motion of the wire that carries the ring (the damping acts on the absolute
+# velocity, as in Eq. 29). A fully compliant controller in the directions orthogonal to the task, as Sec. III
+# proposes, would remove most of it.
 #
 # ## 5. Limits worth knowing
 #
@@ -225,14 +292,16 @@ plots.plot_invariant_vs_replay(versus, demo, save="execution_invariant_vs_replay
 # * **One scalar phase for two motions.** The phase adds metres and $\gamma$ × radians. When translation sticks
 #   while rotation moves freely, the rotation advances the phase and the translation is lost. Near the end of the
 #   slide the fitted policy already blends in the screw rotation (the demonstrator's pause has no phase length),
-#   and the ring stops translating about 1.4 mm short of the end of the slide. The plant's thread catches it in a
-#   chamfer of two pitches and from then on couples the two motions (the ring advances only by screwing, as on a
-#   real thread); without the chamfer the ring would turn the whole screw in place, short of the thread.
+#   and the ring stops translating a little short of the end of the slide. The plant's thread catches it in a
+#   chamfer (`thread_lead_in` of the plant parameters printed at the top) and from then on couples the two
+#   motions (the ring advances only by screwing, as on a real thread); without the chamfer the ring would turn
+#   the whole screw in place, short of the thread.
 # * **Friction dead band.** An offset-driven impedance stops wherever the spring force drops below Coulomb
-#   friction, $F_c/K_p$ (1 mm here); the paper's controller adds a dithering force (Eq. 36, notebook 03).
-# * **Speed.** A step of the executor takes a few tens of microseconds (`python -m pitrepro bench execution`).
+#   friction, $F_c/K_p$ (printed below); the paper's controller adds a dithering force (Eq. 36, notebook 03).
+# * **Speed.** `python -m pitrepro bench execution` measures the time of one executor step.
 
 # %%
+print(f"friction dead band F_c / K_p = {1e3 * FRICTION['coulomb_force'] / plant_params.stiffness:.1f} mm")
 executor = PolicyExecutor(policy, demo.dt)
 executor.reset(demo.positions[0], demo.quaternions[0])
 command = executor.step(demo.positions[1], demo.quaternions[1])

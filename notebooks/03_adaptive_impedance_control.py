@@ -29,18 +29,26 @@
 # 6. Fig. 3, the block scheme of the incremental controller;
 # 7. a Meshcat view of the run.
 #
-# Everything runs in `PITREPRO_FAST=1` mode in under a minute (shorter pushes); the numbers quoted in the text
-# are printed by the cells, so they always match the run.
+# Under `PITREPRO_FAST=1` the pushes are shorter. Every number the text states is printed or checked by a cell
+# (`numbers.record`, `numbers.claim`), so the text holds for the run shown, in full and in FAST mode.
 
 # %%
 import numpy as np
 
-from pitrepro.config import fast_mode, pick
+from pitrepro import numbers
+from pitrepro.config import fast_mode, live_kernel, pick
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.experiments.rod import RodScenario, run_tilted_rod
 from pitrepro.plots import control as plots
+from pitrepro.sim.world import WorldConfig
 
+numbers.start("03_adaptive_impedance_control")
 print("fast mode:", fast_mode())
+
+
+def p99_lateral(run):
+    """99th percentile of the lateral contact force during the motion, N (robust, unlike the peak: one impact)."""
+    return float(np.percentile(run.lateral_force[run.t >= 0], 99))
 
 # %% [markdown]
 # ## 1. The task in the object frame
@@ -89,7 +97,9 @@ params = AICParameters()
 print(f"k_ps = {params.k_ps:g} N s/m^2, bounds k_p_max = {params.k_p_max} N/m")
 print(f"k_os = {params.k_os:g} N m s/rad^2, bounds k_o_max = {params.k_o_max} N m/rad")
 controller = AdaptiveImpedanceController(params, np.full(7, 87.0), 1e-3)
-print("stiffness for nu = 0.02 m/s, omega = (0.1, 0, 0) rad/s:", controller.stiffness(0.02, [0.1, 0, 0]))
+example_stiffness = controller.stiffness(0.02, [0.1, 0, 0])
+print("stiffness for nu = 0.02 m/s, omega = (0.1, 0, 0) rad/s:", example_stiffness)
+numbers.record("stiffness.example", list(example_stiffness), rel=1e-9, quiet=True)
 
 # %%
 plots.plot_variable_stiffness(params, save="aic_variable_stiffness")
@@ -97,13 +107,13 @@ plots.plot_variable_stiffness(params, save="aic_variable_stiffness")
 # %% [markdown]
 # ## 3. A ring on a tilted rod: constant stiffness vs variable compliance
 #
-# The FR3 holds a ring (inner radius 6.5 mm) threaded on a rod of radius 5 mm: 1.5 mm of clearance. The robot
-# *believes* the rod runs along its current object $x$ axis and commands a straight line along it at
-# $\nu = 2$ cm/s with $\omega = 0$. The real rod is turned by 3° about the vertical. After 12 cm the believed
-# line is $0.12\sin 3° \approx 6.3$ mm away from the rod — four times the clearance.
+# The FR3 holds a ring threaded on a rod with a little clearance. The robot *believes* the rod runs along its
+# current object $x$ axis and commands a straight line along it at a constant $\nu$ with $\omega = 0$. The real
+# rod is turned by a few degrees about the vertical, so that by the end of the push the believed line is farther
+# from the rod than the clearance allows (the cell prints the geometry).
 #
-# * **Constant stiffness** (`variable_stiffness=False`, the full diagonal at the upper bounds, 2000 N/m and
-#   60 N m/rad): the controller pulls the ring towards the believed line and the rod pushes back.
+# * **Constant stiffness** (`variable_stiffness=False`, the full diagonal at the upper bounds `k_p_max` and
+#   `k_o_max` printed above): the controller pulls the ring towards the believed line and the rod pushes back.
 # * **Variable compliance** (Eqs. 31–33): stiff only along the ring axis, compliant laterally and in rotation;
 #   the rod steers the ring, and the object frame (hence the direction of the push) turns with it.
 #
@@ -112,13 +122,34 @@ plots.plot_variable_stiffness(params, save="aic_variable_stiffness")
 
 # %%
 scenario = RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.05))
+clearance = WorldConfig().ring_inner_radius - scenario.rod_radius
+offset = scenario.travel * np.sin(np.radians(scenario.tilt_deg))
+print(f"ring inner radius {1e3 * WorldConfig().ring_inner_radius:.1f} mm, rod radius {1e3 * scenario.rod_radius:.1f} mm: "
+      f"clearance {1e3 * clearance:.1f} mm; nu = {100 * scenario.nu:g} cm/s, tilt {scenario.tilt_deg:g} deg")
+print(f"after {100 * scenario.travel:g} cm the believed line is {1e3 * offset:.1f} mm from the rod, "
+      f"{offset / clearance:.1f} times the clearance")
+numbers.claim("by the end of the push the believed line is more than the clearance away from the rod",
+              offset > clearance)
 runs = {
     "constant stiffness": run_tilted_rod(AICParameters(variable_stiffness=False), scenario),
     "variable compliance (Eqs. 31-33)": run_tilted_rod(AICParameters(), scenario),
     "variable compliance, d_o,min = 0.5": run_tilted_rod(AICParameters(d_o_min=[0.5] * 3), scenario),
 }
-for label, run in runs.items():
-    print(f"{label:36s}", {k: round(v, 3) for k, v in run.summary().items()})
+for (label, run), key in zip(runs.items(), ("constant", "variable", "variable_d_o_min_0.5")):
+    summary = run.summary()
+    print(f"{label:36s}", {k: round(v, 3) for k, v in summary.items()}, f"p99 {p99_lateral(run):.3f} N")
+    numbers.record(f"tilted_rod.{key}.lateral_force_peak_N", summary["lateral_force_peak_N"], tol=0.5, rel=0.3,
+                   quiet=True)
+    numbers.record(f"tilted_rod.{key}.lateral_force_p99_N", p99_lateral(run), tol=0.1, rel=0.1, quiet=True)
+    numbers.record(f"tilted_rod.{key}.lateral_force_rms_N", summary["lateral_force_rms_N"], tol=0.02, rel=0.05,
+                   quiet=True)
+    numbers.record(f"tilted_rod.{key}.progress_m", summary["progress_m"], tol=0.002, quiet=True)
+constant, variable, low_floor = runs.values()
+numbers.claim("with the variable compliance the lateral force stays small: RMS below a third of the "
+              "constant stiffness's", variable.summary()["lateral_force_rms_N"]
+              < constant.summary()["lateral_force_rms_N"] / 3)
+numbers.claim("the default damping floors cost larger contact transients than d_o,min = 0.5 (p99 of the "
+              "lateral force)", p99_lateral(variable) > p99_lateral(low_floor))
 
 # %%
 plots.plot_lateral_force(runs, save="aic_tilted_rod_lateral_force")
@@ -128,18 +159,31 @@ plots.plot_rod_paths(runs, save="aic_tilted_rod_paths")
 
 # %% [markdown]
 # With constant stiffness the lateral force grows with the distance between the believed line and the rod once
-# the clearance is used up (about $k\,(L\sin 3° - 1.5\,\mathrm{mm})$), and a stiff orientation keeps the ring
-# tilted against the rod as well. With the variable compliance the force stays near zero: what is left is the
-# damping of the lateral motion and contact transients when the ring touches the rod.
+# the clearance is used up (about $k\,(L\sin 3° - 1.5\,\mathrm{mm})$ at the end of a push of length $L$; the
+# cell below compares it with the run), and a stiff orientation keeps the ring tilted against the rod as well.
+# With the variable compliance the force stays small: what is left is the damping of the lateral motion and
+# contact transients when the ring touches the rod.
+
+# %%
+predicted = AICParameters().k_p_max[1] * (offset - clearance)
+print(f"constant stiffness: k (L sin tilt - clearance) = {predicted:.2f} N; "
+      f"99th percentile of the run's lateral force {p99_lateral(constant):.2f} N")
+numbers.claim("the constant-stiffness force is about k (L sin tilt - clearance) (within 30 %)",
+              abs(p99_lateral(constant) / predicted - 1) < 0.3)
 #
 # **The damping floors matter.** Where a stiffness is zero, only the floor $d_{\min}$ resists motion. The default
-# floors ($d_{o,\min} = 5$ N m s/rad, $d_{p,\min} = 50$ N s/m) were measured on the bent rod of
+# floors ($d_{o,\min}$ and $d_{p,\min}$ of `AICParameters`, printed below) were chosen on the bent rod of
 # `pitrepro.experiments.wire`, where the hand must not turn by itself: with only the tangent stiff, the arm's task
-# inertia couples the tangential force into a small torque, and with $d_{o,\min} = 0.5$ the ring axis turns 10.8°
-# over 13 cm of straight rod, after which the ring wedges where the bend starts. Here, on a straight rod, the ring
-# has to turn by 3° to line up with the rod, and the rotational floor makes the rod work for that: brief contact
-# transients of a few newtons. With $d_{o,\min} = 0.5$ (third run) the rod turns the ring cheaply and the force
-# stays near 1 N.
+# inertia couples the tangential force into a small torque, and with a low rotational floor ($d_{o,\min} = 0.5$)
+# the ring axis turns away along the straight part and the ring wedges where the bend starts (the test
+# `tests/test_wire.py` runs that case). Here, on a straight rod, the ring has to turn by the tilt to line up with
+# the rod, and the rotational floor makes the rod work for that: the contact transients are larger than with
+# $d_{o,\min} = 0.5$ (third run), where the rod turns the ring cheaply. The cell above compares the 99th
+# percentile of the lateral force; the peak is a single impact and the least reproducible number of a run.
+# The default floors:
+
+# %%
+print(f"d_o,min = {params.d_o_min} N m s/rad, d_p,min = {params.d_p_min} N s/m")
 
 # %% [markdown]
 # ## 4. Force feedback (Eqs. 34–35)
@@ -158,9 +202,16 @@ feedback_runs = {
     "variable compliance": runs["variable compliance (Eqs. 31-33)"],
     "variable + force feedback (K_f = 0.5)": run_tilted_rod(AICParameters(k_f=[0.5] * 3, k_m=[0.5] * 3), scenario),
 }
-for label, run in feedback_runs.items():
+for (label, run), key in zip(feedback_runs.items(), ("constant", "constant_feedback", "variable", "variable_feedback")):
     print(f"{label:40s} peak {run.summary()['lateral_force_peak_N']:.2f} N, "
           f"rms {run.summary()['lateral_force_rms_N']:.2f} N")
+    numbers.record(f"feedback.{key}.lateral_force_rms_N", run.summary()["lateral_force_rms_N"], tol=0.02,
+                   rel=0.05, quiet=True)
+rms = {key: run.summary()["lateral_force_rms_N"] for key, run in feedback_runs.items()}
+numbers.claim("force feedback lowers the constant controller's RMS contact force",
+              rms["constant + force feedback (K_f = 1)"] < rms["constant stiffness"])
+numbers.claim("the variable compliance has a lower RMS contact force than the constant controller with force "
+              "feedback", rms["variable compliance"] < rms["constant + force feedback (K_f = 1)"])
 
 # %%
 plots.plot_lateral_force(feedback_runs, save="aic_force_feedback_lateral_force")
@@ -180,10 +231,11 @@ plots.plot_lateral_force(feedback_runs, save="aic_force_feedback_lateral_force")
 #
 # $$\mathbf{f}_a(k) = \mathbf{R}_o\mathbf{e}_x\,\kappa\,|\mathbf{e}_p(k)|\,(\sin(k\pi/4) + 1),$$
 #
-# a 125 Hz oscillation at our 1 kHz rate whose amplitude grows with the tracking error. (We give it the sign of
-# the commanded motion and, with `dither_error="tangential"`, use only the tangential error: the lateral error
-# is what the compliant axes are supposed to accumulate.) The scenario below is slower ($\nu$ = 1 cm/s, so
-# $k_x$ = 500 N/m) with ring–rod friction 0.6 and 0.5 N m of Coulomb friction in every joint.
+# an oscillation with a period of 8 control steps (the cell prints its frequency at our control rate) whose
+# amplitude grows with the tracking error. (We give it the sign of the commanded motion and, with
+# `dither_error="tangential"`, use only the tangential error: the lateral error is what the compliant axes are
+# supposed to accumulate.) The scenario below is slower, with ring–rod friction and Coulomb friction in every
+# joint (printed below).
 
 # %%
 friction = RodScenario(tilt_deg=3.0, nu=0.01, travel=pick(0.05, 0.02), tool_friction=0.6, joint_friction=0.5)
@@ -194,10 +246,18 @@ def dither_run(kappa):
                           friction)
 
 
-dither_runs = {f"κ = {kappa:g} N/m": dither_run(kappa) for kappa in (0.0, 2000.0, 10000.0)}
-for label, run in dither_runs.items():
+k_x = AdaptiveImpedanceController(AICParameters(k_ps=5e4), np.full(7, 87.0), 1e-3).stiffness(friction.nu, [0, 0, 0])[0]
+print(f"dither frequency {1 / (8 * 1e-3):.0f} Hz at 1 kHz; nu = {100 * friction.nu:g} cm/s, so k_x = {k_x:g} N/m; "
+      f"ring-rod friction {friction.tool_friction}, joint friction {friction.joint_friction} N m")
+kappas = (0.0, 2000.0, 10000.0)
+dither_runs = {f"κ = {kappa:g} N/m": dither_run(kappa) for kappa in kappas}
+for (label, run), kappa in zip(dither_runs.items(), kappas):
     print(f"{label:16s} final lag {run.summary()['lag_m'] * 1e3:.2f} mm, "
           f"peak lateral force {run.summary()['lateral_force_peak_N']:.2f} N")
+    numbers.record(f"dither.final_lag_mm[kappa={kappa:g}]", run.summary()["lag_m"] * 1e3, tol=0.1, rel=0.1,
+                   quiet=True)
+lags = [run.summary()["lag_m"] for run in dither_runs.values()]
+numbers.claim("a larger dither amplitude κ leaves a smaller final lag", lags[0] > lags[1] > lags[2])
 
 # %%
 plots.plot_tracking(dither_runs, save="aic_dither_tracking")
@@ -206,28 +266,22 @@ plots.plot_tracking(dither_runs, save="aic_dither_tracking")
 plots.plot_dither_force(dither_runs["κ = 2000 N/m"], save="aic_dither_force")
 
 # %% [markdown]
-# Try other amplitudes with the slider (it re-runs the short friction scenario; in an executed, static copy
-# of this notebook the slider shows but does nothing).
+# Try other amplitudes: in a live Jupyter session the slider re-runs the friction scenario for one κ. In an
+# executed copy of this notebook the cell runs it once, for κ = 5000 N/m.
 
 # %%
-try:
+def show_kappa(kappa=5000.0):
+    run = dither_run(float(kappa))
+    print(f"κ = {kappa:g} N/m: final lag {run.summary()['lag_m'] * 1e3:.2f} mm")
+
+
+if live_kernel():
     import ipywidgets as widgets
-    from IPython.display import display
 
-    output = widgets.Output()
-
-    def on_kappa(change):
-        with output:
-            output.clear_output()
-            run = dither_run(float(change["new"]))
-            print(f"κ = {change['new']:g} N/m: final lag {run.summary()['lag_m'] * 1e3:.2f} mm")
-
-    slider = widgets.FloatSlider(value=2000.0, min=0.0, max=20000.0, step=500.0, description="κ [N/m]",
-                                 continuous_update=False)
-    slider.observe(on_kappa, names="value")
-    display(slider, output)
-except ImportError:
-    print("ipywidgets is not installed: no slider")
+    widgets.interact(show_kappa, kappa=widgets.FloatSlider(value=2000.0, min=0.0, max=20000.0, step=500.0,
+                                                           description="κ [N/m]", continuous_update=False));
+else:
+    show_kappa(5000.0)
 
 # %% [markdown]
 # ## 6. Fig. 3: the incremental controller
@@ -243,20 +297,22 @@ plots.draw_fig3_block_scheme(save="fig3_block_scheme")
 # %% [markdown]
 # ## 7. Meshcat view of the run
 #
-# The scene mirrors every PyBullet body (the FR3 meshes, the ring of 16 capsules, the capsule-chain rod) and
-# records an animation of the variable-compliance run. It is embedded as static HTML, so it plays in the saved
-# notebook without a Meshcat server (under `PITREPRO_FAST=1` no live server is started at all).
+# The scene mirrors every PyBullet body (the FR3 meshes, the ring, the rod) and records an animation of the
+# variable-compliance run; the camera is framed on the ring and the rod. It is embedded as static HTML, so it
+# plays in the saved notebook without a Meshcat server. A live server is started only in a live Jupyter session
+# (never under nbconvert, the notebook runner or `PITREPRO_FAST=1`).
 
 # %%
 from pitrepro.viz import Scene  # noqa: E402
 
-scene = Scene(fps=25)  # returns at once; a live server (full mode only) starts in the background
-scene.set_camera((1.3, -1.1, 0.9))
-print(f"live viewer: {scene.url or 'not started (PITREPRO_FAST=1 or still starting)'}")
+scene = Scene(fps=25, start_server=live_kernel())  # returns at once; a live server starts in the background
+if live_kernel():
+    print(f"live viewer: {scene.url or 'still starting; see scene.url'}")
 
 # %%
 viewed = run_tilted_rod(AICParameters(), RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.03)),
                         on_frame=scene.capture)
 scene.publish_animation(repetitions=3)
 print(f"{scene.n_frames} frames recorded")
+numbers.record("meshcat.frames", scene.n_frames, tol=2, quiet=True)
 scene.show(height=480)

@@ -31,7 +31,7 @@ import math
 import os
 import re
 import sys
-from numbers import Real
+from numbers import Integral, Real
 from pathlib import Path
 
 from pitrepro.config import fast_mode, numbers_dir
@@ -49,8 +49,8 @@ def _mode() -> str:
     return "fast" if fast_mode() else "full"
 
 
-def start(notebook: str | None = None, folder: Path | None = None) -> Path:
-    """Begin (and empty) the numbers file of ``notebook``; return its path.
+def start(notebook: str | None = None, folder: Path | None = None) -> None:
+    """Begin (and empty) the numbers file of ``notebook`` (its path: :func:`current_file`).
 
     Parameters
     ----------
@@ -68,7 +68,11 @@ def start(notebook: str | None = None, folder: Path | None = None) -> Path:
     _state.update(notebook=notebook, path=path,
                   data={"notebook": notebook, "mode": _mode(), "numbers": {}, "claims": []})
     _write()
-    return path
+
+
+def current_file() -> Path | None:
+    """Path of the numbers file being written, or None before :func:`start`."""
+    return _state["path"]
 
 
 def _current() -> dict:
@@ -90,6 +94,8 @@ def _write() -> None:
 def _check_value(name: str, value):
     if isinstance(value, bool):
         return value
+    if isinstance(value, Integral):
+        return int(value)
     if isinstance(value, Real):
         value = float(value)
         if not math.isfinite(value):
@@ -122,12 +128,14 @@ def _check_tolerance(label: str, tolerance):
 def _format(value, fmt: str) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(_format(v, fmt) for v in value) + "]"
-    return str(value) if isinstance(value, bool) else format(value, fmt)
+    if isinstance(value, (bool, int)):
+        return str(value)
+    return format(value, fmt)
 
 
 def record(name: str, value, tol: float | None = None, rel: float | None = None, unit: str = "",
-           fmt: str = ".4g", quiet: bool = False):
-    """Record the number ``name`` of the open notebook with its tolerance, print it, and return ``value``.
+           fmt: str = ".4g", quiet: bool = False) -> None:
+    """Record the number ``name`` of the open notebook with its tolerance and print it.
 
     Parameters
     ----------
@@ -168,7 +176,6 @@ def record(name: str, value, tol: float | None = None, rel: float | None = None,
     _write()
     if not quiet:
         print(f"{name} = {_format(checked, fmt)}{' ' + unit if unit else ''}")
-    return value
 
 
 def claim(statement: str, holds) -> None:
