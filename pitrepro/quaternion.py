@@ -12,8 +12,8 @@ Conventions (decided for the whole package)
   ``dt`` is the quaternion ``exp(omega dt / 2)``. The paper's Eq. 10, ``dq = exp(omega dt)``, drops that factor
   1/2 against its own Eqs. 12 and 14.
 - ``log`` takes ``q`` and ``-q`` (the same rotation) to the same vector by first moving ``q`` into the
-  hemisphere ``w >= 0``; it uses ``atan2`` rather than the printed ``arccos`` of Eq. 15, which loses all accuracy
-  for small angles.
+  hemisphere ``w >= 0`` (:func:`canonical`, which also picks one of ``±q`` for half turns, ``w = 0``); it uses
+  ``atan2`` rather than the printed ``arccos`` of Eq. 15, which loses all accuracy for small angles.
 """
 
 import numpy as np
@@ -22,6 +22,8 @@ from pitrepro.checks import finite_rows
 
 #: Largest deviation of ``|q|`` from 1 accepted (and then normalised) by :func:`check_unit`.
 UNIT_TOLERANCE = 1e-3
+
+_TINY = np.finfo(float).smallest_subnormal
 
 
 def _as_quaternions(q, name="q"):
@@ -65,11 +67,20 @@ def conjugate(q):
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
+def _norm(v):
+    """Euclidean norm over the last axis (kept, size 1) by repeated ``hypot``: no overflow or underflow for any
+    finite input, where ``sqrt(sum(v**2))`` overflows above ~1e154 and underflows below ~1e-154."""
+    norm = np.hypot(v[..., 0], v[..., 1])
+    for i in range(2, v.shape[-1]):
+        norm = np.hypot(norm, v[..., i])
+    return norm[..., None]
+
+
 def normalize(q):
-    """``q / |q|``; raises ``ValueError`` for a zero quaternion."""
+    """``q / |q|`` for any non-zero finite ``q`` (tiny or huge norms included); ``ValueError`` for a zero one."""
     q = _as_quaternions(q)
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(norm < 1e-12):
+    norm = _norm(q)
+    if np.any(norm == 0.0):
         raise ValueError("cannot normalise a zero quaternion")
     return q / norm
 
@@ -91,10 +102,18 @@ def check_unit(q, name="quaternion", tolerance=UNIT_TOLERANCE):
 
 
 def canonical(q):
-    """The representative of ``±q`` in the hemisphere ``w >= 0``."""
+    """The representative of ``±q`` in the hemisphere ``w >= 0``, the same for ``q`` and ``-q``.
+
+    On the boundary ``w = 0`` (half turns) the first non-zero of ``x, y, z`` is made positive, so that
+    ``canonical(q) == canonical(-q)`` holds there too.
+    """
     q = _as_quaternions(q)
-    sign = np.where(q[..., :1] < 0.0, -1.0, 1.0)
-    return q * sign
+    w = q[..., :1]
+    if (q[0] == 0.0) if q.ndim == 1 else np.any(w == 0.0):
+        # half turns: the sign of the first non-zero component decides (w = 0 and -0.0 alike)
+        first = np.argmax(q != 0.0, axis=-1)[..., None]
+        w = np.where(w == 0.0, np.take_along_axis(q, first, axis=-1), w)
+    return q * np.where(w < 0.0, -1.0, 1.0)
 
 
 def exp(v):
@@ -112,9 +131,10 @@ def exp(v):
         Unit quaternion ``(w, x, y, z)``; the rotation it represents has angle ``2 |v|``.
     """
     v = _as_vectors(v)
-    angle = np.linalg.norm(v, axis=-1, keepdims=True)
-    # sin|v| / |v| written with numpy's sinc (sin(pi x)/(pi x)), exact at and near zero
-    scale = np.sinc(angle / np.pi)
+    angle = _norm(v)
+    # sin|v| / |v|, correctly rounded down to subnormal angles (at |v| = 0 the vector part is 0 whatever the
+    # scale). Not numpy's sinc: its sin(pi (|v|/pi)) rounds the angle unlike cos(|v|), |q| != 1 for large |v|
+    scale = np.sin(angle) / np.maximum(angle, _TINY)
     return np.concatenate([np.cos(angle), scale * v], axis=-1)
 
 
