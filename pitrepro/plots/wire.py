@@ -1,5 +1,6 @@
 """Figures of notebook 05 (Sec. V, the ring-on-wire experiment): Fig. 5 left (the mockup), Fig. 6 (the three
-conditions) and the Monte Carlo success rate against the operator's motion.
+conditions) and the Monte Carlo success rate against the operator's motion; and Fig. 1 measured on the FR3 (a
+straight insertion with a wrong axis estimate, :mod:`pitrepro.experiments.insertion`).
 
 These functions only draw: runs are :class:`pitrepro.experiments.episode.Run` objects (or anything with ``t``,
 ``position``, ``wrench`` and optionally ``done_at``/``ended``), pictures come from :mod:`pitrepro.sim.render`,
@@ -185,4 +186,48 @@ def wire_success_vs_disturbance(table, labels: dict | None = None, save: str | N
     for ax in (ax_rate, ax_force):
         ax.grid(alpha=0.3, which="both")
     ax_rate.legend(fontsize=8, loc="lower left")
+    return finish_figure(fig, save)
+
+
+def fig1_measured_end_error(table, travel: float | None = None, save: str | None = None):
+    """Fig. 1 measured: end error and peak contact force against the orientation error of the axis estimate.
+
+    Parameters
+    ----------
+    table : list of dict
+        Rows of :func:`pitrepro.experiments.insertion.insertion_trial` (``condition`` the method,
+        ``amplitude_deg`` the orientation error, ``end_error_m``, ``planned_end_error_m``,
+        ``contact_force_peak_N``), e.g. from :func:`pitrepro.experiments.sweep.run_sweep`.
+    travel : float, optional
+        Insertion length, m: draws Fig. 1's ``2 sin(a/2) L`` for comparison.
+
+    Each method shows the median over seeds, the bars spanning the smallest to the largest.
+    """
+    rows = list(table)
+    if not rows:
+        raise ValueError("the table is empty")
+    for key in ("condition", "amplitude_deg", "end_error_m", "contact_force_peak_N"):
+        if key not in rows[0]:
+            raise ValueError(f"the table has no {key!r} column: pass insertion_trial rows")
+    fig, (ax_err, ax_force) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for method in dict.fromkeys(r["condition"] for r in rows):
+        errors = sorted({r["amplitude_deg"] for r in rows if r["condition"] == method})
+        for ax, key, scale in ((ax_err, "end_error_m", 1e3), (ax_force, "contact_force_peak_N", 1.0)):
+            values = [np.array([r[key] for r in rows if r["condition"] == method and r["amplitude_deg"] == a],
+                               dtype=float) * scale for a in errors]
+            med = np.array([np.median(v) for v in values])
+            lo = med - np.array([v.min() for v in values])
+            hi = np.array([v.max() for v in values]) - med
+            ax.errorbar(errors, med, yerr=[lo, hi], marker="o", capsize=3, label=method)
+    if travel is not None:
+        a = np.linspace(0.0, max(r["amplitude_deg"] for r in rows), 100)
+        ax_err.plot(a, 2e3 * np.sin(np.radians(a) / 2) * travel, "k--", lw=1,
+                    label=f"planned end off by 2 sin(a/2) L, L = {travel:g} m")
+    ax_err.set(xlabel="orientation error of the estimate a [deg]", ylabel="end error [mm]",
+               title="ring at the end to the true end")
+    ax_force.set(xlabel="orientation error of the estimate a [deg]", ylabel="peak contact force [N]",
+                 title="contact force")
+    for ax in (ax_err, ax_force):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
     return finish_figure(fig, save)
