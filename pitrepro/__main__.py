@@ -105,7 +105,7 @@ def _fit(args) -> int:
     except (ValueError, np.linalg.LinAlgError) as error:
         return _error(error)
     except MemoryError:
-        return _error(f"out of memory fitting {args.demo} with {args.n_basis} basis functions")
+        return _error(f"out of memory reading or fitting {args.demo}")
     try:
         Path(args.output).write_text(json.dumps(data, indent=1) + "\n")
     except OSError as error:

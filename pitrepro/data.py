@@ -1,7 +1,14 @@
 """Demonstrations: the CSV file format, the shipped demo and its generator.
 
 File format: a CSV with the header ``t,x,y,z,qw,qx,qy,qz`` and one row per sample; ``t`` in seconds, uniformly
-sampled; position in metres; orientation as a unit quaternion ``(w, x, y, z)``.
+sampled; position in metres; orientation as a unit quaternion ``(w, x, y, z)``. :func:`load_demo` reports every
+malformed file with one line naming the file, the line (the header is line 1) and the column.
+
+Tool axis: a recorded demonstration gives the poses of the tool; the representation needs the object frame whose
+x axis is the direction of motion. :func:`align_motion_axis` re-expresses the orientations so that a chosen tool
+axis becomes the object x axis, ``q_obj = q_tool r`` with the constant ``r`` of :func:`tool_axis_quaternion`
+(``q_tool = q_obj r̄`` gives the tool frame back, :func:`to_tool_frame`), and refuses a demonstration whose phase
+covers under :data:`MIN_PHASE_COVERAGE` of its path, naming the tool axis the motion runs along.
 
 The shipped demonstration ``ring_on_wire`` (``data/ring_on_wire.csv``) is analytic: a ring slid along a curved
 rigid wire (a straight part, a quarter circle, a straight part) with a minimum-jerk speed profile, a short pause,
