@@ -37,7 +37,7 @@ def client():
 
 def work_camera():
     nominal = np.array(NOMINAL_PLATE_POSITION)
-    return Camera(look_at(nominal + WORK_CAMERA_OFFSET, nominal), CameraIntrinsics.d435i(848, 480))
+    return Camera(look_at(nominal + WORK_CAMERA_OFFSET, nominal), CameraIntrinsics.d435i(424, 240))
 
 
 def initial_pose(frame):
@@ -115,6 +115,20 @@ def test_casing_bore_slots_and_groove(client):
     degrees = np.degrees(angles) % 180
     closed = (degrees >= lock + 10) & (degrees <= 170)
     assert np.all(np.isfinite(groove[closed]))
+
+
+def test_casing_is_mirrored_to_meshcat(client):
+    """Every convex piece is a visual shape that pitrepro.viz draws, at its pose in the world."""
+    from pitrepro.viz import Scene
+
+    casing = add_casing(client, PlatePose(inclination=0.3, yaw=1.0))
+    scene = Scene(start_server=False)
+    scene.mirror(client=client, bodies=casing.housing.ids)
+    assert scene.skipped == []
+    frame = casing.frame()
+    drawn = np.array(sorted(tuple(T[:3, 3]) for T in scene.poses().values()))
+    expected = np.array(sorted(tuple(frame[:3, :3] @ np.array(s[2]) + frame[:3, 3]) for s in casing_shapes()))
+    assert drawn.shape == expected.shape and np.allclose(drawn, expected, atol=1e-6)
 
 
 @pytest.mark.parametrize("kwargs, match", [

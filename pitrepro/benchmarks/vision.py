@@ -3,9 +3,10 @@
 Teaching: the casing on the plate at the teaching pose, 32 views (:func:`pitrepro.vision.prior.teaching_cameras`),
 :func:`pitrepro.vision.prior.teach`.  Then for each of ``pick(30, 8)`` seeded random plate poses
 (:meth:`pitrepro.sim.casing.PlatePose.random`: inclination 0-30 deg, offset ±5 cm, any yaw) one view from a fixed
-work camera and :func:`pitrepro.vision.prior.locate` (preparing ``P_1``, FPFH + RANSAC + ICP with the checks).
+work camera (424 x 240) and :func:`pitrepro.vision.prior.locate` (preparing ``P_1``, FPFH + RANSAC + ICP with the checks).
 
-Figures: ``registration_s`` (median wall time of ``locate``) and ``registration_p90_s``; the errors of the world
+Figures: ``registration_s`` (median wall time of ``locate``), ``registration_p90_s`` and ``registration_cpu_s``
+(median CPU time of the process, all threads: the figure to read on a loaded machine); the errors of the world
 motion ``T_a T_b T_a^-1`` at the casing frame (:func:`pitrepro.vision.prior.registration_errors`): position (mm),
 axis direction (deg), rotation about the axis (deg), median and max over the confirmed registrations;
 ``success_rate`` (confirmed registrations) and ``prior_contains_true`` (fraction with the true initial pose
@@ -40,22 +41,23 @@ def run() -> dict[str, float]:
                               np.random.default_rng(0))
         teaching = teach(views, initial, np.random.default_rng(1))
         nominal = np.array(NOMINAL_PLATE_POSITION)
-        camera = Camera(look_at(nominal + WORK_CAMERA_OFFSET, nominal), CameraIntrinsics.d435i(848, 480))
+        camera = Camera(look_at(nominal + WORK_CAMERA_OFFSET, nominal), CameraIntrinsics.d435i(424, 240))
         rng = np.random.default_rng(2024)
-        times, errors, contains, failures = [], [], [], 0
+        times, cpu, errors, contains, failures = [], [], [], [], 0
         for i in range(n_poses):
             pose = PlatePose.random(rng)
             p.resetSimulation(physicsClientId=client)
             casing = add_casing(client, pose)
             frame_after = casing.frame()
             cloud = camera.point_cloud(client, np.random.default_rng(100 + i), casing.body_ids)
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             try:
                 located = locate(teaching, cloud, camera.pose[:3, 3])
             except RegistrationError:
                 failures += 1
                 continue
             times.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
             e = registration_errors(located.motion, frame_before, frame_after)
             errors.append([e["position_mm"], e["axis_deg"], e["about_axis_deg"]])
             true_initial = frame_after @ np.linalg.inv(frame_before) @ initial
@@ -66,6 +68,7 @@ def run() -> dict[str, float]:
     if times:
         err = np.array(errors)
         out.update({"registration_s": float(np.median(times)), "registration_p90_s": float(np.percentile(times, 90)),
+                    "registration_cpu_s": float(np.median(cpu)),
                     "position_mm_median": float(np.median(err[:, 0])), "position_mm_max": float(err[:, 0].max()),
                     "axis_deg_median": float(np.median(err[:, 1])), "axis_deg_max": float(err[:, 1].max()),
                     "about_axis_deg_median": float(np.median(err[:, 2])),
