@@ -63,7 +63,7 @@ def test_gmm_transformed_moves_the_density_rigidly():
     moved = x @ T[:3, :3].T + T[:3, 3]
     assert np.allclose(h.pdf(moved), g.pdf(x))
     g6 = random_gmm(6, 2, 3)
-    h6 = g6.transformed(T)
+    h6 = g6.transformed(T, orientation="object")  # object-frame angles: left alone (tests/test_gmm.py has d = 6)
     assert np.allclose(h6.means[:, 3:], g6.means[:, 3:])
     with pytest.raises(ValueError, match="rotation"):
         g.transformed(np.diag([2.0, 1, 1, 1]))
