@@ -208,7 +208,7 @@ four times its limit) counts as a failure, with the reason in the table.
 # %%
 SWEEP_CONDITIONS = ["replay", "replay_aic_moving", "policy_aic_moving"]
 AMPLITUDES = pick([0.0, 3.0, 6.0, 9.0, 12.0, 15.0], [0.0, 12.0])
-SEEDS = pick(50, 3)
+SEEDS = pick(50, 2)
 csv_path = figures_dir() / "wire_success_vs_disturbance.csv"
 table = sweep.run_sweep(wire.run_trial, SWEEP_CONDITIONS, AMPLITUDES, SEEDS, csv_path=csv_path,
                         desc="wire trials", record_errors=(SimulationDiverged,))

@@ -18,6 +18,7 @@ condition, amplitude and seed, never by completion.
 import concurrent.futures
 import csv
 import math
+import multiprocessing
 import os
 from pathlib import Path
 from statistics import NormalDist
@@ -53,6 +54,17 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def default_executor(max_workers: int | None = None) -> concurrent.futures.ProcessPoolExecutor:
+    """A process pool of ``max_workers`` (default :func:`default_workers`) started by a fork server where the
+    platform has one (a plain fork of a Jupyter kernel copies its threads' locks), else by spawning.
+
+    Trials must then be importable top-level functions (as :func:`pitrepro.experiments.wire.run_trial`).
+    """
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    return concurrent.futures.ProcessPoolExecutor(max_workers=max_workers or default_workers(),
+                                                  mp_context=multiprocessing.get_context(method))
 
 
 def cells(conditions, amplitudes, seeds) -> list[tuple]:
@@ -106,7 +118,8 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
         A count ``n`` (seeds ``0 .. n-1``) or the seeds; the same seeds in every cell (paired comparison).
     executor : concurrent.futures.Executor, optional
         Any executor (thread or process pool, ``dask.distributed.Client.get_executor()``...); it is left
-        running.  Default: a process pool of ``max_workers`` (default one per core), shut down at the end.
+        running.  Default: :func:`default_executor` (a process pool of ``max_workers``, default one per core),
+        shut down at the end.
     max_workers : int, optional
         Only for the default pool.
     csv_path : str or Path, optional
@@ -130,7 +143,7 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
         raise ValueError(f"max_workers must be an integer >= 1, got {max_workers!r}")
     own = executor is None
     if own:
-        executor = concurrent.futures.ProcessPoolExecutor(max_workers=max_workers or default_workers())
+        executor = default_executor(max_workers)
     results, futures = {}, {}
     try:
         for key in keys:
