@@ -62,7 +62,8 @@ def test_framing_fits_every_point_in_the_view(seed):
     assert np.isclose(np.abs(ndc).max(), 1.0, atol=1e-6)  # tight at margin 1
     assert np.allclose(ndc.max(axis=0) + ndc.min(axis=0), 0.0, atol=0.02)  # centred
     right, up, back = camera_axes(yaw, pitch)
-    assert np.allclose(np.array([right, up, back]) @ np.array([right, up, back]).T, np.eye(3), atol=1e-6)  # float32 matrices
+    axes = np.array([right, up, back])
+    assert np.allclose(axes @ axes.T, np.eye(3), atol=1e-6)  # orthonormal (PyBullet's matrices are float32)
 
 
 def test_bad_input(world):

@@ -28,7 +28,8 @@ class Render:
     projection: np.ndarray = None  #: (4, 4) projection matrix
 
     def pixel(self, points) -> np.ndarray:
-        """Image coordinates ``(column, row)`` of world ``points`` ``(3,)`` or ``(n, 3)`` (may lie outside the image)."""
+        """Image coordinates ``(column, row)`` of world ``points`` ``(3,)`` or ``(n, 3)``; they may lie outside
+        the image."""
         points = np.asarray(points, dtype=float)
         flat = np.atleast_2d(points)
         if flat.shape[1] != 3 or not np.all(np.isfinite(flat)):
