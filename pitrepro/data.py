@@ -170,7 +170,8 @@ def parse_demo(text: str, where: str = "demonstration") -> Demo:
         ``DT_RANGE``), fewer than ``MIN_SAMPLES`` rows, or quaternions whose norm is off 1 by more than
         :data:`pitrepro.quaternion.UNIT_TOLERANCE`.
     """
-    lines = [(number, line) for number, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    # lines end in \n (or \r\n); numbered as an editor shows them
+    lines = [(number, line) for number, line in enumerate(text.split("\n"), start=1) if line.strip()]
     if not lines:
         raise ValueError(f"{where} is empty (expected the header {','.join(HEADER)} and one row per sample)")
     header_line, header_text = lines[0]
@@ -182,7 +183,8 @@ def parse_demo(text: str, where: str = "demonstration") -> Demo:
         raise ValueError(f"{where} has the header but no data rows")
     for number, fields in rows:
         if len(fields) != len(HEADER):
-            raise ValueError(f"{where}, line {number}: {len(fields)} columns, expected {len(HEADER)} ({','.join(HEADER)})")
+            raise ValueError(f"{where}, line {number}: {len(fields)} columns, expected {len(HEADER)} "
+                             f"({','.join(HEADER)})")
     table = _number_table(rows, where)
     lines_of = np.array([number for number, _ in rows])
     bad = ~np.isfinite(table)
@@ -242,12 +244,13 @@ def load_demo(path_or_name) -> Demo:
         raw = path.read_bytes()
     except OSError as error:
         raise ValueError(f"cannot read {path}: {error.strerror or error}") from None
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise ValueError(f"{path} is not a text CSV file (a NUL byte at byte {nul})")
     try:
-        if b"\0" in raw:
-            raise UnicodeDecodeError("utf-8", raw, raw.index(b"\0"), raw.index(b"\0") + 1, "NUL byte")
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as error:
-        raise ValueError(f"{path} is not a text CSV file (binary data at byte {error.start})") from None
+        raise ValueError(f"{path} is not a text CSV file (not UTF-8 at byte {error.start})") from None
     return parse_demo(text, str(path))
 
 
