@@ -314,3 +314,24 @@ def test_fit_gmm_recovers_separated_clusters():
     assert np.allclose(g.means[order], centres[np.lexsort(centres.T[::-1])], atol=0.02)
     assert np.allclose(np.sqrt(np.diagonal(g.covariances, axis1=1, axis2=2)), 0.05, atol=0.01)
     assert np.allclose(g.weights, 1 / 3, atol=0.02)
+
+
+def test_fig7_plots_draw_one_ellipsoid_per_component_and_reject_bad_input(teaching):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from pitrepro.plots.bulb import plot_cloud_with_prior, plot_cloud_with_search
+
+    prior = teaching[0].prior.mixture
+    fig = plot_cloud_with_prior(teaching[0].points(), prior)
+    surfaces = [c for c in fig.axes[0].collections if isinstance(c, Poly3DCollection)]
+    assert len(surfaces) == prior.n_components
+    path = prior.sample(np.random.default_rng(0), 30)
+    fig = plot_cloud_with_search(teaching[0].points(), path, prior)
+    assert len(fig.axes[0].lines) == 1 and np.allclose(fig.axes[0].lines[0].get_data_3d()[0], path[:, 0] * 1e3)
+    with pytest.raises(ValueError, match="trajectory"):
+        plot_cloud_with_search(teaching[0].points(), path[:1], prior)
+    with pytest.raises(ValueError, match="points"):
+        plot_cloud_with_prior(np.zeros((0, 3)), prior)
