@@ -104,6 +104,8 @@ def _check_value(name: str, value):
     if hasattr(value, "item") and getattr(value, "shape", None) == ():  # numpy scalar
         return _check_value(name, value.item())
     try:
+        if isinstance(value, (str, bytes, dict)):
+            raise TypeError
         items = list(value)
     except TypeError:
         raise ValueError(f"number {name!r} must be a real number, a bool or a flat list of numbers, "
