@@ -133,6 +133,11 @@ class AICParameters:
         Dither amplitude per metre of error, N/m (``κ`` of Eq. 36).
     dither_error : {"norm", "tangential"}
         Which error sets the dither amplitude: ``|e_p|`` as printed, or ``|a · e_p|``.
+    velocity_feedforward : bool
+        Damp the velocity error relative to the commanded motion, ``D (ẋ_d - ẋ)`` with ``ẋ_d = (ν e_x, ω_o)`` in
+        the object frame, instead of ``-D ẋ`` (Eqs. 29-30 as printed).  As printed, the damping resists the
+        commanded motion itself: the robot lags a commanded rotation by ``d_o / k_o`` of it per unit of look-ahead
+        and, since the incremental policy composes the next pose on the measured one, never recovers the lag.
     inertia_update_period : int
         The task inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` used for the damping is recomputed every this many steps (the
         configuration hardly changes in a few ms; its object-frame diagonal is recomputed every step).
@@ -166,6 +171,7 @@ class AICParameters:
     dither: bool = False
     kappa: float = 0.0
     dither_error: str = "norm"
+    velocity_feedforward: bool = False
     inertia_update_period: int = 5
     k_n: float | np.ndarray = 1.0
     jacobian_damping: float = 1.0e-2
@@ -205,6 +211,7 @@ class AICParameters:
         self.tool_com = _vector(self.tool_com, 3, "tool_com", nonnegative=False)
         self.gravity = _vector(self.gravity, 3, "gravity", nonnegative=False)
         self.variable_stiffness = bool(self.variable_stiffness)
+        self.velocity_feedforward = bool(self.velocity_feedforward)
         self.dither = bool(self.dither)
 
     def replace(self, **changes) -> "AICParameters":
@@ -443,14 +450,16 @@ class AdaptiveImpedanceController:
                    r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz, r02 * wx + r12 * wy + r22 * wz]
 
         # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
+        ox, oy, oz = omega.tolist()
+        if omega_frame == "world":
+            ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
+                          r02 * ox + r12 * oy + r22 * oz)
         if P.variable_stiffness:
-            ox, oy, oz = omega.tolist()
-            if omega_frame == "world":
-                ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
-                              r02 * ox + r12 * oy + r22 * oz)
             k = self._scalar_stiffness(nu, ox, oy, oz)
         else:
             k = self._k_max_list
+        if P.velocity_feedforward:  # damp the error to the commanded twist (ν e_x, ω_o)
+            twist_o = [twist_o[0] - nu, twist_o[1], twist_o[2], twist_o[3] - ox, twist_o[4] - oy, twist_o[5] - oz]
 
         # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia (Λ refreshed every
         # inertia_update_period steps)

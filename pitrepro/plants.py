@@ -54,7 +54,10 @@ from typing import Callable
 import numpy as np
 
 from pitrepro import quaternion as Q
-from pitrepro.execution import qexp, qmul, qconj, qrot, rotation_vector, x_axis
+from pitrepro.execution import (DEFAULT_DELTA, ExecutorParams, PolicyExecutor, Replay, qconj, qexp, qmul,
+                                qrot, rotation_vector, world_arc_length, x_axis)
+from pitrepro.data import demo_wire
+from pitrepro.representation import encode
 from pitrepro.wire import Arc, Wire
 
 TWO_PI = 2.0 * math.pi
@@ -478,3 +481,78 @@ def relative_poses(wire: Wire, sigma, psi):
     p, q = wire.frame(np.asarray(sigma, dtype=float))
     q = Q.multiply(q, Q.exp(np.outer(0.5 * np.asarray(psi, dtype=float), [1.0, 0.0, 0.0])))
     return p, q
+
+
+# -------------------------------------------------------------------- the runs of notebook 02 (Sec. II-B)
+def demo_plant(friction=False, motion=None, wire=None, **overrides) -> RingOnWire:
+    """The plant of the shipped demonstration: its wire (or ``wire``), its thread, optional friction and motion."""
+    params = {**DEMO_THREAD, **(FRICTION if friction else {}), **overrides}
+    return RingOnWire(demo_wire() if wire is None else wire, PlantParams(**params), motion=motion)
+
+
+
+@dataclass
+class PhaseTracking:
+    """Phases of one run on a moving wire, all of shape (K,) on the time grid ``t``."""
+
+    t: np.ndarray
+    true: np.ndarray  #: Eq. 17 of the ring's motion relative to the wire
+    projected: np.ndarray  #: the executor's measured phase (Eq. 23, our variant)
+    world: np.ndarray  #: plain Eq. 17 of the measured world poses
+    length: float  #: the policy's phase length
+    trace: Trace
+
+    @property
+    def projected_error(self) -> float:
+        """Largest ``|projected - true|`` as a fraction of the phase length."""
+        return float(np.max(np.abs(self.projected - self.true)) / self.length)
+
+    @property
+    def world_error(self) -> float:
+        """Largest ``|world - true|`` as a fraction of the phase length."""
+        return float(np.max(np.abs(self.world - self.true)) / self.length)
+
+
+def run_phase_tracking(policy, amplitude=0.1, lift=0.03, duration=8.0, delta=DEFAULT_DELTA) -> PhaseTracking:
+    """Execute ``policy`` on the demo wire swaying out of its plane and compare three phases (Eqs. 17, 23)."""
+    wire = demo_wire()
+    plant = demo_plant(motion=Sway.out_of_plane(wire, amplitude=amplitude, lift=lift))
+    trace = run_closed_loop(plant, PolicyExecutor(policy, plant.params.dt, delta=delta), duration)
+    p_rel, q_rel = relative_poses(wire, trace.sigma, trace.psi)
+    true = encode(p_rel, q_rel, plant.params.dt, policy.gamma).s
+    world = world_arc_length(trace.positions, trace.quaternions, policy.gamma)
+    # the executor measures the motion from pose k-1 to pose k at step k: shift by one to align with the trace
+    projected = np.append(trace.commands["s"][1:], trace.commands["s"][-1])
+    return PhaseTracking(trace.t, true, projected, world, policy.length, trace)
+
+
+
+def run_lag_compensation(policy, deltas=(0.0, DEFAULT_DELTA), friction=True, duration=None,
+                         params: ExecutorParams = ExecutorParams()) -> dict:
+    """Execute ``policy`` on the (fixed) demo wire with friction, once per δ; return ``{δ: Trace}``.
+
+    ``duration`` defaults to twice the demonstrated duration.
+    """
+    duration = 2.0 * policy.duration if duration is None else duration
+    traces = {}
+    for delta in deltas:
+        plant = demo_plant(friction=friction)
+        executor = PolicyExecutor(policy, plant.params.dt, delta=delta, params=params)
+        traces[float(delta)] = run_closed_loop(plant, executor, duration)
+    return traces
+
+
+
+def run_invariant_vs_replay(policy, demo, amplitude=0.2, lift=0.03, duration=None) -> dict:
+    """The same swaying wire, driven by the invariant policy and by a replay of the demonstration.
+
+    Returns ``{"invariant": Trace, "replay": Trace, "plant": RingOnWire}`` (the plant of the invariant run, for
+    drawing the wire).
+    """
+    duration = 1.3 * policy.duration if duration is None else duration
+    wire = demo_wire()
+    sway = Sway.out_of_plane(wire, amplitude=amplitude, lift=lift)
+    plant = demo_plant(motion=sway)
+    invariant = run_closed_loop(plant, PolicyExecutor(policy, plant.params.dt), duration)
+    replay = run_closed_loop(demo_plant(motion=sway), Replay(demo.positions, demo.quaternions, demo.dt), duration)
+    return {"invariant": invariant, "replay": replay, "plant": plant}

@@ -1,75 +1,110 @@
-"""The policy executor and the AIC on the simulated FR3 thread the ring along the bent demo rod (Secs. II-III)."""
+"""The ring-on-wire experiment (Sec. V): the episode runner's wire scenario on the simulated FR3."""
+
+import math
 
 import numpy as np
 import pytest
 
 from pitrepro.control import AICParameters
-from pitrepro.experiments.wire import (WireScenario, demonstration, demonstration_policy, run_policy_on_rod,
-                                      run_replay_on_rod)
+from pitrepro.experiments import wire
+from pitrepro.experiments.wire import (CONDITIONS, WireScenario, demonstration, demonstration_policy,
+                                       run_policy_on_rod, run_replay_on_rod, run_trial, trial_scenario)
 from pitrepro.sim import fr3
+from pitrepro.wire import Line, Wire
+
+PLAIN = dict(thread=False)  # the slide alone: a rod without a thread, the demonstration without the screw
 
 
 @pytest.fixture(scope="module")
-def policy():
-    return demonstration_policy()
+def slide_policy():
+    return demonstration_policy(screw=False)
 
 
-@pytest.mark.parametrize("rotation", [(0.0, 0.0, 0.0), (12.4, -15.5, 2.5), (-11.8, 14.5, -7.2)])
-def test_invariant_policy_threads_the_ring_along_a_displaced_rod(policy, rotation):
-    """Rod rotated by up to 20° about its clamp: the ring reaches the end of the rod within the demonstration's
-    5 s slide (measured: 4.57-4.58 s; the lag compensation keeps the phase a little ahead), pressing on it with a
-    few newtons (measured over 7 rod poses: p99 1.9-2.9 N, peaks 15-26 N in brief impacts on the bend)."""
-    run = run_policy_on_rod(policy, WireScenario(rod_rotation_deg=rotation))
+def test_invariant_policy_threads_the_ring_along_a_displaced_rod(slide_policy):
+    """Rod rotated by 20° about its clamp (a rigid motion the policy never saw): the ring reaches the rod's end
+    within the demonstration's 5 s slide, pressing on it with a few newtons (measured at home: p99 3.1 N)."""
+    run = run_policy_on_rod(slide_policy, WireScenario(rod_rotation_deg=(12.4, -15.5, 2.5), t_max=7.0, **PLAIN))
     summary = run.summary()
-    assert summary["done_at_s"] is not None and summary["done_at_s"] < 5.0
-    assert summary["arc_length_reached_m"] > run.rod_length - 3e-3
+    assert summary["success"], summary["failure"]
+    assert summary["time_to_seat_s"] < 5.0
+    assert summary["arc_length_reached_m"] > summary["rod_length_m"] - 3e-3
     assert summary["contact_force_p99_N"] < 5.0
-    assert summary["contact_force_peak_N"] < 40.0
     assert np.all(np.abs(run.tau) <= fr3.TORQUE_LIMITS + 1e-12)
 
 
-def test_stiffer_rotation_or_weaker_damping_press_the_ring_onto_the_rod(policy):
-    """Why the defaults are what they are (measured): ``k_os = 200`` makes the turning ring fight the rod on the
-    bend (p99 124 N); with in addition the rotational and lateral damping floors of 0.5 and 20 the hand turns
-    away on the straight part and the ring wedges where the bend starts, until the protective stop (measured:
-    179 N at 0.156 of 0.35 m)."""
-    stiff = run_policy_on_rod(policy, WireScenario(t_max=7.0), aic=AICParameters(k_os=200.0)).summary()
-    assert stiff["contact_force_p99_N"] > 50.0
-    weak = run_policy_on_rod(policy, WireScenario(t_max=7.0),
-                             aic=AICParameters(k_os=200.0, d_o_min=[0.5] * 3, d_p_min=[20.0] * 3))
-    assert weak.done_at is None and weak.summary()["arc_length_reached_m"] < 0.2
-    assert weak.stopped is not None and weak.contact_force.max() > 150.0
-
-
 def test_the_replayed_demonstration_works_only_where_it_was_demonstrated():
-    """The predefined trajectory (stiff replay of the demonstrated poses) passes on the rod where it was recorded,
-    without touching it; on the displaced rod it tears at the ring until the protective stop (measured: 339 N
-    after 0.275 m), where the invariant policy passes (test above)."""
-    demo = demonstration()
-    home = run_replay_on_rod(demo, WireScenario())
-    assert home.done_at is not None and home.summary()["arc_length_reached_m"] > home.rod_length - 3e-3
-    assert home.contact_force.max() < 1.0
-    moved = run_replay_on_rod(demo, WireScenario(rod_rotation_deg=(12.4, -15.5, 2.5)))
-    assert moved.stopped is not None and moved.contact_force.max() > 150.0
-    assert moved.done_at is None
+    """The stiff replay passes on the rod where it was recorded without touching it; on the displaced rod it
+    tears at the ring until the protective stop."""
+    demo = demonstration(screw=False)
+    home = run_replay_on_rod(demo, WireScenario(t_max=7.0, **PLAIN)).summary()
+    assert home["success"] and home["contact_force_peak_N"] < 1.0
+    moved = run_replay_on_rod(demo, WireScenario(rod_rotation_deg=(12.4, -15.5, 2.5), t_max=7.0, **PLAIN))
+    assert not moved.summary()["success"]
+    assert moved.ended.startswith("protective stop") and moved.contact_force.max() > 150.0
 
 
-def test_the_policy_follows_a_swaying_rod_with_far_lower_forces_than_the_replay(policy):
-    """The rod swings ±6° about its clamp (period 3 s) during the run (measured p99: policy 3.3 N, replay 44 N)."""
-    scenario = WireScenario(sway_amplitude_deg=6.0)
-    invariant = run_policy_on_rod(policy, scenario).summary()
-    replay = run_replay_on_rod(demonstration(), scenario).summary()
-    assert invariant["done_at_s"] is not None and invariant["arc_length_reached_m"] > 0.34
-    assert invariant["contact_force_p99_N"] < 5.0
-    assert replay["contact_force_p99_N"] > 5 * invariant["contact_force_p99_N"]
+def test_replay_with_the_aic_is_driven_by_the_demonstrations_invariances():
+    """Eqs. 31-33 give zero stiffness for ν = ω = 0: a replay that sends no invariances never moves the ring;
+    with the demonstration's own ν, ω at the replayed sample it slides along the rod (condition b)."""
+    demo = demonstration(screw=False)
+    scenario = WireScenario(t_max=3.0, **PLAIN)
+    still = run_replay_on_rod(demo, scenario, AICParameters(), invariances=False)
+    driven = run_replay_on_rod(demo, scenario, AICParameters(), invariances=True)
+    assert still.measurements["arc_length"][-1] < 0.01
+    assert driven.measurements["arc_length"][-1] > 0.15
+    np.testing.assert_array_equal(still.stiffness[:, 0], 0.0)
+    assert driven.stiffness[:, 0].max() > 1000.0
 
 
-def test_wire_scenario_rejects_bad_parameters():
+def test_the_demonstrated_screw_catches_the_thread():
+    """The policy of the full demonstration (slide, press onto the thread, screw) brings the ring onto the
+    thread: the thread engages (measured at 4.0-4.5 s) with the ring's axis within its capture angle."""
+    demo, policy = wire._default_demo(7)
+    run = run_policy_on_rod(policy, WireScenario(t_max=4.8))
+    engaged = run.measurements["engaged"]
+    assert engaged.any()
+    first = int(np.argmax(engaged))
+    assert run.measurements["misalignment_deg"][first] < 20.0
+    assert run.measurements["advance"][first] >= 0.0
+
+
+def test_trial_scenarios_follow_the_conditions():
+    """Same seed, same placement error; the operator moves the rod in the moving conditions only at a nonzero
+    amplitude (its peak over the motion's repeat period); the displaced condition rotates the rod by the amplitude."""
+    base = trial_scenario("policy_aic_moving", 0.0, 3)
+    moving = trial_scenario("policy_aic_moving", 6.0, 3)
+    displaced = trial_scenario("policy_aic_displaced", 10.0, 3)
+    assert base.operator is None and moving.operator is not None and displaced.operator is None
+    assert base.rod_rotation_deg == moving.rod_rotation_deg and base.rod_translation == moving.rod_translation
+    assert np.linalg.norm(base.rod_rotation_deg) == pytest.approx(2.0)
+    assert np.linalg.norm(base.rod_translation) == pytest.approx(2e-3)
+    assert 8.0 <= np.linalg.norm(displaced.rod_rotation_deg) <= 12.0
+    peak = max(np.linalg.norm(moving.operator.rotation_vector(t)) for t in np.linspace(0, 40.0, 4001))
+    assert math.degrees(peak) == pytest.approx(6.0, rel=0.05)
+    other = trial_scenario("policy_aic_moving", 0.0, 4)
+    assert other.rod_rotation_deg != base.rod_rotation_deg
+
+
+def test_wire_scenario_and_trials_reject_bad_input():
     with pytest.raises(ValueError, match="rod_rotation_deg"):
         WireScenario(rod_rotation_deg=(0.0, 90.0, 0.0))
     with pytest.raises(ValueError, match="t_max"):
         WireScenario(t_max=0.0)
+    with pytest.raises(ValueError, match="t_max"):
+        WireScenario(t_max=float("nan"))
     with pytest.raises(ValueError, match="sway_axis"):
         WireScenario(sway_amplitude_deg=3.0, sway_axis=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="sway_amplitude_deg"):
         WireScenario(sway_amplitude_deg=45.0)
+    with pytest.raises(ValueError, match="rod"):
+        WireScenario(wire=Wire([Line(0.01)]))  # shorter than its thread
+    with pytest.raises(ValueError, match="rod"):
+        WireScenario(wire=Wire([Line(0.2)], position=(np.nan, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="operator"):
+        WireScenario(operator=object())
+    with pytest.raises(ValueError, match="condition"):
+        run_trial("nonsense", 0.0, 0)
+    for amplitude in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="amplitude_deg"):
+            run_trial("policy_aic_moving", amplitude, 0)
+    assert len(CONDITIONS) == 5

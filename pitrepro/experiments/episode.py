@@ -33,6 +33,7 @@ import pybullet as p
 
 from pitrepro import quaternion as Q
 from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay
+from pitrepro.sim.world import SimulationDiverged
 
 
 # ------------------------------------------------------------------------------------------------ sources
@@ -298,7 +299,12 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
         robot.command(tau)
         if on_frame is not None and k % frame_every == 0:
             frames.append(on_frame(world, t))
-        robot.step()
+        try:
+            robot.step()
+        except SimulationDiverged as error:
+            ended = f"simulation diverged: {error}"
+            k -= 1
+            break
         # contact force of the environment on the tool (normal plus both friction directions), scalar sums
         ax = ay = az = 0.0
         for body_id in body_ids:

@@ -1,26 +1,38 @@
-"""The ring threaded along a bent rod by the invariant policy on the FR3: Sec. II (policy, executor) and Sec. III
-(adaptive impedance controller) in one closed loop.
+"""The ring-on-wire experiment of Sec. V (Figs. 5 left and 6): the FR3 slides a ring along a bent rod clamped at
+one end and screws it onto the thread at the rod's free end, while an operator may move the rod.
 
-1. A demonstration of the ring sliding along the demo rod (:func:`pitrepro.sim.scene.demo_wire`: 0.15 m
-   straight, then a 0.2 m arc of radius 0.15 m) is generated with :func:`pitrepro.data.ring_on_wire_demo`
-   (no screw) and encoded as an :class:`~pitrepro.representation.InvariantPolicy`.
-2. In the PyBullet world the rod is displaced: rotated about its clamped start by ``rod_rotation_deg`` (a
-   rigid motion the policy never saw).  The ring starts threaded on the displaced rod.
-3. Every 1 ms: the :class:`~pitrepro.execution.PolicyExecutor` turns the measured TCP pose into the next desired
-   pose and the commanded invariances ``(ν, ω)`` (Eqs. 9, 23-25); the
-   :class:`~pitrepro.control.AdaptiveImpedanceController` turns them into joint torques (Eqs. 28-35), stiff only
-   along the commanded tangent and about the commanded rotation axis, so that the rod guides the ring.
+A scenario of :func:`pitrepro.experiments.episode.run_episode`:
 
-The baseline (:func:`run_replay_on_rod`) replays the demonstrated world-frame poses with a constant stiff
-impedance, as a predefined trajectory would be executed; it does not know where the rod is.  Optionally the rod
-also sways about its clamp during the run (``sway_amplitude_deg``), the disturbance of the paper's Fig. 6.
+1. **Demonstration** (:func:`demonstration`): the kinesthetic-teaching stand-in of :func:`pitrepro.data.ring_on_wire_demo`
+   on the rod's own shape at its home pose (any :class:`pitrepro.wire.Wire`; default
+   :func:`pitrepro.sim.scene.demo_wire`): slide, pause, screw :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH`
+   onto the thread, hold; with sensor noise. Encoded once as an :class:`~pitrepro.representation.InvariantPolicy`.
+2. **World** (:func:`build_world`): the rod (driven through the dynamics, :meth:`pitrepro.sim.scene.Rod.drive`)
+   with the thread at its free end, placed with a rigid displacement about its clamp (unknown to the robot); the
+   ring starts threaded on the placed rod at arc length 0.
+3. **Episode**: a command source (the policy executor or a replay of the demonstration), the AIC, the operator's
+   motion about the clamp (:mod:`pitrepro.experiments.disturbances`) and the stop rule of :func:`stop_rule`.
 
-A run ends when the policy (or the replay) is done, after ``t_max``, or with a protective stop when the rod
-pushes the ring harder than ``force_limit`` (150 N; a real arm's collision reflex would stop it too).  The arc
-length reached and the ring/rod misalignment are measured in the rod's own (moving) frame against its curve;
-the contact force is the total rod force on the ring (PyBullet contact points, :meth:`World.contact_wrench`).
+**Success is defined here, once** (:func:`judge`): the ring is seated on the thread (fully screwed on, as the
+thread model measures it) before ``t_max``, without a protective stop (contact force above ``force_limit``),
+with the joint positions inside the FR3 limits and no commanded torque at its limit. Each run reports why it
+failed, the time to seat, the contact-force peak and 99th percentile and the wrist sensor's force and torque in
+the ring's own frame (:meth:`pitrepro.experiments.episode.Run.summary`).
+
+The paper's conditions (Fig. 6), all with the same demonstration (:data:`CONDITIONS`, :func:`run_trial`):
+
+- ``"replay"`` (a): the demonstrated world poses replayed with a constant stiff impedance;
+- ``"replay_aic"`` (b): the same replay with the AIC, its stiffness driven by the demonstration's own ν, ω at
+  the replayed sample;
+- ``"replay_aic_moving"`` (c): (b) with the operator moving the rod;
+- ``"policy_aic_moving"`` (d): the invariant policy's incremental updates (Sec. II-B) with the AIC, operator moving;
+- ``"policy_aic_displaced"`` (e): (d) on a static rod displaced by an unknown rigid rotation about its clamp.
+
+Every condition places the rod with the seeded small error between teaching and execution of
+:class:`TrialSettings` (a few mm and degrees).
 """
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -29,214 +41,416 @@ import numpy as np
 from pitrepro import quaternion as Q
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.data import Demo, RingDemoParameters, ring_on_wire_demo
-from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay
+from pitrepro.execution import ExecutorParams
+from pitrepro.experiments.episode import PolicySource, ReplaySource, RodDrive, Run, run_episode
 from pitrepro.representation import InvariantPolicy
+from pitrepro.wire import Wire
+
+#: Advance of the thread at the rod's free end per turn, m.
+THREAD_PITCH = 0.005
+#: Turns of the thread (so ``THREAD_PITCH * THREAD_TURNS`` = 12.5 mm of thread).
+THREAD_TURNS = 2.5
+#: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
+CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
 
 
 @dataclass
 class WireScenario:
-    """Rod displacement and motion, contact and timing of a run (SI units, angles in degrees)."""
+    """Rod shape, placement and motion, contact and timing of one run (SI units, angles in degrees).
 
-    rod_rotation_deg: tuple = (0.0, 0.0, 0.0)  #: rotation vector of the rod about its clamp, world axes, deg
-    sway_amplitude_deg: float = 0.0  #: amplitude of a sinusoidal rotation of the rod about its clamp, deg
-    sway_period: float = 3.0  #: period of the sway, s
-    sway_axis: tuple = (0.0, 0.0, 1.0)  #: world axis of the sway
+    ``operator`` is any motion with ``rotation_vector(t)`` and ``angular_velocity(t)`` (world axes, relative to
+    the placed rod), e.g. :class:`pitrepro.experiments.disturbances.OperatorMotion`; ``sway_amplitude_deg > 0``
+    is a shortcut for a :class:`~pitrepro.experiments.disturbances.Sinusoid` about ``sway_axis``.
+    """
+
+    wire: Wire | None = None  #: the rod's shape at its home pose (default :func:`pitrepro.sim.scene.demo_wire`)
+    rod_rotation_deg: tuple = (0.0, 0.0, 0.0)  #: static rotation vector of the rod about its clamp, world, deg
+    rod_translation: tuple = (0.0, 0.0, 0.0)  #: static shift of the clamp, world, m
+    operator: object = None  #: motion of the rod about its clamp during the run (None: static)
+    sway_amplitude_deg: float = 0.0  #: shortcut: sinusoidal sway of this amplitude about ``sway_axis``
+    sway_period: float = 3.0  #: s
+    sway_axis: tuple = (0.0, 0.0, 1.0)
+    thread: bool = True  #: a thread of THREAD_TURNS turns at THREAD_PITCH at the free end (False: a plain rod)
     rod_radius: float = 0.005  #: m (the ring leaves 1.5 mm of clearance on the default 5 mm)
     tool_friction: float = 0.3  #: ring-rod friction coefficient
-    t_max: float = 9.0  #: give up after this long, s
-    force_limit: float = 150.0  #: stop the run (a protective stop) when the rod pushes the ring harder, N
+    t_max: float = 14.0  #: give up after this long, s
+    force_limit: float = 150.0  #: protective stop when the rod pushes the ring harder, N
+    linger: float = 1.0  #: after the command source ended, wait this long for the ring to seat, s
+    end_tolerance: float = 2e-3  #: a rod without a thread counts as done within this of its end, m
     curve_samples: int = 3501  #: samples of the rod curve for the arc length reached
+    measure_every: int = 10  #: measure the ring on the rod every this many steps
     frame_every: int = 40  #: call ``on_frame`` every this many steps (25 frames/s at 1 kHz)
 
     def __post_init__(self):
         rotation = np.asarray(self.rod_rotation_deg, dtype=float)
         if rotation.shape != (3,) or not np.all(np.isfinite(rotation)) or np.linalg.norm(rotation) > 45.0:
             raise ValueError(f"rod_rotation_deg must be 3 finite numbers of norm <= 45, got {self.rod_rotation_deg}")
+        shift = np.asarray(self.rod_translation, dtype=float)
+        if shift.shape != (3,) or not np.all(np.isfinite(shift)) or np.linalg.norm(shift) > 0.05:
+            raise ValueError(f"rod_translation must be 3 finite numbers of norm <= 0.05 m, got {self.rod_translation}")
         axis = np.asarray(self.sway_axis, dtype=float)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
             raise ValueError(f"sway_axis must be a nonzero 3-vector, got {self.sway_axis}")
         if not (0.0 <= self.sway_amplitude_deg <= 20.0):
             raise ValueError(f"sway_amplitude_deg must be in [0, 20], got {self.sway_amplitude_deg}")
-        for name in ("rod_radius", "t_max", "sway_period", "force_limit"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.curve_samples < 100 or self.frame_every < 1:
-            raise ValueError("curve_samples must be >= 100 and frame_every >= 1")
+        for name in ("rod_radius", "t_max", "sway_period", "force_limit", "end_tolerance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value}")
+        if not (math.isfinite(self.linger) and self.linger >= 0):
+            raise ValueError(f"linger must be >= 0, got {self.linger}")
+        if self.curve_samples < 100 or self.frame_every < 1 or self.measure_every < 1:
+            raise ValueError("curve_samples must be >= 100, frame_every and measure_every >= 1")
+        if self.wire is not None:
+            _check_wire(self.wire)
+        if self.operator is not None and not (hasattr(self.operator, "rotation_vector")
+                                              and hasattr(self.operator, "angular_velocity")):
+            raise ValueError("operator must have rotation_vector(t) and angular_velocity(t)")
+
+    def rod_wire(self) -> Wire:
+        """The rod's shape at its home pose."""
+        if self.wire is not None:
+            return self.wire
+        from pitrepro.sim import scene
+
+        return scene.demo_wire()
+
+    def motion(self):
+        """The operator's motion (None for a static rod)."""
+        if self.operator is not None:
+            return self.operator
+        if self.sway_amplitude_deg > 0.0:
+            from pitrepro.experiments.disturbances import Sinusoid
+
+            return Sinusoid(self.sway_amplitude_deg, self.sway_period, self.sway_axis)
+        return None
 
 
-@dataclass
-class WireRun:
-    """Logged arrays of one run (``n`` samples, one per control step)."""
-
-    scenario: WireScenario
-    t: np.ndarray  #: (n,) s
-    arc_length: np.ndarray  #: (n,) arc length of the ring centre along the displaced rod, m
-    phase: np.ndarray  #: (n,) online phase s of the executor
-    contact_force: np.ndarray  #: (n,) |rod force on the ring|, N
-    misalignment_deg: np.ndarray  #: (n,) angle between the ring axis and the rod tangent, deg
-    tau: np.ndarray  #: (n, 7) commanded joint torques
-    rod_length: float  #: m
-    done_at: float | None  #: time the executor reached the end of the policy, s (None: never)
-    stopped: str | None = None  #: why the run was stopped early (the contact-force limit), else None
-    frames: list = field(default_factory=list)  #: what ``on_frame`` returned
-
-    def summary(self) -> dict:
-        """Success, the arc length reached, contact-force peak / 99th percentile and the largest misalignment."""
-        return {
-            "done_at_s": self.done_at,
-            "stopped": self.stopped,
-            "arc_length_reached_m": float(self.arc_length[-1]),
-            "rod_length_m": self.rod_length,
-            "contact_force_peak_N": float(self.contact_force.max()),
-            "contact_force_p99_N": float(np.percentile(self.contact_force, 99)),
-            "misalignment_max_deg": float(self.misalignment_deg.max()),
-        }
+def _check_wire(wire):
+    if not isinstance(wire, Wire):
+        raise ValueError(f"the rod's shape must be a pitrepro.wire.Wire, got {type(wire).__name__}")
+    length = float(wire.length)
+    if not (math.isfinite(length) and length > THREAD_PITCH * THREAD_TURNS + 0.01):
+        raise ValueError(f"the rod must be finite and longer than its thread plus 10 mm, got length {length!r}")
+    if not (np.all(np.isfinite(wire.position)) and np.all(np.isfinite(wire.quaternion))):
+        raise ValueError("the rod's pose contains NaN or inf")
 
 
-def demonstration(slide_duration: float = 5.0, seed: int = 7) -> Demo:
-    """A noisy demonstration sliding the ring along the demo rod in its home pose (no screw, 0.2 s hold);
-    ``seed`` draws the sensor noise."""
+# ------------------------------------------------------------------------------------------ the demonstration
+#: How far the demonstrator pushes the ring onto the thread's start before turning, m (see :func:`demonstration`).
+PUSH_IN = 0.006
+#: Duration of the demonstrated screw, s.
+SCREW_DURATION = 2.5
+
+
+def demonstration(wire: Wire | None = None, seed: int = 7, slide_duration: float = 5.0,
+                  screw: bool = True, push_in: float = PUSH_IN) -> Demo:
+    """The noisy demonstration on the rod's shape at its home pose: slide, pause 0.3 s, screw
+    :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH` in 2.5 s (``screw=False``: no screw), hold 0.3 s;
+    ``seed`` draws the sensor noise.
+
+    The demonstrator presses the ring onto the thread as the turning starts: the slide ends ``push_in`` past the
+    thread's start and the screw's advance of ``THREAD_TURNS * THREAD_PITCH`` follows (the demonstration's curve
+    is the rod's, extended straight by ``push_in`` at its free end). What the robot then executes, the same
+    press, is what makes the ring catch the thread even when the phase of the slide ends a few mm early; the
+    thread itself stops the ring at its end (the remaining ``push_in`` is a preload on the end stop).
+    """
     from pitrepro.sim import scene
+    from pitrepro.wire import Line
 
-    params = RingDemoParameters(slide_duration=slide_duration, pause=0.0, screw_turns=0.0, screw_duration=0.5,
-                                hold=0.2, seed=seed)
-    return ring_on_wire_demo(params, wire=scene.demo_wire())
+    wire = scene.demo_wire() if wire is None else wire
+    _check_wire(wire)
+    if not (math.isfinite(push_in) and 0.0 <= push_in <= 0.01):
+        raise ValueError(f"push_in must be in [0, 0.01] m, got {push_in!r}")
+    if screw:
+        params = RingDemoParameters(slide_duration=slide_duration, pause=0.3, screw_turns=THREAD_TURNS,
+                                    thread_pitch=THREAD_PITCH, screw_duration=SCREW_DURATION, hold=0.3, seed=seed)
+        if push_in > 0:
+            wire = Wire(list(wire.segments) + [Line(push_in)], wire.position, wire.quaternion)
+    else:
+        params = RingDemoParameters(slide_duration=slide_duration, pause=0.0, screw_turns=0.0, screw_duration=0.5,
+                                    hold=0.2, seed=seed)
+    return ring_on_wire_demo(params, wire=wire)
 
 
-def demonstration_policy(slide_duration: float = 5.0, seed: int = 7) -> InvariantPolicy:
+def demonstration_policy(wire: Wire | None = None, seed: int = 7, slide_duration: float = 5.0,
+                         screw: bool = True) -> InvariantPolicy:
     """The invariant policy of :func:`demonstration`."""
-    demo = demonstration(slide_duration, seed)
+    demo = demonstration(wire, seed, slide_duration, screw)
     return InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
 
 
+@functools.lru_cache(maxsize=4)
+def _default_demo(seed: int):
+    """The demonstration and policy on the default rod (cached per process: every trial uses the same one)."""
+    demo = demonstration(seed=seed)
+    return demo, InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+
+
+# ------------------------------------------------------------------------------------------ world and measurement
+def build_world(scenario: WireScenario, seed: int = 0):
+    """The FR3 with the ring threaded at arc length 0 on the placed rod; returns ``(world, rod)``."""
+    from pitrepro.sim.world import World, WorldConfig
+
+    world = World(WorldConfig(tool="ring", seed=seed, tool_friction=scenario.tool_friction))
+    try:
+        kwargs = {}
+        if scenario.thread:
+            from pitrepro.sim.thread import ThreadSpec
+
+            kwargs["thread"] = ThreadSpec(pitch=THREAD_PITCH, turns=THREAD_TURNS)
+        rod = world.add_rod(scenario.rod_wire(), radius=scenario.rod_radius, **kwargs)
+        wire = rod.wire
+        dq = Q.from_rotation_vector(np.radians(np.asarray(scenario.rod_rotation_deg, dtype=float)))
+        rod.set_pose(np.asarray(wire.position) + np.asarray(scenario.rod_translation, dtype=float),
+                     Q.multiply(dq, wire.quaternion))
+        world.reset_tcp(*rod.current_wire().frame(0.0), actual=True)
+    except BaseException:
+        world.close()
+        raise
+    return world, rod
+
+
+class RingOnRod:
+    """Where the actual ring is on the (moving) rod: arc length, misalignment, turns about the rod and the thread.
+
+    Called by the episode every ``measure_every`` steps; a local search around the last arc length keeps it cheap.
+    """
+
+    def __init__(self, world, rod, samples: int):
+        self.world, self.rod = world, rod
+        local = rod.wire.placed((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+        self.length = float(local.length)
+        self.sigma = np.linspace(0.0, self.length, samples)
+        self.curve, frames_q = local.frame(self.sigma)
+        self.frames_q = [tuple(q) for q in frames_q.tolist()]
+        self.index = 0
+        self.window = max(20, samples // 50)
+        self.has_thread = getattr(rod, "thread", None) is not None
+        inertials = getattr(rod, "inertials", ())
+        # the rod's base is reported at its centre of mass: the body frame is that frame times the inverse offset
+        self._inertial = None if not inertials else (tuple(map(float, inertials[0][0])),
+                                                     tuple(map(float, inertials[0][1])))
+
+    def rod_pose(self):
+        """The rod's body frame in the world as tuples ``(p, q)`` (scalar code: what ``Rod.pose`` computes)."""
+        import pybullet as pb
+
+        from pitrepro.execution import qconj, qmul, qrot
+
+        pos, (x, y, z, w) = pb.getBasePositionAndOrientation(self.rod.ids[0], physicsClientId=self.rod.client)
+        q = (w, x, y, z)
+        if self._inertial is None:
+            return pos, q
+        ip, iq = self._inertial
+        q = qmul(q, qconj(iq))
+        d = qrot(q, ip)
+        return (pos[0] - d[0], pos[1] - d[1], pos[2] - d[2]), q
+
+    def __call__(self, world, t) -> dict:
+        from pitrepro.execution import qconj, qmul, qrot
+
+        ring_p, ring_q = world.tool_pose()
+        rod_p, rod_q = self.rod_pose()
+        inverse = qconj(rod_q)
+        rx, ry, rz = ring_p.tolist()
+        local_p = np.array(qrot(inverse, (rx - rod_p[0], ry - rod_p[1], rz - rod_p[2])))
+        lo, hi = max(self.index - self.window, 0), min(self.index + self.window + 1, len(self.sigma))
+        d = self.curve[lo:hi] - local_p
+        i = lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        if (i == lo and lo > 0) or (i == hi - 1 and hi < len(self.sigma)):  # at the window's edge: search all
+            d = self.curve - local_p
+            i = int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        self.index = i
+        # the ring relative to the rod's frame at the nearest point: twist about x (turns) and tilt of its axis
+        rel = qmul(qconj(self.frames_q[i]), qmul(inverse, tuple(ring_q.tolist())))
+        w, x, y, z = rel
+        twist = 2.0 * math.atan2(x, w)
+        tilt = math.degrees(math.acos(min(max(1.0 - 2.0 * (y * y + z * z), -1.0), 1.0)))
+        out = {"arc_length": float(self.sigma[i]), "misalignment_deg": tilt, "twist": twist}
+        if self.has_thread:
+            thread = world.thread_state(self.rod)
+            out.update(engaged=bool(thread.engaged), advance=float(thread.advance), turns=float(thread.turns),
+                       seated=bool(thread.seated))
+        else:
+            out.update(engaged=False, advance=0.0, turns=0.0,
+                       seated=bool(self.sigma[i] >= self.length - self.end_tolerance))
+        return out
+
+    end_tolerance = 2e-3
+
+
+def stop_rule(scenario: WireScenario):
+    """The wire experiment's stop rule: seated; a protective stop; or the command source ended ``linger`` s ago."""
+    def stop(step):
+        if step.contact_force > scenario.force_limit:
+            return f"protective stop: contact force {step.contact_force:.0f} N above {scenario.force_limit:g} N"
+        if step.measurement is not None and step.measurement["seated"]:
+            return "seated"
+        if step.done_at is not None and step.t - step.done_at > scenario.linger:
+            return "command ended"
+        return None
+
+    return stop
+
+
+def judge(run: Run, scenario: WireScenario) -> dict:
+    """Success as defined for the wire experiment (module docstring), why not, the time to seat and the turns."""
+    from pitrepro.sim import fr3
+
+    m = run.measurements
+    turns = np.unwrap(m["twist"]) if len(m["twist"]) else np.zeros(1)
+    seated = run.ended == "seated"
+    inside = bool(np.all(run.q >= fr3.JOINT_LIMITS_LOWER) and np.all(run.q <= fr3.JOINT_LIMITS_UPPER))
+    failure = None
+    if not seated:
+        failure = run.ended if run.ended != "t_max" else "not seated before t_max"
+        if run.ended == "command ended":
+            failure = f"command ended {1e3 * (scenario_length(run) - m['arc_length'][-1]):.1f} mm before the end"
+    elif not inside:
+        failure = "joint limit"
+    elif bool(run.saturated.any()):
+        failure = "torque limit"
+    return {
+        "success": failure is None,
+        "failure": failure,
+        "time_to_seat_s": float(run.t[-1]) if seated else None,
+        "arc_length_reached_m": float(m["arc_length"][-1]),
+        "rod_length_m": scenario_length(run),
+        "turns_executed": float((turns[-1] - turns[0]) / (2 * math.pi)),
+        "thread_advance_m": float(m["advance"][-1]),
+        "misalignment_max_deg": float(np.max(m["misalignment_deg"])),
+    }
+
+
+def scenario_length(run: Run) -> float:
+    return float(run.info["rod_length_m"])
+
+
+# ------------------------------------------------------------------------------------------ runs
 def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = None,
                       aic: AICParameters | None = None, executor: ExecutorParams | None = None, on_frame=None,
-                      seed: int = 0) -> WireRun:
-    """Execute ``policy`` with the AIC on the FR3, the ring threaded on the displaced demo rod.
-
-    Parameters
-    ----------
-    policy : InvariantPolicy
-        E.g. :func:`demonstration_policy`.
-    scenario : WireScenario, optional
-    aic : AICParameters, optional
-        Controller gains (defaults: :class:`~pitrepro.control.AICParameters`).
-    executor : ExecutorParams, optional
-    on_frame : callable, optional
-        ``on_frame(world, t)`` every ``scenario.frame_every`` steps (e.g. :meth:`pitrepro.viz.Scene.capture`).
-    seed : int
+                      seed: int = 0) -> Run:
+    """Execute ``policy`` (its executor, Sec. II-B) with the AIC on the FR3, the ring threaded on the placed rod.
 
     Returns
     -------
-    WireRun
-        ``done_at`` is when the executor reached the end of the policy.
+    Run
+        Judged: ``run.summary()`` has ``success``, ``failure``, ``time_to_seat_s`` ...
     """
-    def make_command(robot):
-        policy_executor = PolicyExecutor(policy, dt=robot.dt, params=executor or ExecutorParams())
-        state = robot.read()
-        policy_executor.reset(state.position, state.quaternion)
-
-        def command(state):
-            c = policy_executor.step(state.position, state.quaternion)
-            return c.p_d, c.q_d, c.nu, c.omega, c.s, c.done
-
-        return command
-
-    return _run_on_rod(make_command, scenario, aic or AICParameters(), on_frame, seed)
+    return _run(PolicySource(policy, executor), scenario, aic or AICParameters(), on_frame, seed)
 
 
 def run_replay_on_rod(demo: Demo, scenario: WireScenario | None = None, aic: AICParameters | None = None,
-                      on_frame=None, seed: int = 0) -> WireRun:
-    """The baseline: replay the demonstrated world poses (one sample per control period) with a stiff impedance.
+                      on_frame=None, seed: int = 0, invariances: bool | None = None) -> Run:
+    """Replay the demonstrated world poses (one sample per control period).
 
-    Parameters
-    ----------
-    demo : Demo
-        E.g. :func:`demonstration`; its time step must equal the control period (1 ms).
-    aic : AICParameters, optional
-        Default: constant stiffness (``variable_stiffness=False``, the upper bounds on every axis), the usual way
-        a predefined trajectory is executed.
+    ``aic`` defaults to a constant stiffness (``variable_stiffness=False``, the upper bounds on every axis), the
+    usual way a predefined trajectory is executed. ``invariances`` (default: when the AIC has a variable
+    stiffness) commands the demonstration's own ν, ω at the replayed sample, so Eqs. 31-33 are driven as the
+    demonstration moved.
+    """
+    aic = aic or AICParameters(variable_stiffness=False)
+    invariances = aic.variable_stiffness if invariances is None else invariances
+    return _run(ReplaySource(demo.positions, demo.quaternions, demo.dt, invariances=invariances), scenario, aic,
+                on_frame, seed)
+
+
+def _run(source, scenario, aic, on_frame, seed) -> Run:
+    scenario = scenario or WireScenario()
+    world, rod = build_world(scenario, seed)
+    try:
+        robot = world.robot
+        controller = AdaptiveImpedanceController(aic.replace(tool_mass=0.0), robot.torque_limits, robot.dt)
+        motion = scenario.motion()
+        measure = RingOnRod(world, rod, scenario.curve_samples)
+        measure.end_tolerance = scenario.end_tolerance
+        run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion) if motion else None,
+                          stop=stop_rule(scenario), t_max=scenario.t_max, measure=measure,
+                          measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
+                          frame_every=scenario.frame_every)
+        run.info.update(rod_length_m=measure.length, scenario=scenario)
+        run.outcome = judge(run, scenario)
+        return run
+    finally:
+        world.close()
+
+
+# ------------------------------------------------------------------------------------------ the conditions
+@dataclass(frozen=True)
+class TrialSettings:
+    """What :func:`run_trial` draws and uses (SI units, degrees)."""
+
+    placement_deg: float = 2.0  #: rotation of the teaching-to-execution error about the clamp, random axis, deg
+    placement_mm: float = 2.0  #: shift of the clamp, random direction, mm
+    bandwidth: float = 0.5  #: of the operator's motion, Hz
+    speed_cap_deg: float = 30.0  #: of the operator's motion, deg/s
+    demo_seed: int = 7  #: the one demonstration of every trial
+    extra_time: float = 4.0  #: ``t_max`` = the demonstration's duration + this, s
+
+
+def trial_scenario(condition: str, amplitude_deg: float, seed: int,
+                   settings: TrialSettings = TrialSettings()) -> WireScenario:
+    """The scenario of one trial: the seeded placement error, plus the operator's motion of ``amplitude_deg``
+    (conditions ``*_moving``, and ``replay``/``replay_aic`` when ``amplitude_deg > 0``) or a static rotation of
+    ``amplitude_deg`` about a seeded axis (``policy_aic_displaced``)."""
+    if condition not in CONDITIONS:
+        raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
+    amplitude_deg = float(amplitude_deg)
+    if not (math.isfinite(amplitude_deg) and 0.0 <= amplitude_deg <= 30.0):
+        raise ValueError(f"amplitude_deg must be finite and in [0, 30], got {amplitude_deg!r}")
+    rng = np.random.default_rng([int(seed), 9])
+    axis = _unit(rng.normal(size=3))
+    shift = _unit(rng.normal(size=3)) * settings.placement_mm * 1e-3
+    rotation = settings.placement_deg * axis
+    operator = None
+    if condition == "policy_aic_displaced":
+        rotation = Q.to_rotation_vector(Q.multiply(Q.from_rotation_vector(np.radians(amplitude_deg) * _unit(
+            rng.normal(size=3))), Q.from_rotation_vector(np.radians(rotation))))
+        rotation = np.degrees(rotation)
+    elif amplitude_deg > 0.0:
+        from pitrepro.experiments.disturbances import OperatorMotion
+
+        operator = OperatorMotion(amplitude_deg, bandwidth=settings.bandwidth, speed_cap_deg=settings.speed_cap_deg,
+                                  rng=np.random.default_rng([int(seed), 11]))
+    demo, _ = _default_demo(settings.demo_seed)
+    return WireScenario(rod_rotation_deg=tuple(rotation), rod_translation=tuple(shift), operator=operator,
+                        t_max=float(demo.t[-1]) + settings.extra_time)
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def run_condition(condition: str, amplitude_deg: float, seed: int, settings: TrialSettings = TrialSettings(),
+                  on_frame=None) -> Run:
+    """One judged run of ``condition`` (:data:`CONDITIONS`) at ``amplitude_deg`` with ``seed``."""
+    scenario = trial_scenario(condition, amplitude_deg, seed, settings)
+    demo, policy = _default_demo(settings.demo_seed)
+    if condition == "replay":
+        run = run_replay_on_rod(demo, scenario, AICParameters(variable_stiffness=False), on_frame, seed)
+    elif condition in ("replay_aic", "replay_aic_moving"):
+        run = run_replay_on_rod(demo, scenario, AICParameters(), on_frame, seed, invariances=True)
+    else:
+        run = run_policy_on_rod(policy, scenario, AICParameters(), on_frame=on_frame, seed=seed)
+    run.info.update(condition=condition, amplitude_deg=float(amplitude_deg), seed=int(seed))
+    return run
+
+
+def run_trial(condition: str, amplitude_deg: float, seed: int, fast: bool | None = None) -> dict:
+    """One trial as a flat, picklable dict (for :mod:`pitrepro.experiments.sweep` over any executor).
+
+    ``fast`` (default: ``PITREPRO_FAST``) leaves less time after the demonstrated duration (2 s instead of 4 s).
 
     Returns
     -------
-    WireRun
-        ``done_at`` is when the last sample was commanded; ``phase`` holds the replayed sample index times dt.
+    dict
+        ``condition, amplitude_deg, seed`` and :meth:`Run.summary` (``success, failure, time_to_seat_s``,
+        contact-force peak and p99, sensor force/torque peaks and p99 in the ring's frame, ...).
     """
-    aic = aic or AICParameters(variable_stiffness=False)
+    from pitrepro.config import fast_mode
 
-    def make_command(robot):
-        if abs(demo.dt - robot.dt) > 1e-12:
-            raise ValueError(f"the demonstration is sampled at {demo.dt} s, the robot runs at {robot.dt} s")
-        replay = Replay(demo.positions, demo.quaternions, demo.dt)
-        zero3 = np.zeros(3)
-
-        def command(state):
-            c = replay.step()
-            return c.p_d, c.q_d, 0.0, zero3, c.k * demo.dt, c.done
-
-        return command
-
-    return _run_on_rod(make_command, scenario, aic, on_frame, seed)
-
-
-def _run_on_rod(make_command, scenario, aic, on_frame, seed) -> WireRun:
-    """The closed loop shared by both runs; ``make_command(robot)`` returns ``command(state) -> (p_d, q_d, ν, ω,
-    phase, done)``."""
-    from pitrepro.sim import scene as sim_scene
-    from pitrepro.sim.world import World, WorldConfig
-
-    scenario = scenario or WireScenario()
-    aic = aic.replace(tool_mass=0.0)  # the world removes the tool weight from the sensor below
-    world = World(WorldConfig(tool="ring", seed=seed, tool_friction=scenario.tool_friction))
-    try:
-        rod = world.add_rod(sim_scene.demo_wire(), radius=scenario.rod_radius)
-        static = np.radians(np.asarray(scenario.rod_rotation_deg, dtype=float))
-        sway_axis = np.asarray(scenario.sway_axis, dtype=float) / np.linalg.norm(scenario.sway_axis)
-        sway = np.radians(scenario.sway_amplitude_deg) * sway_axis
-        rod.rotate_about_clamp(static)
-        world.reset_tcp(*rod.current_wire().frame(0.0), actual=True)
-        robot = world.robot
-        controller = AdaptiveImpedanceController(aic, robot.torque_limits, robot.dt)
-        command = make_command(robot)
-        # the rod's curve in its own frame (its body frame is the clamped start), for the arc length reached
-        local = rod.wire.placed((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-        sigma = np.linspace(0.0, local.length, scenario.curve_samples)
-        curve, frames_q = local.frame(sigma)
-        tangents = Q.rotate(frames_q, np.array([1.0, 0.0, 0.0]))
-        log = {k: [] for k in ("t", "arc", "phase", "force", "angle", "tau")}
-        frames, done_at, stopped = [], None, None
-        for k in range(int(round(scenario.t_max / robot.dt))):
-            if scenario.sway_amplitude_deg > 0.0:  # the rod swings about its clamp (moved between steps)
-                rod.rotate_about_clamp(static + math.sin(2.0 * math.pi * world.t / scenario.sway_period) * sway)
-            state = robot.read()
-            p_d, q_d, nu, omega, phase, done = command(state)
-            state.wrench = state.wrench - world.tool_gravity_wrench(state.quaternion)
-            tau = controller.torques(state, p_d, q_d, nu, omega)
-            robot.command(tau)
-            if on_frame is not None and k % scenario.frame_every == 0:
-                frames.append(on_frame(world, world.t))
-            robot.step()
-            # the actual ring (the robot only sees its TCP estimate) in the rod's frame
-            ring_p, ring_q = world.tool_pose()
-            rod_p, rod_q = rod.pose()
-            inverse = Q.conjugate(rod_q)
-            nearest = int(np.argmin(np.sum((curve - Q.rotate(inverse, ring_p - rod_p)) ** 2, axis=1)))
-            cosine = float(tangents[nearest] @ Q.rotate(Q.multiply(inverse, ring_q), np.array([1.0, 0.0, 0.0])))
-            log["t"].append(world.t)
-            log["arc"].append(sigma[nearest])
-            log["phase"].append(phase)
-            log["force"].append(float(np.linalg.norm(world.contact_wrench(rod)[:3])))
-            log["angle"].append(float(np.degrees(np.arccos(min(max(cosine, -1.0), 1.0)))))
-            log["tau"].append(tau)
-            if log["force"][-1] > scenario.force_limit:
-                stopped = f"contact force {log['force'][-1]:.0f} N above the {scenario.force_limit:g} N limit"
-                break
-            if done:
-                done_at = world.t
-                break
-        return WireRun(scenario=scenario, t=np.array(log["t"]), arc_length=np.array(log["arc"]),
-                       phase=np.array(log["phase"]), contact_force=np.array(log["force"]),
-                       misalignment_deg=np.array(log["angle"]), tau=np.array(log["tau"]), rod_length=local.length,
-                       done_at=done_at, stopped=stopped, frames=frames)
-    finally:
-        world.close()
+    fast = fast_mode() if fast is None else bool(fast)
+    settings = TrialSettings(extra_time=2.0 if fast else 4.0)
+    run = run_condition(condition, amplitude_deg, seed, settings)
+    return {"condition": condition, "amplitude_deg": float(amplitude_deg), "seed": int(seed), **run.summary()}

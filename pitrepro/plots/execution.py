@@ -1,67 +1,21 @@
-"""Experiments and figures of notebook 02 (Sec. II-B): online phase, lag compensation, invariant policy vs replay.
+"""Figures of notebook 02 (Sec. II-B): online phase, lag compensation, invariant policy vs replay.
 
-The ``run_*`` functions run the :class:`pitrepro.execution.PolicyExecutor` (or a :class:`~pitrepro.execution.Replay`)
-on the teaching plant :class:`pitrepro.plants.RingOnWire` and return plain results; every ``plot_*`` function
+The runs they draw come from :mod:`pitrepro.plants` (``run_phase_tracking``, ``run_lag_compensation``,
+``run_invariant_vs_replay`` on the teaching plant :class:`pitrepro.plants.RingOnWire`); every ``plot_*`` function
 returns its matplotlib figure and, given ``save="name"``, writes ``figures/name.png`` through
 :func:`pitrepro.plots.save_figure`.
 """
-
-from dataclasses import dataclass
 
 import matplotlib.pyplot as plt
 from matplotlib.ticker import MaxNLocator
 import numpy as np
 
 from pitrepro.data import demo_wire
-from pitrepro.execution import DEFAULT_DELTA, ExecutorParams, PolicyExecutor, Replay, world_arc_length
-from pitrepro.plants import DEMO_THREAD, FRICTION, PlantParams, RingOnWire, Sway, Trace, relative_poses, \
-    run_closed_loop
+from pitrepro.plants import PhaseTracking
 from pitrepro.plots import finish_figure
-from pitrepro.representation import encode
-
-
-def demo_plant(friction=False, motion=None, wire=None, **overrides) -> RingOnWire:
-    """The plant of the shipped demonstration: its wire (or ``wire``), its thread, optional friction and motion."""
-    params = {**DEMO_THREAD, **(FRICTION if friction else {}), **overrides}
-    return RingOnWire(demo_wire() if wire is None else wire, PlantParams(**params), motion=motion)
 
 
 # ------------------------------------------------------------------ 1. phase on a moving wire
-@dataclass
-class PhaseTracking:
-    """Phases of one run on a moving wire, all of shape (K,) on the time grid ``t``."""
-
-    t: np.ndarray
-    true: np.ndarray  #: Eq. 17 of the ring's motion relative to the wire
-    projected: np.ndarray  #: the executor's measured phase (Eq. 23, our variant)
-    world: np.ndarray  #: plain Eq. 17 of the measured world poses
-    length: float  #: the policy's phase length
-    trace: Trace
-
-    @property
-    def projected_error(self) -> float:
-        """Largest ``|projected - true|`` as a fraction of the phase length."""
-        return float(np.max(np.abs(self.projected - self.true)) / self.length)
-
-    @property
-    def world_error(self) -> float:
-        """Largest ``|world - true|`` as a fraction of the phase length."""
-        return float(np.max(np.abs(self.world - self.true)) / self.length)
-
-
-def run_phase_tracking(policy, amplitude=0.1, lift=0.03, duration=8.0, delta=DEFAULT_DELTA) -> PhaseTracking:
-    """Execute ``policy`` on the demo wire swaying out of its plane and compare three phases (Eqs. 17, 23)."""
-    wire = demo_wire()
-    plant = demo_plant(motion=Sway.out_of_plane(wire, amplitude=amplitude, lift=lift))
-    trace = run_closed_loop(plant, PolicyExecutor(policy, plant.params.dt, delta=delta), duration)
-    p_rel, q_rel = relative_poses(wire, trace.sigma, trace.psi)
-    true = encode(p_rel, q_rel, plant.params.dt, policy.gamma).s
-    world = world_arc_length(trace.positions, trace.quaternions, policy.gamma)
-    # the executor measures the motion from pose k-1 to pose k at step k: shift by one to align with the trace
-    projected = np.append(trace.commands["s"][1:], trace.commands["s"][-1])
-    return PhaseTracking(trace.t, true, projected, world, policy.length, trace)
-
-
 def plot_phase_tracking(result: PhaseTracking, save=None):
     """Measured phase by projection vs plain world arc length vs the true phase along the moving wire."""
     fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(11, 3.8))
@@ -85,21 +39,6 @@ def plot_phase_tracking(result: PhaseTracking, save=None):
 
 
 # ------------------------------------------------------------------ 2. lag compensation
-def run_lag_compensation(policy, deltas=(0.0, DEFAULT_DELTA), friction=True, duration=None,
-                         params: ExecutorParams = ExecutorParams()) -> dict:
-    """Execute ``policy`` on the (fixed) demo wire with friction, once per δ; return ``{δ: Trace}``.
-
-    ``duration`` defaults to twice the demonstrated duration.
-    """
-    duration = 2.0 * policy.duration if duration is None else duration
-    traces = {}
-    for delta in deltas:
-        plant = demo_plant(friction=friction)
-        executor = PolicyExecutor(policy, plant.params.dt, delta=delta, params=params)
-        traces[float(delta)] = run_closed_loop(plant, executor, duration)
-    return traces
-
-
 def plot_lag_compensation(traces: dict, policy, save=None):
     """Measured and compensated phase, commanded invariances and progress along the wire for each δ."""
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
@@ -135,21 +74,6 @@ def plot_lag_compensation(traces: dict, policy, save=None):
 
 
 # ------------------------------------------------------------------ 3. invariant policy vs replay on a moving wire
-def run_invariant_vs_replay(policy, demo, amplitude=0.2, lift=0.03, duration=None) -> dict:
-    """The same swaying wire, driven by the invariant policy and by a replay of the demonstration.
-
-    Returns ``{"invariant": Trace, "replay": Trace, "plant": RingOnWire}`` (the plant of the invariant run, for
-    drawing the wire).
-    """
-    duration = 1.3 * policy.duration if duration is None else duration
-    wire = demo_wire()
-    sway = Sway.out_of_plane(wire, amplitude=amplitude, lift=lift)
-    plant = demo_plant(motion=sway)
-    invariant = run_closed_loop(plant, PolicyExecutor(policy, plant.params.dt), duration)
-    replay = run_closed_loop(demo_plant(motion=sway), Replay(demo.positions, demo.quaternions, demo.dt), duration)
-    return {"invariant": invariant, "replay": replay, "plant": plant}
-
-
 def plot_invariant_vs_replay(result: dict, demo, save=None, n_wires=5):
     """Ring paths on the moving wire (3-D) and the constraint forces, invariant policy vs replay (cf. Fig. 6)."""
     invariant, replay, plant = result["invariant"], result["replay"], result["plant"]

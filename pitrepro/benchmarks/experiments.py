@@ -1,0 +1,66 @@
+"""Real-time factor of one closed-loop ring-on-wire run end to end (:mod:`pitrepro.experiments.wire`).
+
+Figures (``python -m pitrepro bench experiments``):
+
+- ``wire_rtf``: simulated time / wall time of the episode loop of condition (d), ``"policy_aic_moving"`` (the
+  simulator with the driven rod and the thread, the policy executor, the AIC, the operator's motion, the logging
+  and the measurement of the ring on the rod), the median over :data:`N_RUNS` runs (seeds 0, 1, ...);
+  ``wire_rtf_min`` and ``wire_rtf_max`` their spread. World construction and the policy fit are not timed.
+- ``wire_step_us``: the median loop time per simulated step of those runs, µs;
+- ``sim_contact_step_us``: in the same process, between the runs, the bare simulator on the same rod (``read +
+  command + step`` of :mod:`pitrepro.benchmarks.sim`'s contact scene), µs per step; ``loop_over_sim`` is the
+  ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
+  times themselves).
+
+``PITREPRO_FAST=1`` times the first 2 s of each run instead of the whole run.
+"""
+
+import numpy as np
+
+from pitrepro.config import pick
+
+N_RUNS = 3
+AMPLITUDE_DEG = 6.0
+
+
+def _bare_sim_step_us(n_steps: int) -> float:
+    """Median µs per ``read + command + step`` of the bare contact scene."""
+    from pitrepro.benchmarks.sim import _impedance, _timed_run
+    from pitrepro.sim import scene
+    from pitrepro.sim.world import World, WorldConfig
+
+    world = World(WorldConfig(tool="ring"))
+    try:
+        wire = scene.demo_wire()
+        world.add_rod(wire, radius=0.005)
+        world.reset_tcp(*wire.frame(0.02), actual=True)
+        controller = _impedance(wire, 0.02, 0.05, world.config.dt, n_steps)
+        times, _, _ = _timed_run(world, n_steps, controller)
+    finally:
+        world.close()
+    return float(np.median(times) * 1e6)
+
+
+def run() -> dict[str, float]:
+    from pitrepro.experiments import wire
+
+    t_limit = pick(None, 2.0)
+    rtf, step_us, sim_us = [], [], []
+    for seed in range(N_RUNS):
+        settings = wire.TrialSettings()
+        scenario = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, seed, settings)
+        if t_limit is not None:
+            scenario.t_max = t_limit
+        _, policy = wire._default_demo(settings.demo_seed)
+        run = wire.run_policy_on_rod(policy, scenario, seed=seed)
+        rtf.append(run.real_time_factor)
+        step_us.append(run.wall_time / len(run.t) * 1e6)
+        sim_us.append(_bare_sim_step_us(pick(2000, 1000)))
+    return {
+        "wire_rtf": float(np.median(rtf)),
+        "wire_rtf_min": float(np.min(rtf)),
+        "wire_rtf_max": float(np.max(rtf)),
+        "wire_step_us": float(np.median(step_us)),
+        "sim_contact_step_us": float(np.median(sim_us)),
+        "loop_over_sim": float(np.median(step_us) / np.median(sim_us)),
+    }
