@@ -22,12 +22,18 @@
 # probability of that region. An ergodic searcher therefore spends most of its time where the target most likely
 # is, but never stops visiting the unlikely places — unlike a greedy searcher that keeps circling the peak.
 
+# %% [markdown]
+# Under `PITREPRO_FAST=1` the runs are shorter and use fewer trials. Every number the text states is printed or
+# checked by a cell (`numbers.record`, `numbers.claim`), so the text holds for the run shown, in full and in FAST
+# mode.
+
 # %%
 import time
 
 import numpy as np
 
-from pitrepro.config import live_kernel, pick
+from pitrepro import numbers
+from pitrepro.config import fast_mode, live_kernel, pick
 from pitrepro.plots.search import (
     plot_coverage_2d,
     plot_fig4,
@@ -50,6 +56,9 @@ from pitrepro.search import (
     sampling_trajectory,
     spiral_trajectory,
 )
+
+numbers.start("04_ergodic_search")
+print("fast mode:", fast_mode())
 
 # %% [markdown]
 # ## 1. Measuring coverage with a Fourier basis
@@ -144,9 +153,12 @@ curves = {
 }
 plot_metric_curves(curves, save="search_ergodic_metric")
 final = {name: eps[-1] for name, (_, eps) in curves.items()}
-print("ergodic metric at", n_steps * s.dt, "s:", {name: f"{v:.4f}" for name, v in final.items()})
-assert np.all(np.diff(curves["ergodic"][1]) < 0)  # keeps falling
-assert final["ergodic"] < min(final["sampling"], final["spiral"])
+print(f"ergodic metric after {n_steps * s.dt:.0f} s of search:")
+for name, v in final.items():
+    numbers.record(f"metric.{name}.final", v, rel=0.05)
+numbers.claim("the ergodic metric of the ergodic path keeps falling", np.all(np.diff(curves["ergodic"][1]) < 0))
+numbers.claim("the ergodic path ends with a lower ergodic metric than sampling and spiral search",
+              final["ergodic"] < min(final["sampling"], final["spiral"]))
 
 # %% [markdown]
 # ## 3. Fig. 4: ergodic versus sampling-based search in 3-D
@@ -179,13 +191,22 @@ print(f"{n_trials} trials per method, t_max = {s.t_max} s, speed = {s.max_speed}
 for m, r in results.items():
     print(f"{m:>9}: success {r.success_rate:.3f}  median over successes {r.median_time:5.1f} s  "
           f"median over all {r.median_time_all:5.1f} s  mean (failures = t_max) {r.mean_time_capped:5.1f} s")
+    numbers.record(f"time_to_find.{m}.success_rate", r.success_rate, tol=0.02, quiet=True)
+    numbers.record(f"time_to_find.{m}.median_over_successes_s", r.median_time, tol=1.0, unit="s", quiet=True)
+    numbers.record(f"time_to_find.{m}.mean_failures_as_t_max_s", r.mean_time_capped, tol=1.0, unit="s", quiet=True)
 plot_time_to_find(results, save="search_time_to_find")
 erg, smp, spi = results["ergodic"], results["sampling"], results["spiral"]
-assert erg.success_rate > smp.success_rate + 0.05 and erg.success_rate > 2 * spi.success_rate
-for other in (smp, spi):  # faster over all trials, failures counted as never found / as t_max
-    assert erg.median_time_all < other.median_time_all and erg.mean_time_capped < other.mean_time_capped
-assert spi.median_time < min(erg.median_time, smp.median_time)
-assert abs(erg.median_time - smp.median_time) < 5.0  # "about tied" over the successes
+numbers.claim("ergodic search finds more than 5 points more targets than sampling search and more than twice "
+              "as many as spiral search", erg.success_rate > smp.success_rate + 0.05
+              and erg.success_rate > 2 * spi.success_rate)
+numbers.claim("over all trials ergodic search is faster than both baselines (median with failures as never "
+              "found, mean with failures as t_max)",
+              all(erg.median_time_all < o.median_time_all and erg.mean_time_capped < o.mean_time_capped
+                  for o in (smp, spi)))
+numbers.claim("over the successful trials alone the spiral has the shortest median",
+              spi.median_time < min(erg.median_time, smp.median_time))
+numbers.claim("over the successful trials ergodic and sampling search have medians within 5 s of each other",
+              abs(erg.median_time - smp.median_time) < 5.0)
 late = np.linspace(s.t_max / 3, s.t_max, 200)  # the CDFs from a third of the budget on
 
 
@@ -193,14 +214,15 @@ def found_by(r, t):
     return (r.times[:, None] <= t).mean(axis=0)  # NaN (not found) compares False
 
 
-assert np.all(found_by(erg, late) >= np.maximum(found_by(smp, late), found_by(spi, late)))
-print(f"from t = {s.t_max / 3:.0f} s on, ergodic search has found at least as many targets as either baseline")
+numbers.claim(f"from t = {s.t_max / 3:.0f} s (a third of the budget) on, ergodic search has found at least as "
+              "many targets as either baseline",
+              np.all(found_by(erg, late) >= np.maximum(found_by(smp, late), found_by(spi, late))))
 
 # %% [markdown]
 # **What we find.** Ergodic search finds clearly more targets within the budget than GMM sampling and far more
 # than the spiral, and from a third of the budget on its time-to-find distribution (the CDF) lies above both
 # (early on, sampling search's straight dashes find some near targets sooner): the paper's claim on success
-# rate holds (more than 5 points above sampling and more than twice the spiral, asserted above). The paper also
+# rate holds (more than 5 points above sampling and more than twice the spiral, checked above). The paper also
 # says ergodic search is faster. Over *all* trials it is (shorter median and mean with failures counted). Over
 # the *successful* trials alone it is not: the spiral has the shortest median because it only ever finds the
 # targets close to the mean, and ergodic and sampling search are about tied (medians within 5 s of each other)
@@ -210,18 +232,26 @@ print(f"from t = {s.t_max / 3:.0f} s on, ergodic search has found at least as ma
 #
 # Every run so far started at the mixture mean, which never brings the searcher near a face. On the robot the
 # search starts wherever the tool is after the approach, which may well be on or outside the prior's box.
-# Before the start rule of section 2, a start on the lower $x$ face found *no* target on this mixture (the
-# searcher slid along the face for the whole budget), and a start outside was clipped onto that face with the
-# same result. Here is one run of the 2-D mixture from a start outside the box: the entry leg (blue) goes
-# straight to the nearest interior point at the speed limit, then the ergodic search takes over.
+# Before the start rule of section 2, a searcher started on a face (or outside, clipped onto it) slid along
+# that face for the whole budget, because the normal component of $B$ is exactly zero there (checked below; in
+# the interior it is not). Here is one run of the 2-D mixture from a start outside the box: the entry leg
+# (blue) goes straight to the nearest interior point at the speed limit, then the ergodic search takes over.
 
 # %%
+probe = ErgodicController(g2, b2, n_basis=10, max_speed=0.5, dt=0.01)
+probe.step(g2.mean())  # one recorded point, so that S_k is not zero
+on_face, in_interior = np.array([b2[0, 0], 0.5]), np.array([probe.interior[0, 0], 0.5])
+numbers.claim("on the lower x face the x component of B is exactly zero, at the interior's face it is not",
+              probe.gradient(on_face)[0] == 0.0 and probe.gradient(in_interior)[0] != 0.0)
+
 start_out = b2[0] - np.array([0.2, 0.1])  # below and left of the box
 controller_out = ErgodicController(g2, b2, n_basis=10, max_speed=0.5, dt=0.01)
 path_out = controller_out.run(start_out, 1500)
-assert np.array_equal(path_out[0], start_out)  # the start is not moved
-print(f"start {start_out.round(3)}, entry point {entry_point(start_out, b2).round(3)}, "
-      f"entry leg {np.linalg.norm(entry_point(start_out, b2) - start_out) / 0.5:.2f} s at 0.5/s")
+numbers.claim("the caller's start is not moved: it is the first sample of the path",
+              np.array_equal(path_out[0], start_out))
+print(f"start {start_out.round(3)}, entry point {entry_point(start_out, b2).round(3)}")
+numbers.record("start_outside.entry_leg_s", np.linalg.norm(entry_point(start_out, b2) - start_out) / 0.5,
+               tol=1e-6, unit="s")
 
 # %%
 plot_start_outside(g2, path_out, b2, controller_out.interior, save="search_start_outside")
@@ -230,7 +260,7 @@ plot_start_outside(g2, path_out, b2, controller_out.interior, save="search_start
 # The issue's table for the Fig. 4 mixture, all three methods with the same start rule: from the mean, from
 # just inside the interior, exactly on the lower $x$ face, and 0.1 outside it. The entry time (counted in every
 # time to find) is printed; success from the face and from outside stays within 3 points of the success from
-# just inside (asserted).
+# just inside (checked).
 
 # %%
 n_table = int(pick(1000, 300))
@@ -245,8 +275,13 @@ print(f"{'':>9} " + "".join(f"{k:>20}" for k in starts3))
 for m, row in table.items():
     print(f"{m:>9} " + "".join(f"{r.success_rate:>12.3f} ({r.entry_time:.2f} s)" for r in row.values()))
 for m, row in table.items():
-    for k in ("on the face", "0.1 outside"):
-        assert abs(row[k].success_rate - row["just inside"].success_rate) <= 0.03, (m, k)
+    for k, r in row.items():
+        numbers.record(f"start_rule.{m}.success_rate[{k}]", r.success_rate, tol=0.02, quiet=True)
+numbers.claim("from the face and from 0.1 outside, every method's success is within 3 points of its success "
+              "from just inside", all(abs(row[k].success_rate - row["just inside"].success_rate) <= 0.03
+                                      for row in table.values() for k in ("on the face", "0.1 outside")))
+numbers.claim("the ergodic searcher finds more than 40 % of the targets from the face and from outside",
+              min(table["ergodic"][k].success_rate for k in ("on the face", "0.1 outside")) > 0.4)
 
 # %% [markdown]
 # ## 6. Why tensor trains make 6-D feasible
@@ -281,4 +316,5 @@ from pitrepro.search.ergodic import DENSE_MAX_SIZE  # noqa: E402
 
 print(f"DENSE_MAX_SIZE = {DENSE_MAX_SIZE}; 6-D, K = 5: {5 ** 6} coefficients (dense); "
       f"6-D, K = 10: {10 ** 6} coefficients, {10 ** 6 * 8 / 1e6:.0f} MB as float64 (tensor train)")
-assert 5**6 <= DENSE_MAX_SIZE < 10**6
+numbers.claim("method='auto' is dense for 6-D with K = 5 and a tensor train for 6-D with K = 10",
+              5**6 <= DENSE_MAX_SIZE < 10**6)
