@@ -11,7 +11,8 @@ from pitrepro.search.gmm import left_jacobian
 def random_transform(rng, max_angle=np.pi):
     T = np.eye(4)
     axis = rng.normal(size=3)
-    T[:3, :3] = Q.matrix_from_quaternion(Q.from_rotation_vector(axis / np.linalg.norm(axis) * rng.uniform(0, max_angle)))
+    angle = rng.uniform(0, max_angle)
+    T[:3, :3] = Q.matrix_from_quaternion(Q.from_rotation_vector(axis / np.linalg.norm(axis) * angle))
     T[:3, 3] = rng.uniform(-0.3, 0.3, 3)
     return T
 

@@ -23,7 +23,7 @@ from pitrepro.vision.prior import (
     teach,
     teaching_cameras,
 )
-from pitrepro.vision.registration import RegistrationError, RegistrationParams, check_cloud, register
+from pitrepro.vision.registration import RegistrationError, RegistrationParams, check_cloud, prepare_cloud, register
 
 WORK_CAMERA_OFFSET = np.array([-0.2, 0.15, 0.38])
 
@@ -218,7 +218,7 @@ def test_camera_rejects_bad_input():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_registration_recovers_a_known_transform(client, teaching, seed):
     """One view of the teaching scene, moved by a seeded random rigid motion, registered against P0."""
-    model, frame = teaching[0].model, teaching[1]
+    model = teaching[0].model
     casing = add_casing(client, PlatePose())
     camera = work_camera()
     view = camera.point_cloud(client, np.random.default_rng(10 + seed), casing.body_ids)
@@ -231,16 +231,12 @@ def test_registration_recovers_a_known_transform(client, teaching, seed):
     moved = local @ T[:3, :3].T + T[:3, 3]
     # viewpoint moved along, so the normals face the same way as in the view
     viewpoint = T[:3, :3] @ (T_a[:3, :3].T @ (camera.pose[:3, 3] - T_a[:3, 3])) + T[:3, 3]
-    from pitrepro.vision.registration import prepare_cloud
-
     result = register(prepare_cloud(moved, model.params, viewpoint), model)
-    # result maps the moved view back onto the model: it is T^-1
-    angle, distance = np.degrees(Q.angle_between(Q.quaternion_from_matrix(result.transform[:3, :3]),
-                                                 Q.quaternion_from_matrix(np.linalg.inv(T)[:3, :3]))), \
-        np.linalg.norm((result.transform @ T)[:3, 3])
-    assert angle < 1.0 and distance < 1e-3
+    # the result maps the moved view back onto the model: result.transform @ T is the identity
+    residual = result.transform @ T
+    assert np.degrees(np.arccos(np.clip(0.5 * (np.trace(residual[:3, :3]) - 1), -1, 1))) < 1.0
+    assert np.linalg.norm(residual[:3, 3]) < 1e-3
     assert result.fitness >= model.params.min_fitness and result.n_agreeing >= 2
-    del frame
 
 
 @pytest.mark.parametrize("seed", [3, 4, 5])

@@ -3,7 +3,8 @@
 Teaching: the casing on the plate at the teaching pose, 32 views (:func:`pitrepro.vision.prior.teaching_cameras`),
 :func:`pitrepro.vision.prior.teach`.  Then for each of ``pick(30, 8)`` seeded random plate poses
 (:meth:`pitrepro.sim.casing.PlatePose.random`: inclination 0-30 deg, offset ±5 cm, any yaw) one view from a fixed
-work camera (424 x 240) and :func:`pitrepro.vision.prior.locate` (preparing ``P_1``, FPFH + RANSAC + ICP with the checks).
+work camera (424 x 240) and :func:`pitrepro.vision.prior.locate` (preparing ``P_1``, FPFH + RANSAC + ICP with
+the checks).
 
 Figures: ``registration_s`` (median wall time of ``locate``), ``registration_p90_s`` and ``registration_cpu_s``
 (median CPU time of the process, all threads: the figure to read on a loaded machine); the errors of the world

@@ -384,7 +384,8 @@ def add_casing(client: int, plate_pose: PlatePose = PlatePose(), geometry: Casin
     shapes = casing_shapes(geometry)
     housing_ids = create_compound_bodies(client, shapes, T_casing[:3, 3], Q.quaternion_from_matrix(T_casing[:3, :3]),
                                          rgba=(0.85, 0.8, 0.7, 1.0), friction=friction, name="casing")
-    plate_ids = create_compound_bodies(client, plate.shapes(), T_plate[:3, 3], plate_pose.quaternion(), rgba=(0.35, 0.45, 0.55, 1.0),
+    plate_ids = create_compound_bodies(client, plate.shapes(), T_plate[:3, 3], plate_pose.quaternion(),
+                                       rgba=(0.35, 0.45, 0.55, 1.0),
                                        friction=friction, name="plate")
     return Casing(housing=Body(ids=housing_ids, client=client, name="casing", meta={"n_shapes": len(shapes)}),
                   plate=Body(ids=plate_ids, client=client, name="plate"), plate_pose=plate_pose, geometry=geometry,

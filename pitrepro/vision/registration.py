@@ -118,7 +118,7 @@ class Registration:
     fitness, inlier_rmse : float
         ICP fitness (fraction of matched source points) and RMSE (m) of the inliers.
     n_agreeing : int
-        Refined candidates (of ``len(params.seeds)``) that agree with ``transform``.
+        Refined candidates (of those tried: seeds run until one is confirmed) that agree with ``transform``.
     candidates : ndarray, shape (K, 4, 4)
         The refined candidate of each seed.
     seconds : float
