@@ -232,3 +232,22 @@ def test_bad_input_raises_value_error(policy):
     # a quaternion within the 1e-3 tolerance is accepted (and normalised)
     command = executor.step(np.zeros(3), [1.0005, 0, 0, 0])
     assert np.linalg.norm(command.q_d) == pytest.approx(1.0)
+
+
+def test_replay_yields_the_demonstrations_own_invariances():
+    """With ``smoothing=0`` the replay's ν, ω are Eqs. 13-14 of the increment into each sample; filtered, they
+    follow the fitted policy along the slide (the noise averaged out)."""
+    from pitrepro.representation import encode
+
+    demo = load_demo("ring_on_wire")
+    raw = Replay(demo.positions, demo.quaternions, demo.dt, smoothing=0.0)
+    inv = encode(demo.positions, demo.quaternions, demo.dt)
+    commands = [raw.step() for _ in range(len(demo.t))]
+    np.testing.assert_allclose([c.nu for c in commands[1:]], inv.nu, atol=1e-12)
+    np.testing.assert_allclose([c.omega for c in commands[1:]], inv.omega, atol=1e-12)
+    filtered = Replay(demo.positions, demo.quaternions, demo.dt)
+    assert np.std(np.diff(filtered.nu)) < 0.1 * np.std(np.diff(raw.nu))
+    policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+    assert filtered.nu.max() == pytest.approx(policy.nu(np.linspace(0, policy.length, 2001)).max(), rel=0.05)
+    with pytest.raises(ValueError, match="smoothing"):
+        Replay(demo.positions, demo.quaternions, demo.dt, smoothing=-1.0)

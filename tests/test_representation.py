@@ -261,3 +261,27 @@ def test_fit_command_reports_an_unwritable_output(tmp_path):
     result = subprocess.run([sys.executable, "-m", "pitrepro", "fit", "ring_on_wire", "-o",
                              str(tmp_path / "no_such_dir" / "p.json")], capture_output=True, text=True)
     assert result.returncode == 2 and result.stderr.startswith("error:")
+
+
+def test_the_fit_ends_at_the_demonstrators_rest():
+    """The screw of the ring demo ends in a minimum-jerk stop and a hold: the fitted ω̂, ν̂ at the end of the policy
+    are the rest (within the demonstration's per-sample noise), where a fit without the end rests holds the screw
+    turning (measured 1.1 rad/s). The screw angle the policy composes stays the demonstrated one."""
+    from pitrepro.data import RingDemoParameters, ring_on_wire_demo
+    from pitrepro.representation import encode
+
+    demo = ring_on_wire_demo(RingDemoParameters(screw_turns=2.5, thread_pitch=0.005, hold=0.3))
+    inv = encode(demo.positions, demo.quaternions, demo.dt)
+    noise_omega = inv.omega[-250:].std(axis=0).max()
+    noise_nu = inv.nu[-250:].std()
+    policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+    assert np.abs(policy.omega(policy.length)).max() < 2 * noise_omega
+    assert abs(policy.nu(policy.length)) < 2 * noise_nu
+    assert np.abs(policy.omega(0.0)).max() < 2 * noise_omega
+    without = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt, end_rest_weight=0.0)
+    assert np.abs(without.omega(without.length)).max() > 10 * noise_omega
+    _, q = policy.rollout(demo.positions[0], demo.quaternions[0])
+    turned = np.sum(2 * Q.log(Q.canonical(Q.multiply(Q.conjugate(q[:-1]), q[1:])))[:, 0])
+    assert np.degrees(abs(turned - 2 * np.pi * 2.5)) < 10.0
+    with pytest.raises(ValueError, match="end_rest_weight"):
+        InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt, end_rest_weight=-1.0)

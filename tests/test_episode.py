@@ -1,0 +1,102 @@
+"""The episode runner: sources, the sensor's tool-weight removal, stop rules, the logged Run."""
+
+import numpy as np
+import pytest
+
+from pitrepro import quaternion as Q
+from pitrepro.control import AdaptiveImpedanceController, AICParameters
+from pitrepro.experiments.episode import LineSource, ReplaySource, Run, _tool_weight, run_episode
+
+
+@pytest.fixture(scope="module")
+def world():
+    from pitrepro.sim.world import World, WorldConfig
+
+    w = World(WorldConfig(tool="ring", grasp_offset_position=(0.002, -0.003, 0.004)))
+    yield w
+    w.close()
+
+
+def _controller(world, **changes):
+    return AdaptiveImpedanceController(AICParameters(**changes), world.robot.torque_limits, world.robot.dt)
+
+
+def test_tool_weight_removal_matches_the_world_at_random_orientations(world):
+    """The episode's scalar gravity wrench (weight and centre of mass read once) equals
+    ``World.tool_gravity_wrench`` at any orientation, with a grasp offset (centre of mass off the TCP)."""
+    (gx, gy, gz), c = _tool_weight(world)
+    assert gz == pytest.approx(-world.config.tool_mass * world.config.gravity)
+    assert np.linalg.norm(c) > 1e-3
+    rng = np.random.default_rng(5)
+    for q in Q.normalize(rng.normal(size=(20, 4))):
+        expected = world.tool_gravity_wrench(q)
+        f = Q.rotate(Q.conjugate(q), np.array([gx, gy, gz]))
+        np.testing.assert_allclose(np.concatenate([f, np.cross(c, f)]), expected, atol=1e-12)
+
+
+def test_an_episode_at_rest_logs_every_step_and_reads_no_contact(world):
+    """A line source with nothing to do (settling only): the arm holds still, the sensor without the tool weight
+    reads about zero, no contact, the stop rule ends the run at the step it names."""
+    world.reset(world.config.q0)
+    source = LineSource(nu=0.01, travel=0.01, settle=1.0)
+    seen = []
+
+    def measure(world, t):
+        seen.append(t)
+        return {"t_world": world.t}
+
+    def stop(step):
+        return "enough" if step.k == 199 else None
+
+    run = run_episode(world, source, _controller(world), stop=stop, t_max=1.0, measure=measure, measure_every=50)
+    assert isinstance(run, Run) and run.ended == "enough"
+    assert len(run.t) == 200 and run.t[-1] == pytest.approx(0.2)
+    np.testing.assert_allclose(np.diff(run.t), world.robot.dt)
+    assert run.contact_force.max() == 0.0
+    # the tool's weight (1.96 N) is removed: what is left averages out (the reading at rest flips by a few tenths
+    # of a newton with the arm's small oscillation under zero stiffness)
+    assert np.abs(run.wrench[1:, :3].mean(axis=0)).max() < 0.2
+    assert np.linalg.norm(run.position[-1] - run.position[0]) < 1e-3
+    np.testing.assert_allclose(run.measurements["t"], [0.001, 0.051, 0.101, 0.151, 0.2], atol=1e-9)
+    np.testing.assert_allclose(run.measurements["t_world"], run.measurements["t"])
+    summary = run.summary()
+    assert summary["ended"] == "enough" and summary["success"] is None and summary["contact_force_p99_N"] == 0.0
+
+
+def test_a_line_source_moves_the_tcp_along_its_x_axis(world):
+    world.reset(world.config.q0)
+    start = world.robot.read()
+    axis = Q.rotate(start.quaternion, np.array([1.0, 0.0, 0.0]))
+    run = run_episode(world, LineSource(nu=0.05, travel=0.02, settle=0.05), _controller(world), t_max=1.0)
+    progress = (run.position - start.position) @ axis
+    assert progress[-1] == pytest.approx(0.02, abs=2e-3)
+    lateral = run.position - start.position - np.outer(progress, axis)
+    assert np.abs(lateral).max() < 3e-3
+    assert run.done_at == pytest.approx(0.05 + 0.4, abs=2e-3)
+    np.testing.assert_array_equal(run.stiffness[:, 1:3], 0.0)  # Eq. 31: compliant laterally
+
+
+def test_replay_source_checks_the_sampling_and_yields_the_demonstrations_invariances(world):
+    from pitrepro.data import ring_on_wire_demo
+
+    demo = ring_on_wire_demo()
+    source = ReplaySource(demo.positions, demo.quaternions, demo.dt)
+    state = world.robot.read()
+    source.start(world.robot, state)
+    p_d, q_d, nu, omega, phase, done = source(state)
+    np.testing.assert_array_equal(p_d, demo.positions[0])
+    assert not done and phase == 0.0
+    values = [source(state) for _ in range(2000)]
+    assert max(v[2] for v in values) > 0.01  # the demonstrated slide speed drives the stiffness
+    bad = ReplaySource(demo.positions, demo.quaternions, 2 * demo.dt)
+    with pytest.raises(ValueError, match="sampled"):
+        bad.start(world.robot, state)
+
+
+def test_episode_rejects_bad_arguments(world):
+    with pytest.raises(ValueError, match="t_max"):
+        run_episode(world, LineSource(0.01, 0.01), _controller(world), t_max=float("nan"))
+    with pytest.raises(ValueError, match="measure_every"):
+        run_episode(world, LineSource(0.01, 0.01), _controller(world), measure_every=0)
+    with pytest.raises(ValueError, match="nu and travel"):
+        LineSource(nu=0.0, travel=0.01)
