@@ -124,8 +124,8 @@ def heading_anchors(markdown: str) -> list[tuple[str, str]]:
     rendered = markdown2html_mistune(markdown)
     found = []
     for match in re.finditer(r"<h([1-6])[^>]*\bid=\"([^\"]*)\"[^>]*>(.*?)</h\1>", rendered, re.S):
-        text = re.sub(r"<[^>]+>", "", match.group(3)).replace("¶", "").strip()
-        found.append((html.unescape(match.group(2)), html.unescape(text)))
+        text = html.unescape(re.sub(r"<a class=\"anchor-link\".*?</a>|<[^>]+>", "", match.group(3)))
+        found.append((html.unescape(match.group(2)), text.replace("\u00b6", "").strip()))
     return found
 
 
@@ -153,7 +153,11 @@ def figure_sections(notebook, figure_names) -> dict[str, tuple[str, str]]:
 
 
 def readme_captions(readme: Path, figure_names) -> dict[str, str]:
-    """Captions from the README's figure table: the first cell of the row that names the figure in backticks."""
+    """Captions from the README's figure table: the first cell of the row that names the figure in backticks.
+
+    Only rows that name a single figure count: a description shared by several figures says less than the
+    section heading each figure is linked to.
+    """
     captions = {}
     if not readme.exists():
         return captions
@@ -161,8 +165,9 @@ def readme_captions(readme: Path, figure_names) -> dict[str, str]:
         if not line.startswith("|"):
             continue
         first = line.strip("|").split("|")[0].strip()
-        for name in re.findall(r"`([^`]+)`", first):
-            if name in figure_names and name not in captions:
+        named = [name for name in re.findall(r"`([^`]+)`", first) if name in figure_names]
+        for name in named[:1] if len(named) == 1 else []:
+            if name not in captions:
                 text = re.sub(r"\s*\((?:file in `figures/`\)|`[^)]*`)\)\s*$", "", first)
                 captions[name] = re.sub(r"\s*\([^()]*`" + re.escape(name) + r"`[^()]*\)", "", text).strip()
     return captions
@@ -309,6 +314,8 @@ def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, read
     (out / "thumbs").mkdir()
     captions = readme_captions(readme, names)
     cards = []
+    order = {name: (i, j) for i, (_, _, sections) in enumerate(pages) for j, name in enumerate(sections)}
+    figure_paths.sort(key=lambda p: (*order.get(p.stem, (len(pages), 0)), p.stem))  # in notebook order
     for path in figure_paths:
         shutil.copy2(path, out / "figures" / path.name)
         _thumbnail(path, out / "thumbs" / path.name, int(thumbnail_width))
@@ -318,8 +325,12 @@ def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, read
         if where is not None:
             stem, title, (anchor, heading) = where
             href = f"notebooks/{stem}.html" + (f"#{anchor}" if anchor else "")
-            link = f'<a href="{html.escape(href)}">{html.escape(stem[:2])} &sect; {html.escape(heading or title)}</a>'
-            caption = caption or heading or title
+            if caption:
+                link = f'<a href="{html.escape(href)}">{html.escape(stem[:2])} &sect; {html.escape(heading or title)}</a>'
+            else:
+                caption = heading or title
+                link = f'<a href="{html.escape(href)}">notebook {html.escape(stem)}</a>'
+
         else:
             href = f"figures/{path.name}"
             link = "saved by no executed notebook"

@@ -76,7 +76,7 @@ def _box(box) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
-def view_direction(box, avoid=None, elevation_deg: float = 25.0, oblique: float = 0.6) -> np.ndarray:
+def view_direction(box, avoid=None, elevation_deg: float = 30.0, oblique: float = 1.2) -> np.ndarray:
     """Unit direction ``(3,)`` from the centre of ``box`` to a camera that shows the task well.
 
     When the box is longer horizontally in x or y (a rod, a wire), the camera looks across that long axis, from

@@ -235,11 +235,15 @@ def test_frame_box_keeps_every_corner_in_view_and_is_tight():
         screen = np.abs(_project(_corners(lower, upper), position, target, MESHCAT_FOV_DEG, aspect))
         assert screen.max() <= fill + 1e-9  # every corner within the filled part of the view
         assert screen.max() == pytest.approx(fill, rel=1e-6)  # and no farther than needed
-    # the default direction looks across a long box (a rod along x), from the side away from the robot
-    d = view_direction(([0.3, -0.01, 0.4], [0.6, 0.01, 0.45]), avoid=[0.0, 0.2, 0.3])
-    assert d[2] > 0 and d[1] < 0 and abs(d[1]) > abs(d[0]) > 0
-    d = view_direction(([0.3, -0.01, 0.4], [0.6, 0.01, 0.45]), avoid=[0.0, -0.2, 0.3])
-    assert d[1] > 0
+    # the default direction looks across a long box (a rod along x), from the side and the end away from the robot
+    rod = ([0.3, -0.01, 0.4], [0.6, 0.01, 0.45])
+    d = view_direction(rod, avoid=[0.0, 0.2, 0.3], oblique=0.5)
+    assert d[2] > 0 and d[1] < 0 and abs(d[1]) > d[0] > 0
+    d = view_direction(rod, avoid=[0.0, -0.2, 0.3], oblique=0.5)
+    assert d[1] > 0 and d[0] > 0
+    d = view_direction(rod, avoid=[0.9, 0.0, 0.3], oblique=0.5)
+    assert d[0] < 0
+    np.testing.assert_allclose(np.linalg.norm(d), 1.0)
     with pytest.raises(ValueError, match="order"):
         frame_box(([0, 0, 1], [0, 0, 0]), [1, 0, 0])
     with pytest.raises(ValueError, match="direction"):
