@@ -276,6 +276,23 @@ def test_registration_failure_is_detected_on_a_wrong_object(client, teaching):
     assert "fitness" in failure.value.details
 
 
+@pytest.mark.parametrize("corruption", ["noise_3mm", "blob"])
+def test_registration_failure_is_detected_on_a_bad_cloud(client, teaching, corruption):
+    """A view with 3 mm depth noise (three times the sensor's) or a blob of random points: low fitness, raised."""
+    casing = add_casing(client, PlatePose.random(np.random.default_rng(7)))
+    camera = work_camera()
+    cloud = camera.point_cloud(client, np.random.default_rng(0), casing.body_ids)
+    rng = np.random.default_rng(1)
+    if corruption == "noise_3mm":
+        cloud = cloud + 0.003 * rng.standard_normal(cloud.shape)
+    else:
+        cloud = cloud.mean(axis=0) + rng.uniform(-0.04, 0.04, (2000, 3))
+    with pytest.raises(RegistrationError, match="fitness") as failure:
+        locate(teaching[0], cloud, camera.pose[:3, 3])
+    assert failure.value.reason == "low_fitness"
+    assert failure.value.details["fitness"] < RegistrationParams().min_fitness
+
+
 @pytest.mark.parametrize("cloud, match", [
     (np.zeros((0, 3)), "points"),
     (np.zeros((500, 2)), "shape"),
