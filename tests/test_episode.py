@@ -100,3 +100,23 @@ def test_episode_rejects_bad_arguments(world):
         run_episode(world, LineSource(0.01, 0.01), _controller(world), measure_every=0)
     with pytest.raises(ValueError, match="nu and travel"):
         LineSource(nu=0.0, travel=0.01)
+
+
+def test_rod_drive_tabulates_the_operators_motion_exactly():
+    """Evaluated a block at a time on the time grid or once per period: the same rod motion."""
+    from pitrepro.experiments.disturbances import OperatorMotion
+    from pitrepro.experiments.episode import RodDrive
+
+    class Recorder:
+        def drive(self, rotation_vector, angular_velocity):
+            self.last = (np.array(rotation_vector), np.array(angular_velocity))
+
+    motion = OperatorMotion(6.0, rng=3)
+    tabulated, direct = Recorder(), Recorder()
+    a, b = RodDrive(tabulated, motion, 1e-3, block=300), RodDrive(direct, motion)
+    for k in range(1, 1000):
+        a.apply(k * 1e-3)
+        b.apply(k * 1e-3)
+        np.testing.assert_allclose(tabulated.last[0], direct.last[0], atol=1e-15)
+        np.testing.assert_allclose(tabulated.last[1], direct.last[1], atol=1e-15)
+    assert np.linalg.norm(direct.last[1]) > 0

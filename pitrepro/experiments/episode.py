@@ -130,15 +130,29 @@ class LineSource:
 class RodDrive:
     """An operator moving a rod about its clamp: ``rod.drive(r(t), ω(t))`` once per period.
 
-    ``motion`` has ``rotation_vector(t) (3,)`` rad and ``angular_velocity(t) (3,)`` rad/s (world axes, relative
-    to the rod's placed pose), e.g. :class:`pitrepro.experiments.disturbances.OperatorMotion`.
+    ``motion`` has ``rotation_vector(t)`` rad and ``angular_velocity(t)`` rad/s (world axes, relative to the rod's
+    placed pose), e.g. :class:`pitrepro.experiments.disturbances.OperatorMotion`. With ``dt`` given, the motion
+    is evaluated on the time grid ``k dt`` a block of ``block`` periods at a time (one vectorised call per block,
+    for motions that accept an array of times) and read back per period.
     """
 
-    def __init__(self, rod, motion):
+    def __init__(self, rod, motion, dt: float | None = None, block: int = 1000):
         self.rod, self.motion = rod, motion
+        self.dt, self.block = dt, int(block)
+        self._start, self._r, self._w = 0, [], []
 
     def apply(self, t: float) -> None:
-        self.rod.drive(self.motion.rotation_vector(t), self.motion.angular_velocity(t))
+        if self.dt is None:
+            self.rod.drive(self.motion.rotation_vector(t), self.motion.angular_velocity(t))
+            return
+        k = int(round(t / self.dt))
+        if not (self._start <= k < self._start + len(self._r)):
+            self._start = k
+            times = (k + np.arange(self.block)) * self.dt
+            self._r = np.asarray(self.motion.rotation_vector(times), dtype=float)
+            self._w = np.asarray(self.motion.angular_velocity(times), dtype=float)
+        i = k - self._start
+        self.rod.drive(self._r[i], self._w[i])
 
 
 # ------------------------------------------------------------------------------------------------ the run

@@ -365,7 +365,7 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
         motion = scenario.motion()
         measure = RingOnRod(world, rod, scenario.curve_samples)
         measure.end_tolerance = scenario.end_tolerance
-        run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion) if motion else None,
+        run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion, robot.dt) if motion else None,
                           stop=stop_rule(scenario), t_max=scenario.t_max, measure=measure,
                           measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
                           frame_every=scenario.frame_every)
