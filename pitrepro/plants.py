@@ -112,8 +112,8 @@ FRICTION = dict(coulomb_force=3.0, friction_coefficient=0.1, viscous_friction=5.
 
 #: Thread of the shipped demonstration (:mod:`pitrepro.data`): two turns of 1.5 mm pitch at the wire's end, with
 #: a chamfer of two pitches in which the ring catches the thread. The chamfer is what makes the screw part robust:
-#: a phase-driven ring stops about 1.4 mm short of the end of the slide, because near that point the policy
-#: already commands the screw rotation and the (cheap) rotation advances the phase while the translation lags.
+#: a phase-driven ring stops short of the end of the slide, because near that point the policy already commands
+#: the screw rotation and the (cheap) rotation advances the phase while the translation lags.
 DEMO_THREAD = dict(thread_turns=2.0, thread_length=0.003, thread_lead_in=0.003)
 
 
