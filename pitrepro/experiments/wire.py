@@ -311,10 +311,16 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         failure = "joint limit"
     elif bool(run.saturated.any()):
         failure = "torque limit"
+    engaged = np.asarray(m["engaged"], dtype=bool)
+    engaged_at = float(m["t"][int(np.argmax(engaged))]) if engaged.any() else None
+    before = run.contact_force[run.t < engaged_at] if engaged_at is not None else run.contact_force
     return {
         "success": failure is None,
         "failure": failure,
         "time_to_seat_s": float(run.t[-1]) if seated else None,
+        "engaged_at_s": engaged_at,
+        "slide_contact_force_p99_N": float(np.percentile(before, 99)) if len(before) else 0.0,
+        "slide_contact_force_peak_N": float(before.max()) if len(before) else 0.0,
         "arc_length_reached_m": float(m["arc_length"][-1]),
         "rod_length_m": scenario_length(run),
         "turns_executed": float((turns[-1] - turns[0]) / (2 * math.pi)),
