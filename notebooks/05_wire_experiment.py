@@ -69,6 +69,13 @@ try:
     names = {"FR3 carrying the ring": [world.robot_id], "rod": list(rod.ids)}
     marks = {"clamp": placed.frame(0.0)[0],
              "thread": placed.frame(placed.length - 0.5 * wire.THREAD_PITCH * wire.THREAD_TURNS)[0]}
+    shape = ", ".join(f"{type(seg).__name__} {seg.length:g} m" + (f" of radius {seg.radius:g} m"
+                                                                    if hasattr(seg, "radius") else "")
+                      for seg in placed.segments)
+    print(f"rod: {shape}; {placed.length:.3f} m long, radius {rod.radius * 1e3:g} mm")
+    print(f"control period: {world.robot.dt * 1e3:g} ms ({1 / world.robot.dt:g} Hz torque control)")
+    print(f"thread: {wire.THREAD_TURNS} turns of pitch {wire.THREAD_PITCH * 1e3:g} mm = "
+          f"{wire.THREAD_TURNS * wire.THREAD_PITCH * 1e3:g} mm at the free end")
     print(f"rod pixels: overview {overview.pixels_of(rod.ids)}, close-up {closeup.pixels_of(rod.ids)}")
 finally:
     world.close()
@@ -108,7 +115,7 @@ print(f"policy at its end: |nu| = {1e3 * abs(nu_end):.2f} mm/s against the noise
 # ## 3. The conditions and Fig. 6
 #
 # All with the same demonstration, and every rod placed with a small seeded error between teaching and
-# execution (a couple of mm and degrees, `wire.TrialSettings`), as in the paper:
+# execution (a few mm and degrees, `wire.TrialSettings`, printed below), as in the paper:
 #
 # | | condition | command | stiffness | rod | the paper |
 # |---|---|---|---|---|---|
@@ -119,20 +126,25 @@ print(f"policy at its end: |nu| = {1e3 * abs(nu_end):.2f} mm/s against the noise
 # | (e) | `policy_aic_displaced` | as (d) | AIC | displaced by an unknown rotation, static | (pose invariance) |
 #
 # The operator is `OperatorMotion`: a seeded, band-limited random rotation of the rod about its clamp, with
-# a peak angle (the *amplitude*), a bandwidth of 0.5 Hz and a speed cap of 30°/s, starting from rest.
+# a peak angle (the *amplitude*), a bandwidth and a speed cap of a hand (printed below), starting from rest.
 # **Success is defined once, in the library** (`wire.judge`): the ring is seated on the thread before `t_max`,
-# with no protective stop (contact force above 150 N), the joints inside the FR3's position limits and no
+# with no protective stop (contact force above a limit), the joints inside the FR3's position limits and no
 # torque at its limit.
 
 # %%
 AMPLITUDE = 12.0  # deg: the operator's peak angle in (c) and (d), the static displacement in (e)
 SEED = 0
-motion = OperatorMotion(AMPLITUDE, bandwidth=0.5, speed_cap_deg=30.0, rng=np.random.default_rng([SEED, 11]))
+settings = wire.TrialSettings()
+print(f"placement error: {settings.placement_deg:g} deg about a seeded axis, {settings.placement_mm:g} mm shift; "
+      f"operator: bandwidth {settings.bandwidth:g} Hz, speed cap {settings.speed_cap_deg:g} deg/s; "
+      f"protective stop above {wire.WireScenario().force_limit:g} N")
+motion = OperatorMotion(AMPLITUDE, bandwidth=settings.bandwidth, speed_cap_deg=settings.speed_cap_deg,
+                        rng=np.random.default_rng([SEED, 11]))
 t_grid = np.linspace(0.0, 15.0, 15001)
 peak = np.degrees(np.linalg.norm(motion.rotation_vector(t_grid), axis=1).max())
 speed = np.degrees(np.linalg.norm(motion.angular_velocity(t_grid), axis=1).max())
 print(f"operator motion of seed {SEED}: peak {peak:.2f} deg, peak speed {speed:.1f} deg/s over 15 s")
-assert peak <= AMPLITUDE + 1e-6 and speed <= 30.0 + 1e-6
+assert peak <= AMPLITUDE + 1e-6 and speed <= settings.speed_cap_deg + 1e-6
 
 # %% [markdown]
 # Run (d) also records a Meshcat animation (section 4), so it gets the scene's `capture` as `on_frame`.
@@ -198,12 +210,13 @@ scene.show(height=480)
 # ## 5. Monte Carlo: success rate against the operator's amplitude
 #
 # Each cell (condition, amplitude) runs the same seeds: seed $k$ gives the same placement error and the same
-# operator motion (scaled to the cell's amplitude) in every condition, so the conditions are compared on the
-# same rods. Condition (b) at amplitude 0 is the static rod; at an amplitude above 0 it is (c). The trials are
-# mapped over a process pool with one worker per core (`sweep.run_sweep`; a `dask.distributed`
-# `Client.get_executor()` works the same and gives the same table), and the table is written as CSV beside the
-# figure. A 95 % Wilson interval bounds each success rate. A trial whose simulation diverges (a joint faster than
-four times its limit) counts as a failure, with the reason in the table.
+# random shape of the operator's motion in every cell (scaled to the cell's amplitude, and slowed down where the
+# speed cap requires it), so the conditions are compared on the same rods. Condition (b) at amplitude 0 is the
+# static rod; at an amplitude above 0 it is (c). The trials are mapped over a process pool with one worker per
+# core (`sweep.run_sweep`; a `dask.distributed` `Client.get_executor()` works the same and gives the same table),
+# and the table is written as CSV beside the figure. A 95 % Wilson interval bounds each success rate. A trial
+# whose simulation diverges (a joint far faster than its velocity limit) counts as a failure, with the reason in
+# the table.
 
 # %%
 SWEEP_CONDITIONS = ["replay", "replay_aic_moving", "policy_aic_moving"]
