@@ -71,6 +71,29 @@ def test_casing_frame_and_bodies(client):
     assert sum(len(p.getCollisionShapeData(b, -1, physicsClientId=client)) for b in casing.housing.ids) == n_shapes
 
 
+def test_driven_housing_follows_its_drive_through_the_dynamics(client):
+    """A housing held by a hand: driven through constraints (real velocities), not teleported."""
+    p.setGravity(0, 0, -9.81, physicsClientId=client)
+    casing = add_casing(client, PlatePose(inclination=0.2, yaw=0.5), driven=True)
+    assert casing.housing.driven and not casing.plate.driven
+    position, quaternion = casing.housing.pose()
+    previous, steps = position, []
+    for k in range(300):
+        target = position + np.array([0.0, 0.01 * np.sin(2 * np.pi * k * 1e-3), 0.0])
+        casing.housing.drive_pose(target, quaternion)
+        p.stepSimulation(physicsClientId=client)
+        current = casing.housing.pose()[0]
+        steps.append(np.linalg.norm(current - previous))
+        previous = current
+        assert np.linalg.norm(current - target) < 5e-5
+    # it moves smoothly, never more than the drive's 2 pi 0.01 m/s over a 1 ms step (no jumps)
+    assert max(steps) < 2 * np.pi * 0.01 * 1e-3 * 1.05
+    # (without the World carrying its weight the hold sags by ~0.01 deg)
+    assert np.allclose(casing.frame()[:3, :3], casing_frame(PlatePose(inclination=0.2, yaw=0.5))[:3, :3], atol=1e-3)
+    with pytest.raises(ValueError, match="driven"):
+        add_casing(client, PlatePose(), dt=1e-3)
+
+
 def _radial_hits(client, frame, depth, angles, r_max=0.02):
     """Distance from the casing axis at which rays outwards (at ``depth`` along x, at ``angles`` from +y towards
     +z) first hit the casing; inf where they pass through."""

@@ -16,8 +16,8 @@ into the bore; the two axial slots at the ``+y`` and ``-y`` sides):
 
 Every piece is a box (PyBullet boxes keep their nominal outer dimensions; only edges are rounded by the collision
 margin).  The shapes are data (``(kind, dims, position, quaternion)`` tuples for
-:func:`pitrepro.sim.scene.create_compound_bodies`, which splits them into bodies of at most 16 shapes), so the same
-list gives the collision and the visual geometry that :mod:`pitrepro.viz` mirrors to Meshcat.
+:func:`pitrepro.sim.scene.make_body` / ``create_compound_bodies``, which split them into bodies of at most 16
+shapes), so the same list gives the collision and the visual geometry that :mod:`pitrepro.viz` mirrors to Meshcat.
 
 The casing stands on a plate whose pose the robot does not know (:class:`PlatePose`: inclination 0-30°, position
 within ±5 cm of a nominal point, any rotation about the plate normal); the casing axis is the plate's inward
@@ -27,9 +27,10 @@ normal.
 from dataclasses import dataclass, field
 
 import numpy as np
+import pybullet as p
 
 from pitrepro import quaternion as Q
-from pitrepro.sim.scene import Body, create_compound_bodies
+from pitrepro.sim.scene import Body, make_body
 
 #: World position (m) of the plate's top-surface centre at the teaching pose (in front of the FR3 base).
 NOMINAL_PLATE_POSITION = (0.45, 0.0, 0.10)
@@ -366,8 +367,19 @@ class Casing:
 
 
 def add_casing(client: int, plate_pose: PlatePose = PlatePose(), geometry: CasingGeometry = CasingGeometry(),
-               plate: PlateGeometry = PlateGeometry(), friction: float = 0.3) -> Casing:
+               plate: PlateGeometry = PlateGeometry(), friction: float = 0.3, driven: bool = False,
+               **drive) -> Casing:
     """Create the plate and the casing on it at ``plate_pose`` in the PyBullet ``client``.
+
+    Parameters
+    ----------
+    driven : bool
+        False: the housing is static (placed with ``Body.set_pose``).  True: it is a solid held by fixed
+        constraints and moved through the dynamics with ``Body.drive_pose`` (a housing held by a hand); it then
+        does not collide with the plate it starts on.
+    drive
+        Passed to :func:`pitrepro.sim.scene.make_body` for a driven housing (``density``, ``max_force``, ``dt``,
+        ``erp``).
 
     Returns
     -------
@@ -379,14 +391,18 @@ def add_casing(client: int, plate_pose: PlatePose = PlatePose(), geometry: Casin
         raise ValueError(f"plate_pose must be a PlatePose, got {type(plate_pose).__name__}")
     if not (np.isfinite(friction) and friction >= 0):
         raise ValueError(f"friction must be non-negative, got {friction}")
+    if drive and not driven:
+        raise ValueError(f"drive parameters {sorted(drive)} need driven=True")
     T_plate = plate_pose.matrix()
     T_casing = T_plate @ casing_in_plate(geometry, plate)
     shapes = casing_shapes(geometry)
-    housing_ids = create_compound_bodies(client, shapes, T_casing[:3, 3], Q.quaternion_from_matrix(T_casing[:3, :3]),
-                                         rgba=(0.85, 0.8, 0.7, 1.0), friction=friction, name="casing")
-    plate_ids = create_compound_bodies(client, plate.shapes(), T_plate[:3, 3], plate_pose.quaternion(),
-                                       rgba=(0.35, 0.45, 0.55, 1.0),
-                                       friction=friction, name="plate")
-    return Casing(housing=Body(ids=housing_ids, client=client, name="casing", meta={"n_shapes": len(shapes)}),
-                  plate=Body(ids=plate_ids, client=client, name="plate"), plate_pose=plate_pose, geometry=geometry,
-                  plate_geometry=plate)
+    housing = make_body(client, shapes, T_casing[:3, 3], Q.quaternion_from_matrix(T_casing[:3, :3]), name="casing",
+                        rgba=(0.85, 0.8, 0.7, 1.0), friction=friction, driven=driven, meta={"n_shapes": len(shapes)},
+                        **drive)
+    plate_body = make_body(client, plate.shapes(), T_plate[:3, 3], plate_pose.quaternion(), name="plate",
+                           rgba=(0.35, 0.45, 0.55, 1.0), friction=friction)
+    if driven:
+        for a in housing.ids:
+            for b in plate_body.ids:
+                p.setCollisionFilterPair(a, b, -1, -1, 0, physicsClientId=client)
+    return Casing(housing=housing, plate=plate_body, plate_pose=plate_pose, geometry=geometry, plate_geometry=plate)
