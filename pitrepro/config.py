@@ -24,9 +24,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 
 _TRUE = {"1", "true", "yes", "on"}
 
-#: Words in the command line of the process that started a kernel which mark a batch executor (nbconvert,
-#: ``jupyter execute`` of nbclient, papermill, ``jupytext --execute``, pytest plug-ins such as nbmake/nbval).
-BATCH_LAUNCHERS = ("nbconvert", "jupyter-execute", "nbclient", "papermill", "jupytext", "pytest", "nbmake")
+#: Program or module names in the command line of the process that started a kernel which mark a batch executor
+#: (nbconvert, ``jupyter execute`` of nbclient, papermill, ``jupytext --execute``, pytest with nbmake/nbval).
+BATCH_LAUNCHERS = frozenset({"nbconvert", "jupyter-nbconvert", "jupyter-execute", "nbclient", "papermill",
+                             "jupytext", "pytest", "py.test", "nbmake"})
 
 
 def _flag(name: str) -> bool:
@@ -89,15 +90,26 @@ def notebooks_dir() -> Path:
     return REPO_ROOT / "notebooks"
 
 
-def _launcher_command_line() -> str:
-    """Command line of the process that started this kernel (``$JPY_PARENT_PID``), or ``""`` when unknown."""
+def _launcher_command_line() -> list[str]:
+    """Command line of the process that started this kernel (``$JPY_PARENT_PID``), or ``[]`` when unknown."""
     pid = os.environ.get("JPY_PARENT_PID", "").strip()
     if not pid.isdigit():
-        return ""
+        return []
     try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
-        return ""
+        return []
+    return [token.decode(errors="replace") for token in raw.split(b"\0") if token]
+
+
+def _started_by_batch_executor() -> bool:
+    for token in _launcher_command_line():
+        name = Path(token).name.lower()
+        for suffix in (".exe", ".py"):
+            name = name.removesuffix(suffix)
+        if name in BATCH_LAUNCHERS:
+            return True
+    return False
 
 
 def live_kernel() -> bool:
@@ -108,9 +120,10 @@ def live_kernel() -> bool:
     1. False under ``PITREPRO_FAST=1`` and under ``PITREPRO_BATCH=1`` (which :mod:`pitrepro.notebooks` sets for
        every kernel it starts);
     2. False outside a Jupyter kernel (plain Python, a terminal IPython: no ``ZMQInteractiveShell``);
-    3. False when the process that started the kernel is a known batch executor: its command line (read from
-       ``/proc/$JPY_PARENT_PID/cmdline``, Linux only) contains one of :data:`BATCH_LAUNCHERS`, which covers a
-       plain ``jupyter nbconvert --execute``, ``jupyter execute``, papermill and ``jupytext --execute``;
+    3. False when the process that started the kernel is a known batch executor: a program or module name in
+       its command line (read from ``/proc/$JPY_PARENT_PID/cmdline``, Linux only) is one of
+       :data:`BATCH_LAUNCHERS`, which covers a plain ``jupyter nbconvert --execute``, ``jupyter execute``,
+       papermill, ``jupytext --execute`` and pytest;
     4. True otherwise (JupyterLab, Notebook 7, VS Code, Voilà).
 
     No environment variable tells the two apart by itself: jupyter_server sets ``JPY_SESSION_NAME`` for the
@@ -127,8 +140,7 @@ def live_kernel() -> bool:
     shell = get_ipython()
     if shell is None or type(shell).__name__ != "ZMQInteractiveShell":
         return False
-    launcher = _launcher_command_line().lower()
-    return not any(word in launcher for word in BATCH_LAUNCHERS)
+    return not _started_by_batch_executor()
 
 
 def import_quietly(name: str):
