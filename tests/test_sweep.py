@@ -155,3 +155,29 @@ def test_markdown_table():
     assert lines[2] == "| 25% | – | x\\|y |" and lines[3] == "| 100% | – | z |"
     with pytest.raises(ValueError, match="empty"):
         markdown_table([])
+
+
+def test_success_figure_draws_the_summary(monkeypatch, tmp_path):
+    """The figure of a sweep table shows each condition's success rates and Wilson bounds as summarised."""
+    monkeypatch.setenv("PITREPRO_FIGURES", str(tmp_path))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from pitrepro.plots.wire import wire_success_vs_disturbance
+
+    rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 5, executor=concurrent.futures.ThreadPoolExecutor(2),
+                     progress=False)
+    fig = wire_success_vs_disturbance(rows, labels={"policy_aic_moving": "(d)", "replay": "(a)"},
+                                      save="success")
+    assert (tmp_path / "success.png").exists()
+    ax_rate = fig.axes[0]
+    lines = ax_rate.get_lines()
+    assert [t.get_text().split(" ")[0] for t in ax_rate.get_legend().get_texts()] == ["(d)", "(a)"]
+    summary = {(s["condition"], s["amplitude_deg"]): s for s in summarize(rows)}
+    drawn = [line for line in lines if len(line.get_xdata()) == len(AMPLITUDES) and line.get_marker() == "o"]
+    assert len(drawn) == 2
+    for line, condition in zip(drawn, ["policy_aic_moving", "replay"]):
+        expected = [100 * summary[(condition, a)]["success_rate"] for a in AMPLITUDES]
+        assert np.allclose(line.get_ydata(), expected)
+    with pytest.raises(ValueError, match="not in the table"):
+        wire_success_vs_disturbance(rows, labels={"nope": "x"})
