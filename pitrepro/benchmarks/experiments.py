@@ -6,7 +6,9 @@ Figures (``python -m pitrepro bench experiments``):
   simulator with the driven rod and the thread, the policy executor, the AIC, the operator's motion, the logging
   and the measurement of the ring on the rod), the median over :data:`N_RUNS` runs (seeds 0, 1, ...);
   ``wire_rtf_min`` and ``wire_rtf_max`` their spread. World construction and the policy fit are not timed.
-- ``wire_step_us``: the median loop time per simulated step of those runs, µs;
+- ``wire_rtf_median``: the control period over the median wall time of one period (the real-time factor without
+  the preemptions of a shared machine), median over the runs;
+- ``wire_step_us``: the median wall time of one period, µs;
 - ``sim_contact_step_us``: in the same process, between the runs, the bare simulator on the same rod (``read +
   command + step`` of :mod:`pitrepro.benchmarks.sim`'s contact scene), µs per step; ``loop_over_sim`` is the
   ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
@@ -45,7 +47,7 @@ def run() -> dict[str, float]:
     from pitrepro.experiments import wire
 
     t_limit = pick(None, 2.0)
-    rtf, step_us, sim_us = [], [], []
+    rtf, rtf_median, step_us, sim_us = [], [], [], []
     for seed in range(N_RUNS):
         settings = wire.TrialSettings()
         scenario = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, seed, settings)
@@ -54,12 +56,14 @@ def run() -> dict[str, float]:
         _, policy = wire._default_demo(settings.demo_seed)
         run = wire.run_policy_on_rod(policy, scenario, seed=seed)
         rtf.append(run.real_time_factor)
-        step_us.append(run.wall_time / len(run.t) * 1e6)
+        rtf_median.append(run.real_time_factor_median)
+        step_us.append(float(np.median(run.step_wall)) * 1e6)
         sim_us.append(_bare_sim_step_us(pick(2000, 1000)))
     return {
         "wire_rtf": float(np.median(rtf)),
         "wire_rtf_min": float(np.min(rtf)),
         "wire_rtf_max": float(np.max(rtf)),
+        "wire_rtf_median": float(np.median(rtf_median)),
         "wire_step_us": float(np.median(step_us)),
         "sim_contact_step_us": float(np.median(sim_us)),
         "loop_over_sim": float(np.median(step_us) / np.median(sim_us)),

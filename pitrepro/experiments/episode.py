@@ -189,6 +189,7 @@ class Run:
     ended: str  #: why the loop ended ("t_max" or the stop rule's reason)
     done_at: float | None  #: first time the command source reported done, s
     wall_time: float  #: wall-clock time of the loop, s
+    step_wall: np.ndarray = None  #: (n,) wall-clock time of each period, s (its median ignores preemptions)
     outcome: dict = field(default_factory=dict)  #: the scenario's verdict (success, failure, time to seat ...)
     info: dict = field(default_factory=dict)  #: scenario data (geometry, condition, seed ...)
     frames: list = field(default_factory=list)  #: what ``on_frame`` returned
@@ -197,6 +198,13 @@ class Run:
     def real_time_factor(self) -> float:
         """Simulated time / wall time of the loop."""
         return float(self.t[-1] / self.wall_time) if len(self.t) and self.wall_time > 0 else 0.0
+
+    @property
+    def real_time_factor_median(self) -> float:
+        """Control period / median wall time of one period (without the preemptions of a shared machine)."""
+        if self.step_wall is None or len(self.step_wall) < 2:
+            return 0.0
+        return float((self.t[1] - self.t[0]) / np.median(self.step_wall))
 
     def summary(self) -> dict:
         """The outcome plus contact-force peak and 99th percentile and the sensor's peaks per tool-frame axis."""
@@ -292,9 +300,12 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     state = robot.read()
     source.start(robot, state)
     get_contacts = p.getContactPoints
+    clock = time.perf_counter
+    log_wall = np.empty(n_max)
     k = -1
-    started = time.perf_counter()
+    started = clock()
     for k in range(n_max):
+        tick = clock()
         t = world.t
         if disturbance is not None:
             disturbance.apply(t + dt)
@@ -354,15 +365,18 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             reason = stop(Step(k, world.t, bool(done), done_at, force, measurement))
             if reason:
                 ended = reason
+                log_wall[k] = clock() - tick
                 break
-    wall = time.perf_counter() - started
+        log_wall[k] = clock() - tick
+    wall = clock() - started
     n = k + 1
     if measure is not None and n > 0 and (not measured or measured[-1][0] != log_t[n - 1]):
         measured.append((log_t[n - 1], measure(world, log_t[n - 1])))
     return Run(t=log_t[:n], phase=log_phase[:n], position=log_pos[:n], quaternion=log_quat[:n], desired=log_des[:n],
                wrench=log_wrench[:n], contact_force=log_force[:n], tau=log_tau[:n], q=log_q[:n],
                stiffness=log_k[:n], saturated=log_sat[:n], nu=log_nu[:n], omega=log_omega[:n],
-               measurements=_stack(measured), ended=ended, done_at=done_at, wall_time=wall, frames=frames)
+               measurements=_stack(measured), ended=ended, done_at=done_at, wall_time=wall, step_wall=log_wall[:n],
+               frames=frames)
 
 
 def _stack(measured) -> dict:
