@@ -183,3 +183,14 @@ def insertion_trial(method: str, error_deg: float, seed: int) -> dict:
             "success": run.outcome["stopped"] is None and run.outcome["end_error_m"] < 0.005,
             "contact_force_peak_N": float(force.max()), "contact_force_p99_N": float(np.percentile(force, 99)),
             "duration_s": float(run.t[-1]) if len(run.t) else 0.0}
+
+
+def measure_fig1(errors_deg=(0.5, 1.0, 2.0, 3.0, 5.0), seeds=3, **sweep_kwargs) -> list[dict]:
+    """Fig. 1 measured: :func:`insertion_trial` for both :data:`METHODS` at every orientation error and seed,
+    through :func:`pitrepro.experiments.sweep.run_sweep` (``sweep_kwargs``: ``executor``, ``csv_path``...).
+
+    Draw the table with :func:`pitrepro.plots.wire.fig1_measured_end_error`.
+    """
+    from pitrepro.experiments.sweep import run_sweep
+
+    return run_sweep(insertion_trial, METHODS, errors_deg, seeds, desc="insertions", **sweep_kwargs)
