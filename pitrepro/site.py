@@ -20,10 +20,11 @@ server and no network are needed. To serve it instead: ``python -m http.server -
 
 Publishing the site
 -------------------
-Upload the folder as it is to any static host. GitHub Pages: push the folder's content to a ``gh-pages``
-branch (for example ``git worktree add /tmp/pages gh-pages``, copy ``build/site/*`` there, add a ``.nojekyll``
-file so that ``_static/`` is served, commit and push) and choose that branch under *Settings → Pages*; or upload
-``build/site`` with the ``actions/upload-pages-artifact`` and ``actions/deploy-pages`` actions.
+Upload the folder as it is to any static host.
+GitHub Pages: commit the folder's content (``.nojekyll`` included, so that ``_static/`` is served) to the root
+of a ``gh-pages`` branch, for example ``git worktree add /tmp/pages gh-pages && cp -r build/site/. /tmp/pages``,
+commit and push, and choose that branch under *Settings → Pages*; or upload ``build/site`` with the
+``actions/upload-pages-artifact`` and ``actions/deploy-pages`` actions.
 """
 
 import html
@@ -97,6 +98,7 @@ def _prepare_output(out: Path) -> None:
             shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / _MARKER).write_text("written by pitrepro.site.build_site; the folder is cleared on every build\n")
+    (out / ".nojekyll").write_text("")  # GitHub Pages: serve _static/ as it is (Jekyll skips _folders)
 
 
 def _strip_widgets(notebook) -> None:
@@ -254,7 +256,7 @@ def export_notebook(notebook_path: Path, target: Path, mathjax_url: str) -> None
 
 
 def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, readme=None,
-               thumbnail_width: int = 480) -> Path:
+               thumbnail_width: int = 480, notebooks=None) -> Path:
     """Write the static site (see the module docstring) and return the path of its ``index.html``.
 
     Parameters
@@ -274,6 +276,9 @@ def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, read
         or ``Title`` text chunk takes precedence; the section heading is the fallback.
     thumbnail_width : int
         Width in pixels of the gallery thumbnails.
+    notebooks : iterable of path, optional
+        The executed notebooks to publish, instead of every ``*.ipynb`` of ``notebooks_dir`` (e.g. the paths
+        :func:`pitrepro.notebooks.run_notebook` returned, so that a stale file in the folder is left out).
 
     Raises
     ------
@@ -291,7 +296,13 @@ def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, read
     out = Path(out or REPO_ROOT / "build" / "site")
     readme = Path(readme or REPO_ROOT / "README.md")
     claims = Path(claims) if claims is not None else find_claims()
-    notebook_paths = sorted(notebooks_dir.glob("*.ipynb"))
+    if notebooks is not None:
+        notebook_paths = sorted(Path(p) for p in notebooks)
+        missing = [str(p) for p in notebook_paths if not p.is_file()]
+        if missing:
+            raise ValueError(f"executed notebooks not found: {', '.join(missing)}")
+    else:
+        notebook_paths = sorted(notebooks_dir.glob("*.ipynb"))
     if not notebook_paths:
         raise ValueError(f"no executed notebooks (*.ipynb) in {notebooks_dir}: run `python -m pitrepro figures`")
     claims_html = render_claims(claims) if claims is not None else None

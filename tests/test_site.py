@@ -118,6 +118,23 @@ def _check_page(page, requests) -> list:
     return images
 
 
+def test_the_request_log_sees_what_a_page_and_its_srcdoc_frames_fetch(browser, tmp_path):
+    """The check of the pages could fail: a CDN script and an image inside an ``<iframe srcdoc>`` are seen."""
+    page_file = tmp_path / "cdn.html"
+    page_file.write_text('<html><head><script src="https://cdn.example.org/lib.js"></script></head><body>'
+                         '<iframe srcdoc="&lt;img src=&quot;http://images.example.org/x.png&quot;&gt;"></iframe>'
+                         '</body></html>')
+    context = browser.new_context(offline=True)
+    requests = []
+    context.on("request", lambda request: requests.append(request.url))
+    page = context.new_page()
+    page.goto(page_file.as_uri(), wait_until="load")
+    page.wait_for_timeout(500)
+    context.close()
+    outside = {url for url in requests if not url.startswith(LOCAL_SCHEMES)}
+    assert outside == {"https://cdn.example.org/lib.js", "http://images.example.org/x.png"}
+
+
 def test_index_offline(browser, site):
     index, figures = site
     page, requests = _open(browser, index)
@@ -257,5 +274,7 @@ def test_build_site_refuses_bad_input(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         render_claims(bad)
+    with pytest.raises(ValueError, match="not found"):
+        build_site(tmp_path / "nb", tmp_path, tmp_path / "out", notebooks=[tmp_path / "nb" / "08_missing.ipynb"])
     with pytest.raises(ValueError, match="thumbnail_width"):
         build_site(tmp_path / "nb", tmp_path, tmp_path / "out", thumbnail_width=0)
