@@ -240,8 +240,9 @@ def compare(reference: dict, fresh: dict) -> list[str]:
                 if a is not b:
                     failures.append(f"{where}: committed {a}, now {b}")
             elif abs(b - a) > _allowed(entry, a):
-                failures.append(f"{where}: committed {a:.6g} {unit}, now {b:.6g} {unit}: off by {abs(b - a):.3g}, "
-                                f"tolerance {_allowed(entry, a):.3g}".replace("  ", " "))
+                u = f" {unit}" if unit else ""
+                failures.append(f"{where}: committed {a:.6g}{u}, now {b:.6g}{u}: off by {abs(b - a):.3g}{u}, "
+                                f"tolerance {_allowed(entry, a):.3g}{u}")
     for name in new_numbers:
         if name not in old_numbers:
             failures.append(f"{notebook}: {name}: new number, not in the committed file (commit it)")
