@@ -104,7 +104,7 @@ def _plain(value):
 
 
 def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures.Executor | None = None,
-              max_workers: int | None = None, csv_path=None, progress: bool = True, desc: str = "trials",
+              max_workers: int | None = None, csv_path=None, progress: bool | None = None, desc: str = "trials",
               record_errors: tuple = (), **trial_kwargs) -> list[dict]:
     """Run ``trial(condition, amplitude_deg, seed, **trial_kwargs)`` for every cell and seed.
 
@@ -124,8 +124,9 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
         Only for the default pool.
     csv_path : str or Path, optional
         Write the table there (:func:`write_csv`).
-    progress : bool
-        Show a ``tqdm.auto`` progress bar.
+    progress : bool, optional
+        A ``tqdm.auto`` progress bar, shown once the sweep has taken 2 s; default (None): on a terminal or in a
+        live Jupyter kernel (:func:`pitrepro.config.live_kernel`), hidden in batch runs (nbclient, tests).
     record_errors : tuple of exception types
         A trial raising one of these becomes a failed row, ``success=False`` and ``failure="<Type>: <message>"``
         (e.g. ``(SimulationDiverged,)``: a physical outcome); any other exception ends the sweep.
@@ -172,9 +173,15 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
 
 
 def _progress(total, desc, enabled):
+    import sys
+
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, disable=not enabled, leave=True)
+    from pitrepro.config import live_kernel
+
+    if enabled is None:
+        enabled = bool(getattr(sys.stderr, "isatty", lambda: False)()) or live_kernel()
+    return tqdm(total=total, desc=desc, unit="trial", disable=not enabled, leave=True, delay=2.0)
 
 
 def summarize(rows, success_key: str = "success", force_key: str = "contact_force_p99_N",
