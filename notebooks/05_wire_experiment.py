@@ -32,11 +32,14 @@
 # The library does the work: `pitrepro.experiments.wire` (the scenario: world, conditions, success),
 # `pitrepro.experiments.disturbances` (the operator), `pitrepro.experiments.sweep` (seeded trials over a
 # process pool), `pitrepro.sim.render` and `pitrepro.plots.wire` (pictures and figures). Under
-# `PITREPRO_FAST=1` the sweep has a handful of seeds per cell; every number quoted below is printed by a cell.
+# `PITREPRO_FAST=1` the sweep has a handful of seeds per cell; every number quoted below is printed by a cell
+# and recorded (`numbers.record`), every statement that can be checked is (`numbers.claim`).
 
 # %%
 import numpy as np
 from IPython.display import Markdown, display
+
+from pitrepro import numbers
 
 from pitrepro.config import fast_mode, figures_dir, pick
 from pitrepro.experiments import sweep, wire
@@ -48,6 +51,7 @@ from pitrepro.sim.render import render
 from pitrepro.sim.world import SimulationDiverged
 
 print("fast mode:", fast_mode())
+numbers.start("05_wire_experiment")
 
 # %% [markdown]
 # ## 1. The mockup (Fig. 5 left)
@@ -77,6 +81,9 @@ try:
     print(f"thread: {wire.THREAD_TURNS} turns of pitch {wire.THREAD_PITCH * 1e3:g} mm = "
           f"{wire.THREAD_TURNS * wire.THREAD_PITCH * 1e3:g} mm at the free end")
     print(f"rod pixels: overview {overview.pixels_of(rod.ids)}, close-up {closeup.pixels_of(rod.ids)}")
+    numbers.record("rod.length_m", placed.length, tol=1e-9, quiet=True)
+    numbers.claim("the rod is in view in both pictures", min(overview.pixels_of(rod.ids),
+                                                             closeup.pixels_of(rod.ids)) > 100)
 finally:
     world.close()
 plots.fig5_left_wire_mockup([overview, closeup], titles=["the FR3 and the rod", "ring, rod and thread"],
@@ -110,6 +117,8 @@ print(f"policy at its end: |nu| = {1e3 * abs(nu_end):.2f} mm/s against the noise
       f"{1e3 * noise_nu:.2f} mm/s; |omega| = {np.linalg.norm(omega_end):.3f} rad/s against {noise_omega:.3f} rad/s"
       f" -> {'within' if abs(nu_end) <= noise_nu and np.linalg.norm(omega_end) <= noise_omega else 'outside'}"
       " the noise")
+numbers.record("policy.end_nu_mm_s", 1e3 * abs(nu_end), tol=0.05, rel=0.2, quiet=True)
+numbers.record("policy.end_omega_rad_s", float(np.linalg.norm(omega_end)), tol=0.01, rel=0.2, quiet=True)
 
 # %% [markdown]
 # ## 3. The conditions and Fig. 6
@@ -144,7 +153,10 @@ t_grid = np.linspace(0.0, 15.0, 15001)
 peak = np.degrees(np.linalg.norm(motion.rotation_vector(t_grid), axis=1).max())
 speed = np.degrees(np.linalg.norm(motion.angular_velocity(t_grid), axis=1).max())
 print(f"operator motion of seed {SEED}: peak {peak:.2f} deg, peak speed {speed:.1f} deg/s over 15 s")
-assert peak <= AMPLITUDE + 1e-6 and speed <= settings.speed_cap_deg + 1e-6
+numbers.record("operator.seed0.peak_deg_15s", peak, tol=1e-6, quiet=True)
+numbers.record("operator.seed0.peak_speed_deg_s", speed, tol=1e-6, quiet=True)
+numbers.claim("the operator's motion stays within its amplitude and its speed cap",
+              peak <= AMPLITUDE + 1e-6 and speed <= settings.speed_cap_deg + 1e-6)
 
 # %% [markdown]
 # Run (d) also records a Meshcat animation (section 4), so it gets the scene's `capture` as `on_frame`.
@@ -194,6 +206,12 @@ for name, run in runs.items():
 d = runs["policy_aic_moving"].outcome
 print(f"(d) executed {d['turns_executed']:.2f} turns of the demonstrated {screw_turns}: "
       f"{360 * (d['turns_executed'] - screw_turns):+.0f} deg")
+for name, run in runs.items():
+    summary_row = run.summary()
+    numbers.record(f"single.{name}.success", bool(summary_row["success"]), quiet=True)
+    numbers.record(f"single.{name}.contact_force_p99_N", summary_row["contact_force_p99_N"], tol=0.5, rel=0.1,
+                   quiet=True)
+    numbers.record(f"single.{name}.turns_executed", summary_row["turns_executed"], tol=0.05, quiet=True)
 
 # %% [markdown]
 # ## 4. Meshcat animation of run (d)
@@ -229,6 +247,14 @@ diverged = [row for row in table if str(row["failure"]).startswith("SimulationDi
 summary = sweep.summarize(table)
 print(f"{len(table)} trials ({len(SWEEP_CONDITIONS)} conditions x {len(AMPLITUDES)} amplitudes x {SEEDS} seeds)"
       f" written to {csv_path.name}; {len(diverged)} diverged (counted as failures)")
+numbers.claim("the CSV beside the figure holds the whole table", sweep.read_csv(csv_path) == sweep.read_csv(
+    sweep.write_csv(table, csv_path.with_suffix(".check.csv"))) and len(sweep.read_csv(csv_path)) == len(table))
+csv_path.with_suffix(".check.csv").unlink()
+for row in summary:
+    key = f"sweep.{row['condition']}[{row['amplitude_deg']:g}]"
+    numbers.record(f"{key}.success_rate", row["success_rate"], tol=0.01, quiet=True)
+    if row["force_median_N"] is not None:
+        numbers.record(f"{key}.force_p99_median_N", row["force_median_N"], tol=0.5, rel=0.1, quiet=True)
 
 # %%
 LABELS = {"replay": "(a) replay", "replay_aic_moving": "(b)/(c) replay + AIC",

@@ -60,7 +60,9 @@ def default_executor(max_workers: int | None = None) -> concurrent.futures.Proce
     """A process pool of ``max_workers`` (default :func:`default_workers`) started by a fork server where the
     platform has one (a plain fork of a Jupyter kernel copies its threads' locks), else by spawning.
 
-    Trials must then be importable top-level functions (as :func:`pitrepro.experiments.wire.run_trial`).
+    Trials must then be importable top-level functions (as :func:`pitrepro.experiments.wire.run_trial`), and a
+    script that starts a sweep must do so under ``if __name__ == "__main__":`` (the workers import the main
+    module; notebooks and ``python -c`` need nothing).
     """
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     return concurrent.futures.ProcessPoolExecutor(max_workers=max_workers or default_workers(),
