@@ -588,7 +588,7 @@ def test_a_driven_rod_pushes_the_ring_without_penetration_spikes():
 
 def test_a_driven_rod_at_rest_holds_a_50_newton_push():
     """The constraints are stiff: the ring pushing the rod sideways with 50 N, 0.3 m from the clamp, moves it by
-    less than 0.1 mm there."""
+    less than 0.01 mm there."""
     with World(WorldConfig(tool="ring")) as w:
         wire = scene.demo_wire()
         rod = w.add_rod(wire, radius=0.005)
@@ -602,4 +602,4 @@ def test_a_driven_rod_at_rest_holds_a_50_newton_push():
             w.robot.command(state.gravity + state.jacobian.T @ np.concatenate([f, m]) - 0.2 * state.dq)
             w.robot.step()
         assert np.linalg.norm(w.contact_wrench(rod)[:3]) == pytest.approx(50.0, rel=0.02)
-        assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < 1e-4
+        assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < 1e-5

@@ -5,8 +5,12 @@
 - :mod:`pitrepro.sim.world`: ``World(WorldConfig(...))``, a DIRECT-mode world at 1 kHz with the arm under torque
   control holding a tool on a wrist force/torque sensor; ``world.robot`` implements :class:`pitrepro.robot.Robot`;
   ``SimulationDiverged`` is raised when the simulation blows up.
-- :mod:`pitrepro.sim.scene`: kinematic environment bodies (rods along a :class:`pitrepro.wire.Wire`, boxes) and
-  ``demo_wire()``.
+- :mod:`pitrepro.sim.scene`: environment bodies, static or driven through the dynamics (rods along a
+  :class:`pitrepro.wire.Wire` with ``Rod.drive``, boxes) and ``demo_wire()``.
+- :mod:`pitrepro.sim.thread`: ``ThreadSpec``, the thread at a rod's free end (a helical force law on the tool),
+  ``ThreadState`` (engaged, advance, turns, seated).
+- :mod:`pitrepro.sim.tools`: ``Tool`` (shapes, inertia, pose in the hand, sensor, friction) and its builders
+  ``ring()``, ``rod_tip()``.
 
 Controllers never import this package; they see only :class:`pitrepro.robot.RobotState`.
 """

@@ -1,12 +1,17 @@
-"""Environment bodies of the PyBullet world: rods built from a :class:`pitrepro.wire.Wire`, boxes, the tool links.
+"""Environment bodies of the PyBullet world: rods built from a :class:`pitrepro.wire.Wire`, boxes, any convex shapes.
 
-Every environment body is kinematic (zero mass; :meth:`Body.set_pose` teleports it during a run) and made of
-convex shapes held as **compound shapes in the base of link-less PyBullet bodies**: ``createCollisionShapeArray``
-silently keeps only 16 child shapes, so a body of more shapes is split into pieces of at most
-:data:`MAX_SHAPES_PER_PIECE` shapes, one PyBullet body each, all sharing the body frame (``Body.ids``).
-Link-less bodies, not one link per shape: a rod built as a fixed multibody with one link per capsule made
-``stepSimulation`` on the ring/rod scene about 30 % slower with the same trajectory (to ~2 µm), because every
-contact with a link sets up solver rows for that multibody as well.
+Every environment body is made of convex shapes held as **compound shapes in the base of link-less PyBullet
+bodies**: ``createCollisionShapeArray`` silently keeps only 16 child shapes, so a body of more shapes is split into
+pieces of at most :data:`MAX_SHAPES_PER_PIECE` shapes, one PyBullet body each, all sharing the body frame
+(``Body.ids``). Link-less bodies, not one link per shape: every contact with a link of a multibody sets up solver
+rows for that multibody's chain as well, which made such a rod slower with the same trajectory.
+
+A body is either **static** (zero mass; :meth:`Body.set_pose` places it by teleporting) or **driven** (a heavy
+solid held by one fixed constraint per piece, moved through the dynamics by :meth:`Body.drive_pose` /
+:meth:`Rod.drive`, so that contacts see its velocity; see :class:`Body` and :func:`make_body`). Moving a body by
+teleporting it during contact gives the solver a penetration instead of a velocity, so the contact forces of a
+moving body would come from position correction (``test_a_driven_rod_pushes_the_ring_without_penetration_spikes``
+compares both).
 
 Collision margins: capsules are exact in Bullet (the margin is the radius); boxes and cylinders keep their
 nominal outer dimensions (Bullet shrinks the core by the margin and adds it back, rounding edges by the margin,
@@ -59,9 +64,11 @@ class Body:
     """An environment body: static (kinematic, zero mass) or *driven* (moved through the dynamics).
 
     A static body is placed with :meth:`set_pose`, which teleports it. A driven body (``driven=True`` when it is
-    created) has the mass and inertia of its shapes and is held by one fixed constraint per piece
-    (``createConstraint(JOINT_FIXED)`` to the world); :meth:`drive_pose` moves the constraints' targets, so the
-    solver moves the body with a real velocity and contacts see that velocity instead of a penetration.
+    created) is a solid of its shapes (of :data:`DRIVEN_DENSITY` by default) held by one fixed constraint per
+    piece (``createConstraint(JOINT_FIXED)`` to the world); :meth:`drive_pose` moves the constraints' targets,
+    so the solver moves the body with a real velocity and contacts see that velocity instead of a penetration.
+    Its weight is carried by the hold: :class:`pitrepro.sim.world.World` applies the opposite of it at
+    :attr:`com_points` before every step, so the constraints do not sag under it.
 
     The constraint corrects the fraction ``erp`` (PyBullet's global ``erp``, :attr:`WorldConfig.contact_erp`) of
     its position error per step (a velocity-level correction: the body moves at ``erp / dt`` times its error to
@@ -99,9 +106,23 @@ class Body:
     max_force: float = 0.0
     _placed: tuple = field(default=None, init=False, repr=False)
     _last: tuple = field(default=None, init=False, repr=False)
+    #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight)
+    com_points: list = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         self._placed = self.pose()
+        self.com_points = [[0.0, 0.0, 0.0] for _ in self.ids]
+        if self.driven:
+            self._update_com_points(tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
+
+    def _update_com_points(self, position, quaternion) -> None:
+        w, x, y, z = quaternion
+        for point, (ip, _) in zip(self.com_points, self.inertials):
+            vx, vy, vz = ip
+            tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+            point[0] = position[0] + vx + w * tx + y * tz - z * ty
+            point[1] = position[1] + vy + w * ty + z * tx - x * tz
+            point[2] = position[2] + vz + w * tz + x * ty - y * tx
 
     @property
     def driven(self) -> bool:
@@ -157,6 +178,7 @@ class Body:
                 p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.client)
         if self.driven:
             self._set_targets(tuple(position.tolist()), tuple(quaternion.tolist()))
+            self._update_com_points(tuple(position.tolist()), tuple(quaternion.tolist()))
 
     def _set_targets(self, position, quaternion) -> None:
         xyzw = [quaternion[1], quaternion[2], quaternion[3], quaternion[0]]
@@ -203,6 +225,7 @@ class Body:
         vx, vy, vz = v_fd if linear_velocity is None else _finite3(linear_velocity, "linear_velocity")
         wx, wy, wz = w_fd if angular_velocity is None else _finite3(angular_velocity, "angular_velocity")
         self._last = ((px, py, pz), q)
+        self._update_com_points((px, py, pz), q)
         lead = self.lead
         target_q = _qmul(_qexp(wx * lead, wy * lead, wz * lead), q)
         self._set_targets((px + vx * lead, py + vy * lead, pz + vz * lead), target_q)
@@ -308,8 +331,13 @@ MAX_SHAPES_PER_PIECE = 16
 _GEOMETRY = {"capsule": p.GEOM_CAPSULE, "cylinder": p.GEOM_CYLINDER, "box": p.GEOM_BOX, "sphere": p.GEOM_SPHERE}
 
 
-#: Density of steel, kg/m^3 (default of driven rods).
+#: Density of steel, kg/m^3.
 STEEL_DENSITY = 7850.0
+#: Default density of driven bodies, kg/m^3: 100 times steel. A driven body is held by hard constraints, so it
+#: follows its drive whatever its mass and its weight is carried by the hold (:class:`Body`); its mass is only
+#: seen by the solver, which converges in far fewer iterations on a body much heavier than the tool touching it
+#: (the constraints and the contacts on a light body held rigidly need the whole iteration cap).
+DRIVEN_DENSITY = 100.0 * STEEL_DENSITY
 #: Default force (N) and torque (N m) cap of the constraints that drive a body.
 DEFAULT_DRIVE_FORCE = 1000.0
 
@@ -457,7 +485,7 @@ def create_compound_bodies(client, shapes, base_position, base_quaternion, rgba=
 
 
 def make_body(client, shapes, position, quaternion, *, cls=Body, name="body", rgba=(0.6, 0.6, 0.65, 1.0),
-              friction=1.0, driven=False, density=STEEL_DENSITY, max_force=DEFAULT_DRIVE_FORCE, dt=1e-3,
+              friction=1.0, driven=False, density=DRIVEN_DENSITY, max_force=DEFAULT_DRIVE_FORCE, dt=1e-3,
               erp=0.2, **attributes) -> Body:
     """An environment body (``cls``, :class:`Body` or a subclass) made of ``shapes`` at a world pose.
 
@@ -496,7 +524,8 @@ def make_body(client, shapes, position, quaternion, *, cls=Body, name="body", rg
         for b in ids[i + 1:]:
             p.setCollisionFilterPair(a, b, -1, -1, 0, physicsClientId=client)
     return cls(ids=ids, client=client, name=name, inertials=tuple(inertial for _, inertial in pieces),
-               constraints=tuple(constraints), lead=dt * (1.0 / erp - 1.0), dt=dt, max_force=float(max_force), **attributes)
+               constraints=tuple(constraints), lead=dt * (1.0 / erp - 1.0), dt=dt, max_force=float(max_force),
+               **attributes)
 
 
 def rod_shapes(wire: Wire, radius: float, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):

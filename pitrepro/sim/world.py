@@ -1,93 +1,94 @@
-"""A PyBullet world: the FR3 under torque control at 1 kHz holding a tool, plus kinematic environment bodies.
+"""A PyBullet world: the FR3 under torque control at 1 kHz holding a tool, plus environment bodies.
 
 Usage::
 
-    world = World(WorldConfig(tool="ring"))
-    rod = world.add_rod(wire, radius=0.005)
-    world.reset_tcp(*wire.frame(0.05), actual=True)
-    state = world.robot.read()
-    world.robot.command(state.gravity)
-    world.robot.step()
+    world = World(WorldConfig(tool="ring"))           # or tool=pitrepro.sim.tools.ring(...), any Tool
+    rod = world.add_rod(wire, radius=0.005, thread=ThreadSpec(pitch=0.005, turns=2.5))
+    rod.rotate_about_clamp(rotation_vector)           # placement before the run (teleports)
+    world.reset_tcp(*rod.current_wire().frame(0.05), actual=True)
+    for k in range(n):
+        rod.drive(r(t), omega(t))                     # the operator's motion, through the dynamics
+        state = world.robot.read()
+        world.robot.command(state.gravity)
+        world.robot.step()
+        thread = world.thread_state(rod)              # engaged, advance, turns, seated, ...
 
 Model
 -----
 - The FR3 of :mod:`pitrepro.sim.fr3` (fixed base at the world origin, ``URDF_USE_INERTIA_FROM_FILE``), default
   velocity motors disabled, joint torques applied with ``TORQUE_CONTROL`` (zero-order hold between
-  :meth:`SimRobot.command` calls), gravity ``-9.81 z``, link damping set to zero (PyBullet's default adds 0.04).
-  Optional viscous joint damping and Coulomb joint friction (a velocity motor with target 0 whose force is capped
-  at the friction torque) are off by default.
-- The tool is an extra URDF link attached to the hand by a fixed joint ``tool_joint`` that carries the
-  force/torque sensor (its parent is ``fr3_link7``, into which the flange, hand and fingers are merged, see
-  :mod:`pitrepro.sim.fr3`; the joint origin is the hand frame :data:`fr3.HAND_IN_LINK` times the grasp pose).
-  So the robot has 8 links: ``0..6`` arm links 1..7 (``6`` = :data:`fr3.HAND_LINK` with hand and fingers),
-  ``7`` = :attr:`World.tool_link`. The tool's frame is the *object frame* of the paper: for ``tool="ring"`` the
-  centre of a ring bent from wire (``ring_segments`` capsules forming a polygonal torus; x axis = ring axis, i.e.
-  along the rod it slides on) hanging ``ring_offset`` below the hand TCP on a massless handle; for
-  ``tool="rod_tip"`` the tip of a cylindrical peg held along the hand's approach axis (object x = hand z).
-  ``tool=None``: the TCP is the hand's TCP and the wrench reads zero.
+  :meth:`SimRobot.command` calls), gravity ``-g z``, link damping set to zero (PyBullet's default is not
+  physical). Optional viscous joint damping and Coulomb joint friction (a velocity motor with target 0 whose force
+  is capped at the friction torque) are off by default.
+- The tool (a :class:`pitrepro.sim.tools.Tool`: shapes, inertia, pose in the hand, sensor, friction) is an extra
+  URDF link attached to the hand by a fixed joint ``tool_joint`` that carries the force/torque sensor (its parent
+  is ``fr3_link7``, into which the flange, hand and fingers are merged, see :mod:`pitrepro.sim.fr3`; the joint
+  origin is the hand frame :data:`fr3.HAND_IN_LINK` times the grasp pose). So the robot has 8 links: ``0..6`` arm
+  links 1..7 (``6`` = :data:`fr3.HAND_LINK` with hand and fingers), ``7`` = :attr:`World.tool_link`. The tool's
+  frame is the *object frame* of the paper. ``WorldConfig.tool`` takes a Tool or the shorthands ``"ring"`` /
+  ``"rod_tip"`` (:func:`pitrepro.sim.tools.ring` / :func:`~pitrepro.sim.tools.rod_tip` from the config's
+  ``ring_*``, ``peg_*``, ``tool_mass`` and ``tool_friction``); ``tool=None``: the TCP is the hand's TCP and the
+  wrench reads zero.
 - Grasp offset error: the tool is physically attached at ``nominal * offset(grasp_offset_position,
   grasp_offset_rpy)`` (offset in the nominal object frame, URDF roll-pitch-yaw), while the robot keeps reporting
   the **nominal** object frame, as a real robot that believes the nominal grasp would.
+- Environment bodies (:mod:`pitrepro.sim.scene`): rods are *driven* by default, i.e. held by fixed constraints
+  and moved through the dynamics by :meth:`scene.Rod.drive` (an operator's hand, the clamp), so that contacts see
+  their velocity; boxes are static unless ``driven=True``. The world carries a driven body's weight (an external
+  force at its centre of mass before every step) and applies the forces of the rods' threads
+  (:mod:`pitrepro.sim.thread`).
 
 Frames and sign conventions of :class:`pitrepro.robot.RobotState`
 -----------------------------------------------------------------
 - ``position``/``quaternion``: nominal object frame (TCP) in the world; ``linear_velocity``/``angular_velocity``
   ``= J dq``; ``jacobian`` (6, 7) of the TCP point, world frame, rows ``[linear; angular]``.
 - ``wrench = (f, m)``: the wrench that the environment **and the tool's own gravity** exert on the tool, about
-  the TCP, in the (nominal) tool frame. It is measured as minus the sensor joint's reaction wrench, so when the hand
-  accelerates it also contains minus the tool's inertial force ``-m a`` (as a real wrist sensor does). At rest in free space
-  it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
-  :meth:`World.tool_gravity_wrench` for the contact part).
+  the TCP, in the (nominal) tool frame. It is measured as minus the sensor joint's reaction wrench, so when the
+  hand accelerates it also contains minus the tool's inertial force ``-m a`` (as a real wrist sensor does). At
+  rest in free space it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
+  :meth:`World.tool_gravity_wrench` for the contact part). A tool with ``sensor=False`` reads zero.
 - ``gravity``: joint torques that hold arm + tool against gravity (``calculateInverseDynamics`` at zero
-  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (≈ 2 µs) unless
+  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` unless
   ``WorldConfig.mass_matrix=False``.
 
 Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
 ----------------------------------------------------------------------------------------------
-The ring/rod pair is a tight-clearance contact between compound convex shapes (the ring's 16 capsules and handle box
+The ring/rod pair is a tight-clearance contact between compound convex shapes (the ring's capsules and handle box
 on the rod's chain of capsules, held in link-less bodies, :mod:`pitrepro.sim.scene`). Capsule against capsule is
-Bullet's cheapest convex pair (closed-form closest points): a ring of 16 boxes instead took ~20 % more
-``stepSimulation`` time on the same run. Measured on that scene with pybullet 3.2.7:
+Bullet's cheapest convex pair (closed-form closest points), hence a ring of capsules rather than boxes.
 
 - Collision margin: none is added to the nominal geometry. Capsules and spheres are exact; boxes and implicit
   cylinders keep their nominal faces (Bullet shrinks the core by the margin and adds it back). The URDF is loaded
-  with ``URDF_USE_IMPLICIT_CYLINDER``: without it PyBullet turns cylinders into convex hulls whose margin made the
-  peg ~1 mm longer. So the nominal clearance (1.5 mm for the default ring on a 5 mm rod) is the simulated one.
-- ``contactSlop = contact_slop`` (5e-5 m instead of 1e-3): PyBullet lets shapes rest this deep inside each other
-  without correction; resting penetration equals the slop (0.05 mm, ``test_contact_wrench_matches_sensor_and_push``),
-  with 1 mm it would eat two thirds of the clearance.
-- ``contactERP = erp = frictionERP = contact_erp`` (0.2, the default): the fraction of any deeper penetration removed
-  per step (a velocity-level correction). Split impulse does not act on these multibody contacts (changing its
-  threshold changes nothing), so it is left at PyBullet's defaults.
-- ``numSolverIterations = solver_iterations`` (50) is only a cap: the solver stops at PyBullet's residual
-  threshold, reached within 5 iterations on the ring/rod scene (identical results for 5 and 50).
+  with ``URDF_USE_IMPLICIT_CYLINDER``: without it PyBullet turns cylinders into convex hulls whose margin makes
+  them longer. So the nominal clearance of the ring on the rod is the simulated one.
+- ``contactSlop = contact_slop`` (instead of PyBullet's 1 mm, which would eat most of the ring's clearance):
+  PyBullet lets shapes rest this deep inside each other without correction, so the resting penetration equals
+  the slop (``test_contact_wrench_matches_sensor_and_push``).
+- ``contactERP = erp = frictionERP = contact_erp``: the fraction of any deeper penetration (and of a driving
+  constraint's error, see :class:`scene.Body`) removed per step, a velocity-level correction. Split impulse does
+  not act on these multibody contacts, so it is left at PyBullet's defaults.
+- ``numSolverIterations = solver_iterations`` is only a cap: the solver stops at PyBullet's residual threshold,
+  which the ring/rod contacts reach in a few iterations (on static rods, and on driven rods because they are
+  heavy, :data:`scene.DRIVEN_DENSITY`).
 - Restitution 0, spinning/rolling friction 0, cone friction on (``enableConeFriction``). PyBullet multiplies the
-  friction coefficients of the two bodies in contact: the tool gets ``tool_friction`` and environment bodies 1.0 by
-  default, so the pair coefficient is ``tool_friction`` (0.3).
-- Link damping is set to zero on every link (PyBullet's default 0.04 linear/angular damping is not physical).
-- ``contactBreakingThreshold = contact_breaking_threshold`` (0.01 m instead of 0.02). Bullet grows every AABB by
+  friction coefficients of the two bodies in contact: the tool gets its ``friction`` and environment bodies 1.0
+  by default, so the pair coefficient is the tool's.
+- ``contactBreakingThreshold = contact_breaking_threshold`` (half PyBullet's default). Bullet grows every AABB by
   this distance (broadphase pairs) and keeps contact points, including *speculative* ones at a positive distance,
-  up to about ``threshold x`` the smaller shape's bounding radius (measured at 0.02: a 5 mm sphere gets a contact
-  point 0.1 mm above a box, a 0.2 m sphere 2.8 mm above a 0.2 x 0.2 x 0.02 m box; at 0.01 half that). Those become
-  solver rows, and setting up contact rows on the articulated arm is ~40 % of ``stepSimulation`` on the
-  ring/rod scene (it grows with the number of links; merging the flange, hand and fingers into arm link 7, 12 -> 8
-  links, took 12.9 % off the step's instructions with the same trajectory to ~5 nm, callgrind over 300 contact
-  steps: 132.4 M -> 115.2 M). The threshold 0.01 took ~10 % off the instructions of the step with the same
-  physics (box ring: ring path along the whole demo rod within 2.3 µm of the 0.02 run, same penetration and
-  contact forces). A ring thrown across its clearance with 60 N penetrates at most 0.056 mm at 0.01 and at 0.02;
-  smaller values weaken the speculative contacts (0.136 mm at 0.005 and at 0.002), so they are not used
-  (``test_ring_slammed_across_its_clearance_stays_tight``). **The value is process-global in PyBullet** (Bullet's
-  ``gContactBreakingThreshold``, not per client): every :class:`World` sets it when created, and worlds alive at
-  the same time share the value of the last one created.
+  up to about ``threshold x`` the smaller shape's bounding radius. Those become solver rows, and setting up
+  contact rows on the articulated arm is the largest part of ``stepSimulation`` on the ring/rod scene, so the
+  smaller threshold is cheaper with the same trajectories; still smaller values weaken the speculative contacts
+  that stop a ring thrown across its clearance (``test_ring_slammed_across_its_clearance_stays_tight``). **The
+  value is process-global in PyBullet** (Bullet's ``gContactBreakingThreshold``, not per client): every
+  :class:`World` sets it when created, and worlds alive at the same time share the value of the last one created.
 - Arm collisions (``arm_collisions=False``, the default): the arm links, flange, hand and fingers get collision
   group/mask 0, so only the tool touches the environment. This is a deliberate modelling choice: in these
   experiments the held tool is what touches the rods and boxes (the ring/rod trajectories are bitwise identical
-  with and without arm collisions, ``test_arm_collisions_do_not_change_the_ring_on_rod_run``); it saves the
-  broadphase/narrowphase work for the hand's meshes near the rod (~4 % of ``stepSimulation`` at 0.01, ~7 % at
-  0.02). Set ``arm_collisions=True`` when the arm itself may hit something. The robot has no self-collision
-  either way (no ``URDF_USE_SELF_COLLISION``).
+  with and without arm collisions, ``test_arm_collisions_do_not_change_the_ring_on_rod_run``), and it saves the
+  collision work for the hand's meshes near the rod. Set ``arm_collisions=True`` when the arm itself may hit
+  something. The robot has no self-collision either way (no ``URDF_USE_SELF_COLLISION``).
 
-PyBullet returns link poses in single precision (≈ 1e-7 relative), which bounds the accuracy of the TCP pose.
+PyBullet returns link poses in single precision, which bounds the accuracy of the TCP pose.
 
 Determinism: one DIRECT client per world, ``deterministicOverlappingPairs=1``; nothing random happens inside
 the physics, so the same configuration and command sequence give bitwise identical trajectories. ``seed``
@@ -184,6 +185,8 @@ def _geometry_xml(kind, dims):
         return f'<box size="{fr3._fmt(2 * np.asarray(dims))}"/>'
     if kind in ("cylinder", "capsule"):
         return f'<{kind} radius="{dims[0]:.10g}" length="{dims[1]:.10g}"/>'
+    if kind == "sphere":
+        return f'<sphere radius="{dims[0]:.10g}"/>'
     raise ValueError(f"unknown tool shape kind {kind!r}")
 
 
@@ -330,7 +333,8 @@ class World:
             physicsClientId=c)
         self.tool = tools.from_config(config)
         self.urdf = fr3.urdf_path(tool_urdf(config))
-        self.robot_id = p.loadURDF(self.urdf, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
+        self.robot_id = p.loadURDF(self.urdf, useFixedBase=True,
+                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
                                    physicsClientId=c)
         n_links = p.getNumJoints(self.robot_id, physicsClientId=c)
         self.joints = list(range(fr3.N_JOINTS))
@@ -501,7 +505,7 @@ class World:
 
     # ------------------------------------------------------------------------------------ environment
     def add_rod(self, wire, radius: float = 0.005, friction: float = 1.0, max_sag: float = scene.DEFAULT_MAX_SAG,
-                max_length: float = 0.1, thread=None, driven: bool = True, density: float = scene.STEEL_DENSITY,
+                max_length: float = 0.1, thread=None, driven: bool = True, density: float = scene.DRIVEN_DENSITY,
                 max_force: float = scene.DEFAULT_DRIVE_FORCE) -> scene.Rod:
         """Add a rod of ``radius`` m following ``wire`` (a chain of capsules, :func:`scene.add_rod`).
 
@@ -517,8 +521,9 @@ class World:
         thread : pitrepro.sim.thread.ThreadSpec, optional
             A thread at the rod's free end (:mod:`pitrepro.sim.thread`); its state is :meth:`thread_state`.
         driven : bool
-            True (default): a solid rod of ``density`` held at its pose by fixed constraints of at most
-            ``max_force`` N (and N m), moved through the dynamics by :meth:`scene.Rod.drive`. False: a static
+            True (default): a solid rod of ``density`` (:data:`scene.DRIVEN_DENSITY`: its mass is only seen by the
+            solver) held at its pose by fixed constraints of at most ``max_force`` N (and N m), its weight
+            carried by the hold, moved through the dynamics by :meth:`scene.Rod.drive`. False: a static
             (kinematic) rod.
 
         Returns
@@ -537,7 +542,7 @@ class World:
         return rod
 
     def add_box(self, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction: float = 1.0,
-                driven: bool = False, density: float = 1000.0,
+                driven: bool = False, density: float = scene.DRIVEN_DENSITY,
                 max_force: float = scene.DEFAULT_DRIVE_FORCE) -> scene.Body:
         """Add a box of ``half_extents (3,)`` m at a world pose (w, x, y, z); static unless ``driven`` (then a
         solid of ``density`` moved by :meth:`scene.Body.drive_pose`, see :meth:`add_rod`)."""
@@ -553,10 +558,8 @@ class World:
         return rod.thread.state()
 
     def _register(self, body: scene.Body) -> None:
-        c = self.client
-        for piece in body.ids if body.driven else ():
-            mass = p.getDynamicsInfo(piece, -1, physicsClientId=c)[0]
-            point = (lambda piece=piece: p.getBasePositionAndOrientation(piece, physicsClientId=c)[0])
+        for piece, point in zip(body.ids, body.com_points) if body.driven else ():
+            mass = p.getDynamicsInfo(piece, -1, physicsClientId=self.client)[0]
             self._weights.append((piece, point, [0.0, 0.0, mass * self.config.gravity]))
         self.bodies.extend(body.ids)
         self.environment.append(body)
@@ -658,7 +661,7 @@ class World:
         p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau.tolist(),
                                     physicsClientId=self.client)
         for body, point, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
-            p.applyExternalForce(body, -1, force, point(), p.WORLD_FRAME, physicsClientId=self.client)
+            p.applyExternalForce(body, -1, force, point, p.WORLD_FRAME, physicsClientId=self.client)
         for thread in self._threads:
             thread.apply()
         p.stepSimulation(physicsClientId=self.client)
