@@ -32,9 +32,10 @@ Every condition places the rod with the seeded small error between teaching and 
 :class:`TrialSettings` (a few mm and degrees).
 """
 
+import dataclasses
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -429,10 +430,16 @@ def _unit(v):
 
 
 def run_condition(condition: str, amplitude_deg: float, seed: int, settings: TrialSettings = TrialSettings(),
-                  on_frame=None) -> Run:
-    """One judged run of ``condition`` (:data:`CONDITIONS`) at ``amplitude_deg`` with ``seed``."""
+                  on_frame=None, wire: Wire | None = None) -> Run:
+    """One judged run of ``condition`` (:data:`CONDITIONS`) at ``amplitude_deg`` with ``seed``; ``wire``: another
+    rod shape (the demonstration is then taught on it)."""
     scenario = trial_scenario(condition, amplitude_deg, seed, settings)
-    demo, policy = _default_demo(settings.demo_seed)
+    if wire is None:
+        demo, policy = _default_demo(settings.demo_seed)
+    else:
+        demo = demonstration(wire, seed=settings.demo_seed)
+        policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+        scenario = dataclasses.replace(scenario, wire=wire, t_max=float(demo.t[-1]) + settings.extra_time)
     if condition == "replay":
         run = run_replay_on_rod(demo, scenario, AICParameters(variable_stiffness=False), on_frame, seed)
     elif condition in ("replay_aic", "replay_aic_moving"):
