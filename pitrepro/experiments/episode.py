@@ -225,6 +225,7 @@ class Run:
             out[f"sensor_{name}_peak_Nm"] = float(w[:, 3 + i].max())
             out[f"sensor_{name}_p99_Nm"] = float(np.percentile(w[:, 3 + i], 99))
         out["real_time_factor"] = self.real_time_factor
+        out["real_time_factor_median"] = self.real_time_factor_median
         return out
 
 
