@@ -14,8 +14,8 @@ spheres, cylinders, capsules, several shapes on one link, multi-link bodies) and
   is) and skipped under ``PITREPRO_FAST=1`` unless ``force=True``.
 
 Camera: framed on the task by default (:meth:`Scene.set_camera`, :func:`frame_box`): the bounding box of the
-environment bodies and the tool fills most of the view, seen across its long axis from the side away from the
-robot's arm.
+environment bodies and the tool fills most of the view, seen across its long axis from where the robot's arm
+hides the least of it.
 
 Frames: PyBullet reports a visual shape's local frame relative to its **link frame** (for the base: the base link
 frame, not the centre of mass that ``getBasePositionAndOrientation`` returns; the two differ by the inertial
@@ -76,35 +76,69 @@ def _box(box) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
-def view_direction(box, avoid=None, elevation_deg: float = 30.0, oblique: float = 1.2) -> np.ndarray:
+def _long_axis(extent) -> np.ndarray | None:
+    """Unit horizontal axis (x or y, as a (3,) vector) along which a box is clearly longest, or None."""
+    if max(extent[0], extent[1]) > 1.5 * min(extent[0], extent[1]):
+        return np.array([1.0, 0.0, 0.0]) if extent[0] >= extent[1] else np.array([0.0, 1.0, 0.0])
+    return None
+
+
+def occlusion(box, position, target, obstacles, fov_deg: float = MESHCAT_FOV_DEG, aspect: float = 2.0) -> float:
+    """Fraction of the points ``obstacles`` ``(N, 3)`` seen by the camera in front of the task box.
+
+    A point counts when it lies in the camera's field of view and closer to the camera than the nearest corner
+    of ``box`` (so it hides part of the task, or at least crowds the picture between the camera and the task).
+    """
+    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    if len(obstacles) == 0:
+        return 0.0
+    lower, upper = _box(box)
+    forward = np.asarray(target, dtype=float) - np.asarray(position, dtype=float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    if np.linalg.norm(right) < 1e-9:
+        right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    corners = np.array([[x, y, z] for x in (lower[0], upper[0]) for y in (lower[1], upper[1])
+                        for z in (lower[2], upper[2])])
+    nearest = float(np.min((corners - position) @ forward))
+    rel = obstacles - position
+    depth = rel @ forward
+    tan_v = np.tan(np.radians(fov_deg) / 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (depth > 1e-6) & (np.abs(rel @ right) < depth * tan_v * aspect) & (np.abs(rel @ up) < depth * tan_v)
+    return float(np.mean(inside & (depth < nearest)))
+
+
+def view_direction(box, obstacles=None, elevation_deg: float = 30.0, n_azimuths: int = 24, fill: float = 0.8,
+                   aspect: float = 2.0, foreshortening: float = 0.3) -> np.ndarray:
     """Unit direction ``(3,)`` from the centre of ``box`` to a camera that shows the task well.
 
-    When the box is longer horizontally in x or y (a rod, a wire), the camera looks across that long axis, from
-    the side away from the point ``avoid`` (the centroid of the robot's links: the arm is then behind the task,
-    not between it and the camera), turned by ``atan(oblique)`` towards the end of the long axis away from
-    ``avoid`` (so that a ring threaded on the rod shows its opening).  Otherwise it looks from the side away from
-    ``avoid``.  Without ``avoid`` the camera is on the -y side.  The direction rises ``elevation_deg`` above the
-    horizontal.
+    Among ``n_azimuths`` directions around the vertical, ``elevation_deg`` above the horizontal, the camera
+    placed by :func:`frame_box` is chosen that has the fewest ``obstacles`` (points ``(N, 3)`` along the robot
+    arm) between it and the task (:func:`occlusion`), plus ``foreshortening`` times ``|cos|`` of the angle
+    between the view and the box's long horizontal axis when it has one (a rod is seen across, not end-on).
+    Ties go to the first candidate counted from the -y side.
     """
     lower, upper = _box(box)
-    centre, extent = 0.5 * (lower + upper), upper - lower
-    away = np.zeros(2) if avoid is None else (centre - np.asarray(avoid, dtype=float))[:2]
-    tiny = 1e-2 * max(np.linalg.norm(away), 1e-9)
-    if max(extent[0], extent[1]) > 1.5 * min(extent[0], extent[1]):
-        long_axis = np.array([1.0, 0.0]) if extent[0] >= extent[1] else np.array([0.0, 1.0])
-        if away @ long_axis < -tiny:
-            long_axis = -long_axis
-        across = np.array([long_axis[1], -long_axis[0]])  # -y for a rod along +x
-        if away @ across < -tiny:
-            across = -across
-        horizontal = across + oblique * long_axis
-    elif np.linalg.norm(away) > 1e-6:
-        horizontal = away
-    else:
-        horizontal = np.array([0.0, -1.0])
-    horizontal = horizontal / np.linalg.norm(horizontal)
+    if not 0 < int(n_azimuths):
+        raise ValueError(f"n_azimuths must be positive, got {n_azimuths}")
+    centre = 0.5 * (lower + upper)
+    long_axis = _long_axis(upper - lower)
     e = np.radians(elevation_deg)
-    return np.array([np.cos(e) * horizontal[0], np.cos(e) * horizontal[1], np.sin(e)])
+    best, best_score = None, np.inf
+    for k in range(int(n_azimuths)):
+        azimuth = -np.pi / 2 + 2 * np.pi * k / int(n_azimuths)  # from -y, counter-clockwise
+        horizontal = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+        direction = np.cos(e) * horizontal + np.array([0.0, 0.0, np.sin(e)])
+        score = 0.0 if long_axis is None else foreshortening * abs(horizontal @ long_axis)
+        if obstacles is not None:
+            position = frame_box((lower, upper), direction, fill=fill, aspect=aspect)
+            score += occlusion((lower, upper), position, centre, obstacles, aspect=aspect)
+        if score < best_score - 1e-12:
+            best, best_score = direction, score
+    return best
 
 
 def frame_box(box, direction, target=None, fill: float = 0.8, aspect: float = 2.0,
@@ -196,7 +230,7 @@ class Scene:
         self._task_box = None  # (lower, upper) (3,)
         self._robot = None  # PyBullet body id of the robot (from a World), excluded from the task box
         self._tool_link = None
-        self._robot_centroid = None
+        self._robot_points = None  # (N, 3) along the arm, first frame: what the camera avoids
         self._sent_position = self._sent_target = None
         self._lock = threading.Lock()
         self._vis = None
@@ -371,7 +405,8 @@ class Scene:
             return settings["position"].copy(), np.array(target, dtype=float)
         direction = settings.get("direction")
         if direction is None:
-            direction = view_direction(box, self._robot_centroid)
+            direction = view_direction(box, self._robot_points, fill=settings["fill"],
+                                       aspect=settings["aspect"])
         position = frame_box(box, direction, target=target, fill=settings["fill"], aspect=settings["aspect"])
         return position, np.array(target, dtype=float)
 
@@ -415,11 +450,14 @@ class Scene:
         if self._task_box is not None:
             lower, upper = np.minimum(lower, self._task_box[0]), np.maximum(upper, self._task_box[1])
         self._task_box = (lower, upper)
-        if self._robot is not None and self._robot_centroid is None:  # where the arm is, at the first frame
+        if self._robot is not None and self._robot_points is None:  # the arm as a polyline through its links
             links = [p.getBasePositionAndOrientation(self._robot, physicsClientId=c)[0]]
             links += [p.getLinkState(self._robot, link, physicsClientId=c)[0]
-                      for link in range(p.getNumJoints(self._robot, physicsClientId=c))]
-            self._robot_centroid = np.mean(np.asarray(links, dtype=float), axis=0)
+                      for link in range(p.getNumJoints(self._robot, physicsClientId=c)) if link != self._tool_link]
+            links = np.asarray(links, dtype=float)
+            u = np.linspace(0.0, 1.0, 20, endpoint=False)[:, None]
+            self._robot_points = np.concatenate([a + u * (b - a) for a, b in zip(links[:-1], links[1:])]
+                                                + [links[-1:]])
 
     # ------------------------------------------------------------------ mirroring
     def mirror(self, world=None, client: int | None = None, bodies=None) -> None:

@@ -235,14 +235,21 @@ def test_frame_box_keeps_every_corner_in_view_and_is_tight():
         screen = np.abs(_project(_corners(lower, upper), position, target, MESHCAT_FOV_DEG, aspect))
         assert screen.max() <= fill + 1e-9  # every corner within the filled part of the view
         assert screen.max() == pytest.approx(fill, rel=1e-6)  # and no farther than needed
-    # the default direction looks across a long box (a rod along x), from the side and the end away from the robot
+    # the default direction looks across a long box (a rod along x) ...
     rod = ([0.3, -0.01, 0.4], [0.6, 0.01, 0.45])
-    d = view_direction(rod, avoid=[0.0, 0.2, 0.3], oblique=0.5)
-    assert d[2] > 0 and d[1] < 0 and abs(d[1]) > d[0] > 0
-    d = view_direction(rod, avoid=[0.0, -0.2, 0.3], oblique=0.5)
-    assert d[1] > 0 and d[0] > 0
-    d = view_direction(rod, avoid=[0.9, 0.0, 0.3], oblique=0.5)
-    assert d[0] < 0
+    e = np.radians(30)
+    np.testing.assert_allclose(view_direction(rod, elevation_deg=30), [0, -np.cos(e), np.sin(e)], atol=1e-12)
+    # ... and from where the arm is not between the camera and the task
+    centre = np.array([0.45, 0.0, 0.425])
+    arm = centre + np.column_stack([np.linspace(-0.1, 0.1, 21), np.full(21, -0.06), np.full(21, 0.02)])
+    from pitrepro.viz import occlusion
+
+    blocked = frame_box(rod, [0, -np.cos(e), np.sin(e)])
+    assert occlusion(rod, blocked, centre, arm) > 0.5
+    assert occlusion(rod, blocked, centre, arm + [0, 0.12, 0]) == 0  # the same arm behind the rod
+    d = view_direction(rod, arm, elevation_deg=30)
+    assert occlusion(rod, frame_box(rod, d), centre, arm) == 0
+    assert d[1] > 0  # seen from the other side
     np.testing.assert_allclose(np.linalg.norm(d), 1.0)
     with pytest.raises(ValueError, match="order"):
         frame_box(([0, 0, 1], [0, 0, 0]), [1, 0, 0])
