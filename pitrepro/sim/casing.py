@@ -73,7 +73,7 @@ class CasingGeometry:
     pin_clearance: float = 0.0004
     wall: float = 0.003
     mouth_depth: float = 0.005
-    below_groove: float = 0.007
+    below_groove: float = 0.009
     bottom: float = 0.002
     n_sides: int = 12
     mount: tuple = (0.006, 0.009, 0.007)
