@@ -603,3 +603,28 @@ def test_a_driven_rod_at_rest_holds_a_50_newton_push():
             w.robot.step()
         assert np.linalg.norm(w.contact_wrench(rod)[:3]) == pytest.approx(50.0, rel=0.02)
         assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < 1e-5
+
+
+def test_the_pieces_of_a_driven_compound_rod_move_as_one():
+    """A rod of 32 capsules (two PyBullet bodies, each with its own centre of mass and constraint) driven about
+    its clamp: both pieces carry the same body frame (to 0.01 mm at the free end) at every step."""
+    demo = scene.demo_wire()
+    wire = Wire([Line(0.32)], demo.position, demo.quaternion)
+    omega = np.array([0.0, 0.3, 0.4])
+    with World(WorldConfig(tool=None)) as w:
+        rod = w.add_rod(wire, radius=0.005, max_length=0.01)
+        assert len(rod.ids) == 2 and len(rod.constraints) == 2
+        assert not np.allclose(rod.inertials[0][0], rod.inertials[1][0])
+        for k in range(200):  # speeding up over 0.1 s (a step in velocity would need an unbounded force)
+            t = (k + 1) * w.config.dt
+            rod.drive(omega * (t ** 2 / 0.2 if t < 0.1 else t - 0.05), omega * min(t / 0.1, 1.0))
+            w.robot.command(w.robot.read().gravity)
+            w.step()
+            frames = []
+            for b, (com_p, com_q) in zip(rod.ids, rod.inertials):
+                piece_p, piece_q = p.getBasePositionAndOrientation(b, physicsClientId=w.client)
+                body_q = Q.multiply(Q.from_xyzw(piece_q), Q.conjugate(com_q))
+                frames.append((np.array(piece_p) - Q.rotate(body_q, com_p), body_q))
+            assert np.linalg.norm(frames[0][0] - frames[1][0]) < 1e-5
+            assert Q.angle_between(frames[0][1], frames[1][1]) < 3e-5  # 0.01 mm at the free end
+        assert Q.angle_between(rod.pose()[1], Q.multiply(Q.from_rotation_vector(omega * 0.15), wire.quaternion)) < 1e-5

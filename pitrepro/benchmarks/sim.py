@@ -10,10 +10,14 @@ Figures (``python -m pitrepro bench sim``):
   :class:`~pitrepro.sim.world.WorldConfig` (tight 1.5 mm ring clearance, cone friction, wrist sensor and mass
   matrix on; ``arm_collisions=False``: only the tool collides; ``contact_breaking_threshold=0.01``; the 8-link
   model with flange, hand and fingers merged into arm link 7, :mod:`pitrepro.sim.fr3`);
+  The rod is driven (held by its constraints, :mod:`pitrepro.sim.scene`), as in the experiments, but at rest;
+- ``moving_rtf``: the same contact run while the rod swings about its clamp through the dynamics
+  (``Rod.drive``, 6 degrees at 0.5 Hz about the world z axis; the ``drive`` call is timed too);
 - ``contact_fraction``: share of the contact run's steps with at least one ring/rod contact point;
 - ``contact_penetration_max_mm``: deepest ring/rod penetration over the contact run (a check that the speed
   does not come from softer contacts; the tests require <= 0.3 mm);
-- ``free_step_us``, ``contact_step_us``: median wall time of one ``read + command + step``, µs;
+- ``moving_penetration_max_mm``: the same for the moving run;
+- ``free_step_us``, ``contact_step_us``, ``moving_step_us``: median wall time of one ``read + command + step``, µs;
 - ``free_rtf_median``, ``contact_rtf_median``: ``dt`` / median step time, the real-time factor without the
   preemption spikes caused by other processes on a shared machine (the plain ``*_rtf`` use the total wall time).
 """
@@ -26,7 +30,7 @@ from pitrepro.sim import scene
 from pitrepro.sim.world import World, WorldConfig
 
 
-def _timed_run(world, n_steps, controller):
+def _timed_run(world, n_steps, controller, drive=None):
     robot = world.robot
     clock = time.perf_counter
     times = np.empty(n_steps)
@@ -34,6 +38,8 @@ def _timed_run(world, n_steps, controller):
     rod = world.environment[0] if world.environment else None
     for k in range(n_steps):
         start = clock()
+        if drive is not None:
+            drive(k)
         state = robot.read()
         middle = clock()
         tau = controller(k, state)
@@ -82,14 +88,30 @@ def run() -> dict[str, float]:
     controller = _impedance(wire, 0.02, 0.05, world.config.dt, n_steps)
     contact_times, contact_fraction, penetration = _timed_run(world, n_steps, controller)
     world.close()
+
+    world = World(WorldConfig(tool="ring"))
+    rod = world.add_rod(wire, radius=0.005)
+    world.reset_tcp(*wire.frame(0.02), actual=True)
+    controller = _impedance(wire, 0.02, 0.05, world.config.dt, n_steps)
+    amplitude, rate, axis = np.radians(6.0), np.pi, np.array([0.0, 0.0, 1.0])
+
+    def sway(k):
+        t = (k + 1) * world.config.dt
+        rod.drive(amplitude * np.sin(rate * t) * axis, amplitude * rate * np.cos(rate * t) * axis)
+
+    moving_times, _, moving_penetration = _timed_run(world, n_steps, controller, sway)
+    world.close()
     dt = world.config.dt
     return {
         "free_rtf": float(n_steps * dt / free_times.sum()),
         "contact_rtf": float(n_steps * dt / contact_times.sum()),
+        "moving_rtf": float(n_steps * dt / moving_times.sum()),
         "contact_fraction": float(contact_fraction),
         "contact_penetration_max_mm": float(penetration * 1e3),
+        "moving_penetration_max_mm": float(moving_penetration * 1e3),
         "free_rtf_median": float(dt / np.median(free_times)),
         "contact_rtf_median": float(dt / np.median(contact_times)),
         "free_step_us": float(np.median(free_times) * 1e6),
         "contact_step_us": float(np.median(contact_times) * 1e6),
+        "moving_step_us": float(np.median(moving_times) * 1e6),
     }
