@@ -52,6 +52,13 @@ Each :meth:`PolicyExecutor.step` does:
    Eq. 9 step along the current tangent) keeps the desired pose on the curve over long leads and carries the
    remaining translation of one part of the task into the next (the end of the slide into the screw). The lead
    never reaches past the end of the policy, so nothing is commanded after it.
+4. **The end** (optional, ``ExecutorParams.end_push > 0``). The measured phase is an estimate: when the object
+   itself moves (a rod swung about its clamp carries the ring along its tangent) it runs ahead or behind the
+   true progress, and an executor that stops commanding at ``s = L`` leaves the tool short of the end. With
+   ``end_push``, once ``s >= L - end_tolerance`` the desired pose is pressed on along the final x axis at the
+   floor rate ``min_phase_rate``, the press growing (up to ``end_push``) while the tool moves slower than that,
+   and ``done`` is reported only when the tool is stalled at the full press (an end stop, a seated thread) or
+   has moved on ``max_overrun``.
 
 All per-step arithmetic is scalar (``math``): the policy's path and its invariances are tabulated once on a fine
 phase grid and interpolated (``python -m pitrepro bench execution`` times one step).
@@ -83,12 +90,15 @@ class ExecutorParams:
     min_phase_rate: float = 0.01  #: floor of the commanded phase rate in the phase error (Eq. 24), m/s
     rotation_reference: float = 0.05  #: commanded |ω̂| below which its axis is trusted only in proportion, rad/s
     end_tolerance: float = 2e-3  #: the execution is done when s >= L - end_tolerance, phase units (m)
+    #: > 0: at the end of the policy, press on along the final x axis until stalled (see :class:`PolicyExecutor`), m
+    end_push: float = 0.0
+    max_overrun: float = 0.01  #: with ``end_push``: done anyway after moving on this far past the end, m
     path_resolution: float = 1e-4  #: phase step of the tabulated policy path, m
 
     def __post_init__(self):
         if not (math.isfinite(self.path_resolution) and self.path_resolution > 0):
             raise ValueError(f"path_resolution must be > 0, got {self.path_resolution!r}")
-        for name in ("delta", "lead_time", "max_lead", "min_phase_rate", "end_tolerance"):
+        for name in ("delta", "lead_time", "max_lead", "min_phase_rate", "end_tolerance", "end_push", "max_overrun"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
@@ -109,7 +119,7 @@ class Command:
     e_s: float  #: phase error (Eq. 24, signed), m/s
     lead: float  #: how far ahead of the measured pose the desired pose lies along the policy, phase units (m)
     horizon: float  #: lead / ṡ_d: the time the policy takes to cover the lead (the Δt of an equivalent Eq. 9 step), s
-    done: bool  #: the measured phase reached the end of the policy (within ``end_tolerance``)
+    done: bool  #: the measured phase reached the end of the policy (within ``end_tolerance``; see ``end_push``)
 
 
 # ------------------------------------------------------------------ scalar quaternion kernels (tuples of floats)
@@ -304,6 +314,8 @@ class PolicyExecutor:
             raise ValueError(f"start phase must be within [0, {self.length}], got {s!r}")
         self.s = float(s)
         self.lag = 0.0  # integral of the phase error (Eq. 25), phase units
+        self.push = 0.0  # the press past the end of the policy (end_push), m
+        self.overrun = 0.0  # how far the measured pose moved on along x while pressing, m
         nu, omega = self.invariances(self.s)
         self._omega_cmd = omega
         self._rate_cmd = nu + self.gamma * math.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
@@ -367,13 +379,28 @@ class PolicyExecutor:
         prev = self._q_d_prev
         if q_d[0] * prev[0] + q_d[1] * prev[1] + q_d[2] * prev[2] + q_d[3] * prev[3] < 0.0:
             q_d = (-q_d[0], -q_d[1], -q_d[2], -q_d[3])
+        done = self.s >= self.length - prm.end_tolerance
+        if prm.end_push > 0.0:
+            if done:
+                # at the end of the policy: press on along the final x axis at the floor rate, the press growing
+                # while the measured motion along x is slower (an integral as Eq. 25); done once it is stalled
+                # with the full press (an end stop, the seated thread) or has moved on max_overrun
+                self.push = min(max(self.push + (prm.min_phase_rate * dt - ds_translation), 0.0), prm.end_push)
+                self.overrun += max(ds_translation, 0.0)
+                extra = prm.min_phase_rate * prm.lead_time + self.push
+                ax = x_axis(q_d)
+                p_d = np.array((p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2]))
+                nu = max(nu, prm.min_phase_rate)
+                done = self.push >= prm.end_push or self.overrun >= prm.max_overrun
+            else:
+                self.push = self.overrun = 0.0
         # -- bookkeeping for the next step
         self._p, self._q = p, q
         self._omega_cmd = omega
         self._rate_cmd = rate
         self._q_d_prev = q_d
         return Command(p_d=p_d, q_d=np.array(q_d), nu=nu, omega=np.array(omega), s=self.s, s_star=s_star,
-                       e_s=e_s, lead=lead, horizon=h, done=self.s >= self.length - prm.end_tolerance)
+                       e_s=e_s, lead=lead, horizon=h, done=done)
 
 
 @dataclass(slots=True)

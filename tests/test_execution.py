@@ -251,3 +251,34 @@ def test_replay_yields_the_demonstrations_own_invariances():
     assert filtered.nu.max() == pytest.approx(policy.nu(np.linspace(0, policy.length, 2001)).max(), rel=0.05)
     with pytest.raises(ValueError, match="smoothing"):
         Replay(demo.positions, demo.quaternions, demo.dt, smoothing=-1.0)
+
+
+def test_end_push_presses_on_until_stalled(policy):
+    """With ``end_push`` the executor at the end of the policy presses along the final x axis, the press growing
+    at the floor rate while the tool stands still, and reports done only at the full press; a tool that keeps
+    moving is done after ``max_overrun``; without it, done at once."""
+    params = ExecutorParams(end_push=0.005, max_overrun=0.004)
+    p0, q0 = np.array([0.1, -0.2, 0.3]), Q.normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+    axis = Q.rotate(q0, np.array([1.0, 0.0, 0.0]))
+    plain = PolicyExecutor(policy, 1e-3)
+    plain.reset(p0, q0, s=policy.length)
+    assert plain.step(p0, q0).done
+    executor = PolicyExecutor(policy, 1e-3, params=params)
+    executor.reset(p0, q0, s=policy.length)
+    steps = [executor.step(p0, q0) for _ in range(600)]
+    n_full = int(np.argmax([c.done for c in steps]))
+    assert n_full == pytest.approx(params.end_push / (params.min_phase_rate * 1e-3), abs=2)
+    press = (steps[n_full].p_d - p0) @ axis
+    assert press == pytest.approx(params.end_push + params.min_phase_rate * params.lead_time, rel=0.05)
+    assert np.linalg.norm(steps[n_full].p_d - p0 - press * axis) < 1e-3 * press + 1e-4
+    assert all(c.nu >= params.min_phase_rate for c in steps)
+    moving = PolicyExecutor(policy, 1e-3, params=params)
+    moving.reset(p0, q0, s=policy.length)
+    k, p = 0, p0.copy()
+    while not moving.step(p, q0).done:
+        p = p + 2 * params.min_phase_rate * 1e-3 * axis  # faster than the press: it never grows
+        k += 1
+        assert k < 1000
+    assert (p - p0) @ axis == pytest.approx(params.max_overrun, abs=5e-5)
+    with pytest.raises(ValueError, match="end_push"):
+        ExecutorParams(end_push=-1.0)

@@ -51,6 +51,9 @@ from pitrepro.wire import Wire
 THREAD_PITCH = 0.005
 #: Turns of the thread (so ``THREAD_PITCH * THREAD_TURNS`` = 12.5 mm of thread).
 THREAD_TURNS = 2.5
+#: The executor of the wire experiment: at the end of the policy it presses on along the rod until the ring is
+#: stalled (seated) instead of stopping where the measured phase ends (:class:`pitrepro.execution.ExecutorParams`).
+EXECUTOR = ExecutorParams(end_push=0.005)
 #: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
 CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
 
@@ -345,7 +348,7 @@ def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = N
     Run
         Judged: ``run.summary()`` has ``success``, ``failure``, ``time_to_seat_s`` ...
     """
-    return _run(PolicySource(policy, executor), scenario, aic or AICParameters(), on_frame, seed)
+    return _run(PolicySource(policy, executor or EXECUTOR), scenario, aic or AICParameters(), on_frame, seed)
 
 
 def run_replay_on_rod(demo: Demo, scenario: WireScenario | None = None, aic: AICParameters | None = None,
