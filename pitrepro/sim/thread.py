@@ -104,6 +104,11 @@ class ThreadState:
     error: float
 
 
+#: Bound on the speed (m/s) at which the ring can approach the thread (the FR3's Cartesian limit 3 m/s plus an
+#: operator's motion of the rod): while the ring is far, the thread is evaluated only as often as needed.
+MAX_APPROACH_SPEED = 5.0
+
+
 def _rotate(q, v):
     """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)``."""
     x, y, z, w = q
@@ -137,33 +142,47 @@ class Thread:
         self._z = tuple(np.cross(axis, y).tolist())
         self._piece = rod.ids[-1]
         self._inertial = rod.inertials[-1] if rod.inertials else None
+        if self._inertial is not None:
+            self._inertial_position = tuple(float(v) for v in self._inertial[0])
+            self._inertial_conjugate = tuple(float(v) for v in Q.conjugate(self._inertial[1]))
         self._engaged = False
         self._psi = None  # unwrapped turn angle of the last evaluation, and its raw value
         self._psi_raw = 0.0
         self._psi0 = 0.0
         self._key = None
+        self._skip = None  # (step, reset count) before which the ring cannot have reached the thread
         self._state = ThreadState(False, -math.inf, 0.0, False, 0.0, 0.0)
         self._forces = None
 
     # -------------------------------------------------------------------------------------------------- frames
     def _rod_frame(self):
-        """Rod body frame (position tuple, xyzw tuple) and the velocity (v, w) of its centre of mass."""
-        c = self.world.client
-        pos, orn = p.getBasePositionAndOrientation(self._piece, physicsClientId=c)
+        """Rod body frame (position tuple, xyzw tuple) and its centre of mass (None for a static rod); scalar code
+        (called every step)."""
+        pos, orn = p.getBasePositionAndOrientation(self._piece, physicsClientId=self.world.client)
         if self._inertial is None:
             return pos, orn, None
-        ip, iq = self._inertial
-        body_q = Q.to_xyzw(Q.multiply(Q.from_xyzw(orn), Q.conjugate(iq)))
-        offset = _rotate(body_q, ip)
-        return (pos[0] - offset[0], pos[1] - offset[1], pos[2] - offset[2]), tuple(body_q), pos
+        ax, ay, az, aw = orn
+        bw, bx, by, bz = self._inertial_conjugate
+        body_q = (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                  aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+        offset = _rotate(body_q, self._inertial_position)
+        return (pos[0] - offset[0], pos[1] - offset[1], pos[2] - offset[2]), body_q, pos
 
-    def state(self) -> ThreadState:
-        """The state at the current simulation state (evaluated at most once per step)."""
+    def state(self, fresh: bool = True) -> ThreadState:
+        """The state at the current simulation state (evaluated at most once per step).
+
+        ``fresh=False`` (the world's own call before each step): while the ring is far from the thread, it is
+        only re-evaluated as often as the ring could have come near (at :data:`MAX_APPROACH_SPEED`), and the
+        returned ``advance`` may be that of an earlier step.
+        """
         world = self.world
         key = (world._steps, world._resets)
         if key != self._key:
-            self._key = key
-            self._evaluate()
+            skip = self._skip
+            if fresh or skip is None or key[1] != skip[1] or key[0] >= skip[0]:
+                self._key = key
+                self._skip = None
+                self._evaluate()
         return self._state
 
     def _evaluate(self) -> None:
@@ -183,8 +202,10 @@ class Thread:
         a = _dot(d, t)
         radial = math.sqrt(max(_dot(d, d) - a * a, 0.0))
         if not self._engaged and (a < -0.02 or a > spec.length + 0.02 or radial > 0.02):
-            self._psi = None  # far from the thread: nothing to track
+            self._psi = None  # far from the thread: nothing to track until the ring may have come near
             self._state = ThreadState(False, a, 0.0, False, 0.0, 0.0)
+            distance = max(-a - 0.02, a - spec.length - 0.02, radial - 0.02, 0.0)
+            self._skip = (world._steps + int(distance / (MAX_APPROACH_SPEED * world.config.dt)), world._resets)
             return
         y_w, z_w = _rotate(rod_q, self._y), _rotate(rod_q, self._z)
         ring_y = _rotate(ring_q, (0.0, 1.0, 0.0))
@@ -233,7 +254,7 @@ class Thread:
 
     def apply(self) -> None:
         """Apply the thread's forces for the coming step (called by the world before each physics step)."""
-        self.state()
+        self.state(fresh=False)
         if self._forces is None:
             return
         ring_p, t, y_w, z_w, axial, torque = self._forces
