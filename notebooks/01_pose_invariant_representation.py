@@ -162,7 +162,8 @@ numbers.record("eq13.norm_path_excess_m", norm_path - wire.length, tol=0.002, un
 numbers.record("eq13.projected_path_excess_m", projected_path - wire.length, tol=0.002, unit="m")
 numbers.claim("the norms of the noisy steps add centimetres to the path, the projections less than a millimetre",
               norm_path - wire.length > 0.01 and abs(projected_path - wire.length) < 0.001)
-#
+
+# %% [markdown]
 # ## 5. Invariances and the phase (Eqs. 16–17; the analogue of Fig. 5, right)
 #
 # The phase $s$ is a weighted arc length: metres travelled plus $\gamma$ times radians turned, so that the

@@ -151,7 +151,8 @@ numbers.claim("with friction, the default lead alone does not bring the ring to 
 damping = 2 * plant_params.damping_ratio * np.sqrt(plant_params.stiffness * plant_params.mass)
 print(f"D / K_p = {1e3 * damping / plant_params.stiffness:.1f} ms (D = {damping:.0f} N s/m, "
       f"K_p = {plant_params.stiffness:g} N/m)")
-#
+
+# %% [markdown]
 # ## 3. Adaptive lag compensation (Eqs. 24–25)
 #
 # The paper measures how far the robot falls behind and moves the phase at which the policy is read ahead by that

@@ -170,7 +170,8 @@ print(f"constant stiffness: k (L sin tilt - clearance) = {predicted:.2f} N; "
       f"99th percentile of the run's lateral force {p99_lateral(constant):.2f} N")
 numbers.claim("the constant-stiffness force is about k (L sin tilt - clearance) (within 30 %)",
               abs(p99_lateral(constant) / predicted - 1) < 0.3)
-#
+
+# %% [markdown]
 # **The damping floors matter.** Where a stiffness is zero, only the floor $d_{\min}$ resists motion. The default
 # floors ($d_{o,\min}$ and $d_{p,\min}$ of `AICParameters`, printed below) were chosen on the bent rod of
 # `pitrepro.experiments.wire`, where the hand must not turn by itself: with only the tangent stiff, the arm's task
@@ -178,8 +179,9 @@ numbers.claim("the constant-stiffness force is about k (L sin tilt - clearance) 
 # the ring axis turns away along the straight part and the ring wedges where the bend starts (the test
 # `tests/test_wire.py` runs that case). Here, on a straight rod, the ring has to turn by the tilt to line up with
 # the rod, and the rotational floor makes the rod work for that: the contact transients are larger than with
-# $d_{o,\min} = 0.5$ (third run), where the rod turns the ring cheaply. The cell above compares the 99th
-# percentile of the lateral force; the peak is a single impact and the least reproducible number of a run.
+# $d_{o,\min} = 0.5$ (third run), where the rod turns the ring cheaply. The cell with the three runs compares
+# the 99th percentiles of the lateral force; the peak is a single impact and the least reproducible number of a
+# run.
 # The default floors:
 
 # %%
