@@ -24,10 +24,10 @@ from pitrepro.config import REPO_ROOT
 
 LOCAL_SCHEMES = ("file:", "data:", "about:", "blob:")
 SHOTS = REPO_ROOT / "build" / "test_site"
-#: Part of the Meshcat view that must differ from an empty scene.  The scene drawn with the default framing on the
-#: rod and the ring covers about 30 % of it; a camera far from the task (notebook 03 until it stops placing the
-#: camera itself) about 5 %, an empty or failed canvas 0 %.
-MIN_DRAWN = 0.02
+#: Part of the Meshcat view that must differ from an empty scene: with the default framing on the rod and the ring
+#: (pitrepro.viz.Scene.set_camera) the task and the arm cover about 30 % of it, a camera placed far from the task
+#: about 5 %, an empty or failed canvas 0 %.  The lower bound applies while the notebook places the camera itself.
+MIN_DRAWN_FRAMED, MIN_DRAWN = 0.15, 0.02
 # Chromium as root in a container, with nothing that phones home; the two last flags turn the network off even
 # for requests that bypass the offline emulation (every host resolves to nothing, every connection to a dead proxy)
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-sync",
@@ -75,7 +75,12 @@ def site(tmp_path_factory):
                                    "value": 1.27, "unit": "N", "notebook": "03"}]))
     index = build_site(notebooks_dir=root / "notebooks", figures_dir=root / "figures", out=root / "out",
                        claims=claims)
-    return index, sorted(p.stem for p in (root / "figures").glob("*.png"))
+    import nbformat
+
+    executed = nbformat.read(root / "notebooks" / "03_adaptive_impedance_control.ipynb", as_version=4)
+    own_camera = any(re.search(r"set_camera\(\s*(\(|\[|position=)", cell.source) for cell in executed.cells
+                     if cell.cell_type == "code")
+    return index, sorted(p.stem for p in (root / "figures").glob("*.png")), own_camera
 
 
 # the visible text without code (cell inputs, printed output, inline code), where a "$" is not math
@@ -136,7 +141,7 @@ def test_the_request_log_sees_what_a_page_and_its_srcdoc_frames_fetch(browser, t
 
 
 def test_index_offline(browser, site):
-    index, figures = site
+    index, figures, _ = site
     page, requests = _open(browser, index)
     page.evaluate("() => Array.from(document.images).forEach(i => { i.loading = 'eager'; })")
     page.wait_for_function("() => Array.from(document.images).every(i => i.complete)", timeout=30_000)
@@ -176,7 +181,8 @@ def _drawn_fraction(shot: bytes, reference: bytes, threshold: int = 40) -> float
 def test_notebook_03_offline_with_the_meshcat_scene(browser, site, tmp_path):
     from pitrepro.viz import Scene
 
-    index, _ = site
+    index, _, own_camera = site
+    minimum = MIN_DRAWN if own_camera else MIN_DRAWN_FRAMED
     page, requests = _open(browser, index.parent / "notebooks" / "03_adaptive_impedance_control.html")
     _check_page(page, requests)
     frames = page.locator("iframe")
@@ -197,7 +203,7 @@ def test_notebook_03_offline_with_the_meshcat_scene(browser, site, tmp_path):
     while time.monotonic() < deadline:  # the viewer draws on animation frames after its script ran
         shot = scene.screenshot()
         drawn = _drawn_fraction(shot, reference)
-        if drawn > MIN_DRAWN:
+        if drawn > minimum:
             break
         time.sleep(0.5)
     SHOTS.mkdir(parents=True, exist_ok=True)
@@ -205,7 +211,7 @@ def test_notebook_03_offline_with_the_meshcat_scene(browser, site, tmp_path):
     outside = [url for url in requests if not url.startswith(LOCAL_SCHEMES)]
     assert not outside, f"the scene made requests outside file://: {outside[:5]}"
     # the framed task (rod, ring, the arm behind them) covers a good part of the view, not a few pixels
-    assert drawn > MIN_DRAWN, f"only {drawn:.1%} of the Meshcat view differs from an empty scene"
+    assert drawn > minimum, f"only {drawn:.1%} of the Meshcat view differs from an empty scene"
     page.context.close()
 
 
