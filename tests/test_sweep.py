@@ -172,7 +172,7 @@ def test_success_figure_draws_the_summary(monkeypatch, tmp_path):
     assert (tmp_path / "success.png").exists()
     ax_rate = fig.axes[0]
     lines = ax_rate.get_lines()
-    assert [t.get_text().split(" ")[0] for t in ax_rate.get_legend().get_texts()] == ["(d)", "(a)"]
+    assert [t.get_text().split(" ")[0] for t in fig.legends[0].get_texts()] == ["(d)", "(a)"]
     summary = {(s["condition"], s["amplitude_deg"]): s for s in summarize(rows)}
     drawn = [line for line in lines if len(line.get_xdata()) == len(AMPLITUDES) and line.get_marker() == "o"]
     assert len(drawn) == 2

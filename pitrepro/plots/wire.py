@@ -185,8 +185,10 @@ def wire_success_vs_disturbance(table, labels: dict | None = None, save: str | N
                  title="contact force per run: median (bar: largest)")
     for ax in (ax_rate, ax_force):
         ax.grid(alpha=0.3, which="both")
-    ax_rate.legend(fontsize=8, loc="lower left")
-    return finish_figure(fig, save)
+    fig.legend(*ax_rate.get_legend_handles_labels(), fontsize=8, loc="lower center", ncol=min(n_conditions, 4),
+               bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))  # room for the legend below the panels
+    return finish_figure(fig, save, tight=False)
 
 
 def fig1_measured_end_error(table, travel: float | None = None, save: str | None = None):
