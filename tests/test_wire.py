@@ -108,3 +108,35 @@ def test_wire_scenario_and_trials_reject_bad_input():
         with pytest.raises(ValueError, match="amplitude_deg"):
             run_trial("policy_aic_moving", amplitude, 0)
     assert len(CONDITIONS) == 5
+
+
+def _plain(condition, amplitude, seed):
+    """A trial scenario of ``condition`` on the plain rod (no thread; the slide of the demonstration)."""
+    import dataclasses
+
+    return dataclasses.replace(trial_scenario(condition, amplitude, seed), thread=False, t_max=7.0)
+
+
+def test_the_policy_follows_the_operator_to_the_rods_end(slide_policy):
+    """Condition (d) on the plain rod, the operator turning it by up to 12°: the ring reaches the end (measured
+    over seeds 0-2: p99 4.0-4.4 N); seed 2 is the run where the measured phase ran ahead and the executor,
+    without pressing on at the end (``end_push``), stopped 9 mm short."""
+    from pitrepro.execution import ExecutorParams
+
+    scenario = _plain("policy_aic_moving", 12.0, 2)
+    run = run_policy_on_rod(slide_policy, scenario, seed=2).summary()
+    assert run["success"], run["failure"]
+    assert run["contact_force_p99_N"] < 6.0
+    short = run_policy_on_rod(slide_policy, scenario, executor=ExecutorParams(), seed=2).summary()
+    assert not short["success"] and short["failure"].startswith("command ended")
+
+
+def test_replay_stiff_presses_harder_than_replay_with_the_aic():
+    """Conditions (a) and (b) on the plain rod placed with the small teaching-to-execution error: both pass the
+    slide, the stiff replay with several times the contact force (measured p99 12-16 N against 2.5-2.7 N)."""
+    demo = demonstration(screw=False)
+    scenario = _plain("replay", 0.0, 1)
+    stiff = run_replay_on_rod(demo, scenario, AICParameters(variable_stiffness=False)).summary()
+    compliant = run_replay_on_rod(demo, scenario, AICParameters(), invariances=True).summary()
+    assert stiff["success"] and compliant["success"]
+    assert stiff["contact_force_p99_N"] > 3 * compliant["contact_force_p99_N"]
