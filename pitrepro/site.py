@@ -233,6 +233,58 @@ def render_claims(path: Path) -> str:
     return mistune.create_markdown(plugins=["table"])(text)
 
 
+def render_numbers(folder: Path) -> str | None:
+    """HTML of the numbers files ``<folder>/*.json`` (see :mod:`pitrepro.numbers`), or None when there are none.
+
+    One table of the prose's claims (statement, holds) and one of the recorded numbers (value, unit, tolerance),
+    each row naming its notebook.
+    """
+    paths = sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []
+    if not paths:
+        return None
+    claims, numbers, modes = [], [], set()
+    for path in paths:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}: not valid JSON ({error})") from None
+        if not (isinstance(data, dict) and isinstance(data.get("numbers", {}), dict)
+                and isinstance(data.get("claims", []), list)):
+            raise ValueError(f"{path}: expected an object with 'numbers' (object) and 'claims' (list)")
+        notebook = str(data.get("notebook", path.stem))
+        modes.add(str(data.get("mode", "?")))
+        for claim in data.get("claims", []):
+            if not isinstance(claim, dict) or "text" not in claim:
+                raise ValueError(f"{path}: a claim must be an object with a 'text', got {claim!r}")
+            claims.append((notebook, str(claim["text"]), claim.get("holds")))
+        for name, entry in data.get("numbers", {}).items():
+            if not isinstance(entry, dict) or "value" not in entry:
+                raise ValueError(f"{path}: number {name!r} must be an object with a 'value', got {entry!r}")
+            if entry.get("tol") is not None:
+                tolerance = f"± {_cell_text(entry['tol'])}"
+            elif entry.get("rel") is not None:
+                tolerance = f"± {_cell_text(100 * float(entry['rel']))} %"
+            else:
+                tolerance = ""
+            numbers.append((notebook, str(name), _cell_text(entry["value"]), str(entry.get("unit") or ""),
+                            tolerance))
+    e = html.escape
+    parts = [f"<p>As recorded by the run shown (mode: {e(', '.join(sorted(modes)))}).</p>"]
+    if claims:
+        rows = "".join(f"<tr><td>{e(nb[:2])}</td><td>{_inline_code(text)}</td>"
+                       f"<td>{'holds' if holds is True else ('FAILS' if holds is False else '')}</td></tr>\n"
+                       for nb, text, holds in claims)
+        parts.append(f"<table class='claims'>\n<thead><tr><th>notebook</th><th>statement</th><th></th></tr></thead>"
+                     f"\n<tbody>\n{rows}</tbody>\n</table>")
+    if numbers:
+        rows = "".join(f"<tr><td>{e(nb[:2])}</td><td><code>{e(name)}</code></td><td>{e(value)}</td><td>{e(unit)}</td>"
+                       f"<td>{e(tol)}</td></tr>\n" for nb, name, value, unit, tol in numbers)
+        parts.append("<details><summary>Recorded numbers</summary>\n<table class='numbers'>\n<thead><tr>"
+                     "<th>notebook</th><th>number</th><th>value</th><th>unit</th><th>tolerance</th></tr></thead>"
+                     f"\n<tbody>\n{rows}</tbody>\n</table></details>")
+    return "\n".join(parts) + "\n"
+
+
 def _cell_text(value) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
@@ -269,8 +321,9 @@ def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, read
         Site folder (default ``build/site``); cleared first when it holds a site from an earlier build, refused
         when it is a non-empty folder of something else.
     claims : path, optional
-        Claims table (JSON or markdown, see :func:`render_claims`); default :func:`find_claims`; the section is
-        left out when there is none.
+        Claims table (JSON or markdown, see :func:`render_claims`); default :func:`find_claims`, else the
+        numbers files ``<figures_dir>/numbers/*.json`` of the run (:func:`render_numbers`); the section is left
+        out when there is none of them.
     readme : path, optional
         README whose figure table supplies captions (default ``<repo>/README.md``).  A PNG's own ``Description``
         or ``Title`` text chunk takes precedence; the section heading is the fallback.
@@ -305,7 +358,7 @@ def build_site(notebooks_dir=None, figures_dir=None, out=None, claims=None, read
         notebook_paths = sorted(notebooks_dir.glob("*.ipynb"))
     if not notebook_paths:
         raise ValueError(f"no executed notebooks (*.ipynb) in {notebooks_dir}: run `python -m pitrepro figures`")
-    claims_html = render_claims(claims) if claims is not None else None
+    claims_html = render_claims(claims) if claims is not None else render_numbers(figures / "numbers")
 
     _prepare_output(out)
     shutil.copytree(_mathjax_source(), out / "_static" / "mathjax")

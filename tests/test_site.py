@@ -234,10 +234,13 @@ def _tiny_notebook(path: Path) -> None:
     nbformat.write(notebook, path)
 
 
-def test_site_pages_hold_no_cdn_script_and_no_widget_state(tmp_path):
+def test_site_pages_hold_no_cdn_script_and_no_widget_state(tmp_path, monkeypatch):
     from PIL import Image
 
+    from pitrepro import site as site_module
     from pitrepro.site import build_site
+
+    monkeypatch.setattr(site_module, "find_claims", lambda root=None: None)  # whatever lies beside the README
 
     (tmp_path / "nb").mkdir()
     (tmp_path / "fig").mkdir()
@@ -257,7 +260,16 @@ def test_site_pages_hold_no_cdn_script_and_no_widget_state(tmp_path):
     assert "saved by no executed notebook" in gallery  # orphan.png
     with Image.open(tmp_path / "out" / "thumbs" / "fig_a.png") as thumb:
         assert thumb.size == (480, 240)
-    assert "<h2 id='claims'>" not in gallery  # no claims file given or found beside that README
+    assert "<h2 id='claims'>" not in gallery  # no claims file and no numbers files
+    # the numbers files of the run (pitrepro.numbers) make the claims table
+    (tmp_path / "fig" / "numbers").mkdir()
+    (tmp_path / "fig" / "numbers" / "07_tiny.json").write_text(json.dumps({
+        "notebook": "07_tiny", "mode": "fast", "claims": [{"text": "the peak stays below 2 N", "holds": True}],
+        "numbers": {"peak_force_N": {"value": 1.2345678, "tol": 0.5, "rel": None, "unit": "N"}}}))
+    gallery = build_site(tmp_path / "nb", tmp_path / "fig", tmp_path / "out").read_text(encoding="utf-8")
+    claims = gallery[gallery.index("<h2 id='claims'>"):]
+    assert "mode: fast" in claims and "<td>the peak stays below 2 N</td><td>holds</td>" in claims
+    assert "<td><code>peak_force_N</code></td><td>1.235</td><td>N</td><td>± 0.5</td>" in claims
 
 
 def test_build_site_refuses_bad_input(tmp_path):
@@ -282,5 +294,12 @@ def test_build_site_refuses_bad_input(tmp_path):
         render_claims(bad)
     with pytest.raises(ValueError, match="not found"):
         build_site(tmp_path / "nb", tmp_path, tmp_path / "out", notebooks=[tmp_path / "nb" / "08_missing.ipynb"])
+    from pitrepro.site import render_numbers
+
+    (tmp_path / "numbers").mkdir()
+    (tmp_path / "numbers" / "x.json").write_text(json.dumps({"numbers": {"a": 1.0}}))
+    with pytest.raises(ValueError, match="number 'a'"):
+        render_numbers(tmp_path / "numbers")
+    assert render_numbers(tmp_path / "nothing here") is None
     with pytest.raises(ValueError, match="thumbnail_width"):
         build_site(tmp_path / "nb", tmp_path, tmp_path / "out", thumbnail_width=0)
