@@ -628,3 +628,29 @@ def test_the_pieces_of_a_driven_compound_rod_move_as_one():
             assert np.linalg.norm(frames[0][0] - frames[1][0]) < 1e-5
             assert Q.angle_between(frames[0][1], frames[1][1]) < 3e-5  # 0.01 mm at the free end
         assert Q.angle_between(rod.pose()[1], Q.multiply(Q.from_rotation_vector(omega * 0.15), wire.quaternion)) < 1e-5
+
+
+def test_environment_objects_as_data():
+    """A driven object of convex shapes added by the world holds still against gravity (its weight is carried)
+    and follows drive_pose; a body made elsewhere is added with add_body, which checks its drive's time step."""
+    shapes = [("box", (0.03, 0.03, 0.005), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)),
+              ("cylinder", (0.01, 0.04), (0.0, 0.0, 0.025), (1.0, 0.0, 0.0, 0.0))]
+    with World(WorldConfig(tool=None)) as w:
+        body = w.add_shapes(shapes, [0.5, 0.3, 0.2], name="housing", driven=True)
+        assert body in w.environment and body.driven
+        for k in range(300):
+            target = np.array([0.5, 0.3 + 0.05 * (k + 1) * w.config.dt, 0.2])
+            body.drive_pose(target, [1.0, 0.0, 0.0, 0.0], [0.0, 0.05, 0.0], [0.0, 0.0, 0.0])
+            w.robot.command(w.robot.read().gravity)
+            w.step()
+        position, quaternion = body.pose()
+        assert np.linalg.norm(position - target) < 1e-5 and Q.angle_between(quaternion, [1, 0, 0, 0]) < 1e-5
+        assert np.allclose(body.velocity()[0], [0.0, 0.05, 0.0], atol=1e-4)
+        other = scene.make_body(w.client, shapes, [0.5, -0.3, 0.2], (1, 0, 0, 0), driven=True, dt=2e-3, erp=0.2)
+        with pytest.raises(ValueError, match="dt"):
+            w.add_body(other)
+        fine = scene.make_body(w.client, shapes, [0.6, -0.3, 0.2], (1, 0, 0, 0), driven=True, dt=w.config.dt,
+                               erp=w.config.contact_erp)
+        assert w.add_body(fine) is fine
+        with pytest.raises(ValueError, match="already"):
+            w.add_body(fine)

@@ -531,12 +531,17 @@ class World:
         scene.Rod
             ``rotate_about_clamp``/``set_pose`` place it before a run, ``drive`` moves it during a run.
         """
+        if thread is not None:
+            from pitrepro.sim.thread import Thread, ThreadSpec
+
+            if not isinstance(thread, ThreadSpec):
+                raise ValueError(f"thread must be a ThreadSpec, got {thread!r}")
+            if thread.length >= wire.length:
+                raise ValueError(f"the thread ({thread.length} m) must be shorter than the rod ({wire.length} m)")
         rod = scene.add_rod(self.client, wire, radius, friction, max_sag, max_length, driven=driven,
                             density=density, max_force=max_force, dt=self.config.dt, erp=self.config.contact_erp)
         self._register(rod)
         if thread is not None:
-            from pitrepro.sim.thread import Thread
-
             rod.thread = Thread(self, rod, thread)
             self._threads.append(rod.thread)
         return rod
@@ -550,6 +555,40 @@ class World:
                             density=density, max_force=max_force, dt=self.config.dt, erp=self.config.contact_erp)
         self._register(box)
         return box
+
+    def add_shapes(self, shapes, position, quaternion=(1.0, 0.0, 0.0, 0.0), *, name: str = "body",
+                   friction: float = 1.0, driven: bool = False, density: float = scene.DRIVEN_DENSITY,
+                   max_force: float = scene.DEFAULT_DRIVE_FORCE, rgba=(0.6, 0.6, 0.65, 1.0)) -> scene.Body:
+        """Add an environment object given as data: convex ``shapes`` (see :func:`scene.create_compound_bodies`)
+        with its frame at a world pose; static, or ``driven`` as in :meth:`add_rod`."""
+        body = scene.make_body(self.client, shapes, position, quaternion, name=name, rgba=rgba, friction=friction,
+                               driven=driven, density=density, max_force=max_force, dt=self.config.dt,
+                               erp=self.config.contact_erp)
+        self._register(body)
+        return body
+
+    def add_body(self, body: scene.Body) -> scene.Body:
+        """Add a body made elsewhere in this world's client (e.g. by :func:`scene.make_body`): it joins
+        :attr:`environment` and, when driven, the world carries its weight before every step.
+
+        Raises
+        ------
+        ValueError
+            If it belongs to another client, was added already, or is driven with another time step or ``erp``
+            than this world's (its drive would lead by the wrong time).
+        """
+        if not isinstance(body, scene.Body):
+            raise ValueError(f"body must be a pitrepro.sim.scene.Body, got {type(body).__name__}")
+        if body.client != self.client:
+            raise ValueError(f"body {body.name!r} belongs to PyBullet client {body.client}, not {self.client}")
+        if any(existing is body for existing in self.environment):
+            raise ValueError(f"body {body.name!r} was added already")
+        lead = self.config.dt * (1.0 / self.config.contact_erp - 1.0)
+        if body.driven and not (math.isclose(body.dt, self.config.dt) and math.isclose(body.lead, lead)):
+            raise ValueError(f"driven body {body.name!r} was made for dt={body.dt}, lead={body.lead}; this world steps "
+                             f"at dt={self.config.dt} with erp={self.config.contact_erp} (pass dt and erp to make_body)")
+        self._register(body)
+        return body
 
     def thread_state(self, rod):
         """The :class:`pitrepro.sim.thread.ThreadState` of ``rod``'s thread at the current state."""
