@@ -100,10 +100,9 @@ class AICParameters:
         Translational stiffness per unit commanded speed, N·s/m² (Eq. 31: ``K_p,xx = k_ps |ν|``).
     k_os : float
         Rotational stiffness per unit commanded angular speed, N·m·s/rad² (Eq. 33: ``K_o,ii = k_os |ω_o,i|``).
-        The default 50 was measured on the FR3 threading the ring along the bent demo rod
-        (:mod:`pitrepro.experiments.wire`): 200 makes the turning ring fight the rod on the bend (it wedges and
-        stalls at 0.31 of 0.35 m with ~40 N), 20 lets the ring turn too little (37° behind the rod tangent, peaks
-        of 70-110 N); 35, 50 and 75 all pass with a 99th-percentile contact force of 2-5 N (50: 1.9-2.9 N).
+        The default was chosen on the FR3 threading the ring along the bent demo rod
+        (:mod:`pitrepro.experiments.wire`): much stiffer, the turning ring fights the rod on the bend and wedges;
+        much softer, it turns too little and hits the rod (``tests/test_wire.py``).
     k_p_max : array (3,)
         Upper bounds of the translational stiffness, N/m (Sec. III: "limited by an upper bound").  In the
         constant-stiffness mode these are the (full diagonal) stiffness.
@@ -116,11 +115,9 @@ class AICParameters:
     d_p_min, d_o_min : array (3,)
         Damping floors, N·s/m and N·m·s/rad, used where the stiffness (nearly) vanishes.  With the tangent
         stiff and every rotation compliant, the arm's task inertia couples the tangential force into a small
-        torque that turns the hand: over 0.13 m of free motion the ring axis turned 10.8° with ``d_o_min = 0.5``
-        and 1.3° with the default 5 (with 3 the ring then jams on the demo rod's bend; 8 passes with larger
-        forces).  The same coupling moves the compliant lateral axes: a 10 mm step along the stiff x axis of
-        the bare FR3 moved the TCP 3.2 mm sideways with ``d_p_min = 20`` and 0.4 mm with the default 50 (a
-        5 N push then yields at 0.1 m/s).
+        torque that turns the hand, and moves the compliant lateral axes; the floors keep both small (notebook 03
+        compares a ten times lower ``d_o_min``; ``tests/test_control.py`` the lateral drift of a step along x).
+        A floor ``d`` makes a zero-stiffness axis yield to a push ``F`` at ``F / d``.
     nominal_inertia : array (6,)
         Apparent task-space inertia (kg, kg·m²) per object-frame axis, used when the state has no mass matrix.
     k_f, k_m : array (3,)
