@@ -43,17 +43,19 @@ def _qmul(a, b) -> tuple:
 def _qexp(vx, vy, vz) -> tuple:
     """Unit quaternion (w, x, y, z) of the rotation vector ``(vx, vy, vz)`` (rad); scalar code (hot path)."""
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if angle < 1e-9:
-        w, s = 1.0, 0.5
-    else:
-        w, s = math.cos(0.5 * angle), math.sin(0.5 * angle) / angle
-    q = (w, vx * s, vy * s, vz * s)
-    n = math.sqrt(sum(c * c for c in q))
-    return tuple(c / n for c in q)
+    if angle < 1e-8:  # second order: the norm differs from 1 by O(angle^4)
+        return (1.0 - angle * angle / 8.0, 0.5 * vx, 0.5 * vy, 0.5 * vz)
+    s = math.sin(0.5 * angle) / angle
+    return (math.cos(0.5 * angle), vx * s, vy * s, vz * s)
 
 
 def _finite3(value, name) -> tuple:
-    x, y, z = (float(v) for v in value)
+    """Three floats from a sequence of 3 numbers; ValueError for a wrong length, NaN or inf (hot path)."""
+    try:
+        x, y, z = value
+        x, y, z = float(x), float(y), float(z)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}") from None
     if not math.isfinite(x + y + z):
         raise ValueError(f"{name} contains NaN or inf: {value!r}")
     return x, y, z
@@ -106,11 +108,13 @@ class Body:
     max_force: float = 0.0
     _placed: tuple = field(default=None, init=False, repr=False)
     _last: tuple = field(default=None, init=False, repr=False)
+    _placed_tuples: tuple = field(default=None, init=False, repr=False)
     #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight)
     com_points: list = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         self._placed = self.pose()
+        self._placed_tuples = (tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
         self.com_points = [[0.0, 0.0, 0.0] for _ in self.ids]
         if self.driven:
             self._update_com_points(tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
@@ -165,6 +169,7 @@ class Body:
             raise ValueError("body position contains NaN or inf")
         quaternion = Q.check_unit(quaternion, "body quaternion")
         self._placed = (position.copy(), quaternion.copy())
+        self._placed_tuples = (tuple(position.tolist()), tuple(quaternion.tolist()))
         self._last = None
         for k, body in enumerate(self.ids):
             if self.inertials:
@@ -206,7 +211,8 @@ class Body:
         if not self.driven:
             raise ValueError(f"{self.name} is static (created with driven=False): place it with set_pose")
         px, py, pz = _finite3(position, "position")
-        qw, qx, qy, qz = (float(v) for v in quaternion)
+        qw, qx, qy, qz = quaternion
+        qw, qx, qy, qz = float(qw), float(qx), float(qy), float(qz)
         norm = qw * qw + qx * qx + qy * qy + qz * qz
         if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-6):
             raise ValueError(f"quaternion must be a finite unit quaternion, got {quaternion!r}")
@@ -278,10 +284,14 @@ class Rod(Body):
             An additional displacement of the clamp, m, and its velocity, m/s (default: no displacement; the
             velocity from the previous call).
         """
-        place_p, place_q = self._placed
+        place_p, place_q = self._placed_tuples
         rx, ry, rz = _finite3(rotation_vector, "rotation_vector")
-        q = _qmul(_qexp(rx, ry, rz), tuple(place_q.tolist()))
-        position = place_p if translation is None else place_p + np.asarray(_finite3(translation, "translation"))
+        q = _qmul(_qexp(rx, ry, rz), place_q)
+        if translation is None:
+            position = place_p
+        else:
+            tx, ty, tz = _finite3(translation, "translation")
+            position = (place_p[0] + tx, place_p[1] + ty, place_p[2] + tz)
         if angular_velocity is None or (translation is not None and velocity is None):
             linear, angular = None, None  # both from the previous call
         else:
