@@ -21,7 +21,7 @@ THREAD_START = WIRE.length - SPEC.length
 
 
 def _world(spec=SPEC):
-    nut = tools.ring(quaternion=np.array([np.cos(-np.pi / 4), 0.0, np.sin(-np.pi / 4), 0.0]))  # ring x = hand z
+    nut = tools.ring(quaternion=tools.X_ALONG_HAND_Z)  # ring x = hand z: joint 7 turns it
     world = World(WorldConfig(tool=nut))
     rod = world.add_rod(WIRE, radius=0.005, thread=spec)
     return world, rod

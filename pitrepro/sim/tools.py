@@ -15,6 +15,12 @@ import numpy as np
 
 from pitrepro import quaternion as Q
 
+#: Tool orientation in the hand with the tool's x axis along the hand's z axis (joint 7's axis): a ring held
+#: this way is turned about its own axis by joint 7 alone (``ring(quaternion=X_ALONG_HAND_Z)``). Joint 7 spans
+#: 6.03 rad (FR3 limits), so one grasp turns a ring by less than one turn; with the default ring (axis = hand
+#: x) a turn about the ring's axis needs the whole wrist.
+X_ALONG_HAND_Z = np.array([np.cos(-np.pi / 4), 0.0, np.sin(-np.pi / 4), 0.0])
+
 _SHAPE_KINDS = ("capsule", "cylinder", "box", "sphere")
 
 
