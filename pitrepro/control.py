@@ -38,7 +38,8 @@ Simplifications against the paper
   centrifugal terms are not compensated (the paper does not list them in ``u`` either); at assembly speeds they
   are small against the damping.
 - Null space (Eq. 28): ``N = I - J⁺J`` with ``θ̇_0 = -K_n θ̇`` (energy dissipation, [18]).  ``J⁺`` is the damped
-  least-squares pseudo-inverse ``Jᵀ(JJᵀ + λ²I)⁻¹`` solved as one 6x6 system (no SVD per step); for ``λ → 0``
+  least-squares pseudo-inverse ``Jᵀ(JJᵀ + λ²I)⁻¹``, the 6x6 inverse refreshed with the task inertia every
+  ``inertia_update_period`` steps (no SVD); for ``λ → 0``
   and full-rank ``J`` it is the Moore-Penrose inverse of the paper.  Because ``I - J⁺J`` is symmetric it is also
   the torque-level projector ``I - Jᵀ J⁺ᵀ``.
 - Critical damping: per object-frame axis ``d_i = max(2 ζ sqrt(k_i λ_i), d_min,i)`` where ``λ_i`` is the i-th
@@ -221,30 +222,61 @@ class AICParameters:
         return AICParameters(**values)
 
 
-@dataclass
 class AICLog:
     """What the controller computed in its last step (for logging and plots).
 
     Object-frame quantities have the axis order ``(x, y, z, rx, ry, rz)``.  The wrenches are stored in the object
-    frame (cheap to log at 1 kHz); the ``*_world`` properties rotate them to the world frame, ``(f, m)``.
+    frame (cheap to log at 1 kHz); the ``*_world`` properties rotate them to the world frame, ``(f, m)``.  The
+    controller keeps the numbers it computed; each array attribute is built when it is read.
+
+    Attributes
+    ----------
+    step : int
+        Step counter ``k`` used by the dither (Eq. 36).
+    rotation : ndarray, shape (3, 3)
+        Object frame ``R_o`` (columns: object axes in the world frame).
+    stiffness : ndarray, shape (6,)
+        Diagonal of ``K_p, K_o`` in the object frame (Eqs. 31-33).
+    damping : ndarray, shape (6,)
+        Diagonal of ``D_p, D_o`` in the object frame.
+    inertia : ndarray, shape (6,)
+        Diagonal of the object-frame task inertia used for the damping.
+    error : ndarray, shape (6,)
+        ``[R_oᵀ e_p, e_q]`` in the object frame.
+    wrench_impedance : ndarray, shape (6,)
+        ``R_oᵀ [f_c; m_c]`` of Eqs. 29-30, object frame.
+    wrench_feedback : ndarray, shape (6,)
+        ``R_oᵀ [f_a; m_a]`` of Eqs. 34-35, object frame.
+    dither_force : float
+        The force of Eq. 36 along the object x axis, N.
+    contact_wrench : ndarray, shape (6,)
+        Sensor wrench minus the tool's weight, tool frame (environment on tool).
+    tau_desired : ndarray, shape (n,)
+        Torque of Eq. 28 before the rate limit and saturation.
+    tau : ndarray, shape (n,)
+        Commanded torque.
+    saturated, rate_limited : bool
+        A joint hit its torque limit / the torque-rate limit.
     """
 
-    step: int  #: step counter ``k`` used by the dither (Eq. 36)
-    rotation: np.ndarray  #: (3, 3) object frame ``R_o`` (columns: object axes in the world frame)
-    stiffness: np.ndarray  #: (6,) diagonal of ``K_p, K_o`` in the object frame (Eqs. 31-33)
-    damping: np.ndarray  #: (6,) diagonal of ``D_p, D_o`` in the object frame
-    inertia: np.ndarray  #: (6,) diagonal of the object-frame task inertia used for the damping
-    error: np.ndarray  #: (6,) ``[R_oᵀ e_p, e_q]`` in the object frame
-    wrench_impedance: np.ndarray  #: (6,) ``R_oᵀ [f_c; m_c]`` of Eqs. 29-30, object frame
-    wrench_feedback: np.ndarray  #: (6,) ``R_oᵀ [f_a; m_a]`` of Eqs. 34-35, object frame
-    dither_force: float  #: the force of Eq. 36 along the object x axis, N
-    contact_wrench: np.ndarray  #: (6,) sensor wrench minus the tool's weight, tool frame (environment on tool)
-    tau_desired: np.ndarray  #: (n,) torque of Eq. 28 before the rate limit and saturation
-    tau: np.ndarray  #: (n,) commanded torque
-    saturated: bool  #: a joint hit its torque limit
-    rate_limited: bool  #: a joint hit the torque-rate limit
+    __slots__ = ("step", "_rotation", "_vectors", "dither_force", "tau_desired", "tau", "saturated", "rate_limited")
+    _NAMES = ("stiffness", "damping", "inertia", "error", "wrench_impedance", "wrench_feedback", "contact_wrench")
+
+    def __init__(self, step, rotation, stiffness, damping, inertia, error, wrench_impedance, wrench_feedback,
+                 dither_force, contact_wrench, tau_desired, tau, saturated, rate_limited):
+        self.step = step
+        self._rotation = rotation  # (3, 3) array or 9 floats, row-major
+        self._vectors = (stiffness, damping, inertia, error, wrench_impedance, wrench_feedback, contact_wrench)
+        self.dither_force = dither_force
+        self.tau_desired, self.tau = tau_desired, tau
+        self.saturated, self.rate_limited = saturated, rate_limited
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return np.asarray(self._rotation, dtype=float).reshape(3, 3)
 
     def _world(self, wrench_o):
+        wrench_o = np.asarray(wrench_o, dtype=float)
         return np.concatenate([self.rotation @ wrench_o[:3], self.rotation @ wrench_o[3:]])
 
     @property
@@ -261,6 +293,14 @@ class AICLog:
     def wrench_dither_world(self) -> np.ndarray:
         """(6,) the dither force of Eq. 36 (zero moment) in the world frame."""
         return np.concatenate([self.dither_force * self.rotation[:, 0], np.zeros(3)])
+
+
+def _log_vector(index):
+    return property(lambda self: np.array(self._vectors[index], dtype=float))
+
+
+for _i, _name in enumerate(AICLog._NAMES):
+    setattr(AICLog, _name, _log_vector(_i))
 
 
 _ZERO3 = np.zeros(3)
@@ -330,6 +370,7 @@ class AdaptiveImpedanceController:
         self._tau_prev = None
         self._k = 0
         self._lambda = None
+        self._a_inv = None
         self.last = None
 
     # ------------------------------------------------------------------ Eqs. 31-33
@@ -461,9 +502,10 @@ class AdaptiveImpedanceController:
         # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia (Λ refreshed every
         # inertia_update_period steps)
         M = state.mass_matrix
-        Rm = np.array([r00, r01, r02, r10, r11, r12, r20, r21, r22]).reshape(3, 3)
+        rotation = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
         if M is not None:
             if self._lambda is None or self._k % P.inertia_update_period == 0:
+                Rm = np.array(rotation).reshape(3, 3)
                 # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame (Cholesky solve, then one LU inverse), and its
                 # object-frame diagonal diag(Tᵀ Λ T), both kept for inertia_update_period steps
                 _, x_sol, info = dposv(M, J.T)
@@ -517,11 +559,15 @@ class AdaptiveImpedanceController:
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
         y_n = P.k_n * state.dq
-        # s = (J Jᵀ + λ² I)⁻¹ J y_n, one LU solve (LAPACK dgesv); Jᵀ s = J⁺J y_n
-        _, _, s, info = dgesv(J.dot(J.T) + self._lambda2_eye, J.dot(y_n))
-        if info != 0:
-            state.check_finite()
-            raise ValueError("state.jacobian gives a singular damped least-squares system")
+        # s = (J Jᵀ + λ² I)⁻¹ J y_n, so that Jᵀ s = J⁺J y_n; the 6x6 inverse (one LU, LAPACK dgesv) is refreshed
+        # with the task inertia, every inertia_update_period steps
+        if self._a_inv is None or self._k % P.inertia_update_period == 0:
+            _, _, self._a_inv, info = dgesv(J.dot(J.T) + self._lambda2_eye, self._eye6)
+            if info != 0:
+                self._a_inv = None
+                state.check_finite()
+                raise ValueError("state.jacobian gives a singular damped least-squares system")
+        s = self._a_inv.dot(J.dot(y_n))
         # Jᵀ F + g - (I - J⁺J) K_n θ̇
         tau_desired = J.T.dot(wrench + s) + state.gravity - y_n
 
@@ -550,12 +596,8 @@ class AdaptiveImpedanceController:
         self._tau_prev = tau_sat
         tau = np.array(tau_sat)
 
-        self.last = AICLog(
-            step=self._k, rotation=Rm, stiffness=np.array(k), damping=np.array(damping), inertia=np.array(inertia),
-            error=np.array(error), wrench_impedance=np.array(wrench_imp_o), wrench_feedback=np.array(wrench_fb_o),
-            dither_force=dither_force, contact_wrench=np.array(contact), tau_desired=tau_desired, tau=tau,
-            saturated=saturated, rate_limited=rate_limited,
-        )
+        self.last = AICLog(self._k, rotation, k, damping, inertia, error, wrench_imp_o, wrench_fb_o, dither_force,
+                           contact, tau_desired, tau, saturated, rate_limited)
         self._k += 1
         return tau.copy()
 
