@@ -54,9 +54,8 @@ def test_bulb_is_a_tool_with_its_frame_on_the_pins():
     assert kind == "capsule" and radius == g.base_radius
     assert position[0] + length / 2 + radius == pytest.approx(g.tip)  # the rounded bottom's front
     for kind, dims, position, quaternion in tool.shapes[1:3]:  # the pins along +y and -y, on the frame's origin
-        assert kind == "cylinder" and dims[0] == pytest.approx(g.pin_diameter / 2)
-        assert position[0] == 0.0 and abs(position[1]) + dims[1] / 2 == pytest.approx(g.base_radius + g.pin_length)
-        assert np.allclose(np.abs(Q.rotate(quaternion, [0.0, 0.0, 1.0])), [0.0, 1.0, 0.0], atol=1e-12)
+        assert kind == "box" and dims[0] == dims[2] == pytest.approx(g.pin_diameter / 2)
+        assert position[0] == 0.0 and abs(position[1]) + dims[1] == pytest.approx(g.base_radius + g.pin_length)
     casing = CasingGeometry()
     made = bulb_for(casing)
     assert made.base_radius == casing.base_radius and made.pin_diameter == casing.pin_diameter

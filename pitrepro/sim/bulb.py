@@ -9,8 +9,10 @@ Shapes (tool frame):
 
 - the base: a capsule of radius ``base_radius`` (Ø15 mm) along x; its hemispherical front is the base's
   rounded bottom (the solder contact of a real bulb) and acts as the lead-in that centres the base in the bore;
-- two pins: cylinders along ``+y`` and ``-y`` of diameter ``pin_diameter`` reaching ``pin_length`` beyond the
-  base radius (BA15s: both at the same height, 180° apart, so the bulb fits in two ways);
+- two pins along ``+y`` and ``-y``, ``pin_diameter`` wide (square section: boxes, whose flat faces give the
+  slots' angular window ``±(slot width - pin width) / 2`` at the pins without the funnel of a round pin on the
+  slot's edge) reaching ``pin_length`` beyond the base radius (BA15s: both at the same height, 180° apart, so the
+  bulb fits in two ways);
 - the glass bulb behind the base (a sphere, towards the hand).
 
 The casing of :mod:`pitrepro.sim.casing` is made for it (:func:`bulb_for`); the mass is a car bulb's.
@@ -95,9 +97,10 @@ def bulb_shapes(geometry: BulbGeometry = BulbGeometry()) -> list:
     shapes = [("capsule", (g.base_radius, length), (0.5 * (g.front - g.back), 0.0, 0.0), _Z_TO_X)]
     pin_start = 0.6 * g.base_radius  # the pins are rooted inside the base
     pin_len = g.base_radius + g.pin_length - pin_start
+    half = 0.5 * g.pin_diameter
     for sign in (1.0, -1.0):
-        shapes.append(("cylinder", (0.5 * g.pin_diameter, pin_len), (0.0, sign * (pin_start + 0.5 * pin_len), 0.0),
-                       _Z_TO_Y))
+        shapes.append(("box", (half, 0.5 * pin_len, half), (0.0, sign * (pin_start + 0.5 * pin_len), 0.0),
+                       (1.0, 0.0, 0.0, 0.0)))
     glass_x = -(g.back + g.base_radius + 0.6 * g.glass_radius)
     shapes.append(("sphere", (g.glass_radius,), (glass_x, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)))
     return shapes

@@ -1,0 +1,593 @@
+"""The bayonet-bulb experiment of Sec. V (Figs. 7 and 8): find the initial pose by vision and an ergodic search
+by contact, then insert and lock the bulb with the invariant policy and the AIC, on an inclined plate whose pose
+the robot does not know, optionally with the housing moved by a hand.
+
+A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner as the wire experiment):
+
+1. **Teaching** (:func:`teaching`, once per process): the casing on the horizontal plate, 32 views of it
+   (:func:`pitrepro.vision.prior.teaching_cameras`) -> the model ``P_0`` and the GMM prior of the initial pose
+   (:func:`pitrepro.vision.prior.teach`); the taught initial pose is the casing frame itself: the pins' axis in
+   the mouth's plane, the pins over the slots.  The demonstration (:func:`demonstration`) starts there: insert
+   along the axis to the groove, pause, turn by the lock angle, hold; with sensor noise; encoded once as an
+   :class:`~pitrepro.representation.InvariantPolicy`.
+2. **Vision** at the trial: one view ``P_1`` from the work camera (before the arm moves in), registered against
+   ``P_0`` (FPFH + RANSAC + ICP with its checks, :func:`pitrepro.vision.prior.locate`); the prior moved by
+   ``T_a T_b T_a^-1``.  A failed registration ends the trial with the failure ``"registration: ..."``.
+3. **Search** (:class:`BulbTask`, mode ``"search"``): the robot holds the bulb 10 mm back along the prior's axis
+   and comes in while the searcher moves it over the moved prior; the AIC (constant stiffness: soft along the
+   axis with a spring target beyond the mouth, i.e. pressing lightly; soft laterally and in tilt so that the bore
+   aligns the bulb; stiffer about the axis) follows the searcher.  **Search dimensions** (:data:`SEARCH_DIMS`):
+   the two lateral positions across the axis and the angle about it, in mm and degrees (one speed limit for
+   both).  The axial coordinate is not searched: it is what the force sets (pressing) and what the detection
+   reads.  The angle is the coordinate that matters physically: the bulb's rounded bottom centres the base in
+   the bore from a few mm off the axis, so a lateral error of the prior only costs a lateral preload, while the
+   pins only pass the mouth within about ±1° of the slots; the rotation of the bulb in the gripper (a grasp
+   error about the bulb axis, :attr:`BulbScenario.grasp_max_deg`) is what vision cannot see, so the search
+   distribution is the moved vision prior with that grasp uncertainty added to its angle
+   (:attr:`BulbScenario.grasp_std_deg`).
+   **Detection** (from position and force only, what the robot measures): while the wrist sensor reads an axial
+   contact force above :attr:`BulbScenario.contact_force` the robot tracks its axial position (a low-pass, the
+   pins resting on the rim); the initial pose is found when the bulb advances more than
+   :attr:`BulbScenario.drop_threshold` beyond it: the pins dropped into the slots.
+4. **Insertion and lock** (mode ``"policy"``): from the found pose (the current pose becomes the initial one,
+   as in the paper) the policy's executor (Sec. II-B, incremental updates, lag compensation) and the AIC with
+   its variable stiffness (Eqs. 31-33) insert and turn the bulb.
+
+**Success is judged once** (:func:`judge`): the bulb *locked* (ground truth, :func:`pitrepro.sim.bulb.lock_state`:
+pins at the groove, turned by the lock angle) before ``t_max``, the initial pose found within
+``search_limit`` s, no protective stop (contact force above ``force_limit``).  The search time is the time from
+the start of the approach to the detection.
+
+The housing held by a hand (:class:`HousingDrive`): the casing is a driven body (``add_casing(driven=True)``)
+moved through the dynamics (:meth:`pitrepro.sim.scene.Body.drive_pose`) by a seeded band-limited
+:class:`~pitrepro.experiments.disturbances.OperatorMotion`: a rotation about the casing's mouth of
+``amplitude`` degrees and a translation of ``amplitude`` mm.
+"""
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pitrepro import quaternion as Q
+from pitrepro.control import AdaptiveImpedanceController, AICParameters
+from pitrepro.data import Demo
+from pitrepro.execution import ExecutorParams, PolicyExecutor
+from pitrepro.experiments.episode import Run, run_episode
+from pitrepro.representation import InvariantPolicy
+from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing, casing_frame, pose_matrix
+
+#: The search methods (:mod:`pitrepro.search`).
+METHODS = ("ergodic", "sampling", "spiral")
+#: Search coordinates: lateral offsets along the prior frame's y and z axes (mm) and the angle about its x axis (deg).
+SEARCH_DIMS = ("lateral_y_mm", "lateral_z_mm", "angle_deg")
+#: Work camera: 0.45 m from the nominal plate centre, above and to the side (as the vision bench).
+WORK_CAMERA_OFFSET = (-0.2, 0.15, 0.38)
+#: Teaching plate pose (horizontal, at the nominal position).
+TEACHING_PLATE = PlatePose()
+#: Farthest plate centre from the robot base that the FR3 reaches with the bulb (m).
+MAX_REACH = 0.75
+
+
+def _finite(value, name, low=None, high=None, positive=False):
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ValueError(f"{name} must be in [{low}, {high}], got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class BulbScenario:
+    """One trial: plate pose, housing motion, search method, seed and limits (SI units unless named).
+
+    ``grasp_angle_deg = None`` draws the bulb's rotation in the gripper from ``seed`` (uniform in
+    ``±grasp_max_deg``).
+    """
+
+    plate: PlatePose = field(default_factory=PlatePose)  #: where the casing is (unknown to the robot)
+    method: str = "ergodic"  #: one of :data:`METHODS`
+    seed: int = 0  #: camera noise, grasp error, sampling, housing motion
+    housing_amplitude: float = 0.0  #: the hand's motion of the housing: peak rotation (deg) and translation (mm)
+    housing_bandwidth: float = 0.5  #: Hz
+    housing_speed_cap_deg: float = 10.0  #: deg/s (and the same number in mm/s for the translation)
+    grasp_angle_deg: float | None = None  #: rotation of the bulb about its axis in the gripper
+    grasp_max_deg: float = 5.0  #: bound of the drawn grasp rotation
+    grasp_std_deg: float = 3.0  #: grasp uncertainty added to the prior's angle
+    search_speed: float = 6.0  #: speed limit of the searcher, search units (mm, deg) per s
+    search_limit: float = 30.0  #: the search fails after this long, s
+    t_max: float = 40.0  #: the trial ends after this long, s
+    standoff: float = 0.010  #: start this far back along the prior's axis, m
+    approach_speed: float = 0.01  #: of the spring target along the axis, m/s
+    press_depth: float = 0.004  #: spring target beyond the taught initial pose along the axis, m
+    press_stiffness: float = 400.0  #: axial stiffness of the search, N/m
+    policy_press: float = 2.0  #: axial force the AIC's force feedback keeps on the bulb during the policy, N
+    lateral_stiffness: float = 100.0  #: lateral stiffness of the search, N/m
+    twist_stiffness: float = 2.0  #: stiffness about the axis in the search, N m/rad
+    tilt_stiffness: float = 0.3  #: stiffness of the tilt in the search, N m/rad
+    contact_force: float = 0.8  #: axial force above which the pins rest on something, N
+    drop_threshold: float = 0.0012  #: axial advance beyond the resting position that detects the slots, m
+    #: where the pins would rest on the rim relative to the prior's initial pose (minus the pin radius), m; the
+    #: reference of the advance when the bulb never rested before it dropped in
+    expected_rest: float = -0.001
+    force_limit: float = 150.0  #: protective stop, N (as the wire experiment)
+    hold: float = 0.2  #: locked this long ends the trial, s
+    measure_every: int = 10
+    frame_every: int = 40
+
+    def __post_init__(self):
+        if not isinstance(self.plate, PlatePose):
+            raise ValueError(f"plate must be a PlatePose, got {type(self.plate).__name__}")
+        reach = float(np.linalg.norm(self.plate.position()))
+        if reach > MAX_REACH:
+            raise ValueError(f"plate out of reach: its centre is {reach:.2f} m from the robot base (max {MAX_REACH})")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if int(self.seed) != self.seed:
+            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        _finite(self.housing_amplitude, "housing_amplitude", 0.0, 10.0)
+        for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_limit", "t_max",
+                     "standoff", "approach_speed", "press_depth", "press_stiffness", "policy_press", "lateral_stiffness",
+                     "twist_stiffness", "tilt_stiffness", "contact_force", "drop_threshold", "force_limit", "hold"):
+            _finite(getattr(self, name), name, positive=True)
+        _finite(self.expected_rest, "expected_rest", -0.01, 0.01)
+        _finite(self.grasp_max_deg, "grasp_max_deg", 0.0, 20.0)
+        _finite(self.grasp_std_deg, "grasp_std_deg", 0.0, 20.0)
+        if self.grasp_angle_deg is not None:
+            _finite(self.grasp_angle_deg, "grasp_angle_deg", -20.0, 20.0)
+        if self.search_limit > self.t_max:
+            raise ValueError("search_limit must not exceed t_max")
+        if int(self.measure_every) < 1 or int(self.frame_every) < 1:
+            raise ValueError("measure_every and frame_every must be >= 1")
+
+    def grasp_angle(self) -> float:
+        """The bulb's rotation in the gripper about its axis, rad."""
+        if self.grasp_angle_deg is not None:
+            return math.radians(self.grasp_angle_deg)
+        rng = np.random.default_rng([int(self.seed), 31])
+        return math.radians(rng.uniform(-self.grasp_max_deg, self.grasp_max_deg))
+
+
+# ------------------------------------------------------------------------------------------ teaching
+#: Durations (s) of the demonstration: insert, pause, turn, hold.
+DEMO_TIMES = (1.0, 0.3, 1.2, 0.4)
+
+
+def demonstration(casing: CasingGeometry = CasingGeometry(), plate: PlatePose = TEACHING_PLATE, seed: int = 7,
+                  dt: float = 1e-3, position_noise: float = 5e-6, orientation_noise: float = 5e-5) -> Demo:
+    """The noisy demonstration at the teaching pose: from the casing frame (pins in the mouth's plane, over the
+    slots) insert to the groove depth with a minimum-jerk profile, pause, turn by the lock angle about the
+    axis, hold (:data:`DEMO_TIMES`)."""
+    from pitrepro.data import _minimum_jerk
+
+    C = casing_frame(plate, casing)
+    insert, pause, turn, hold = DEMO_TIMES
+    t = np.arange(int(round(sum(DEMO_TIMES) / dt)) + 1) * dt
+    depth = casing.groove_depth * _minimum_jerk(t / insert)
+    angle = casing.lock_angle * _minimum_jerk((t - insert - pause) / turn)
+    rng = np.random.default_rng(seed)
+    positions = C[:3, 3] + np.outer(depth, C[:3, 0]) + rng.normal(scale=position_noise, size=(len(t), 3))
+    qc = Q.quaternion_from_matrix(C[:3, :3])
+    q = Q.multiply(qc, Q.from_rotation_vector(np.outer(angle, [1.0, 0.0, 0.0])))
+    q = Q.multiply(q, Q.from_rotation_vector(rng.normal(scale=orientation_noise, size=(len(t), 3))))
+    return Demo(t=t, positions=positions, quaternions=Q.canonical(q), dt=dt)
+
+
+@functools.lru_cache(maxsize=2)
+def demonstration_policy(seed: int = 7) -> InvariantPolicy:
+    """The invariant policy of :func:`demonstration` (cached per process)."""
+    demo = demonstration(seed=seed)
+    return InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+
+
+def work_camera():
+    """The fixed work camera (424 x 240 D435i) looking at the nominal plate centre."""
+    from pitrepro.sim.casing import NOMINAL_PLATE_POSITION
+    from pitrepro.vision.camera import Camera, CameraIntrinsics, look_at
+
+    nominal = np.array(NOMINAL_PLATE_POSITION)
+    return Camera(look_at(nominal + WORK_CAMERA_OFFSET, nominal), CameraIntrinsics.d435i(424, 240))
+
+
+@functools.lru_cache(maxsize=2)
+def teaching(n_views: int = 32, seed: int = 0):
+    """The teaching of vision (cached per process): ``(Teaching, casing frame at the teaching pose (4, 4))``.
+
+    ``n_views`` views at 424 x 240 of the casing on the horizontal plate; the taught initial pose is the casing
+    frame.
+    """
+    import pybullet as p
+
+    from pitrepro.vision.camera import CameraIntrinsics
+    from pitrepro.vision.prior import capture_views, teach, teaching_cameras
+
+    client = p.connect(p.DIRECT)
+    try:
+        casing = add_casing(client, TEACHING_PLATE)
+        frame = casing.frame()
+        cameras = teaching_cameras(frame[:3, 3], n=n_views, intrinsics=CameraIntrinsics.d435i(424, 240))
+        views = capture_views(client, cameras, casing.body_ids, np.random.default_rng(seed))
+    finally:
+        p.disconnect(client)
+    return teach(views, frame, np.random.default_rng(seed + 1)), frame
+
+
+# ------------------------------------------------------------------------------------------ search space
+@dataclass(frozen=True)
+class SearchSpace:
+    """The search coordinates (:data:`SEARCH_DIMS`) of a pose prior and the maps between them and poses.
+
+    ``x = (1e3 (R_ref^T (p - p_ref))_y, 1e3 (...)_z, deg(theta - theta_ref))`` for a pose ``(p, q_ref exp(theta
+    e_x / 2))`` of the prior's coordinates; ``p_ref``, ``theta_ref`` the prior mixture's mean.
+    """
+
+    mixture: object  #: GaussianMixture, d = 3, in search units
+    reference_position: np.ndarray  #: p_ref (3,)
+    reference_quaternion: np.ndarray  #: q_ref exp(theta_ref e_x / 2) (4,)
+
+    @classmethod
+    def from_prior(cls, prior, grasp_std_deg: float = 0.0) -> "SearchSpace":
+        """From a :class:`pitrepro.vision.prior.PosePrior` (its mixture mapped linearly, the axial coordinate
+        marginalised out), with ``grasp_std_deg`` added to the angle's standard deviation of every component."""
+        from pitrepro.search.gmm import GaussianMixture
+
+        mix = prior.mixture
+        mean = mix.mean()
+        R = Q.matrix_from_quaternion(prior.reference)
+        A = np.zeros((3, 4))
+        A[0, :3], A[1, :3], A[2, 3] = 1e3 * R[:, 1], 1e3 * R[:, 2], np.degrees(1.0)
+        means = (mix.means - mean) @ A.T
+        covs = np.einsum("ij,kjl,ml->kim", A, mix.covariances, A)
+        covs[:, 2, 2] += grasp_std_deg ** 2
+        q_ref = Q.multiply(prior.reference, Q.from_rotation_vector(np.array([mean[3], 0.0, 0.0])))
+        return cls(GaussianMixture(mix.weights, means, covs), mean[:3].copy(), q_ref)
+
+    def pose(self, x, axial: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """World pose ``(p (3,), q (4,))`` of search coordinates ``x (3,)`` at ``axial`` m along the axis."""
+        R = Q.matrix_from_quaternion(self.reference_quaternion)
+        p = self.reference_position + R @ np.array([axial, 1e-3 * x[0], 1e-3 * x[1]])
+        return p, Q.multiply(self.reference_quaternion, Q.from_rotation_vector(np.array([np.radians(x[2]), 0, 0])))
+
+    def coordinates(self, position, quaternion) -> tuple[np.ndarray, float]:
+        """Search coordinates ``(3,)`` and the axial position (m) of a world pose."""
+        R = Q.matrix_from_quaternion(self.reference_quaternion)
+        local = R.T @ (np.asarray(position, dtype=float) - self.reference_position)
+        dq = Q.multiply(Q.conjugate(self.reference_quaternion), np.asarray(quaternion, dtype=float))
+        theta = 2.0 * math.atan2(dq[1], dq[0])
+        theta = (theta + math.pi) % (2 * math.pi) - math.pi
+        return np.array([1e3 * local[1], 1e3 * local[2], math.degrees(theta)]), float(local[0])
+
+
+#: The bulb rests on something when its axial speed stays below this (m/s) for :data:`SETTLE_TIME` s in contact.
+SETTLED_SPEED = 0.004
+SETTLE_TIME = 0.05
+#: Per-step gain of the low-pass of the axial force (a 20 ms time constant at 1 kHz).
+FORCE_FILTER = 0.05
+#: Time step (s) of the searcher's path; the command is interpolated between its samples.
+SEARCH_DT = 0.01
+#: Detection radius (search units) given to the spiral search: about the angular window of the slots.
+SPIRAL_RADIUS = 1.0
+
+
+def search_path(space: SearchSpace, method: str, duration: float, speed: float, rng: np.random.Generator,
+                n_basis: int = 10) -> np.ndarray:
+    """The searcher's path from the prior's mean, ``(n, 3)`` samples every :data:`SEARCH_DT` s (search units)."""
+    from pitrepro.search import ErgodicController, default_bounds, sampling_trajectory, spiral_trajectory
+
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    n = int(math.ceil(duration / SEARCH_DT))
+    start = space.mixture.mean()
+    bounds = default_bounds(space.mixture)
+    if method == "ergodic":
+        controller = ErgodicController(space.mixture, bounds, n_basis=n_basis, max_speed=speed, dt=SEARCH_DT)
+        return controller.run(start, n, progress=False)
+    if method == "sampling":
+        return sampling_trajectory(space.mixture, start, n, speed, SEARCH_DT, rng, bounds)
+    return spiral_trajectory(space.mixture, SPIRAL_RADIUS, start, n, speed, SEARCH_DT, bounds)
+
+
+# ------------------------------------------------------------------------------------------ the task
+class BulbTask:
+    """Command source and controller of one trial (both in one object: the search hands over to the policy).
+
+    Mode ``"search"``: the spring target comes in along the axis at ``approach_speed`` up to ``press_depth``
+    beyond the prior's initial pose, the lateral position and angle follow the searcher's path; constant-stiffness
+    AIC.  Detection (module docstring) switches to mode ``"policy"``: a :class:`PolicyExecutor` from the measured
+    pose and the variable-stiffness AIC.
+    """
+
+    def __init__(self, scenario: BulbScenario, space: SearchSpace, path: np.ndarray, policy: InvariantPolicy,
+                 torque_limits, dt: float, executor: ExecutorParams | None = None, aic: AICParameters | None = None):
+        self.scenario, self.space, self.path, self.policy = scenario, space, np.asarray(path), policy
+        self.dt = dt
+        s = scenario
+        search_aic = AICParameters(variable_stiffness=False,
+                                   k_p_max=[s.press_stiffness, s.lateral_stiffness, s.lateral_stiffness],
+                                   k_o_max=[s.twist_stiffness, s.tilt_stiffness, s.tilt_stiffness])
+        self.search_controller = AdaptiveImpedanceController(search_aic, torque_limits, dt)
+        aic = aic or AICParameters(k_f=[1.0, 0.0, 0.0], f_d=[s.policy_press, 0.0, 0.0])
+        self.policy_controller = AdaptiveImpedanceController(aic, torque_limits, dt)
+        self.executor = PolicyExecutor(policy, dt=dt, params=executor or ExecutorParams())
+        self.mode = "search"
+        self.k = 0
+        self.found_at = None
+        self.found_pose = None
+        self.rest = None  # low-passed axial position while resting on something
+        self.axial = float("nan")
+        self.axial_force = 0.0
+        self.axial_speed = 0.0
+        self.settled = 0
+        self.axis = Q.rotate(space.reference_quaternion, np.array([1.0, 0.0, 0.0]))
+        self.last = None
+        self._zero = np.zeros(3)
+
+    # --- source
+    def start(self, robot, state) -> None:
+        self.k = 0
+
+    def _search_command(self, t):
+        s = self.scenario
+        j = t / SEARCH_DT
+        i = min(int(j), len(self.path) - 2)
+        a = min(max(j - i, 0.0), 1.0)
+        x = (1 - a) * self.path[i] + a * self.path[i + 1]
+        axial = min(-s.standoff + s.approach_speed * t, s.press_depth)
+        return self.space.pose(x, axial)
+
+    def __call__(self, state):
+        t = self.k * self.dt
+        self.k += 1
+        if self.mode == "search":
+            coords, self.axial = self.space.coordinates(state.position, state.quaternion)
+            # the environment pushes the bulb back along -x; contacts chatter from step to step: a low-pass
+            self.axial_force += FORCE_FILTER * (-float(state.wrench[0]) - self.axial_force)
+            self.axial_speed = float(state.linear_velocity @ self.axis)
+            if self._detect(t):
+                self.mode = "policy"
+                self.found_at = t
+                self.found_pose = (state.position.copy(), state.quaternion.copy())
+                self.executor.reset(state.position, state.quaternion)
+            else:
+                p_d, q_d = self._search_command(t)
+                return p_d, q_d, 0.0, self._zero, 0.0, False
+        c = self.executor.step(state.position, state.quaternion)
+        return c.p_d, c.q_d, c.nu, c.omega, c.s, c.done
+
+    def _detect(self, t) -> bool:
+        s = self.scenario
+        if self.axial_force > s.contact_force and abs(self.axial_speed) < SETTLED_SPEED:
+            self.settled += 1
+            if self.settled * self.dt >= SETTLE_TIME:  # resting on something: track where
+                alpha = self.dt / 0.05  # 50 ms low-pass of the resting position
+                self.rest = self.axial if self.rest is None else self.rest + alpha * (self.axial - self.rest)
+            return False
+        self.settled = 0
+        if self.rest is None:  # never rested (the pins went straight in): beyond the prior's initial pose
+            return self.axial > s.drop_threshold + s.expected_rest
+        return self.axial > self.rest + s.drop_threshold
+
+    # --- controller
+    def torques(self, state, p_d, q_d, nu, omega):
+        controller = self.search_controller if self.mode == "search" else self.policy_controller
+        tau = controller.torques(state, p_d, q_d, nu, omega)
+        self.last = controller.last
+        return tau
+
+
+class HousingDrive:
+    """A hand moving the housing: ``drive_pose`` once per period with the pose at the end of the step.
+
+    The motion (``rotation_vector``, ``angular_velocity``, ``translation``, ``velocity`` of ``t``) rotates the
+    housing about its frame's origin (the mouth's centre) relative to its placed pose and shifts it.
+    """
+
+    def __init__(self, body, motion, dt: float, block: int = 1000):
+        self.body, self.motion, self.dt, self.block = body, motion, dt, int(block)
+        self.place_p, self.place_q = body.placed_pose()
+        self._start, self._n = 0, 0
+
+    def _load(self, k):
+        times = (k + np.arange(self.block)) * self.dt
+        m = self.motion
+        self._r, self._w = np.asarray(m.rotation_vector(times)), np.asarray(m.angular_velocity(times))
+        self._d, self._v = np.asarray(m.translation(times)), np.asarray(m.velocity(times))
+        self._start, self._n = k, self.block
+
+    def pose(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(position, quaternion, velocity, angular velocity)`` of the housing frame at time ``t``."""
+        k = int(round(t / self.dt))
+        if not (self._start <= k < self._start + self._n):
+            self._load(k)
+        i = k - self._start
+        q = Q.multiply(Q.from_rotation_vector(self._r[i]), self.place_q)
+        return self.place_p + self._d[i], q, self._v[i], self._w[i]
+
+    def apply(self, t) -> None:
+        position, quaternion, velocity, angular = self.pose(t)
+        self.body.drive_pose(position, quaternion, velocity, angular)
+
+
+# ------------------------------------------------------------------------------------------ a trial
+@dataclass
+class BulbResult:
+    """One judged trial: the episode's :class:`Run` (None when it never started), the vision and search data."""
+
+    scenario: BulbScenario
+    outcome: dict
+    run: Run | None = None
+    space: SearchSpace | None = None
+    path: np.ndarray | None = None
+    cloud: np.ndarray | None = None
+    located: object = None
+    truth: np.ndarray | None = None  #: the true casing frame at the start (4, 4)
+    info: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """``success, failure, search_time_s, registration_error_mm, registration_error_deg, locked_at_s`` and
+        the episode's summary (forces, duration, real-time factor) when it ran."""
+        out = {"success": False, "failure": None, "search_time_s": None, "registration_error_mm": None,
+               "registration_error_deg": None, "locked_at_s": None}
+        if self.run is not None:
+            out.update(self.run.summary())
+        out.update(self.outcome)
+        return out
+
+
+def _registration_outcome(located, before, after) -> dict:
+    from pitrepro.vision.prior import registration_errors
+
+    e = registration_errors(located.motion, before, after)
+    E = np.linalg.inv(after) @ located.motion @ before
+    angle = math.degrees(2.0 * math.acos(min(1.0, abs(float(Q.quaternion_from_matrix(E[:3, :3])[0])))))
+    return {"registration_error_mm": e["position_mm"], "registration_error_deg": angle,
+            "registration_axis_deg": e["axis_deg"], "registration_about_axis_deg": e["about_axis_deg"],
+            "registration_fitness": float(getattr(located.registration, "fitness", float("nan")))}
+
+
+def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> BulbResult:
+    """Run one trial (module docstring) and judge it.
+
+    ``on_frame(world, t)`` is passed to the episode (e.g. :meth:`pitrepro.viz.Scene.capture`);
+    ``world_hook(world, casing)`` is called once the world is built (e.g. to mirror it to Meshcat).
+    """
+    from pitrepro.sim.bulb import bulb, bulb_for, lock_state
+    from pitrepro.sim.world import SimulationDiverged, World, WorldConfig
+    from pitrepro.vision.prior import locate
+    from pitrepro.vision.registration import RegistrationError
+
+    s = scenario
+    taught, frame_before = teaching()
+    policy = demonstration_policy()
+    geometry = CasingGeometry()
+    rng = np.random.default_rng([int(s.seed), 17])
+    grasp = s.grasp_angle()
+    world = World(WorldConfig(tool=bulb(bulb_for(geometry)), seed=int(s.seed), grasp_offset_rpy=(grasp, 0.0, 0.0)))
+    result = BulbResult(scenario=s, outcome={})
+    try:
+        driven = s.housing_amplitude > 0.0
+        casing = add_casing(world.client, s.plate, geometry, driven=driven)
+        world._register(casing.housing)  # adapter: World has no add_casing; carries a driven housing's weight
+        world._register(casing.plate)
+        truth = casing.frame()
+        result.truth = truth
+        result.info.update(grasp_angle_deg=math.degrees(grasp))
+        if world_hook is not None:
+            world_hook(world, casing)
+        # vision: one view before the arm moves in (the arm is at its home pose, out of the camera's view)
+        camera = work_camera()
+        cloud = camera.point_cloud(world.client, np.random.default_rng([int(s.seed), 19]), casing.body_ids)
+        result.cloud = cloud
+        try:
+            located = locate(taught, cloud, camera.pose[:3, 3])
+        except RegistrationError as error:
+            result.outcome = {"success": False, "failure": f"registration: {error}"}
+            return result
+        except ValueError as error:  # a cloud too small to register (e.g. the casing out of the camera's view)
+            result.outcome = {"success": False, "failure": f"registration: {error}"}
+            return result
+        result.located = located
+        registration = _registration_outcome(located, frame_before, truth)
+        space = SearchSpace.from_prior(located.prior, s.grasp_std_deg)
+        path = search_path(space, s.method, s.search_limit, s.search_speed, rng)
+        result.space, result.path = space, path
+        start_p, start_q = space.pose(path[0], -s.standoff)
+        try:
+            world.reset_tcp(start_p, start_q)
+        except ValueError as error:
+            result.outcome = {"success": False, "failure": f"start pose not reachable: {error}", **registration}
+            return result
+        robot = world.robot
+        task = BulbTask(s, space, path, policy, robot.torque_limits, robot.dt)
+        disturbance = None
+        if driven:
+            from pitrepro.experiments.disturbances import OperatorMotion
+
+            motion = OperatorMotion(s.housing_amplitude, bandwidth=s.housing_bandwidth,
+                                    speed_cap_deg=s.housing_speed_cap_deg, rng=np.random.default_rng([int(s.seed), 23]),
+                                    translation_amplitude=1e-3 * s.housing_amplitude,
+                                    translation_speed_cap=1e-3 * s.housing_speed_cap_deg)
+            disturbance = HousingDrive(casing.housing, motion, robot.dt)
+
+        def measure(w, t):
+            position, quaternion = w.tool_pose()
+            state = lock_state(pose_matrix(position, quaternion), casing.frame(), geometry)
+            return {"depth": state.depth, "angle": state.angle, "lateral": state.lateral, "tilt_deg": state.tilt_deg,
+                    "inserted": state.inserted, "locked": state.locked, "mode": task.mode == "policy",
+                    "axial": task.axial, "axial_force": task.axial_force,
+                    "rest": float("nan") if task.rest is None else task.rest}
+
+        locked_since = [None]
+
+        def stop(step):
+            if step.contact_force > s.force_limit:
+                return f"protective stop: contact force {step.contact_force:.0f} N above {s.force_limit:g} N"
+            if task.mode == "search" and step.t > s.search_limit:
+                return f"initial pose not found within {s.search_limit:g} s"
+            m = step.measurement
+            if m is not None:
+                if m["locked"]:
+                    locked_since[0] = step.t if locked_since[0] is None else locked_since[0]
+                    if step.t - locked_since[0] >= s.hold:
+                        return "locked"
+                else:
+                    locked_since[0] = None
+            return None
+
+        try:
+            run = run_episode(world, task, task, disturbance=disturbance, stop=stop, t_max=s.t_max, measure=measure,
+                              measure_every=s.measure_every, contact_bodies=[casing.housing], on_frame=on_frame,
+                              frame_every=s.frame_every)
+        except SimulationDiverged as error:
+            result.outcome = {"success": False, "failure": f"simulation diverged: {error}", **registration}
+            return result
+        run.info.update(found_at=task.found_at, scenario=s)
+        result.run = run
+        result.outcome = {**judge(run, s, task, locked_since[0]), **registration,
+                          "grasp_angle_deg": math.degrees(grasp)}
+        return result
+    finally:
+        world.close()
+
+
+def judge(run: Run, scenario: BulbScenario, task: BulbTask, locked_at) -> dict:
+    """Success as defined for the bulb experiment (module docstring), why not, the search and lock times."""
+    m = run.measurements
+    failure = None
+    if run.ended != "locked":
+        if run.ended == "t_max":
+            failure = "not locked before t_max" if task.found_at is not None else "not found before t_max"
+        else:
+            failure = run.ended
+    depth = np.asarray(m.get("depth", np.zeros(0)))
+    return {
+        "success": failure is None,
+        "failure": failure,
+        "found": task.found_at is not None,
+        "search_time_s": task.found_at,
+        "locked_at_s": float(locked_at) if (locked_at is not None and failure is None) else None,
+        "locked": failure is None,
+        "final_depth_mm": float(1e3 * depth[-1]) if len(depth) else None,
+        "final_angle_deg": float(np.degrees(m["angle"][-1])) if len(depth) else None,
+    }
+
+
+def run_trial(method: str, amplitude: float, seed: int, fast: bool | None = None, max_inclination_deg=30.0,
+              **changes) -> dict:
+    """One trial as a flat, picklable dict (for :func:`pitrepro.experiments.sweep.run_sweep`).
+
+    ``method`` one of :data:`METHODS`; ``amplitude`` of the housing's motion (deg and mm, 0: static); ``seed``
+    draws the plate pose (:meth:`PlatePose.random`, inclination up to ``max_inclination_deg``), the grasp error,
+    the camera noise and the motion.  ``fast`` is accepted for symmetry with the wire experiment (unused: a
+    trial's length is set by its outcome).
+    """
+    rng = np.random.default_rng([int(seed), 5])
+    plate = PlatePose.random(rng, max_inclination=math.radians(max_inclination_deg))
+    scenario = BulbScenario(plate=plate, method=method, seed=int(seed), housing_amplitude=float(amplitude), **changes)
+    result = run_bulb_trial(scenario)
+    out = {"method": method, "amplitude": float(amplitude), "seed": int(seed), **result.summary()}
+    return {k: v for k, v in out.items() if isinstance(v, (int, float, str, bool, type(None)))}
