@@ -160,6 +160,9 @@ def test_thread_spec_rejects_bad_input():
     try:
         with pytest.raises(ValueError, match="shorter than the rod"):
             world.add_rod(Wire([Line(0.01)]), thread=SPEC)
+        with pytest.raises(ValueError, match="too high for an explicit force"):
+            world.add_rod(WIRE, thread=ThreadSpec(stop_stiffness=1e6))  # 1e6 N/m x (1 ms)^2 on a 0.2 kg ring
+        assert world.environment == []  # a rejected thread leaves no rod behind
         rod = world.add_rod(WIRE)
         with pytest.raises(ValueError, match="no thread"):
             world.thread_state(rod)

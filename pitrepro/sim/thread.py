@@ -26,7 +26,8 @@ that turning further tightens the ring against it. "Seated" is ``a >= length - s
   ``applyExternalForce`` in world coordinates), so the wrist sensor reads them (``f_axial`` is along the ring's
   local x); the reaction acts on the rod's last piece when the rod is driven (a static rod takes it implicitly).
   They are computed from the state at the start of each step (explicit), which is stable for
-  ``stiffness dt^2 << m`` and ``damping dt << m`` with ``m`` the tool's mass.
+  ``stiffness dt^2 < m`` and ``damping dt < m`` with ``m`` the tool's mass (checked when the rod is added; the
+  arm behind the tool only adds mass).
 - Velocities for the damping are relative to the rod (a driven rod carries its thread with it).
 
 Usage::
@@ -121,15 +122,27 @@ def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
+def check(spec, rod_length: float, world) -> None:
+    """Raise ``ValueError`` unless ``spec`` is a :class:`ThreadSpec` that fits a rod of ``rod_length`` m and whose
+    explicit force law is stable on the world's tool at its time step."""
+    if not isinstance(spec, ThreadSpec):
+        raise ValueError(f"thread must be a ThreadSpec, got {spec!r}")
+    if spec.length >= rod_length:
+        raise ValueError(f"the thread ({spec.length} m) must be shorter than the rod ({rod_length} m)")
+    if world.tool is not None:
+        ratio = max(spec.stiffness, spec.stop_stiffness) * world.config.dt ** 2 / world.tool.mass
+        if ratio > 1.0 or spec.damping * world.config.dt / world.tool.mass > 1.0:
+            raise ValueError(f"the thread's stiffness/damping are too high for an explicit force on a "
+                             f"{world.tool.mass} kg tool at dt={world.config.dt} s (k dt^2 / m = {ratio:.3g} "
+                             f"must be <= 1, c dt / m <= 1)")
+
+
 class Thread:
     """The thread of one rod in one :class:`pitrepro.sim.world.World` (created by ``World.add_rod``)."""
 
     def __init__(self, world, rod, spec: ThreadSpec):
-        if not isinstance(spec, ThreadSpec):
-            raise ValueError(f"thread must be a ThreadSpec, got {spec!r}")
+        check(spec, rod.wire.length, world)
         wire = rod.wire
-        if spec.length >= wire.length:
-            raise ValueError(f"the thread ({spec.length} m) must be shorter than the rod ({wire.length} m)")
         self.world, self.rod, self.spec = world, rod, spec
         local = wire.placed((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
         start, end = local.point(wire.length - spec.length), local.point(wire.length)

@@ -532,12 +532,9 @@ class World:
             ``rotate_about_clamp``/``set_pose`` place it before a run, ``drive`` moves it during a run.
         """
         if thread is not None:
-            from pitrepro.sim.thread import Thread, ThreadSpec
+            from pitrepro.sim.thread import Thread, check
 
-            if not isinstance(thread, ThreadSpec):
-                raise ValueError(f"thread must be a ThreadSpec, got {thread!r}")
-            if thread.length >= wire.length:
-                raise ValueError(f"the thread ({thread.length} m) must be shorter than the rod ({wire.length} m)")
+            check(thread, wire.length, self)
         rod = scene.add_rod(self.client, wire, radius, friction, max_sag, max_length, driven=driven,
                             density=density, max_force=max_force, dt=self.config.dt, erp=self.config.contact_erp)
         self._register(rod)
