@@ -128,6 +128,11 @@ def _one_line_errors(parser):
     parse_known_args = parser.parse_known_args
 
     def parse_known_args_strictly(args=None, namespace=None):
+        args = list(sys.argv[1:] if args is None else args)
+        # "--axis -z" would read -z as an option: pass the negative axes as "--axis=-z"
+        for i in range(len(args) - 1, 0, -1):
+            if args[i - 1] == "--axis" and args[i] in ("-x", "-y", "-z"):
+                args[i - 1:i + 1] = [f"--axis={args[i]}"]
         namespace, extras = parse_known_args(args, namespace)
         if extras:
             error(f"unrecognized arguments: {' '.join(extras)}")

@@ -131,6 +131,10 @@ def test_fit_along_tool_z_reproduces_the_insertion_and_gives_the_tool_frame_back
     assert "motion is along tool axis z" in err and not out.exists()
     status, stdout, err = _in_process(["fit", str(path), "-o", str(out), "--axis", "z", "--n-basis", "20"])
     assert status == 0 and err == "", err
+    # a negative axis is accepted as a separate word too; along -z the phase runs backwards: refused
+    status, _, err = _in_process(["fit", str(path), "-o", str(tmp_path / "minus.json"), "--axis", "-z"])
+    _assert_one_error_line(status, err)
+    assert "motion is along tool axis z" in err
     policy = InvariantPolicy.load(out)
     assert policy.length == pytest.approx(0.1, rel=0.02)
     stored = json.loads(out.read_text())
