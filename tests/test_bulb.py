@@ -102,3 +102,126 @@ def test_lock_state_measures_depth_turn_and_lock():
     assert not lock_state(C @ _frame([0.002, 0, 0], turned), C, casing).locked
     with pytest.raises(ValueError, match="4x4"):
         lock_state(np.full((4, 4), np.nan), C)
+
+
+# ------------------------------------------------------------------------------------------ the experiment
+from pitrepro.experiments import bulb as experiment  # noqa: E402
+from pitrepro.experiments.bulb import BulbScenario, HousingDrive, SearchSpace  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def trial():
+    """One ergodic trial on a random inclined plate (seed 1), static housing."""
+    plate = PlatePose.random(np.random.default_rng([1, 5]))
+    return experiment.run_bulb_trial(BulbScenario(plate=plate, seed=1))
+
+
+def test_a_trial_finds_the_slots_inserts_and_locks(trial):
+    s = trial.summary()
+    for key in ("success", "failure", "search_time_s", "registration_error_mm", "registration_error_deg",
+                "locked_at_s"):
+        assert key in s
+    assert s["success"] and s["failure"] is None, s["failure"]
+    assert 0.0 < s["search_time_s"] < s["locked_at_s"] <= s["duration_s"]
+    assert s["registration_error_mm"] < 2.0 and s["registration_error_deg"] < 2.0
+    # the ground truth at the end: pins at the groove, turned by the lock angle
+    m = trial.run.measurements
+    casing = CasingGeometry()
+    assert bool(m["locked"][-1]) and abs(m["depth"][-1] - casing.groove_depth) < 0.6e-3
+    # the search was in the search mode until the detection, then the policy: the bulb had advanced past the rim
+    k = int(np.searchsorted(m["t"], s["search_time_s"]))
+    assert not m["mode"][max(k - 2, 0)] and m["mode"][min(k + 2, len(m["t"]) - 1)]
+    assert m["depth"][min(k + 2, len(m["t"]) - 1)] > 0.0
+    # the searcher's path starts at the prior's mean and respects its speed limit
+    path = trial.path
+    assert np.allclose(path[0], trial.space.mixture.mean())
+    speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / experiment.SEARCH_DT
+    assert speeds.max() <= trial.scenario.search_speed * (1 + 1e-9)
+
+
+def test_pins_on_the_rim_are_not_detected_and_the_trial_ends_with_a_named_failure():
+    """The bulb turned 12 deg in the gripper, no grasp uncertainty in the prior: the search never reaches the slots;
+    resting on the rim is not a detection, and the trial ends at the search limit with its reason."""
+    result = experiment.run_bulb_trial(BulbScenario(seed=2, grasp_angle_deg=12.0, grasp_std_deg=0.0,
+                                                    search_limit=3.0, t_max=3.5))
+    s = result.summary()
+    assert not s["success"] and s["search_time_s"] is None
+    assert s["failure"] == "initial pose not found within 3 s"
+    m = result.run.measurements
+    assert not any(m["mode"]) and not any(m["inserted"])
+    assert np.all(m["depth"][m["t"] > 1.5] < 0.0)  # resting on the rim
+    assert result.run.t[-1] == pytest.approx(3.0, abs=0.01)
+
+
+def test_search_space_maps_the_prior_and_poses():
+    from pitrepro.search.gmm import GaussianMixture
+    from pitrepro.vision.prior import PosePrior
+
+    rng = np.random.default_rng(3)
+    reference = Q.normalize(rng.normal(size=4))
+    means = np.column_stack([0.4 + 1e-3 * rng.normal(size=(2, 3)), 0.01 * rng.normal(size=2)])
+    covs = np.stack([np.diag([4e-6, 1e-6, 9e-6, 1e-3])] * 2)
+    prior = PosePrior(GaussianMixture([0.5, 0.5], means, covs), reference)
+    space = SearchSpace.from_prior(prior, grasp_std_deg=3.0)
+    assert np.allclose(space.mixture.mean(), 0.0, atol=1e-12)
+    R = Q.matrix_from_quaternion(reference)
+    expected = R[:, 1] @ covs[0, :3, :3] @ R[:, 1] * 1e6
+    assert space.mixture.covariances[0, 0, 0] == pytest.approx(expected)
+    assert space.mixture.covariances[0, 2, 2] == pytest.approx(np.degrees(1.0) ** 2 * 1e-3 + 9.0)
+    x = np.array([1.5, -2.0, 4.0])
+    p_, q_ = space.pose(x, axial=0.003)
+    back, axial = space.coordinates(p_, q_)
+    assert np.allclose(back, x) and axial == pytest.approx(0.003)
+    # the half-turned space describes the same poses with the lateral coordinates turned over
+    turned = space.turned_half()
+    p2, q2 = turned.pose(x * [-1.0, -1.0, 1.0], axial=0.003)
+    assert np.allclose(p2, p_) and np.allclose(Q.rotate(q2, [1.0, 0, 0]), Q.rotate(q_, [1.0, 0, 0]))
+    assert np.allclose(turned.mixture.mean(), 0.0, atol=1e-12)
+    assert turned.mixture.covariances[0, 0, 2] == pytest.approx(-space.mixture.covariances[0, 0, 2])
+
+
+def test_scenario_rejects_bad_input():
+    with pytest.raises(ValueError, match="housing_amplitude"):
+        BulbScenario(housing_amplitude=float("nan"))
+    with pytest.raises(ValueError, match="search_speed"):
+        BulbScenario(search_speed=float("nan"))
+    with pytest.raises(ValueError, match="method"):
+        BulbScenario(method="random walk")
+    with pytest.raises(ValueError, match="out of reach"):
+        BulbScenario(plate=PlatePose(nominal=(1.2, 0.0, 0.1)))
+    with pytest.raises(ValueError, match="plate must be a PlatePose"):
+        BulbScenario(plate=(0.45, 0.0, 0.1))
+    with pytest.raises(ValueError, match="search_limit"):
+        BulbScenario(search_limit=50.0, t_max=40.0)
+    with pytest.raises(ValueError, match="inclination"):
+        PlatePose(inclination=np.radians(40.0))
+
+
+def test_driven_housing_moves_through_its_velocity():
+    """The hand's motion drives the housing through the dynamics: the body's velocity (what contacts see) equals
+    the finite difference of its poses and the commanded velocity, and it tracks the commanded pose."""
+    from pitrepro.experiments.disturbances import OperatorMotion
+
+    with World(WorldConfig(tool=bulb())) as world:
+        casing = add_casing(world.client, PlatePose(inclination=0.3), driven=True)
+        world._register(casing.housing)
+        motion = OperatorMotion(3.0, rng=1, translation_amplitude=0.003, translation_speed_cap=0.01,
+                                speed_cap_deg=10.0)
+        drive = HousingDrive(casing.housing, motion, world.config.dt)
+        positions, velocities, commanded, errors = [], [], [], []
+        for _ in range(1500):
+            drive.apply(world.t + world.config.dt)
+            world.robot.command(world.robot.read().gravity)
+            world.robot.step()
+            position, _ = casing.housing.pose()
+            target = drive.pose(world.t)
+            positions.append(position)
+            velocities.append(casing.housing.velocity()[0])
+            commanded.append(target[2])
+            errors.append(np.linalg.norm(position - target[0]))
+        finite_difference = np.diff(np.array(positions), axis=0) / world.config.dt
+        v, c = np.array(velocities)[1:], np.array(commanded)[1:]
+        assert np.linalg.norm(v, axis=1).mean() > 1e-3  # it does move
+        assert np.abs(v - finite_difference).max() < 1e-6
+        assert np.abs(v - c)[500:].max() < 5e-5
+        assert max(errors[500:]) < 1e-6

@@ -53,7 +53,7 @@ import numpy as np
 from pitrepro import quaternion as Q
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.data import Demo
-from pitrepro.execution import ExecutorParams, PolicyExecutor
+from pitrepro.execution import ExecutorParams, PolicyExecutor, qmul
 from pitrepro.experiments.episode import Run, run_episode
 from pitrepro.representation import InvariantPolicy
 from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing, casing_frame, pose_matrix
@@ -246,6 +246,17 @@ class SearchSpace:
         q_ref = Q.multiply(prior.reference, Q.from_rotation_vector(np.array([mean[3], 0.0, 0.0])))
         return cls(GaussianMixture(mix.weights, means, covs), mean[:3].copy(), q_ref)
 
+    def turned_half(self) -> "SearchSpace":
+        """The same space about the reference turned by 180° about the axis: the two pins make the bulb
+        symmetric under a half turn, so either reference inserts it (the robot picks the one it reaches best)."""
+        from pitrepro.search.gmm import GaussianMixture
+
+        q = Q.multiply(self.reference_quaternion, np.array([0.0, 1.0, 0.0, 0.0]))
+        M = np.diag([-1.0, -1.0, 1.0])  # the lateral axes turn over
+        m = self.mixture
+        mixture = GaussianMixture(m.weights, m.means @ M, np.einsum("ij,kjl,lm->kim", M, m.covariances, M))
+        return SearchSpace(mixture, self.reference_position.copy(), q)
+
     def pose(self, x, axial: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World pose ``(p (3,), q (4,))`` of search coordinates ``x (3,)`` at ``axial`` m along the axis."""
         R = Q.matrix_from_quaternion(self.reference_quaternion)
@@ -273,22 +284,56 @@ SEARCH_DT = 0.01
 SPIRAL_RADIUS = 1.0
 
 
+class SearchPath:
+    """The searcher's path from the prior's mean in search units, one sample every :data:`SEARCH_DT` s.
+
+    ``"ergodic"``: the :class:`~pitrepro.search.ErgodicController` is stepped on demand (a trial that finds the
+    initial pose early never computes the rest); ``"sampling"`` / ``"spiral"``: the baselines' paths, computed
+    at once for ``duration``.  :meth:`at` returns sample ``i``; :attr:`samples` those computed so far.
+    """
+
+    def __init__(self, space: SearchSpace, method: str, duration: float, speed: float, rng: np.random.Generator,
+                 n_basis: int = 10):
+        from pitrepro.search import ErgodicController, default_bounds, sampling_trajectory, spiral_trajectory
+
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        self.method = method
+        self.n = int(math.ceil(duration / SEARCH_DT)) + 1
+        start = space.mixture.mean()
+        self.bounds = default_bounds(space.mixture)
+        self.controller = None
+        if method == "ergodic":
+            self.controller = ErgodicController(space.mixture, self.bounds, n_basis=n_basis, max_speed=speed,
+                                                dt=SEARCH_DT)
+            self._samples = [start]
+        elif method == "sampling":
+            self._samples = list(sampling_trajectory(space.mixture, start, self.n - 1, speed, SEARCH_DT, rng,
+                                                     self.bounds))
+        else:
+            self._samples = list(spiral_trajectory(space.mixture, SPIRAL_RADIUS, start, self.n - 1, speed,
+                                                   SEARCH_DT, self.bounds))
+
+    def at(self, i: int) -> np.ndarray:
+        """Sample ``i`` (held at the last one beyond the duration), shape (3,)."""
+        i = min(int(i), self.n - 1)
+        while len(self._samples) <= i:
+            x = self._samples[-1]
+            self._samples.append(x + self.controller.step(x) * SEARCH_DT)
+        return self._samples[i]
+
+    @property
+    def samples(self) -> np.ndarray:
+        """The samples computed so far, shape (m, 3)."""
+        return np.array(self._samples)
+
+
 def search_path(space: SearchSpace, method: str, duration: float, speed: float, rng: np.random.Generator,
                 n_basis: int = 10) -> np.ndarray:
-    """The searcher's path from the prior's mean, ``(n, 3)`` samples every :data:`SEARCH_DT` s (search units)."""
-    from pitrepro.search import ErgodicController, default_bounds, sampling_trajectory, spiral_trajectory
-
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    n = int(math.ceil(duration / SEARCH_DT))
-    start = space.mixture.mean()
-    bounds = default_bounds(space.mixture)
-    if method == "ergodic":
-        controller = ErgodicController(space.mixture, bounds, n_basis=n_basis, max_speed=speed, dt=SEARCH_DT)
-        return controller.run(start, n, progress=False)
-    if method == "sampling":
-        return sampling_trajectory(space.mixture, start, n, speed, SEARCH_DT, rng, bounds)
-    return spiral_trajectory(space.mixture, SPIRAL_RADIUS, start, n, speed, SEARCH_DT, bounds)
+    """The whole searcher's path over ``duration`` s, ``(n, 3)`` (see :class:`SearchPath`)."""
+    path = SearchPath(space, method, duration, speed, rng, n_basis)
+    path.at(path.n - 1)
+    return path.samples
 
 
 # ------------------------------------------------------------------------------------------ the task
@@ -301,9 +346,9 @@ class BulbTask:
     pose and the variable-stiffness AIC.
     """
 
-    def __init__(self, scenario: BulbScenario, space: SearchSpace, path: np.ndarray, policy: InvariantPolicy,
+    def __init__(self, scenario: BulbScenario, space: SearchSpace, path, policy: InvariantPolicy,
                  torque_limits, dt: float, executor: ExecutorParams | None = None, aic: AICParameters | None = None):
-        self.scenario, self.space, self.path, self.policy = scenario, space, np.asarray(path), policy
+        self.scenario, self.space, self.path, self.policy = scenario, space, path, policy
         self.dt = dt
         s = scenario
         search_aic = AICParameters(variable_stiffness=False,
@@ -322,7 +367,10 @@ class BulbTask:
         self.axial_force = 0.0
         self.axial_speed = 0.0
         self.settled = 0
-        self.axis = Q.rotate(space.reference_quaternion, np.array([1.0, 0.0, 0.0]))
+        R = Q.matrix_from_quaternion(space.reference_quaternion)
+        self._axes = tuple(tuple(float(v) for v in R[:, j]) for j in range(3))  # the prior frame's x, y, z axes
+        self._origin = tuple(float(v) for v in space.reference_position)
+        self._q_ref = tuple(float(v) for v in space.reference_quaternion)
         self.last = None
         self._zero = np.zeros(3)
 
@@ -333,20 +381,31 @@ class BulbTask:
     def _search_command(self, t):
         s = self.scenario
         j = t / SEARCH_DT
-        i = min(int(j), len(self.path) - 2)
+        i = int(j)
         a = min(max(j - i, 0.0), 1.0)
-        x = (1 - a) * self.path[i] + a * self.path[i + 1]
+        x0, x1 = self.path.at(i), self.path.at(i + 1)
+        y, z, theta = ((1 - a) * x0[0] + a * x1[0], (1 - a) * x0[1] + a * x1[1], (1 - a) * x0[2] + a * x1[2])
         axial = min(-s.standoff + s.approach_speed * t, s.press_depth)
-        return self.space.pose(x, axial)
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = self._axes
+        y, z = 1e-3 * y, 1e-3 * z
+        px, py, pz = self._origin
+        p_d = np.array((px + axial * ax + y * bx + z * cx, py + axial * ay + y * by + z * cy,
+                        pz + axial * az + y * bz + z * cz))
+        half = 0.5 * math.radians(theta)
+        q_d = np.array(qmul(self._q_ref, (math.cos(half), math.sin(half), 0.0, 0.0)))
+        return p_d, q_d
 
     def __call__(self, state):
         t = self.k * self.dt
         self.k += 1
         if self.mode == "search":
-            coords, self.axial = self.space.coordinates(state.position, state.quaternion)
+            (ax, ay, az), (px, py, pz) = self._axes[0], self._origin
+            x, y, z = state.position.tolist()
+            self.axial = (x - px) * ax + (y - py) * ay + (z - pz) * az
             # the environment pushes the bulb back along -x; contacts chatter from step to step: a low-pass
             self.axial_force += FORCE_FILTER * (-float(state.wrench[0]) - self.axial_force)
-            self.axial_speed = float(state.linear_velocity @ self.axis)
+            vx, vy, vz = state.linear_velocity.tolist()
+            self.axial_speed = vx * ax + vy * ay + vz * az
             if self._detect(t):
                 self.mode = "policy"
                 self.found_at = t
@@ -421,7 +480,7 @@ class BulbResult:
     outcome: dict
     run: Run | None = None
     space: SearchSpace | None = None
-    path: np.ndarray | None = None
+    path: np.ndarray | None = None  #: the searcher's path up to the detection (or the end), (m, 3) search units
     cloud: np.ndarray | None = None
     located: object = None
     truth: np.ndarray | None = None  #: the true casing frame at the start (4, 4)
@@ -493,9 +552,13 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> Bu
         result.located = located
         registration = _registration_outcome(located, frame_before, truth)
         space = SearchSpace.from_prior(located.prior, s.grasp_std_deg)
-        path = search_path(space, s.method, s.search_limit, s.search_speed, rng)
+        home_q = world.tcp_pose()[1]
+        flipped = space.turned_half()
+        if abs(float(home_q @ flipped.reference_quaternion)) > abs(float(home_q @ space.reference_quaternion)):
+            space = flipped  # the half turn nearer the arm's home orientation
+        path = SearchPath(space, s.method, s.search_limit, s.search_speed, rng)
         result.space, result.path = space, path
-        start_p, start_q = space.pose(path[0], -s.standoff)
+        start_p, start_q = space.pose(path.at(0), -s.standoff)
         try:
             world.reset_tcp(start_p, start_q)
         except ValueError as error:
@@ -547,6 +610,8 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> Bu
             return result
         run.info.update(found_at=task.found_at, scenario=s)
         result.run = run
+        used = int(round((task.found_at if task.found_at is not None else float(run.t[-1])) / SEARCH_DT)) + 1
+        result.path = np.array([path.at(i) for i in range(min(used, path.n))])
         result.outcome = {**judge(run, s, task, locked_since[0]), **registration,
                           "grasp_angle_deg": math.degrees(grasp)}
         return result
