@@ -9,8 +9,8 @@ Figures (``python -m pitrepro bench sim``):
   ``command`` and ``step`` calls are timed (the tiny test controller is not). Both worlds use the default
   :class:`~pitrepro.sim.world.WorldConfig` (tight 1.5 mm ring clearance, cone friction, wrist sensor and mass
   matrix on; ``arm_collisions=False``: only the tool collides; ``contact_breaking_threshold=0.01``; the 8-link
-  model with flange, hand and fingers merged into arm link 7, :mod:`pitrepro.sim.fr3`);
-  The rod is driven (held by its constraints, :mod:`pitrepro.sim.scene`), as in the experiments, but at rest;
+  model with flange, hand and fingers merged into arm link 7, :mod:`pitrepro.sim.fr3`); the rod is driven (held
+  by its constraints, :mod:`pitrepro.sim.scene`), as in the experiments, but at rest;
 - ``moving_rtf``: the same contact run while the rod swings about its clamp through the dynamics
   (``Rod.drive``, 6 degrees at 0.5 Hz about the world z axis; the ``drive`` call is timed too);
 - ``contact_fraction``: share of the contact run's steps with at least one ring/rod contact point;
@@ -18,7 +18,7 @@ Figures (``python -m pitrepro bench sim``):
   does not come from softer contacts; the tests require <= 0.3 mm);
 - ``moving_penetration_max_mm``: the same for the moving run;
 - ``free_step_us``, ``contact_step_us``, ``moving_step_us``: median wall time of one ``read + command + step``, µs;
-- ``free_rtf_median``, ``contact_rtf_median``: ``dt`` / median step time, the real-time factor without the
+- ``free_rtf_median``, ``contact_rtf_median``, ``moving_rtf_median``: ``dt`` / median step time, the real-time factor without the
   preemption spikes caused by other processes on a shared machine (the plain ``*_rtf`` use the total wall time).
 """
 
@@ -111,6 +111,7 @@ def run() -> dict[str, float]:
         "moving_penetration_max_mm": float(moving_penetration * 1e3),
         "free_rtf_median": float(dt / np.median(free_times)),
         "contact_rtf_median": float(dt / np.median(contact_times)),
+        "moving_rtf_median": float(dt / np.median(moving_times)),
         "free_step_us": float(np.median(free_times) * 1e6),
         "contact_step_us": float(np.median(contact_times) * 1e6),
         "moving_step_us": float(np.median(moving_times) * 1e6),
