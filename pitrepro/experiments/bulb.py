@@ -46,6 +46,7 @@ moved through the dynamics (:meth:`pitrepro.sim.scene.Body.drive_pose`) by a see
 
 import functools
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -541,6 +542,7 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> Bu
         camera = work_camera()
         cloud = camera.point_cloud(world.client, np.random.default_rng([int(s.seed), 19]), casing.body_ids)
         result.cloud = cloud
+        started = time.perf_counter()
         try:
             located = locate(taught, cloud, camera.pose[:3, 3])
         except RegistrationError as error:
@@ -549,6 +551,7 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> Bu
         except ValueError as error:  # a cloud too small to register (e.g. the casing out of the camera's view)
             result.outcome = {"success": False, "failure": f"registration: {error}"}
             return result
+        result.info["registration_s"] = time.perf_counter() - started
         result.located = located
         registration = _registration_outcome(located, frame_before, truth)
         space = SearchSpace.from_prior(located.prior, s.grasp_std_deg)
@@ -613,7 +616,9 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> Bu
         used = int(round((task.found_at if task.found_at is not None else float(run.t[-1])) / SEARCH_DT)) + 1
         result.path = np.array([path.at(i) for i in range(min(used, path.n))])
         result.outcome = {**judge(run, s, task, locked_since[0]), **registration,
-                          "grasp_angle_deg": math.degrees(grasp)}
+                          "grasp_angle_deg": math.degrees(grasp), "registration_s": result.info["registration_s"],
+                          "real_time_factor_median": run.real_time_factor_median,
+                          "inclination_deg": math.degrees(s.plate.inclination)}
         return result
     finally:
         world.close()

@@ -1,0 +1,47 @@
+"""The bulb experiment (issue 10): speed of one whole trial and of the registration.
+
+``pick(3, 1)`` ergodic trials on seeded random plate poses (:func:`pitrepro.experiments.bulb.run_bulb_trial`,
+static housing), after the teaching (cached, not timed).  Figures:
+
+- ``rtf``: simulated time of the trial / wall time of the whole trial (world, capture, registration, search,
+  insertion), median over the trials; ``rtf_cpu``: the same with the process CPU time (the figure to read on a
+  loaded machine);
+- ``loop_rtf_median``: control period / median wall time of one period of the episode loop (preemption-free);
+- ``registration_s``: median wall time of the registration (:func:`pitrepro.vision.prior.locate`);
+- ``success_rate`` of those trials.
+"""
+
+import time
+
+import numpy as np
+
+from pitrepro.config import pick
+
+
+def run() -> dict[str, float]:
+    """Figures listed in the module docstring."""
+    from pitrepro.experiments import bulb as experiment
+    from pitrepro.sim.casing import PlatePose
+
+    experiment.teaching()
+    experiment.demonstration_policy()
+    rtf, rtf_cpu, loop, registration, success = [], [], [], [], []
+    for seed in range(pick(3, 1)):
+        plate = PlatePose.random(np.random.default_rng([seed, 5]))
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = experiment.run_bulb_trial(experiment.BulbScenario(plate=plate, seed=seed))
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        summary = result.summary()
+        success.append(bool(summary["success"]))
+        if result.run is not None:
+            rtf.append(float(result.run.t[-1]) / wall)
+            rtf_cpu.append(float(result.run.t[-1]) / cpu)
+            loop.append(result.run.real_time_factor_median)
+        if "registration_s" in result.info:
+            registration.append(result.info["registration_s"])
+    out = {"n_trials": float(len(success)), "success_rate": float(np.mean(success))}
+    if rtf:
+        out.update(rtf=float(np.median(rtf)), rtf_cpu=float(np.median(rtf_cpu)), loop_rtf_median=float(np.median(loop)))
+    if registration:
+        out["registration_s"] = float(np.median(registration))
+    return out
