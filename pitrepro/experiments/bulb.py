@@ -509,11 +509,13 @@ def _registration_outcome(located, before, after) -> dict:
             "registration_fitness": float(getattr(located.registration, "fitness", float("nan")))}
 
 
-def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> BulbResult:
+def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_hook=None) -> BulbResult:
     """Run one trial (module docstring) and judge it.
 
     ``on_frame(world, t)`` is passed to the episode (e.g. :meth:`pitrepro.viz.Scene.capture`);
-    ``world_hook(world, casing)`` is called once the world is built (e.g. to mirror it to Meshcat).
+    ``world_hook(world, casing)`` is called once the world is built (e.g. to mirror it to Meshcat);
+    ``task_hook(task)`` with the :class:`BulbTask` before the episode (its ``mode`` and ``found_at`` can be
+    read during the run, e.g. by ``on_frame``).
     """
     from pitrepro.sim.bulb import bulb, bulb_for, lock_state
     from pitrepro.sim.world import SimulationDiverged, World, WorldConfig
@@ -569,6 +571,8 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None) -> Bu
             return result
         robot = world.robot
         task = BulbTask(s, space, path, policy, robot.torque_limits, robot.dt)
+        if task_hook is not None:
+            task_hook(task)
         disturbance = None
         if driven:
             from pitrepro.experiments.disturbances import OperatorMotion

@@ -1,0 +1,244 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 06 — The bayonet bulb (Sec. IV–V, Figs. 7 and 8)
+#
+# The paper's second experiment inserts a car bulb with a bayonet base into its casing: a peg-in-hole along the
+# axis, where two slots in the casing fix the bulb's orientation, then a turn that locks the pins under the
+# casing's wall. The casing is mounted on an inclined plate whose position and rotation the robot does not know:
+# a camera sees it, the point cloud is registered against the one taught, the prior of the initial pose is moved
+# with it ($T_a T_b T_a^{-1}$), and an ergodic search by contact finds the pose from which the taught policy
+# (the invariances of Sec. II, the AIC of Sec. III) inserts and locks the bulb. Finally a hand holds the housing
+# and moves it during the insertion.
+#
+# Here everything runs on the simulated Franka Research 3 (PyBullet, 1 kHz torque control), in this order:
+#
+# 1. the casing, the bulb and the camera; the teaching views $P_0$ and the prior (Fig. 7 left);
+# 2. one trial on a random inclined plate: $P_1$, the registration and the ergodic search (Fig. 7 right),
+#    the picture of the FR3 with the bulb (Fig. 8 left), the phase and invariances of the insertion (Fig. 8
+#    right) and a Meshcat animation of the whole run;
+# 3. ergodic search, GMM sampling and spiral search on the same plate poses and seeds;
+# 4. the housing moved by a hand: the locked rate against the motion's amplitude.
+#
+# The library does the work: `pitrepro.sim.bulb` (the bulb as a tool), `pitrepro.sim.casing` (casing and plate),
+# `pitrepro.vision` (camera, registration, prior), `pitrepro.search` (the searchers),
+# `pitrepro.experiments.bulb` (the scenario: teaching, vision, search, detection, insertion, success), the same
+# episode runner and sweep runner as the wire experiment, and `pitrepro.plots.bulb`. Every number quoted below
+# is printed by a cell and recorded (`numbers.record`); checkable statements are asserted (`numbers.claim`).
+
+# %%
+import numpy as np
+from IPython.display import Markdown, display
+
+from pitrepro import numbers
+from pitrepro.config import fast_mode, figures_dir, live_kernel, pick
+from pitrepro.experiments import bulb, sweep
+from pitrepro.plots import bulb as plots
+from pitrepro.sim.bulb import bulb_for
+from pitrepro.sim.casing import CasingGeometry, PlatePose
+from pitrepro.sim.render import render
+
+print("fast mode:", fast_mode())
+numbers.start("06_bulb_experiment")
+
+# %% [markdown]
+# ## 1. Casing, bulb, camera and the prior (Fig. 7 left)
+#
+# The casing is built from boxes (a polygonal bore with two axial slots, a circumferential groove turning one
+# side of the polygon from each slot, a bottom and an asymmetric mount block), standing on an L-shaped plate; the
+# bulb is a capsule-shaped base (its rounded bottom is the lead-in) with two square pins, held along the hand's
+# approach axis. The clearances are those of a tight 3D print, below what vision resolves:
+
+# %%
+casing = CasingGeometry()
+bulb_geometry = bulb_for(casing)
+window_deg = np.degrees((casing.slot_width - bulb_geometry.pin_diameter) / 2
+                        / (bulb_geometry.base_radius + bulb_geometry.pin_length))
+print(f"base Ø{2e3 * bulb_geometry.base_radius:g} mm in a bore of radius {1e3 * casing.bore_radius:g} mm: "
+      f"radial clearance {1e3 * casing.radial_clearance:g} mm")
+print(f"pins {1e3 * bulb_geometry.pin_diameter:g} mm in slots {1e3 * casing.slot_width:g} mm wide: the pins pass "
+      f"the mouth within ±{window_deg:.2f} deg of the slots")
+print(f"lock: turn {np.degrees(casing.lock_angle):g} deg at the groove depth {1e3 * casing.groove_depth:g} mm")
+numbers.record("geometry.radial_clearance_mm", 1e3 * casing.radial_clearance, tol=1e-9, quiet=True)
+numbers.record("geometry.slot_window_deg", window_deg, tol=1e-6, quiet=True)
+numbers.record("geometry.lock_angle_deg", np.degrees(casing.lock_angle), tol=1e-9, quiet=True)
+
+# %% [markdown]
+# At the teaching pose (the plate horizontal) the camera (a D435i at 424 × 240 with its depth noise) takes 32
+# views around the casing. Each view's centre and principal axes (open3d) are one vision estimate; their spread
+# is the GMM prior of the initial pose (position and angle about the casing axis); the fused views are the
+# model $P_0$. The taught initial pose is the casing frame: the pins' axis in the mouth's plane, over the slots.
+
+# %%
+teaching, frame_taught = bulb.teaching()
+prior = teaching.prior.mixture
+std = np.sqrt(np.diag(prior.covariance()))
+print(f"{len(teaching.views)} views, {len(teaching.points())} points in P0; prior: {prior.n_components} components, "
+      f"overall std {1e3 * std[0]:.1f}, {1e3 * std[1]:.1f}, {1e3 * std[2]:.1f} mm and {np.degrees(std[3]):.1f} deg")
+numbers.record("teaching.n_views", len(teaching.views), tol=0, quiet=True)
+numbers.record("teaching.angle_std_deg", float(np.degrees(std[3])), tol=0.3, rel=0.2, quiet=True)
+plots.plot_cloud_with_prior(teaching.points(), prior, save="fig7_left_point_cloud_gmm");
+
+# %% [markdown]
+# ## 2. One trial on an unknown inclined plate
+#
+# The plate is drawn at random (inclination up to 30°, position within ±5 cm, any rotation about its normal).
+# The bulb sits in the gripper turned by a few degrees about its axis (a grasp error that vision cannot see), so
+# the search distribution is the moved vision prior with that uncertainty added to its angle. The search
+# coordinates are the two lateral positions across the axis (mm) and the angle about it (degrees): the axial
+# coordinate is what the light press sets and what the detection reads. The initial pose is detected from
+# position and force only: the pins rest on the rim (an axial contact force, a settled axial position), then the
+# bulb advances by more than the detection threshold — the pins dropped into the slots. The current pose is
+# then the initial pose of the policy, which inserts to the groove and turns.
+
+# %%
+from pitrepro.viz import Scene  # noqa: E402
+
+SEED = 1
+scene = Scene(fps=25)
+pictures = {}
+
+
+tasks = []
+
+
+def on_frame(world, t):
+    """Meshcat frames of the whole run, and one rendered picture half a second into the insertion."""
+    scene.capture(world, t)
+    found = tasks[0].found_at if tasks else None
+    if "scene" not in pictures and found is not None and t > found + 0.5:
+        pictures["scene"] = render(world, yaw=60.0, pitch=-20.0, width=640, height=480, robot_links="all")
+
+
+plate = PlatePose.random(np.random.default_rng([SEED, 5]))
+result = bulb.run_bulb_trial(bulb.BulbScenario(plate=plate, seed=SEED), on_frame=on_frame, task_hook=tasks.append)
+s = result.summary()
+print(f"plate: inclination {np.degrees(plate.inclination):.1f} deg, offset {np.round(1e3 * np.array(plate.offset), 1)}"
+      f" mm, yaw {np.degrees(plate.yaw):.0f} deg; bulb turned {result.info['grasp_angle_deg']:.1f} deg in the gripper")
+print(f"registration: {s['registration_error_mm']:.2f} mm, {s['registration_error_deg']:.2f} deg "
+      f"(axis {s['registration_axis_deg']:.2f} deg, about the axis {s['registration_about_axis_deg']:.2f} deg), "
+      f"fitness {s['registration_fitness']:.2f}, {s['registration_s']:.2f} s")
+print(f"found the initial pose after {s['search_time_s']:.2f} s, locked at {s['locked_at_s']:.2f} s; "
+      f"peak contact force {s['contact_force_peak_N']:.0f} N; success: {s['success']}")
+numbers.claim("the single trial finds the initial pose and locks the bulb", bool(s["success"]))
+numbers.record("single.search_time_s", s["search_time_s"], tol=0.5, rel=0.3, quiet=True)
+numbers.record("single.registration_error_mm", s["registration_error_mm"], tol=0.3, quiet=True)
+numbers.record("single.registration_error_deg", s["registration_error_deg"], tol=0.3, quiet=True)
+
+# %% [markdown]
+# Fig. 7 right: the displaced cloud $P_1$ and the positional part of the ergodic search (the commanded lateral
+# positions in the mouth's plane, up to the detection; the angle, the coordinate that matters, is not drawn).
+
+# %%
+space = result.space
+positions = np.array([space.pose(x)[0] for x in result.path])
+plots.plot_cloud_with_search(result.cloud, positions, save="fig7_right_displaced_cloud_search");
+
+# %% [markdown]
+# Fig. 8 left: the FR3 holding the bulb in the casing during the insertion (PyBullet's offscreen renderer).
+# Fig. 8 right: the phase and the commanded invariances of the insertion from the found pose — first the
+# translation along the axis ($\nu$), then the turn about it ($\omega_x$).
+
+# %%
+plots.fig8_left_bulb_scene(pictures["scene"], save="fig8_left_bulb_scene");
+plots.fig8_right_invariances_bulb(result.run, s["search_time_s"], save="fig8_right_invariances_bulb");
+
+# %% [markdown]
+# The whole run in Meshcat (search, insertion, lock), embedded as static HTML so that it plays in the saved
+# notebook without a server.
+
+# %%
+scene.publish_animation(repetitions=2)
+print(f"{scene.n_frames} frames recorded")
+scene.show(height=480)
+
+# %% [markdown]
+# ## 3. Ergodic search, GMM sampling and spiral search
+#
+# The same seeded plate poses, grasp errors and camera noise for every method (seed $k$ is the same trial
+# setting in each column), the same speed limit of the searcher and the same start at the prior's mean. A trial
+# succeeds when the initial pose is found within the search limit (30 s; shorter in FAST mode, printed below)
+# and the bulb is then locked. The trials run over a process pool (`sweep.run_sweep`) and the table is written
+# as CSV beside the figure.
+
+# %%
+SEEDS = pick(30, 2)
+LIMIT = pick(30.0, 10.0)
+limits = {"search_limit": LIMIT, "t_max": LIMIT + 10.0}
+print(f"{SEEDS} seeds per method, search limit {LIMIT:g} s")
+csv_path = figures_dir() / "bulb_search_time.csv"
+table = sweep.run_sweep(bulb.run_trial, list(bulb.METHODS), [0.0], SEEDS, csv_path=csv_path, desc="bulb trials",
+                        **limits)
+rows = []
+for method in bulb.METHODS:
+    group = [r for r in table if r["method"] == method]
+    times = np.array([r["search_time_s"] for r in group if r["search_time_s"] is not None], dtype=float)
+    rows.append({"method": method, "n": len(group), "found": len(times),
+                 "locked": sum(bool(r["success"]) for r in group),
+                 "mean_s": float(times.mean()) if len(times) else float("nan"),
+                 "median_s": float(np.median(times)) if len(times) else float("nan"),
+                 "reg_mm_max": max(r["registration_error_mm"] or 0.0 for r in group),
+                 "reg_deg_max": max(r["registration_error_deg"] or 0.0 for r in group)})
+display(Markdown(sweep.markdown_table(rows, {
+    "method": "method", "n": "trials", "found": "found in time", "locked": "locked", "mean_s": ("mean [s]", ".1f"),
+    "median_s": ("median [s]", ".1f"), "reg_mm_max": ("max reg. error [mm]", ".2f"),
+    "reg_deg_max": ("max reg. error [deg]", ".2f")})))
+for row in rows:
+    key = f"methods.{row['method']}"
+    numbers.record(f"{key}.found_rate", row["found"] / row["n"], tol=0.01, quiet=True)
+    numbers.record(f"{key}.locked_rate", row["locked"] / row["n"], tol=0.01, quiet=True)
+    if np.isfinite(row["mean_s"]):
+        numbers.record(f"{key}.mean_search_s", row["mean_s"], tol=0.5, rel=0.2, quiet=True)
+        numbers.record(f"{key}.median_search_s", row["median_s"], tol=0.5, rel=0.2, quiet=True)
+numbers.claim("every registration of the sweep is within 2 mm and 2 deg of the ground truth",
+              all((r["registration_error_mm"] or 99) < 2.0 and (r["registration_error_deg"] or 99) < 2.0
+                  for r in table))
+plots.bulb_search_time(table, limit=LIMIT, save="bulb_search_time");
+
+# %% [markdown]
+# ## 4. The housing held by a hand
+#
+# The casing is now a driven body, moved through the dynamics by a seeded band-limited random motion (the
+# operator motion of the wire experiment): a rotation about the mouth's centre of the given amplitude in
+# degrees and a translation of the same number in millimetres, from the start of the search to the lock. The
+# driven housing moves through its velocity (the contacts see it): `tests/test_bulb.py` checks that the body's
+# velocity equals the finite difference of its poses and the commanded one.
+
+# %%
+AMPLITUDES = pick([1.0, 2.0, 4.0], [2.0])
+MOTION_SEEDS = pick(10, 2)
+motion_table = sweep.run_sweep(bulb.run_trial, ["ergodic"], AMPLITUDES, MOTION_SEEDS,
+                               csv_path=figures_dir() / "bulb_success_vs_motion.csv", desc="moving housing", **limits)
+static = [dict(r, amplitude_deg=0.0) for r in table if r["method"] == "ergodic"][:MOTION_SEEDS]
+motion_summary = sweep.summarize(static + motion_table)
+display(Markdown(sweep.markdown_table(motion_summary, {
+    "amplitude_deg": ("amplitude [deg, mm]", "g"), "n": "trials", "successes": "locked",
+    "success_rate": ("rate", ".2f"), "ci_low": ("95 % low", ".2f"), "ci_high": ("95 % high", ".2f")})))
+for row in motion_summary:
+    numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=0.01, quiet=True)
+failures = sorted({str(r["failure"]) for r in motion_table if not r["success"]})
+print("failures:", failures if failures else "none")
+plots.bulb_success_vs_motion(motion_summary, save="bulb_success_vs_motion");
+
+# %% [markdown]
+# ## 5. Speed
+#
+# The real-time factor of the single trial above (simulated time over the wall time of the episode loop, and
+# per control period without the preemptions of a shared machine); `python -m pitrepro bench bulb` measures the
+# whole trial (world, capture, registration, search, insertion).
+
+# %%
+print(f"single trial: {s['real_time_factor']:.1f} x real time over the loop, "
+      f"{s['real_time_factor_median']:.1f} x per period (median); registration {s['registration_s']:.2f} s")
+if live_kernel():
+    print("live kernel: the Meshcat scene above also runs live at", scene.url)
