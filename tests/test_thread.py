@@ -149,6 +149,20 @@ def test_thread_moves_with_a_driven_rod():
         world.close()
 
 
+def test_a_lead_in_catches_the_ring_only_at_the_threads_start():
+    """With ``capture_depth`` the ring placed 2 mm into the thread is not caught (a real thread catches at its
+    start); placed within the lead-in it is, and without a lead-in anywhere on the thread."""
+    for depth, s, caught in ((1e-3, THREAD_START + 0.002, False), (1e-3, THREAD_START + 0.0005, True),
+                             (None, THREAD_START + 0.002, True)):
+        spec = ThreadSpec(pitch=0.005, turns=2.5, capture_depth=depth)
+        world, rod = _world(spec)
+        try:
+            _place(world, s)
+            assert world.thread_state(rod).engaged == caught, (depth, s)
+        finally:
+            world.close()
+
+
 def test_thread_spec_rejects_bad_input():
     with pytest.raises(ValueError, match="pitch"):
         ThreadSpec(pitch=0.0)
@@ -156,6 +170,9 @@ def test_thread_spec_rejects_bad_input():
         ThreadSpec(turns=float("nan"))
     with pytest.raises(ValueError, match="seat_tolerance"):
         ThreadSpec(pitch=0.001, turns=0.2, seat_tolerance=5e-4)
+    for depth in (0.0, -1e-3, float("nan"), 1.0):
+        with pytest.raises(ValueError, match="capture_depth"):
+            ThreadSpec(capture_depth=depth)
     world = World(WorldConfig(tool="ring"))
     try:
         with pytest.raises(ValueError, match="shorter than the rod"):

@@ -73,3 +73,29 @@ def test_bad_tools_are_rejected():
         tools.ring(segments=4)
     with pytest.raises(ValueError, match="tool must be"):
         WorldConfig(tool="bulb")
+
+
+def test_the_bracket_ring_is_turned_about_its_own_axis_by_joint_7():
+    """The bracket ring's axis is the hand's z axis, its centre ``side`` off that axis: turning joint 7 alone by
+    an angle turns the ring by that angle about an axis parallel to its own, and its centre on a circle of
+    radius ``side`` about joint 7's axis."""
+    ring = tools.bracket_ring(side=0.05, roll=0.7)
+    with World(WorldConfig(tool=ring)) as w:
+        q = np.array(fr3.HOME_Q)
+        w.reset(q)
+        p0, q0 = w.tool_pose()
+        hand_p, hand_q = w._hand_pose()
+        axis = Q.rotate(hand_q, np.array([0.0, 0.0, 1.0]))
+        assert np.allclose(Q.rotate(q0, np.array([1.0, 0.0, 0.0])), axis, atol=1e-6)  # ring axis = hand z
+        offset = p0 - hand_p
+        assert np.linalg.norm(offset - (offset @ axis) * axis) == pytest.approx(0.05, abs=1e-6)
+        angle = 2.0
+        w.reset(q + np.r_[np.zeros(6), angle])
+        p1, q1 = w.tool_pose()
+        turn = Q.to_rotation_vector(Q.multiply(Q.conjugate(q0), q1))  # in the ring's frame
+        assert np.allclose(turn, [angle, 0.0, 0.0], atol=1e-6)
+        assert np.linalg.norm(p1 - p0) == pytest.approx(2 * 0.05 * np.sin(angle / 2), abs=1e-6)
+    with pytest.raises(ValueError, match="side"):
+        tools.bracket_ring(side=0.005)
+    with pytest.raises(ValueError, match="roll"):
+        tools.bracket_ring(roll=float("nan"))

@@ -4,9 +4,10 @@ one end and screws it onto the thread at the rod's free end, while an operator m
 A scenario of :func:`pitrepro.experiments.episode.run_episode`:
 
 1. **Demonstration** (:func:`demonstration`): the kinesthetic-teaching stand-in of :func:`pitrepro.data.ring_on_wire_demo`
-   on the rod's own shape at its home pose (any :class:`pitrepro.wire.Wire`; default
-   :func:`pitrepro.sim.scene.demo_wire`): slide, pause, screw :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH`
-   onto the thread, hold; with sensor noise. Encoded once as an :class:`~pitrepro.representation.InvariantPolicy`.
+   on the rod's own shape at its home pose (any :class:`pitrepro.wire.Wire`; default :func:`wire_rod`): slide,
+   pause, screw :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH` onto the thread, hold; with sensor noise.
+   Encoded once as an :class:`~pitrepro.representation.InvariantPolicy`. The ring is held on a bracket with its
+   axis along joint 7 (:func:`ring_tool`), and the thread is half a turn: see :data:`THREAD_TURNS` for why.
 2. **World** (:func:`build_world`): the rod (driven through the dynamics, :meth:`pitrepro.sim.scene.Rod.drive`)
    with the thread at its free end, placed with a rigid displacement about its clamp (unknown to the robot); the
    ring starts threaded on the placed rod at arc length 0.
@@ -48,9 +49,33 @@ from pitrepro.representation import InvariantPolicy
 from pitrepro.wire import Wire
 
 #: Advance of the thread at the rod's free end per turn, m.
-THREAD_PITCH = 0.005
-#: Turns of the thread (so ``THREAD_PITCH * THREAD_TURNS`` = 12.5 mm of thread).
-THREAD_TURNS = 2.5
+THREAD_PITCH = 0.01
+#: Turns of the thread (so ``THREAD_PITCH * THREAD_TURNS`` = 5 mm of thread).
+#:
+#: Why half a turn (the issue suggested 2-3 turns of 5 mm): the ring is turned about its own axis, and on the
+#: FR3 only joint 7 turns the hand about an axis without swinging the arm. Joint 7 spans 6.03 rad, less than
+#: one turn, so no single grasp can screw a ring several turns; with the ring's axis across the hand (the
+#: default :func:`pitrepro.sim.tools.ring`) a turn about the rod makes the hand circle the rod and joint 6 hits
+#: its limit after about 0.4 turn. The ring is therefore held on a bracket with its axis parallel to joint 7
+#: (:func:`pitrepro.sim.tools.bracket_ring`, :data:`GRASP_ROLL`) and the thread is half a turn: what the arm can
+#: screw with joint 7 from a start that leaves it room (notebook 05 prints the measured margin).
+THREAD_TURNS = 0.5
+#: The thread catches the ring only within this of its start, m (a lead-in: pushed deeper without turning, the
+#: ring meets the thread's flank, :mod:`pitrepro.sim.thread`).
+LEAD_IN = 1e-3
+#: The lead-in catches a ring whose axis is within this of the thread's, rad (its chamfer): on the bent rod the
+#: ring arrives tilted by up to about 20 degrees inside its 1.5 mm clearance.
+CAPTURE_ANGLE = 0.5
+#: Seated within this of the thread's end stop, m (at the 10 mm pitch, 0.2 mm is 7 degrees of turn).
+SEAT_TOLERANCE = 2e-4
+#: Stiffness of the helical constraint, N/m (near the explicit step's limit on the 0.2 kg ring at 1 kHz: a push
+#: without turning advances the ring 1 mm per 150 N).
+THREAD_STIFFNESS = 1.5e5
+#: Roll of the bracket ring about the hand's axis (rad, :func:`pitrepro.sim.tools.bracket_ring`): chosen so that
+#: joint 7 starts the screw near the lower part of its range and the half turn stays inside it.
+GRASP_ROLL = float(np.radians(240.0))
+#: Joint posture the inverse kinematics of the start pose begins from (the hand pointing forward, joint 7 low).
+Q_START = (0.0, 0.0, 0.0, -2.0, 0.0, 2.5, 0.0)
 #: The executor of the wire experiment: at the end of the policy it presses on along the rod until the ring is
 #: stalled (seated) instead of stopping where the measured phase ends (:class:`pitrepro.execution.ExecutorParams`).
 EXECUTOR = ExecutorParams(end_push=0.005)
@@ -67,7 +92,7 @@ class WireScenario:
     is a shortcut for a :class:`~pitrepro.experiments.disturbances.Sinusoid` about ``sway_axis``.
     """
 
-    wire: Wire | None = None  #: the rod's shape at its home pose (default :func:`pitrepro.sim.scene.demo_wire`)
+    wire: Wire | None = None  #: the rod's shape at its home pose (default :func:`wire_rod`)
     rod_rotation_deg: tuple = (0.0, 0.0, 0.0)  #: static rotation vector of the rod about its clamp, world, deg
     rod_translation: tuple = (0.0, 0.0, 0.0)  #: static shift of the clamp, world, m
     operator: object = None  #: motion of the rod about its clamp during the run (None: static)
@@ -113,11 +138,7 @@ class WireScenario:
 
     def rod_wire(self) -> Wire:
         """The rod's shape at its home pose."""
-        if self.wire is not None:
-            return self.wire
-        from pitrepro.sim import scene
-
-        return scene.demo_wire()
+        return wire_rod() if self.wire is None else self.wire
 
     def motion(self):
         """The operator's motion (None for a static rod)."""
@@ -128,6 +149,28 @@ class WireScenario:
 
             return Sinusoid(self.sway_amplitude_deg, self.sway_period, self.sway_axis)
         return None
+
+
+def wire_rod() -> Wire:
+    """The experiment's rod: the shape of :func:`pitrepro.sim.scene.demo_wire` (0.15 m straight, then a 0.2 m arc
+    of radius 0.15 m), clamped at (0.5, 0, 0.5) m, running forward (world +x) and bending down.
+
+    Placed so that the FR3 can hold the ring with its axis along the hand's approach axis all along the rod and
+    turn it half a turn at the end (the demo rod of the earlier notebooks runs across the robot at 0.3 m height,
+    where the hand pointing along the rod's end is out of reach).
+    """
+    from pitrepro.sim import scene
+
+    shape = scene.demo_wire()
+    about_x = np.array([math.cos(-math.pi / 4), math.sin(-math.pi / 4), 0.0, 0.0])  # frame y: down, z: world +y
+    return Wire(list(shape.segments), (0.5, 0.0, 0.5), about_x)
+
+
+def ring_tool(friction: float = 0.3):
+    """The ring on its bracket (:func:`pitrepro.sim.tools.bracket_ring` at :data:`GRASP_ROLL`)."""
+    from pitrepro.sim.tools import bracket_ring
+
+    return bracket_ring(roll=GRASP_ROLL, friction=friction)
 
 
 def _check_wire(wire):
@@ -142,27 +185,28 @@ def _check_wire(wire):
 
 # ------------------------------------------------------------------------------------------ the demonstration
 #: How far the demonstrator pushes the ring onto the thread's start before turning, m (see :func:`demonstration`).
-PUSH_IN = 0.006
+PUSH_IN = LEAD_IN
 #: Duration of the demonstrated screw, s.
-SCREW_DURATION = 2.5
+SCREW_DURATION = 1.5
 
 
 def demonstration(wire: Wire | None = None, seed: int = 7, slide_duration: float = 5.0,
                   screw: bool = True, push_in: float = PUSH_IN) -> Demo:
     """The noisy demonstration on the rod's shape at its home pose: slide, pause 0.3 s, screw
-    :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH` in 2.5 s (``screw=False``: no screw), hold 0.3 s;
+    :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH` in :data:`SCREW_DURATION` (``screw=False``: no screw),
+    hold 0.3 s;
     ``seed`` draws the sensor noise.
 
     The demonstrator presses the ring onto the thread as the turning starts: the slide ends ``push_in`` past the
     thread's start and the screw's advance of ``THREAD_TURNS * THREAD_PITCH`` follows (the demonstration's curve
     is the rod's, extended straight by ``push_in`` at its free end). What the robot then executes, the same
-    press, is what makes the ring catch the thread even when the phase of the slide ends a few mm early; the
-    thread itself stops the ring at its end (the remaining ``push_in`` is a preload on the end stop).
+    press, is what makes the ring catch the thread's lead-in (:data:`LEAD_IN`) even when the phase of the slide
+    ends early; the thread itself stops the ring at its end (the remaining ``push_in`` is a preload on the end
+    stop).
     """
-    from pitrepro.sim import scene
     from pitrepro.wire import Line
 
-    wire = scene.demo_wire() if wire is None else wire
+    wire = wire_rod() if wire is None else wire
     _check_wire(wire)
     if not (math.isfinite(push_in) and 0.0 <= push_in <= 0.01):
         raise ValueError(f"push_in must be in [0, 0.01] m, got {push_in!r}")
@@ -194,21 +238,31 @@ def _default_demo(seed: int):
 # ------------------------------------------------------------------------------------------ world and measurement
 def build_world(scenario: WireScenario, seed: int = 0):
     """The FR3 with the ring threaded at arc length 0 on the placed rod; returns ``(world, rod)``."""
+    from pitrepro.sim import fr3
     from pitrepro.sim.world import World, WorldConfig
 
-    world = World(WorldConfig(tool="ring", seed=seed, tool_friction=scenario.tool_friction))
+    world = World(WorldConfig(tool=ring_tool(scenario.tool_friction), seed=seed))
     try:
         kwargs = {}
         if scenario.thread:
             from pitrepro.sim.thread import ThreadSpec
 
-            kwargs["thread"] = ThreadSpec(pitch=THREAD_PITCH, turns=THREAD_TURNS)
+            kwargs["thread"] = ThreadSpec(pitch=THREAD_PITCH, turns=THREAD_TURNS, seat_tolerance=SEAT_TOLERANCE,
+                                          stiffness=THREAD_STIFFNESS, capture_depth=LEAD_IN,
+                                          capture_angle=CAPTURE_ANGLE)
         rod = world.add_rod(scenario.rod_wire(), radius=scenario.rod_radius, **kwargs)
         wire = rod.wire
         dq = Q.from_rotation_vector(np.radians(np.asarray(scenario.rod_rotation_deg, dtype=float)))
         rod.set_pose(np.asarray(wire.position) + np.asarray(scenario.rod_translation, dtype=float),
                      Q.multiply(dq, wire.quaternion))
-        world.reset_tcp(*rod.current_wire().frame(0.0), actual=True)
+        start = rod.current_wire().frame(0.0)
+        for attempt, q_start in enumerate((Q_START, fr3.HOME_Q[:6].tolist() + [Q_START[6]])):
+            try:
+                world.reset_tcp(*start, actual=True, q_start=q_start, max_iterations=600)
+                break
+            except ValueError:
+                if attempt == 1:
+                    raise
     except BaseException:
         world.close()
         raise
@@ -328,6 +382,10 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         "arc_length_reached_m": float(m["arc_length"][-1]),
         "rod_length_m": scenario_length(run),
         "turns_executed": float((turns[-1] - turns[0]) / (2 * math.pi)),
+        # the ring's position along the helix in turns from the thread's start (the thread state), and the
+        # executed turn about the rod over the run against the demonstrated THREAD_TURNS
+        "screw_turns": float(m["turns"][-1]) if len(m["turns"]) else 0.0,
+        "screw_error_deg": float(360.0 * ((turns[-1] - turns[0]) / (2 * math.pi) - THREAD_TURNS)),
         "thread_advance_m": float(m["advance"][-1]),
         "misalignment_max_deg": float(np.max(m["misalignment_deg"])),
     }

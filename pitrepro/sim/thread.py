@@ -17,7 +17,8 @@ error ``e = a - pitch (psi - psi_0) / (2 pi)``::
 frictionless thread). At the thread's end (``a = length``) an end stop pushes back (``stop_stiffness``), so
 that turning further tightens the ring against it. "Seated" is ``a >= length - seat_tolerance`` while engaged.
 
-- **Engagement.** The ring engages when its centre enters the zone (``0 <= a <= length``) within
+- **Engagement.** The ring engages when its centre enters the zone (``0 <= a <= length``, or only the lead-in
+  ``0 <= a <= capture_depth`` when given: a real thread catches at its start) within
   ``capture_radius`` of the axis and with its x axis within ``capture_angle`` of ``t``; ``psi_0`` is set so
   that the helix error is zero at that moment (the thread catches wherever the ring is). Pushing without turning
   then meets the helix spring; turning at the pitch advances the ring. It disengages when it is turned back out
@@ -58,6 +59,8 @@ class ThreadSpec:
     capture_angle: float = 0.35  #: rad, ring axis within this angle of the thread axis to engage
     seat_tolerance: float = 5e-4  #: m, seated when within this of the end stop
     couple_arm: float = 0.01  #: m, half distance between the two forces of the torque couple
+    #: m, the ring engages only within this of the thread's start (a lead-in); None: anywhere on the thread
+    capture_depth: float | None = None
 
     def __post_init__(self):
         for name in ("pitch", "turns", "stiffness", "stop_stiffness", "capture_radius", "capture_angle",
@@ -67,6 +70,10 @@ class ThreadSpec:
                 raise ValueError(f"ThreadSpec.{name} must be a positive finite number, got {value!r}")
         if not (math.isfinite(self.damping) and self.damping >= 0):
             raise ValueError(f"ThreadSpec.damping must be >= 0, got {self.damping!r}")
+        if self.capture_depth is not None and not (isinstance(self.capture_depth, (int, float))
+                                                   and math.isfinite(self.capture_depth)
+                                                   and 0 < self.capture_depth <= self.length):
+            raise ValueError(f"ThreadSpec.capture_depth must be in (0, length], got {self.capture_depth!r}")
         if self.seat_tolerance >= self.length:
             raise ValueError(f"seat_tolerance {self.seat_tolerance} must be below the thread length {self.length}")
 
@@ -232,7 +239,8 @@ class Thread:
         if self._engaged:
             if a < -spec.capture_radius or radial > 2.0 * spec.capture_radius:
                 self._engaged = False
-        elif 0.0 <= a <= spec.length and radial < spec.capture_radius and aligned:
+        elif 0.0 <= a <= (spec.length if spec.capture_depth is None else spec.capture_depth) \
+                and radial < spec.capture_radius and aligned:
             self._engaged = True
             self._psi0 = psi - 2.0 * math.pi * a / spec.pitch
         if not self._engaged:

@@ -101,14 +101,17 @@ def _hand_tcp_z() -> float:
 
 
 def ring(inner_radius: float = 0.0065, wall: float = 0.004, segments: int = 16, offset: float = 0.03,
-         mass: float = 0.2, friction: float = 0.3, quaternion=(1.0, 0.0, 0.0, 0.0)) -> Tool:
+         mass: float = 0.2, friction: float = 0.3, quaternion=(1.0, 0.0, 0.0, 0.0), handle: float | None = None,
+         position=None) -> Tool:
     """The ring (sliding bearing): a ring bent from wire, hanging ``offset`` below the hand TCP on a handle.
 
     A polygonal torus of ``segments`` capsules of diameter ``wall`` whose axes form a regular n-gon of apothem
     ``inner_radius + wall / 2`` in the tool's y-z plane (the ring axis is tool x, along the rod it slides on), so
     the inner surface is at ``inner_radius`` mid-segment and ``(r + w/2)(1/cos(pi/n) - 1)`` further out at the
     joints; a massless box handle up to the fingers (tool -z, towards the hand). Inertia of a thin torus.
-    ``quaternion``: the ring frame's orientation in the hand frame (default: ring axis = hand x).
+    ``quaternion``: the ring frame's orientation in the hand frame (default: ring axis = hand x); ``handle``: the
+    handle's length from the ring's outer edge (default ``offset - (inner_radius + wall) + 0.01``); ``position``:
+    the ring centre in the hand frame (default ``offset`` beyond the TCP on the hand's z axis).
     """
     r, w, n = float(inner_radius), float(wall), int(segments)
     if not (r > 0 and w > 0 and offset > 0):
@@ -123,16 +126,48 @@ def ring(inner_radius: float = 0.0065, wall: float = 0.004, segments: int = 16, 
         qk = np.array([np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0])  # about x: capsule z -> tangent
         shapes.append(("capsule", (w / 2, length), apothem * np.array([0.0, np.cos(theta), np.sin(theta)]), qk))
     top = r + w
-    handle = offset - top + 0.01
+    handle = offset - top + 0.01 if handle is None else float(handle)
+    if not (np.isfinite(handle) and handle > 0):
+        raise ValueError(f"handle must be positive, got {handle}")
     shapes.append(("box", (w / 2, 0.004, handle / 2), (0.0, 0.0, -(top + handle / 2)), (1.0, 0.0, 0.0, 0.0)))
     # thin torus of major radius R and tube radius a: I_axis = m (R^2 + 3/4 a^2), I_diameter = m (R^2/2 + 5/8 a^2)
     a = w / 2
     ix, iyz = mass * (apothem ** 2 + 0.75 * a ** 2), mass * (0.5 * apothem ** 2 + 0.625 * a ** 2)
     quaternion = Q.check_unit(quaternion, "ring quaternion")
     # the ring's centre lies offset below the TCP along the hand's z axis whatever the ring's orientation
+    position = np.array([0.0, 0.0, _hand_tcp_z() + offset]) if position is None else np.asarray(position, float)
     return Tool(name="ring", shapes=shapes, mass=mass, com=np.zeros(3), inertia=(ix, iyz, iyz, 0.0, 0.0, 0.0),
-                position=np.array([0.0, 0.0, _hand_tcp_z() + offset]), quaternion=quaternion, friction=friction,
+                position=position, quaternion=quaternion, friction=friction,
                 meta={"inner_radius": r, "wall": w, "segments": n, "offset": offset})
+
+
+#: Sideways offset of the bracket ring's centre from the hand's z axis (:func:`bracket_ring`), m.
+BRACKET_SIDE = 0.05
+
+
+def bracket_ring(side: float = BRACKET_SIDE, reach: float = 0.0, roll: float = 0.0, inner_radius: float = 0.0065,
+                 wall: float = 0.004, segments: int = 16, mass: float = 0.2, friction: float = 0.3) -> Tool:
+    """The ring held on a bracket beside the fingers, its axis parallel to the hand's approach axis (joint 7).
+
+    The ring's centre is ``side`` m along the hand's -x axis from the hand's z axis and ``reach`` m beyond the
+    TCP along it; a handle (the bracket) runs from the ring's edge along the hand's +x axis to the hand's axis.
+    The tool frame's x axis (the ring axis, along the rod) is the hand's z axis and its z axis the hand's -x
+    (the bracket points "up" in the ring's frame, as the default ring's handle); ``roll`` (rad) turns the
+    bracket and the ring about the hand's z axis (it sets where joint 7 is for a given ring pose). A rod threaded through the ring
+    passes beside the fingers and the hand (at ``side`` from its axis) instead of through them, and a turn of
+    the ring about its own axis is a turn of joint 7 with the wrist carried around the ring on a circle of
+    radius ``side`` (the FR3's joint 7 spans 6.03 rad: less than one turn per grasp).
+    """
+    side, reach = float(side), float(reach)
+    if not (np.isfinite(side) and side > inner_radius + wall + 0.01):
+        raise ValueError(f"side must exceed the ring's outer radius plus 10 mm, got {side}")
+    roll = float(roll)
+    if not (np.isfinite(reach) and np.isfinite(roll)):
+        raise ValueError(f"reach and roll must be finite, got {reach}, {roll}")
+    about_z = np.array([np.cos(roll / 2), 0.0, 0.0, np.sin(roll / 2)])
+    return ring(inner_radius, wall, segments, offset=side, mass=mass, friction=friction,
+                quaternion=Q.multiply(about_z, X_ALONG_HAND_Z), handle=side - (inner_radius + wall),
+                position=(-side * np.cos(roll), -side * np.sin(roll), _hand_tcp_z() + reach))
 
 
 def rod_tip(radius: float = 0.006, length: float = 0.08, protrusion: float = 0.05, mass: float = 0.2,
