@@ -249,6 +249,23 @@ for name, run in runs.items():
     numbers.record(f"single.{name}.screw_turns", summary_row["screw_turns"], tol=0.05, quiet=True)
 
 # %% [markdown]
+# The paper's replays were executed on the rod where they were taught. The same two replays on the rod exactly at
+# its taught pose (no placement error, static):
+
+# %%
+from pitrepro.control import AICParameters  # noqa: E402
+
+at_home = {"replay": wire.run_replay_on_rod(demo, wire.WireScenario(t_max=float(demo.t[-1]) + 4.0)),
+           "replay_aic": wire.run_replay_on_rod(demo, wire.WireScenario(t_max=float(demo.t[-1]) + 4.0),
+                                                AICParameters(), invariances=True)}
+for name, run in at_home.items():
+    o = run.summary()
+    print(f"({LETTERS[name]}) {name:10s} on the taught rod: "
+          f"{'seated at %.2f s' % o['time_to_seat_s'] if o['success'] else 'fails: ' + str(o['failure'])}, "
+          f"p99 contact force {o['contact_force_p99_N']:.1f} N, turn {o['screw_error_deg']:+.1f} deg")
+    numbers.record(f"taught_rod.{name}.success", bool(o["success"]), quiet=True)
+
+# %% [markdown]
 # ## 4. Meshcat animation of run (d)
 #
 # The scene mirrors every PyBullet body (the FR3 meshes, the ring, the rod and its thread) and plays the

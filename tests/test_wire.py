@@ -154,3 +154,16 @@ def test_the_policy_seats_the_ring_with_the_demonstrated_half_turn_and_the_moved
     assert margin > 0.5
     c = wire.run_condition("replay_aic_moving", 12.0, 0).summary()
     assert not c["success"] and c["failure"].startswith("command ended")
+
+
+def test_the_replay_with_the_aic_seats_only_on_the_rod_where_it_was_taught():
+    """Condition (b) on the rod exactly at its taught pose seats the ring (measured at 7.9 s, turn -4°); with
+    the seeded 2 mm / 2° placement error of seed 0 it stops short of the thread's lead-in (measured 4.9 mm
+    before the rod's end)."""
+    demo, _ = wire._default_demo(7)
+    home = run_replay_on_rod(demo, WireScenario(t_max=float(demo.t[-1]) + 4.0), AICParameters(),
+                             invariances=True).summary()
+    assert home["success"], home["failure"]
+    assert abs(home["screw_error_deg"]) < 10.0
+    placed = wire.run_condition("replay_aic", 0.0, 0).summary()
+    assert not placed["success"] and placed["failure"].startswith("command ended")
