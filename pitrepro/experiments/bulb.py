@@ -106,7 +106,7 @@ class BulbScenario:
     approach_speed: float = 0.01  #: of the spring target along the axis, m/s
     press_depth: float = 0.004  #: spring target beyond the taught initial pose along the axis, m
     press_stiffness: float = 400.0  #: axial stiffness of the search, N/m
-    policy_press: float = 2.0  #: axial force the AIC's force feedback keeps on the bulb during the policy, N
+    policy_press: float = 3.0  #: axial force the AIC's force feedback keeps on the bulb during the policy, N
     lateral_stiffness: float = 100.0  #: lateral stiffness of the search, N/m
     twist_stiffness: float = 2.0  #: stiffness about the axis in the search, N m/rad
     tilt_stiffness: float = 0.3  #: stiffness of the tilt in the search, N m/rad
@@ -132,8 +132,9 @@ class BulbScenario:
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         _finite(self.housing_amplitude, "housing_amplitude", 0.0, 10.0)
         for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_limit", "t_max",
-                     "standoff", "approach_speed", "press_depth", "press_stiffness", "policy_press", "lateral_stiffness",
-                     "twist_stiffness", "tilt_stiffness", "contact_force", "drop_threshold", "force_limit", "hold"):
+                     "standoff", "approach_speed", "press_depth", "press_stiffness", "policy_press",
+                     "lateral_stiffness", "twist_stiffness", "tilt_stiffness", "contact_force", "drop_threshold",
+                     "force_limit", "hold"):
             _finite(getattr(self, name), name, positive=True)
         _finite(self.expected_rest, "expected_rest", -0.01, 0.01)
         _finite(self.grasp_max_deg, "grasp_max_deg", 0.0, 20.0)
@@ -155,20 +156,26 @@ class BulbScenario:
 
 # ------------------------------------------------------------------------------------------ teaching
 #: Durations (s) of the demonstration: insert, pause, turn, hold.
-DEMO_TIMES = (1.0, 0.3, 1.2, 0.4)
+DEMO_TIMES = (1.0, 0.5, 1.2, 0.4)
+#: How far beyond the groove depth the demonstrator pushes the bulb before turning, m (see :func:`demonstration`).
+PUSH_IN = 0.001
 
 
 def demonstration(casing: CasingGeometry = CasingGeometry(), plate: PlatePose = TEACHING_PLATE, seed: int = 7,
-                  dt: float = 1e-3, position_noise: float = 5e-6, orientation_noise: float = 5e-5) -> Demo:
+                  dt: float = 1e-3, position_noise: float = 5e-6, orientation_noise: float = 5e-5,
+                  push_in: float = PUSH_IN) -> Demo:
     """The noisy demonstration at the teaching pose: from the casing frame (pins in the mouth's plane, over the
-    slots) insert to the groove depth with a minimum-jerk profile, pause, turn by the lock angle about the
+    slots) insert to ``push_in`` beyond the groove depth with a minimum-jerk profile (the demonstrator presses
+    the pins onto the bottom of the slots; the casing stops them there), pause, turn by the lock angle about the
     axis, hold (:data:`DEMO_TIMES`)."""
+    if not (math.isfinite(push_in) and 0.0 <= push_in <= 0.003):
+        raise ValueError(f"push_in must be in [0, 3] mm, got {push_in!r}")
     from pitrepro.data import _minimum_jerk
 
     C = casing_frame(plate, casing)
     insert, pause, turn, hold = DEMO_TIMES
     t = np.arange(int(round(sum(DEMO_TIMES) / dt)) + 1) * dt
-    depth = casing.groove_depth * _minimum_jerk(t / insert)
+    depth = (casing.groove_depth + push_in) * _minimum_jerk(t / insert)
     angle = casing.lock_angle * _minimum_jerk((t - insert - pause) / turn)
     rng = np.random.default_rng(seed)
     positions = C[:3, 3] + np.outer(depth, C[:3, 0]) + rng.normal(scale=position_noise, size=(len(t), 3))

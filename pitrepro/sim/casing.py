@@ -8,8 +8,8 @@ into the bore; the two axial slots at the ``+y`` and ``-y`` sides):
   faces sit at the bore radius;
 - two axial slots, cut through the wall from the mouth down to the groove, ``slot_width`` wide (the pin diameter
   plus the gap clearance), parallel-sided;
-- a circumferential groove through the wall, ``groove_width`` long axially, turning by ``lock_angle`` (one polygon
-  side, ``360° / n_sides``) towards ``+z`` from each slot: a bulb turned by ``lock_angle`` about ``+x`` at the
+- a circumferential groove through the wall, ``groove_width`` long axially (the pin plus ``groove_clearance``),
+  turning by ``lock_angle`` (one polygon side, ``360° / n_sides``) towards ``+z`` from each slot: a bulb turned by ``lock_angle`` about ``+x`` at the
   groove depth has its pins under the wall of the mouth layer, i.e. locked;
 - a bottom disc, and an asymmetric mount block on the ``+z`` side (it resolves the half-turn symmetry of the two
   slots for the registration, :mod:`pitrepro.vision.registration`).
@@ -52,7 +52,10 @@ class CasingGeometry:
     pin_diameter : float
         Diameter of the bulb's radial pins.
     pin_clearance : float
-        How much wider than the pin the slots and the groove are (0.3-0.5 mm).
+        How much wider than the pin the slots are (0.3-0.5 mm).
+    groove_clearance : float
+        How much longer (axially) than the pin the groove is: the pins turn into it even with the bulb tilted in
+        its bore's clearance.
     wall : float
         Radial wall thickness.
     mouth_depth : float
@@ -71,6 +74,7 @@ class CasingGeometry:
     radial_clearance: float = 0.00025
     pin_diameter: float = 0.002
     pin_clearance: float = 0.0004
+    groove_clearance: float = 0.001
     wall: float = 0.003
     mouth_depth: float = 0.005
     below_groove: float = 0.009
@@ -85,6 +89,8 @@ class CasingGeometry:
                 raise ValueError(f"CasingGeometry.{name} must be positive, got {value}")
         if not (np.isfinite(self.radial_clearance) and 0 < self.radial_clearance <= 3e-4):
             raise ValueError(f"CasingGeometry.radial_clearance must be in (0, 0.3 mm], got {self.radial_clearance}")
+        if not (np.isfinite(self.groove_clearance) and 3e-4 <= self.groove_clearance <= 2e-3):
+            raise ValueError(f"CasingGeometry.groove_clearance must be in [0.3, 2] mm, got {self.groove_clearance}")
         if not (np.isfinite(self.pin_clearance) and 3e-4 <= self.pin_clearance <= 5e-4):
             raise ValueError(f"CasingGeometry.pin_clearance must be in [0.3, 0.5] mm, got {self.pin_clearance}")
         if int(self.n_sides) != self.n_sides or not 12 <= self.n_sides <= 24 or self.n_sides % 2:
@@ -110,8 +116,8 @@ class CasingGeometry:
 
     @property
     def groove_width(self) -> float:
-        """Axial length of the circumferential groove."""
-        return self.slot_width
+        """Axial length of the circumferential groove: pin diameter + groove clearance."""
+        return self.pin_diameter + self.groove_clearance
 
     @property
     def lock_angle(self) -> float:
