@@ -117,7 +117,7 @@ def on_frame(world, t):
     scene.capture(world, t)
     found = tasks[0].found_at if tasks else None
     if "scene" not in pictures and found is not None and t > found + 0.5:
-        pictures["scene"] = render(world, yaw=60.0, pitch=-20.0, width=640, height=480, robot_links="all")
+        pictures["scene"] = render(world, yaw=60.0, pitch=-20.0, width=640, height=480, robot_links=(5, 6, 7))
 
 
 plate = PlatePose.random(np.random.default_rng([SEED, 5]))
