@@ -225,3 +225,24 @@ def test_driven_housing_moves_through_its_velocity():
         assert np.abs(v - finite_difference).max() < 1e-6
         assert np.abs(v - c)[500:].max() < 5e-5
         assert max(errors[500:]) < 1e-6
+
+
+@pytest.mark.parametrize("method", experiment.METHODS)
+def test_each_searchers_path_starts_at_the_mean_and_keeps_the_speed_limit(method):
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([0.6, 0.4], [[0.0, 0.0, 0.0], [1.0, -1.0, 2.0]],
+                              [np.diag([9.0, 9.0, 12.0]), np.diag([6.0, 9.0, 9.0])])
+    space = SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]))
+    path = experiment.SearchPath(space, method, 5.0, 6.0, np.random.default_rng(0))
+    samples = np.array([path.at(i) for i in range(path.n)])
+    assert np.allclose(samples[0], mixture.mean())
+    step = np.linalg.norm(np.diff(samples, axis=0), axis=1) / experiment.SEARCH_DT
+    assert step.max() <= 6.0 * (1 + 1e-9) and np.median(step) > 3.0  # it moves, within the limit
+    assert np.all(samples >= path.bounds[0] - 1e-9) and np.all(samples <= path.bounds[1] + 1e-9)
+    # computed on demand or at once: the same path
+    whole = experiment.search_path(space, method, 5.0, 6.0, np.random.default_rng(0))
+    assert np.allclose(whole, samples)
+    assert np.allclose(path.at(10 * path.n), samples[-1])  # held at the end
+    with pytest.raises(ValueError, match="method"):
+        experiment.SearchPath(space, "zigzag", 5.0, 6.0, np.random.default_rng(0))
