@@ -7,3 +7,7 @@
 - :mod:`pitrepro.experiments.disturbances` (operator motion) and :mod:`pitrepro.experiments.sweep` (seeded trials
   over any executor).
 """
+
+from pitrepro.config import import_quietly as _import_quietly
+
+_import_quietly("pybullet")  # pybullet prints its build time from C at import; keep it off the terminal

@@ -14,3 +14,7 @@
 
 Controllers never import this package; they see only :class:`pitrepro.robot.RobotState`.
 """
+
+from pitrepro.config import import_quietly as _import_quietly
+
+_import_quietly("pybullet")  # pybullet prints its build time from C at import; keep it off the terminal

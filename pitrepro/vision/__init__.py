@@ -7,3 +7,7 @@
 - :mod:`pitrepro.vision.prior`: 32 views at the teaching pose -> centres and principal axes -> a
   :class:`pitrepro.search.GaussianMixture` prior; moved by ``T_a T_b T_a^-1``.
 """
+
+from pitrepro.config import import_quietly as _import_quietly
+
+_import_quietly("pybullet")  # pybullet prints its build time from C at import; keep it off the terminal
