@@ -1,7 +1,8 @@
 """Command line: ``python -m pitrepro {figures,bench,fit} ...``.
 
 - ``figures [--fast] [--only NAME ...] [--check]``: execute the notebooks (all, or the named ones) and regenerate
-  ``figures/`` (``--fast``: short runs into ``build/figures-fast/``); stops at the first failing notebook with a
+  ``figures/`` (``--fast``: short runs into ``build/figures-fast/``), then write the offline HTML site of the notebooks
+  run (``build/site/``, :mod:`pitrepro.site`; ``--no-site`` to skip); stops at the first failing notebook with a
   non-zero exit status; ``--check`` then compares the recorded numbers with the committed ones
   (:mod:`pitrepro.numbers`) and exits 1 naming every number outside its tolerance.
 - ``bench [NAME ...] [--json]``: run benchmarks, print median / 99th-percentile figures.
@@ -30,6 +31,7 @@ def _figures(args) -> int:
     # the numbers files as they were before this run (for full runs: the committed ones)
     reference = {p.stem: p.read_text() for p in numbers_folder.glob("*.json")} if args.check else {}
     print(f"{len(sources)} notebook(s), {mode} mode; figures -> {figures_dir(args.fast)}", flush=True)
+    executed = []
     for source in sources:
         print(f"running {source.name} ({mode} mode) ...", flush=True)
         try:
@@ -37,7 +39,15 @@ def _figures(args) -> int:
         except NotebookError as error:
             print(f"FAILED: {source.name}\n{error}", file=sys.stderr)
             return 1
+        executed.append(target)
         print(f"  ok -> {target}", flush=True)
+    if not args.no_site:
+        from pitrepro.config import build_dir
+        from pitrepro.site import build_site
+
+        site = build_site(notebooks=executed, figures_dir=figures_dir(args.fast),
+                          out=build_dir() / ("site-fast" if args.fast else "site"))
+        print(f"site: {site}", flush=True)
     if not args.check:
         return 0
     failures = []
@@ -151,6 +161,9 @@ def main(argv=None) -> int:
     figures.add_argument("--fast", action="store_true",
                          help="short runs (sets PITREPRO_FAST=1); figures go to build/figures-fast/, never figures/")
     figures.add_argument("--only", nargs="+", metavar="NAME", help="notebook name or number prefix, e.g. 01")
+    figures.add_argument("--no-site", action="store_true",
+                         help="do not write the HTML site (build/site/, or build/site-fast/ with --fast) of the "
+                              "notebooks run")
     figures.add_argument("--check", action="store_true",
                          help="compare the numbers the notebooks record (figures/numbers/*.json) with those present "
                               "before the run; exit 1 naming every number outside its tolerance")

@@ -49,4 +49,8 @@ def test_03_adaptive_impedance_control(tmp_path):
 
 
 def test_04_ergodic_search(tmp_path):
-    _run_and_check("04_ergodic_search", tmp_path, needs_numbers=False)
+    _run_and_check("04_ergodic_search", tmp_path)
+
+
+def test_05_wire_experiment(tmp_path):
+    _run_and_check("05_wire_experiment", tmp_path)
