@@ -15,7 +15,9 @@ import sys
 
 
 def _figures(args) -> int:
-    import json
+    import shutil
+    import tempfile
+    from pathlib import Path
 
     from pitrepro import numbers
     from pitrepro.config import figures_dir, numbers_dir
@@ -28,8 +30,11 @@ def _figures(args) -> int:
         return 2
     mode = "fast" if args.fast else "full"
     numbers_folder = numbers_dir(args.fast)
-    # the numbers files as they were before this run (for full runs: the committed ones)
-    reference = {p.stem: p.read_text() for p in numbers_folder.glob("*.json")} if args.check else {}
+    # the numbers files as they were before this run (for full runs: the committed ones), kept aside for --check
+    reference = tempfile.TemporaryDirectory(prefix="pitrepro-numbers-") if args.check else None
+    if reference is not None:
+        for path in numbers_folder.glob("*.json"):
+            shutil.copy2(path, reference.name)
     print(f"{len(sources)} notebook(s), {mode} mode; figures -> {figures_dir(args.fast)}", flush=True)
     executed = []
     for source in sources:
@@ -50,18 +55,8 @@ def _figures(args) -> int:
         print(f"site: {site}", flush=True)
     if not args.check:
         return 0
-    failures = []
-    for source in sources:
-        fresh = numbers_folder / f"{source.stem}.json"
-        if source.stem not in reference:
-            if fresh.exists():
-                failures.append(f"{source.stem}: no numbers file before this run (commit {fresh})")
-            continue
-        if not fresh.exists():
-            failures.append(f"{source.stem}: this run wrote no numbers file")
-            continue
-        old = json.loads(reference[source.stem])
-        failures += numbers.compare(old, numbers.load(fresh))
+    with reference:
+        failures = numbers.check_dirs(Path(reference.name), numbers_folder, notebooks=[s.stem for s in sources])
     for line in failures:
         print(f"NUMBER CHANGED {line}", file=sys.stderr)
     print(f"numbers check: {'FAILED, ' + str(len(failures)) + ' problem(s)' if failures else 'ok'} "

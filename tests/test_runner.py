@@ -250,7 +250,7 @@ def test_figures_check_fails_naming_a_changed_number(tmp_path):
                               timeout=600)
 
     first = figures("1.5")
-    assert first.returncode == 1 and "no numbers file before this run" in first.stderr
+    assert first.returncode == 1 and "no committed numbers file" in first.stderr
     assert figures("1.55").returncode == 0  # within tol=0.1
     changed = figures("2.0")
     assert changed.returncode == 1
