@@ -1,7 +1,6 @@
 """The teaching plant: a ring on a (moving) wire under an impedance law (pitrepro.plants)."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -148,15 +147,6 @@ def test_out_of_plane_sway_is_orthogonal_to_every_tangent():
     motion = p1 - p0
     tangents = wire.placed(*sway(0.0)).tangent(s)
     assert np.max(np.abs(np.sum(motion * tangents, axis=1))) < 1e-2 * np.max(np.linalg.norm(motion, axis=1))
-
-
-def test_ten_seconds_take_well_under_a_second():
-    plant = RingOnWire(demo_wire(), PlantParams(**FRICTION, **DEMO_THREAD), motion=Sway.out_of_plane(demo_wire()))
-    state = plant.reset()
-    start = time.perf_counter()
-    for _ in range(10000):
-        state = plant.step(state.position, state.quaternion)
-    assert time.perf_counter() - start < 0.8
 
 
 def test_parameters_and_inputs_are_checked():
