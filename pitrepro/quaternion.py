@@ -262,3 +262,25 @@ def random(rng, n=None):
     size = (1 if n is None else n, 4)
     q = canonical(normalize(rng.normal(size=size)))
     return q[0] if n is None else q
+
+
+def left_jacobian(r) -> np.ndarray:
+    """Left Jacobian of SO(3) at rotation vectors ``r (3,)`` or ``(N, 3)``: ``exp(r + dr) ~ exp(J_l(r) dr) exp(r)``,
+    so a rotation vector moving at ``dr/dt`` turns with the world angular velocity ``ω = J_l(r) dr/dt``.
+
+    ``J_l(r) = I + (1 - cos a) / a^2 [r]x + (a - sin a) / a^3 [r]x^2`` with ``a = |r|`` (series below 1e-4 rad);
+    shape (3, 3) or (N, 3, 3).
+    """
+    r = finite_rows(r, 3, "rotation vectors")
+    single = r.ndim == 1
+    r = np.atleast_2d(r)
+    a = np.linalg.norm(r, axis=1)
+    small = a < 1e-4
+    a_safe = np.where(small, 1.0, a)
+    c1 = np.where(small, 0.5 - a**2 / 24.0, (1.0 - np.cos(a_safe)) / a_safe**2)
+    c2 = np.where(small, 1.0 / 6.0 - a**2 / 120.0, (a_safe - np.sin(a_safe)) / a_safe**3)
+    K = np.zeros((len(r), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
+    J = np.eye(3) + c1[:, None, None] * K + c2[:, None, None] * (K @ K)
+    return J[0] if single else J

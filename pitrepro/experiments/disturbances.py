@@ -63,23 +63,7 @@ def _positive(value, name) -> float:
     return value
 
 
-def left_jacobian(r) -> np.ndarray:
-    """Left Jacobian of SO(3) at the rotation vectors ``r`` (``(3,)`` or ``(n, 3)``): ``ω = J(r) ṙ``.
-
-    Returns ``(3, 3)`` or ``(n, 3, 3)``; exact (series expansion) at small angles.
-    """
-    r = np.asarray(r, dtype=float)
-    flat = np.atleast_2d(r)
-    theta = np.linalg.norm(flat, axis=1)
-    small = theta < 1e-4
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 0.5 - theta ** 2 / 24.0, (1.0 - np.cos(safe)) / safe ** 2)
-    b = np.where(small, 1.0 / 6.0 - theta ** 2 / 120.0, (safe - np.sin(safe)) / safe ** 3)
-    cross = np.zeros((len(flat), 3, 3))
-    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -flat[:, 2], flat[:, 1], -flat[:, 0]
-    cross[:, 1, 0], cross[:, 2, 0], cross[:, 2, 1] = flat[:, 2], -flat[:, 1], flat[:, 0]
-    jac = np.eye(3) + a[:, None, None] * cross + b[:, None, None] * (cross @ cross)
-    return jac[0] if r.ndim == 1 else jac
+left_jacobian = Q.left_jacobian  # J(r): ω = J(r) ṙ (kept importable from here)
 
 
 def _left_jacobian_times(r, v) -> np.ndarray:
