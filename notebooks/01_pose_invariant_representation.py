@@ -254,24 +254,59 @@ numbers.claim("rollouts from other start poses end exactly as the moved demonstr
               all(abs(e - own) < 1e-6 for e in others))
 
 # %% [markdown]
-# ## 8. Fig. 1, quantitatively
+# ## 8. Fig. 1, measured on the robot
 #
 # If the object's orientation is estimated with a small error, a predefined trajectory ends far from where it
-# should — the error grows with the size of the task. The invariant policy, started from the actual pose of the
-# object (found, e.g., by the search of notebook 04), follows the real task:
+# should — the error grows with the size of the task: the paper's Fig. 1 draws the end off by $2\sin(a/2)L$ for
+# an orientation error $a$ over an insertion of length $L$. Drawn like that, the picture shows only geometry.
+# Here it is *measured* on the simulated FR3 (PyBullet, 1 kHz, the closed loop of notebooks 03 and 05): the ring
+# is slid a length $L$ along a long straight rod whose axis the robot estimates wrongly by $a$
+# (`pitrepro.experiments.insertion`). The *predefined* trajectory is the demonstration moved into the estimated
+# frame and replayed with a constant stiff impedance; the *invariant* policy is executed online from the measured
+# pose with the adaptive impedance controller of notebook 03, started where the ring actually is. The end error is
+# the distance of the ring at the end from the true end of the insertion; the contact force is what the rod
+# exerts on the ring.
 
 # %%
-angles = np.radians(pick([0.5, 1, 2, 3, 5], [1, 5]))
-predefined, invariant = plots.fig1_end_errors(demo, policy, angles, rng=3)
-for a, e1, e2 in zip(angles, predefined, invariant):
-    print(f"{np.degrees(a):.1f} deg: predefined {1e3 * e1:5.1f} mm, invariant policy {1e3 * e2:4.2f} mm")
-numbers.record("fig1.predefined_end_error_mm", 1e3 * predefined, tol=0.01, rel=0.01, unit="mm", quiet=True)
-numbers.record("fig1.invariant_end_error_mm", 1e3 * invariant, tol=0.01, rel=0.05, unit="mm", quiet=True)
-numbers.claim("the predefined trajectory's end error grows with the orientation error",
-              bool(np.all(np.diff(predefined) > 0)))
-numbers.claim("the invariant policy ends closer than the predefined trajectory at every angle",
-              bool(np.all(invariant < predefined)))
-plots.plot_fig1(angles, predefined, invariant, save="fig1_orientation_error_end_error");
+from pitrepro.experiments import insertion
+from pitrepro.plots import wire as wire_plots
+
+errors_deg = pick([0.5, 1.0, 2.0, 3.0, 5.0], [1.0, 5.0])
+fig1_table = insertion.measure_fig1(errors_deg, seeds=pick(3, 1))
+travel = insertion.InsertionScenario().travel
+
+
+def fig1_median(method, error, key):
+    return float(np.median([r[key] for r in fig1_table
+                            if r["condition"] == method and r["amplitude_deg"] == error]))
+
+
+for error in errors_deg:
+    print(f"{error:.1f} deg: " + ", ".join(
+        f"{m} ends {1e3 * fig1_median(m, error, 'end_error_m'):5.1f} mm off, "
+        f"peak {fig1_median(m, error, 'contact_force_peak_N'):5.1f} N" for m in insertion.METHODS))
+    for m in insertion.METHODS:
+        numbers.record(f"fig1.{m}[{error:g}].end_error_mm", 1e3 * fig1_median(m, error, "end_error_m"), tol=0.2,
+                       rel=0.1, unit="mm", quiet=True)
+        numbers.record(f"fig1.{m}[{error:g}].peak_force_N", fig1_median(m, error, "contact_force_peak_N"), tol=1.0,
+                       rel=0.1, unit="N", quiet=True)
+small, large = errors_deg[0], errors_deg[-1]
+invariant_ends = [fig1_median("invariant", e, "end_error_m") for e in errors_deg]
+numbers.claim("the invariant policy ends the same at every orientation error (within 0.5 mm)",
+              max(invariant_ends) - min(invariant_ends) < 5e-4)
+numbers.claim("at the largest error the predefined trajectory ends further off than the invariant policy",
+              fig1_median("predefined", large, "end_error_m") > fig1_median("invariant", large, "end_error_m"))
+numbers.claim("the predefined trajectory presses harder at the largest error than at the smallest",
+              fig1_median("predefined", large, "contact_force_peak_N")
+              > fig1_median("predefined", small, "contact_force_peak_N"))
+wire_plots.fig1_measured_end_error(fig1_table, travel=travel, save="fig1_orientation_error_end_error");
+
+# %% [markdown]
+# The measured predefined trajectory ends much closer than the drawn chord: the rod's constraint pulls the ring
+# back towards its axis, and pays for it with contact force, which grows with the error (the protective stop of
+# the simulated robot ends the worst runs, as a real arm's collision reflex would). The invariant policy does not
+# use the estimate at all, so its end error and force do not depend on it. The purely kinematic version of this
+# figure (rollouts from an estimated start pose, no contact) is `pitrepro.plots.representation.fig1_end_errors`.
 
 # %% [markdown]
 # ## 9. Store the policy

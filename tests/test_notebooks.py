@@ -54,3 +54,7 @@ def test_04_ergodic_search(tmp_path):
 
 def test_05_wire_experiment(tmp_path):
     _run_and_check("05_wire_experiment", tmp_path)
+
+
+def test_06_bulb_experiment(tmp_path):
+    _run_and_check("06_bulb_experiment", tmp_path)
