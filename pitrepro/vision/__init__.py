@@ -11,3 +11,14 @@
 from pitrepro.config import import_quietly as _import_quietly
 
 _import_quietly("pybullet")  # pybullet prints its build time from C at import; keep it off the terminal
+
+
+def _quiet_open3d():
+    """Keep open3d's C++ warnings (e.g. RANSAC's 'too few correspondences') out of notebooks and terminals:
+    registration reports its own failures (:class:`pitrepro.vision.registration.RegistrationError`)."""
+    import open3d
+
+    open3d.utility.set_verbosity_level(open3d.utility.VerbosityLevel.Error)
+
+
+_quiet_open3d()
