@@ -169,7 +169,8 @@ scene.show(height=480)
 # setting in each column), the same speed limit of the searcher and the same start at the prior's mean. A trial
 # succeeds when the initial pose is found within the search limit (30 s; shorter in FAST mode, printed below)
 # and the bulb is then locked. The trials run over a process pool (`sweep.run_sweep`) and the table is written
-# as CSV beside the figure.
+# as CSV beside the figure. Unlike the wire experiment, these trials are not bitwise reproducible (the
+# registration is multi-threaded), so a rerun can move a rate by a few trials.
 
 # %%
 SEEDS = pick(30, 2)
@@ -193,10 +194,14 @@ display(Markdown(sweep.markdown_table(rows, {
     "method": "method", "n": "trials", "found": "found in time", "locked": "locked", "mean_s": ("mean [s]", ".1f"),
     "median_s": ("median [s]", ".1f"), "reg_mm_max": ("max reg. error [mm]", ".2f"),
     "reg_deg_max": ("max reg. error [deg]", ".2f")})))
+# The bulb trials are not bitwise reproducible from run to run: open3d's registration is multi-threaded, its
+# result differs in the last bits, and the contact-rich search and lock amplify that. Two full runs of this
+# sweep differed by up to 0.1 in a rate (3 of 30 trials), so the rates are checked within RATE_TOL.
+RATE_TOL = 0.2
 for row in rows:
     key = f"methods.{row['method']}"
-    numbers.record(f"{key}.found_rate", row["found"] / row["n"], tol=0.01, quiet=True)
-    numbers.record(f"{key}.locked_rate", row["locked"] / row["n"], tol=0.01, quiet=True)
+    numbers.record(f"{key}.found_rate", row["found"] / row["n"], tol=RATE_TOL, quiet=True)
+    numbers.record(f"{key}.locked_rate", row["locked"] / row["n"], tol=RATE_TOL, quiet=True)
     if np.isfinite(row["mean_s"]):
         numbers.record(f"{key}.mean_search_s", row["mean_s"], tol=0.5, rel=0.2, quiet=True)
         numbers.record(f"{key}.median_search_s", row["median_s"], tol=0.5, rel=0.2, quiet=True)
@@ -225,7 +230,7 @@ display(Markdown(sweep.markdown_table(motion_summary, {
     "amplitude_deg": ("amplitude [deg, mm]", "g"), "n": "trials", "successes": "locked",
     "success_rate": ("rate", ".2f"), "ci_low": ("95 % low", ".2f"), "ci_high": ("95 % high", ".2f")})))
 for row in motion_summary:
-    numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=0.01, quiet=True)
+    numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=RATE_TOL, quiet=True)
 failures = sorted({str(r["failure"]) for r in motion_table if not r["success"]})
 print("failures:", failures if failures else "none")
 plots.bulb_success_vs_motion(motion_summary, save="bulb_success_vs_motion");
