@@ -70,6 +70,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pitrepro import quaternion as Q
+from pitrepro.quaternion import qconj, qmul, qrot  # noqa: F401  (scalar kernels, also importable from here)
 from pitrepro.representation import DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, encode, rbf_basis
 
 #: Default lag-compensation gain δ of Eq. 25 (dimensionless: s* - s = δ × the integrated phase lag).
@@ -123,31 +124,7 @@ class Command:
 
 
 # ------------------------------------------------------------------ scalar quaternion kernels (tuples of floats)
-def qmul(a, b):
-    """Hamilton product of two quaternions given as 4-sequences; returns a tuple."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def qconj(q):
-    """Conjugate of a quaternion 4-sequence."""
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def qrot(q, v):
-    """Rotate the 3-sequence ``v`` by the unit quaternion ``q``: ``q (0 + v) q̄``."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
-
-
+# qmul, qconj, qrot live in pitrepro.quaternion (shared with the simulator's per-step code)
 def x_axis(q):
     """First column of ``R(q)``: the object frame's x axis."""
     w, x, y, z = q

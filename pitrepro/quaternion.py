@@ -284,3 +284,29 @@ def left_jacobian(r) -> np.ndarray:
     K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
     J = np.eye(3) + c1[:, None, None] * K + c2[:, None, None] * (K @ K)
     return J[0] if single else J
+
+
+# ---------------------------------------------- scalar kernels for the 1 kHz paths (4- and 3-sequences -> tuples)
+def qmul(a, b):
+    """Hamilton product of two quaternions given as 4-sequences; returns a tuple."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def qconj(q):
+    """Conjugate of a quaternion 4-sequence."""
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def qrot(q, v):
+    """Rotate the 3-sequence ``v`` by the unit quaternion ``q``: ``q (0 + v) q̄``."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)

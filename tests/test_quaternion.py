@@ -100,3 +100,13 @@ def test_check_unit_normalises_small_deviations():
     np.testing.assert_allclose(Q.check_unit(q), [1, 0, 0, 0])
     with pytest.raises(ValueError, match="unit quaternion"):
         Q.check_unit([1.002, 0, 0, 0])
+
+
+def test_scalar_kernels_match_the_vectorised_maps():
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        a, b = Q.random(rng), Q.random(rng)
+        v = rng.normal(size=3)
+        assert np.allclose(Q.qmul(a, b), Q.multiply(a, b), atol=1e-14)
+        assert np.allclose(Q.qrot(a, v), Q.rotate(a, v), atol=1e-13)
+        assert np.allclose(Q.qmul(a, Q.qconj(a)), [1.0, 0.0, 0.0, 0.0], atol=1e-14)

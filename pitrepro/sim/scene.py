@@ -32,14 +32,6 @@ from pitrepro.wire import Arc, Line, Wire
 DEFAULT_MAX_SAG = 2e-4
 
 
-def _qmul(a, b) -> tuple:
-    """Hamilton product of two quaternions given as 4-tuples (w, x, y, z); scalar code (hot path)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
 def _qexp(vx, vy, vz) -> tuple:
     """Unit quaternion (w, x, y, z) of the rotation vector ``(vx, vy, vz)`` (rad); scalar code (hot path)."""
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -223,7 +215,7 @@ class Body:
             else:
                 (lx, ly, lz), lq = self._last
                 v_fd = ((px - lx) / self.dt, (py - ly) / self.dt, (pz - lz) / self.dt)
-                d = _qmul(q, (lq[0], -lq[1], -lq[2], -lq[3]))  # world-frame increment q q_last^-1
+                d = Q.qmul(q, (lq[0], -lq[1], -lq[2], -lq[3]))  # world-frame increment q q_last^-1
                 sign = 1.0 if d[0] >= 0.0 else -1.0
                 s = math.sqrt(d[1] * d[1] + d[2] * d[2] + d[3] * d[3])
                 scale = 0.0 if s < 1e-15 else sign * 2.0 * math.atan2(s, abs(d[0])) / s / self.dt
@@ -233,7 +225,7 @@ class Body:
         self._last = ((px, py, pz), q)
         self._update_com_points((px, py, pz), q)
         lead = self.lead
-        target_q = _qmul(_qexp(wx * lead, wy * lead, wz * lead), q)
+        target_q = Q.qmul(_qexp(wx * lead, wy * lead, wz * lead), q)
         self._set_targets((px + vx * lead, py + vy * lead, pz + vz * lead), target_q)
 
 
@@ -286,7 +278,7 @@ class Rod(Body):
         """
         place_p, place_q = self._placed_tuples
         rx, ry, rz = _finite3(rotation_vector, "rotation_vector")
-        q = _qmul(_qexp(rx, ry, rz), place_q)
+        q = Q.qmul(_qexp(rx, ry, rz), place_q)
         if translation is None:
             position = place_p
         else:

@@ -119,10 +119,7 @@ MAX_APPROACH_SPEED = 5.0
 
 def _rotate(q, v):
     """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)``."""
-    x, y, z, w = q
-    vx, vy, vz = v
-    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+    return Q.qrot((q[3], q[0], q[1], q[2]), v)
 
 
 def _dot(a, b):
