@@ -299,12 +299,18 @@ numbers.claim("at the largest error the predefined trajectory ends further off t
 numbers.claim("the predefined trajectory presses harder at the largest error than at the smallest",
               fig1_median("predefined", large, "contact_force_peak_N")
               > fig1_median("predefined", small, "contact_force_peak_N"))
+chord = 2.0 * np.sin(np.radians(large) / 2.0) * travel
+numbers.claim("at the largest error the predefined trajectory ends closer to the true end than the drawn chord",
+              fig1_median("predefined", large, "end_error_m") < chord)
+stops = sum(1 for r in fig1_table if r["stopped"])
+print(f"drawn chord at {large:g} deg: {1e3 * chord:.1f} mm; protective stops: {stops} of {len(fig1_table)} runs")
 wire_plots.fig1_measured_end_error(fig1_table, travel=travel, save="fig1_orientation_error_end_error");
 
 # %% [markdown]
-# The measured predefined trajectory ends much closer than the drawn chord: the rod's constraint pulls the ring
-# back towards its axis, and pays for it with contact force, which grows with the error (the protective stop of
-# the simulated robot ends the worst runs, as a real arm's collision reflex would). The invariant policy does not
+# The measured predefined trajectory ends closer than the drawn chord: the rod's constraint pulls the ring back
+# towards its axis, and pays for it with contact force, which grows with the error (where the force exceeds the
+# protective limit the simulated robot stops, as a real arm's collision reflex would; the cell prints how many
+# runs that ended). The invariant policy does not
 # use the estimate at all, so its end error and force do not depend on it. The purely kinematic version of this
 # figure (rollouts from an estimated start pose, no contact) is `pitrepro.plots.representation.fig1_end_errors`.
 
