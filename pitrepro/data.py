@@ -23,8 +23,8 @@ import numpy as np
 
 from pitrepro import quaternion as Q
 from pitrepro.config import data_dir
-from pitrepro.representation import (DEFAULT_GAMMA, DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, check_trajectory, encode,
-                                     fitting_phase)
+from pitrepro.representation import (DEFAULT_GAMMA, DEFAULT_PHASE_SMOOTHING, MAX_N_BASIS, MIN_SAMPLES,  # noqa: F401
+                                     check_n_basis, check_trajectory, encode, fitting_phase)
 from pitrepro.wire import Arc, Line, Wire
 
 HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
@@ -391,27 +391,6 @@ def align_motion_axis(demo: Demo, axis: str = "x", gamma: float = DEFAULT_GAMMA,
 
 
 #: Most basis functions a policy may have (the fit builds a dense (T-1) x n_basis matrix).
-MAX_N_BASIS = 1000
-
-
-def check_n_basis(n_basis, n_samples: int) -> int:
-    """Validate a number of basis functions for a demonstration of ``n_samples`` samples.
-
-    Raises
-    ------
-    ValueError
-        Unless ``2 <= n_basis <= min(MAX_N_BASIS, n_samples - 1)`` (no more basis functions than increments).
-    """
-    if not isinstance(n_basis, (int, np.integer)) or isinstance(n_basis, bool) or n_basis < 2:
-        raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
-    if n_basis > MAX_N_BASIS:
-        raise ValueError(f"n_basis {n_basis} is more than the maximum {MAX_N_BASIS}")
-    if n_basis > n_samples - 1:
-        raise ValueError(f"n_basis {n_basis} is more than the {n_samples - 1} increments of a demonstration of "
-                         f"{n_samples} samples")
-    return int(n_basis)
-
-
 def write_shipped_demo() -> Path:
     """Regenerate ``data/ring_on_wire.csv`` from :func:`ring_on_wire_demo`."""
     return save_demo(data_dir() / "ring_on_wire.csv", ring_on_wire_demo())

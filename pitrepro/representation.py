@@ -279,6 +279,27 @@ def rbf_basis(s, centers, widths):
     return psi / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
 
 
+MAX_N_BASIS = 1000
+
+
+def check_n_basis(n_basis, n_samples: int) -> int:
+    """Validate a number of basis functions for a demonstration of ``n_samples`` samples.
+
+    Raises
+    ------
+    ValueError
+        Unless ``2 <= n_basis <= min(MAX_N_BASIS, n_samples - 1)`` (no more basis functions than increments).
+    """
+    if not isinstance(n_basis, (int, np.integer)) or isinstance(n_basis, bool) or n_basis < 2:
+        raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
+    if n_basis > MAX_N_BASIS:
+        raise ValueError(f"n_basis {n_basis} is more than the maximum {MAX_N_BASIS}")
+    if n_basis > n_samples - 1:
+        raise ValueError(f"n_basis {n_basis} is more than the {n_samples - 1} increments of a demonstration of "
+                         f"{n_samples} samples")
+    return int(n_basis)
+
+
 def _rbf_layout(length, n_basis):
     """Evenly spaced centres over ``[0, length]`` with widths so that neighbours cross at half height."""
     centers = np.linspace(0.0, length, n_basis)
@@ -352,7 +373,7 @@ class InvariantPolicy:
         positions : array-like, shape (T, 3)
         quaternions : array-like, shape (T, 4)
         dt : float
-        n_basis : int, >= 2
+        n_basis : int, 2 <= n_basis <= min(MAX_N_BASIS, T - 1)
         gamma : float, >= 0
         regularization : float, >= 0
             Ridge weight ``λ`` relative to the mean diagonal of ``X^T W X``.
@@ -365,8 +386,6 @@ class InvariantPolicy:
             raise ValueError(f"end_rest_weight must be >= 0, got {end_rest_weight!r}")
         if not (np.isfinite(phase_smoothing) and phase_smoothing >= 0):
             raise ValueError(f"phase_smoothing must be >= 0, got {phase_smoothing!r}")
-        if not (isinstance(n_basis, (int, np.integer)) and n_basis >= 2):
-            raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
         if not (np.isfinite(regularization) and regularization >= 0):
             raise ValueError(f"regularization must be >= 0, got {regularization!r}")
         inv = encode(positions, quaternions, dt, gamma)
@@ -374,6 +393,7 @@ class InvariantPolicy:
         length = s[-1]
         if not length > 0:
             raise ValueError("the demonstration does not move (its phase length is zero)")
+        n_basis = check_n_basis(n_basis, len(inv.s))
         # each increment sits at the middle of its phase interval, weighted by the interval's length
         ds = np.diff(s)
         s_mid = 0.5 * (s[:-1] + s[1:])

@@ -170,6 +170,11 @@ def _pq(n=10):
     return rng.normal(size=(n, 3)), Q.random(rng, n)
 
 
+def _line(n):
+    """A straight motion along x at 0.1 m/s with a fixed orientation, ``n`` samples."""
+    return np.outer(np.arange(n) * DT * 0.1, [1.0, 0.0, 0.0]), np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+
+
 @pytest.mark.parametrize(
     "call, message",
     [
@@ -181,7 +186,10 @@ def _pq(n=10):
         (lambda: encode(_pq()[0], _pq()[1] * 1.01, DT), "unit quaternion"),
         (lambda: encode(*_pq(), 0.0), "dt"),
         (lambda: encode(*_pq(), DT, gamma=-1.0), "gamma"),
-        (lambda: InvariantPolicy.fit(*_pq(), DT, n_basis=1), "n_basis"),
+        (lambda: InvariantPolicy.fit(*_line(10), DT, n_basis=1), ">= 2"),
+        (lambda: InvariantPolicy.fit(*_line(10), DT, n_basis=10), "more than the 9 increments"),
+        (lambda: InvariantPolicy.fit(*_line(2000), DT, n_basis=100000), "maximum 1000"),
+        (lambda: InvariantPolicy.fit(*_line(10), DT, n_basis=3.0), "integer"),
         (lambda: InvariantPolicy.fit(*_pq(), DT, gamma=-0.1), "gamma"),
         (lambda: InvariantPolicy.fit(np.zeros((10, 3)), np.tile([1.0, 0, 0, 0], (10, 1)), DT), "does not move"),
         (lambda: decode(np.zeros(3), [1, 0, 0, 0], np.zeros(3), np.zeros((2, 3)), DT), "shape"),
