@@ -81,8 +81,10 @@ def build_dir() -> Path:
 
 
 def data_dir() -> Path:
-    """Folder of the shipped data files (demonstrations, point clouds): ``<repo>/data``."""
-    return REPO_ROOT / "data"
+    """Folder of the shipped data files (demonstrations): ``<repo>/data`` in a checkout, the package's ``_data``
+    in a non-editable install (``pip install .`` copies ``data/*.csv`` there)."""
+    checkout = REPO_ROOT / "data"
+    return checkout if checkout.is_dir() else Path(__file__).resolve().parent / "_data"
 
 
 def notebooks_dir() -> Path:
