@@ -255,3 +255,71 @@ def test_figures_check_fails_naming_a_changed_number(tmp_path):
     changed = figures("2.0")
     assert changed.returncode == 1
     assert "NUMBER CHANGED 96_numbers: probe.value: committed 1.55" in changed.stderr
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_live_kernel_is_true_in_a_kernel_of_a_jupyter_server(tmp_path):
+    """The positive branch for real: a kernel that a Jupyter server starts (as JupyterLab does) sees sliders; the
+    same check in a kernel that nbclient starts (a batch run) does not."""
+    import urllib.request
+
+    from jupyter_client import BlockingKernelClient
+
+    port, token = _free_port(), "pitrepro-test"
+    runtime = tmp_path / "runtime"
+    env = _clean_env(JUPYTER_RUNTIME_DIR=str(runtime), PYTHONPATH=str(ROOT))
+    server = subprocess.Popen([sys.executable, "-m", "jupyter_server", "--no-browser", f"--port={port}",
+                               "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
+                               f"--ServerApp.root_dir={tmp_path}"] + (["--allow-root"] if os.geteuid() == 0 else []),
+                              env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    base = f"http://127.0.0.1:{port}/api"
+    headers = {"Authorization": f"token {token}"}
+
+    def call(path, data=None):
+        request = urllib.request.Request(base + path, data=data, headers=headers, method="POST" if data else "GET")
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return json.loads(response.read())
+
+    client = None
+    try:
+        for _ in range(300):
+            try:
+                call("/status")
+                break
+            except OSError:
+                assert server.poll() is None, "jupyter_server exited"
+                time.sleep(0.1)
+        kernel = call("/kernels", data=json.dumps({"name": "python3"}).encode())
+        client = BlockingKernelClient(connection_file=str(runtime / f"kernel-{kernel['id']}.json"))
+        client.load_connection_file()
+        client.start_channels()
+        client.wait_for_ready(timeout=60)
+        printed = []
+        reply = client.execute_interactive(
+            "from pitrepro import config; print('LIVE', config.live_kernel(), config.__file__)", timeout=60,
+            output_hook=lambda msg: printed.append(msg["content"].get("text", "")))
+        assert reply["content"]["status"] == "ok"
+        line = "".join(printed).strip()
+        assert line.startswith("LIVE True"), line
+        assert str(ROOT) in line
+    finally:
+        if client is not None:
+            client.stop_channels()
+        server.terminate()
+        server.wait(timeout=30)
+
+    # the same cell executed by nbclient (a batch executor) does not see a live kernel
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(
+        "from pitrepro import config; print('LIVE', config.live_kernel())")])
+    from nbclient import NotebookClient
+
+    NotebookClient(nb, kernel_name="python3", timeout=60).execute(env=_clean_env(PYTHONPATH=str(ROOT)))
+    assert nb.cells[0].outputs[0]["text"].startswith("LIVE False")
