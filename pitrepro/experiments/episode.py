@@ -149,8 +149,9 @@ class RodDrive:
         if not (self._start <= k < self._start + len(self._r)):
             self._start = k
             times = (k + np.arange(self.block)) * self.dt
-            self._r = np.asarray(self.motion.rotation_vector(times), dtype=float)
-            self._w = np.asarray(self.motion.angular_velocity(times), dtype=float)
+            # rows as lists of Python floats: the drive unpacks them per period, far cheaper than numpy rows
+            self._r = np.asarray(self.motion.rotation_vector(times), dtype=float).tolist()
+            self._w = np.asarray(self.motion.angular_velocity(times), dtype=float).tolist()
         i = k - self._start
         self.rod.drive(self._r[i], self._w[i])
 
@@ -288,21 +289,18 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     body_ids = [i for body in bodies for i in body.ids]
     client, robot_id, tool_link = world.client, world.robot_id, world.tool_link
     (gx, gy, gz), (cx, cy, cz) = _tool_weight(world)
-    log_t = np.empty(n_max)
-    log_phase = np.empty(n_max)
-    log_force = np.empty(n_max)
-    log_nu = np.empty(n_max)
-    log_sat = np.zeros(n_max, dtype=bool)
-    log_pos, log_quat, log_des = np.empty((n_max, 3)), np.empty((n_max, 4)), np.empty((n_max, 3))
-    log_wrench, log_tau, log_q = np.empty((n_max, 6)), np.empty((n_max, 7)), np.empty((n_max, 7))
-    log_k, log_omega = np.zeros((n_max, 6)), np.empty((n_max, 3))
+    # the per-period rows are appended to lists and stacked once at the end (a list append costs a tenth of a
+    # row assignment into a preallocated array): the arrays the robot, the source and the controller return are
+    # kept, not copied, so they must be new objects each period (as World's states and the sources' commands are)
+    log_t, log_phase, log_force, log_nu, log_sat, log_wall = [], [], [], [], [], []
+    log_pos, log_quat, log_des, log_wrench, log_tau, log_q, log_k, log_omega = [], [], [], [], [], [], [], []
     measured, frames = [], []
     done_at, ended = None, "t_max"
     state = robot.read()
     source.start(robot, state)
     get_contacts = p.getContactPoints
     clock = time.perf_counter
-    log_wall = np.empty(n_max)
+    zero_k = (0.0,) * 6
     k = -1
     started = clock()
     for k in range(n_max):
@@ -341,42 +339,52 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                 ay += n * a[1] + f1 * b[1] + f2 * c[1]
                 az += n * a[2] + f1 * b[2] + f2 * c[2]
         force = math.sqrt(ax * ax + ay * ay + az * az)
-        log_t[k] = world.t
-        log_phase[k] = phase
-        log_force[k] = force
-        log_nu[k] = nu
-        log_pos[k] = state.position
-        log_quat[k] = state.quaternion
-        log_des[k] = p_d
-        log_wrench[k] = wrench
-        log_tau[k] = tau
-        log_q[k] = state.q
-        log_omega[k] = omega
+        t = world.t
+        log_t.append(t)
+        log_phase.append(phase)
+        log_force.append(force)
+        log_nu.append(nu)
+        log_pos.append(state.position)
+        log_quat.append(state.quaternion)
+        log_des.append(p_d)
+        log_wrench.append(wrench)
+        log_tau.append(tau)
+        log_q.append(state.q)
+        log_omega.append(omega)
         last = getattr(controller, "last", None)
         if last is not None:
-            log_k[k] = last.stiffness
-            log_sat[k] = last.saturated
+            log_k.append(last.stiffness)
+            log_sat.append(last.saturated)
+        else:
+            log_k.append(zero_k)
+            log_sat.append(False)
         if done and done_at is None:
-            done_at = world.t
+            done_at = t
         measurement = None
         if measure is not None and (k % measure_every == 0):
-            measurement = measure(world, world.t)
-            measured.append((world.t, measurement))
+            measurement = measure(world, t)
+            measured.append((t, measurement))
         if stop is not None:
-            reason = stop(Step(k, world.t, bool(done), done_at, force, measurement))
+            reason = stop(Step(k, t, bool(done), done_at, force, measurement))
             if reason:
                 ended = reason
-                log_wall[k] = clock() - tick
+                log_wall.append(clock() - tick)
                 break
-        log_wall[k] = clock() - tick
+        log_wall.append(clock() - tick)
     wall = clock() - started
-    n = k + 1
+    n = len(log_t)
     if measure is not None and n > 0 and (not measured or measured[-1][0] != log_t[n - 1]):
         measured.append((log_t[n - 1], measure(world, log_t[n - 1])))
-    return Run(t=log_t[:n], phase=log_phase[:n], position=log_pos[:n], quaternion=log_quat[:n], desired=log_des[:n],
-               wrench=log_wrench[:n], contact_force=log_force[:n], tau=log_tau[:n], q=log_q[:n],
-               stiffness=log_k[:n], saturated=log_sat[:n], nu=log_nu[:n], omega=log_omega[:n],
-               measurements=_stack(measured), ended=ended, done_at=done_at, wall_time=wall, step_wall=log_wall[:n],
+
+    def rows(values, width):
+        return np.array(values, dtype=float).reshape(n, width)
+
+    return Run(t=np.array(log_t, dtype=float), phase=np.array(log_phase, dtype=float), position=rows(log_pos, 3),
+               quaternion=rows(log_quat, 4), desired=rows(log_des, 3), wrench=rows(log_wrench, 6),
+               contact_force=np.array(log_force, dtype=float), tau=rows(log_tau, 7), q=rows(log_q, 7),
+               stiffness=rows(log_k, 6), saturated=np.array(log_sat, dtype=bool).reshape(n),
+               nu=np.array(log_nu, dtype=float), omega=rows(log_omega, 3), measurements=_stack(measured),
+               ended=ended, done_at=done_at, wall_time=wall, step_wall=np.array(log_wall, dtype=float),
                frames=frames)
 
 

@@ -249,13 +249,14 @@ class SimRobot:
         self.dt = world.config.dt
         self.torque_limits = fr3.TORQUE_LIMITS.copy()
         self.velocity_limits = fr3.VELOCITY_LIMITS.copy()
-        self._tau = np.zeros(fr3.N_JOINTS)
+        self._limits = self.torque_limits.tolist()
+        self._tau = [0.0] * fr3.N_JOINTS  # the held torque as Python floats
         self._state = None
 
     @property
     def tau(self) -> np.ndarray:
         """The torque currently applied (after saturation), shape (7,)."""
-        return self._tau.copy()
+        return np.array(self._tau)
 
     def command(self, tau) -> None:
         """Joint torques ``(7,)`` Nm held for the next periods; saturated to :attr:`torque_limits`.
@@ -268,9 +269,10 @@ class SimRobot:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (fr3.N_JOINTS,):
             raise ValueError(f"tau must have shape ({fr3.N_JOINTS},), got {tau.shape}")
-        if not np.isfinite(tau.sum()):  # one reduction: NaN or inf anywhere makes the sum non-finite
+        values = tau.tolist()  # scalar code (hot path): NaN or inf anywhere makes the sum non-finite
+        if not math.isfinite(sum(values)):
             raise ValueError(f"tau contains NaN or inf: {tau}")
-        self._tau = np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
+        self._tau = [min(max(v, -limit), limit) for v, limit in zip(values, self._limits)]
 
     def step(self) -> None:
         """Apply the held torque for one period and advance the physics.
@@ -407,7 +409,7 @@ class World:
             raise ValueError(f"q must be {fr3.N_JOINTS} finite joint positions, got {q}")
         for j in self.joints:
             p.resetJointState(self.robot_id, j, float(q[j]), 0.0, physicsClientId=self.client)
-        self.robot._tau = np.zeros(fr3.N_JOINTS)
+        self.robot._tau = [0.0] * fr3.N_JOINTS
         self.robot._state = None
         self._joints = None
         self.t = 0.0
@@ -453,7 +455,7 @@ class World:
         n = fr3.N_JOINTS
         jacobian = np.fromiter(chain(*jl, *ja), float, 6 * n).reshape(6, n)  # faster than np.array of tuples
         dq = np.array(dql)
-        twist = jacobian @ dq
+        twist = jacobian.dot(dq)  # the same product as ``@``, half its call overhead
         gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
         mass = (np.fromiter(chain(*p.calculateMassMatrix(r, ql, physicsClientId=c)), float, n * n).reshape(n, n)
                 if self.config.mass_matrix else None)
@@ -694,7 +696,7 @@ class World:
         return q
 
     def _step(self, tau) -> None:
-        p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau.tolist(),
+        p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau,
                                     physicsClientId=self.client)
         for body, point, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
             p.applyExternalForce(body, -1, force, point, p.WORLD_FRAME, physicsClientId=self.client)
