@@ -101,6 +101,7 @@ class Body:
     _placed: tuple = field(default=None, init=False, repr=False)
     _last: tuple = field(default=None, init=False, repr=False)
     _placed_tuples: tuple = field(default=None, init=False, repr=False)
+    _inertial_tuples: list = field(default=None, init=False, repr=False)
     #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight)
     com_points: list = field(default=None, init=False, repr=False)
 
@@ -113,8 +114,9 @@ class Body:
 
     def _update_com_points(self, position, quaternion) -> None:
         w, x, y, z = quaternion
-        for point, (ip, _) in zip(self.com_points, self.inertials):
-            vx, vy, vz = ip
+        if self._inertial_tuples is None:  # the pieces' centres of mass as Python floats (hot path: per step)
+            self._inertial_tuples = [tuple(float(v) for v in ip) for ip, _ in self.inertials]
+        for point, (vx, vy, vz) in zip(self.com_points, self._inertial_tuples):
             tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
             point[0] = position[0] + vx + w * tx + y * tz - z * ty
             point[1] = position[1] + vy + w * ty + z * tx - x * tz
