@@ -45,8 +45,9 @@ Simplifications against the paper
 - Critical damping: per object-frame axis ``d_i = max(2 ζ sqrt(k_i λ_i), d_min,i)`` where ``λ_i`` is the i-th
   diagonal element of the object-frame task inertia ``Tᵀ Λ T``, ``Λ = (J M⁻¹ Jᵀ)⁻¹``, when the state has a mass
   matrix ``M``, and the parameter ``nominal_inertia`` otherwise.  Using the diagonal ignores the coupling
-  between axes (the damping is diagonal in the object frame, as in the paper); ``Λ`` is recomputed every
-  ``inertia_update_period`` steps and rotated into the current object frame every step.
+  between axes (the damping is diagonal in the object frame, as in the paper); ``Λ`` and that diagonal are
+  recomputed every ``inertia_update_period`` steps, the only steps that read ``state.mass_matrix`` (whether the
+  state has one is decided then too; a NaN in it is reported then).
 - Damping floor: where the variable stiffness vanishes (every axis but the commanded ones, Eqs. 31-33) the
   critical-damping formula gives zero damping; ``d_min`` keeps those axes dissipative.  A zero-stiffness axis is
   then a pure damper: it yields to a constant external force ``F`` with velocity ``F / d_min`` and never pulls
@@ -137,8 +138,9 @@ class AICParameters:
         commanded motion itself: the robot lags a commanded rotation by ``d_o / k_o`` of it per unit of look-ahead
         and, since the incremental policy composes the next pose on the measured one, never recovers the lag.
     inertia_update_period : int
-        The task inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` used for the damping is recomputed every this many steps (the
-        configuration hardly changes in a few ms; its object-frame diagonal is recomputed every step).
+        The task inertia ``Λ = (J M⁻¹ Jᵀ)⁻¹`` used for the damping and its object-frame diagonal are recomputed
+        every this many steps (the configuration hardly changes in a few ms); the mass matrix of the state is
+        read only on those steps.
     k_n : float or array (n,)
         Null-space damping gain, N·m·s/rad (``θ̇_0 = -K_n θ̇``).
     jacobian_damping : float
@@ -363,6 +365,7 @@ class AdaptiveImpedanceController:
         self._tool_com_list = params.tool_com.tolist()
         self._limits_list = limits.tolist()
         self._eye6 = np.eye(6)
+        self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
         self.reset()
 
     def reset(self) -> None:
@@ -370,6 +373,7 @@ class AdaptiveImpedanceController:
         self._tau_prev = None
         self._k = 0
         self._lambda = None
+        self._inertia = None
         self._a_inv = None
         self.last = None
 
@@ -499,12 +503,16 @@ class AdaptiveImpedanceController:
         if P.velocity_feedforward:  # damp the error to the commanded twist (ν e_x, ω_o)
             twist_o = [twist_o[0] - nu, twist_o[1], twist_o[2], twist_o[3] - ox, twist_o[4] - oy, twist_o[5] - oz]
 
-        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia (Λ refreshed every
-        # inertia_update_period steps)
-        M = state.mass_matrix
+        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia; refreshed every
+        # inertia_update_period steps, the only steps that read state.mass_matrix (a simulator may compute it
+        # on demand)
+        M = None
         rotation = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
-        if M is not None:
-            if self._lambda is None or self._k % P.inertia_update_period == 0:
+        if self._inertia is None or self._k % P.inertia_update_period == 0:
+            M = state.mass_matrix
+            if M is None:
+                self._inertia = self._nominal_list
+            else:
                 Rm = np.array(rotation).reshape(3, 3)
                 # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame (Cholesky solve, then one LU inverse), and its
                 # object-frame diagonal diag(Tᵀ Λ T), both kept for inertia_update_period steps
@@ -517,9 +525,7 @@ class AdaptiveImpedanceController:
                 L = self._lambda
                 diagonal = np.concatenate([(Rm * L[:3, :3].dot(Rm)).sum(axis=0), (Rm * L[3:, 3:].dot(Rm)).sum(axis=0)])
                 self._inertia = [max(v, 0.0) for v in diagonal.tolist()]
-            inertia = self._inertia
-        else:
-            inertia = self._nominal_list
+        inertia = self._inertia
         # critical damping with a floor where the stiffness vanishes; Eqs. 29-30 in the object frame: K e - D xdot_o
         two_zeta = self._two_zeta
         damping = [max(two_zeta * math.sqrt(ki * li), di) for ki, li, di in zip(k, inertia, self._d_min_list)]
@@ -552,10 +558,6 @@ class AdaptiveImpedanceController:
                 magnitude = math.sqrt(epx * epx + epy * epy + epz * epz)  # |e_p|
             dither_force = math.copysign(P.kappa * magnitude * (math.sin(self._k * math.pi / 4.0) + 1.0), nu)
             wrench_o[0] += dither_force
-        a0, a1, a2, b0, b1, b2 = wrench_o
-        wrench = np.array((r00 * a0 + r01 * a1 + r02 * a2, r10 * a0 + r11 * a1 + r12 * a2,
-                           r20 * a0 + r21 * a1 + r22 * a2, r00 * b0 + r01 * b1 + r02 * b2,
-                           r10 * b0 + r11 * b1 + r12 * b2, r20 * b0 + r21 * b1 + r22 * b2))
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
         y_n = P.k_n * state.dq
@@ -567,15 +569,19 @@ class AdaptiveImpedanceController:
                 self._a_inv = None
                 state.check_finite()
                 raise ValueError("state.jacobian gives a singular damped least-squares system")
-        s = self._a_inv.dot(J.dot(y_n))
-        # Jᵀ F + g - (I - J⁺J) K_n θ̇
-        tau_desired = J.T.dot(wrench + s) + state.gravity - y_n
+        s0, s1, s2, s3, s4, s5 = self._a_inv.dot(J.dot(y_n)).tolist()
+        # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇, with F = T wrench_o rotated to the world frame
+        a0, a1, a2, b0, b1, b2 = wrench_o
+        wrench_s = np.array(((r00 * a0 + r01 * a1 + r02 * a2) + s0, (r10 * a0 + r11 * a1 + r12 * a2) + s1,
+                             (r20 * a0 + r21 * a1 + r22 * a2) + s2, (r00 * b0 + r01 * b1 + r02 * b2) + s3,
+                             (r10 * b0 + r11 * b1 + r12 * b2) + s4, (r20 * b0 + r21 * b1 + r22 * b2) + s5))
+        tau_desired = J.T.dot(wrench_s) + state.gravity - y_n
 
         # one finiteness test of the result and of the state fields it may not see (sums of Python floats)
         tau_list = tau_desired.tolist()
         check = sum(tau_list) + sum(state.q.tolist()) + sum(contact)
         if M is not None:
-            check += float(M.sum())  # Λ may be a few steps old: check the current M too
+            check += M.ravel().dot(self._ones_nn)  # the M read in this step
         if not math.isfinite(check):
             state.check_finite()
             for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):

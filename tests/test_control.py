@@ -354,7 +354,7 @@ def test_null_space_term_is_dissipative_and_in_the_null_space():
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @pytest.mark.parametrize("field", ["q", "dq", "position", "quaternion", "linear_velocity", "angular_velocity",
-                                   "jacobian", "gravity", "wrench", "mass_matrix"])
+                                   "jacobian", "gravity", "wrench"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_nan_or_inf_in_state_raises_naming_the_field(field, bad):
     rng = np.random.default_rng(5)
@@ -366,6 +366,23 @@ def test_nan_or_inf_in_state_raises_naming_the_field(field, bad):
     setattr(state, field, value)
     with pytest.raises(ValueError, match=field):
         controller.torques(state, state.position, state.quaternion, 0.01)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_nan_or_inf_in_mass_matrix_raises_when_it_is_read(bad):
+    # the mass matrix is read every inertia_update_period steps (the task inertia is refreshed then)
+    rng = np.random.default_rng(5)
+    controller = AdaptiveImpedanceController(AICParameters(inertia_update_period=3), np.full(7, 87.0), DT)
+    state = random_state(rng)
+    controller.torques(state, state.position, state.quaternion, 0.01)  # step 0 reads M
+    value = state.mass_matrix.copy()
+    value.flat[1] = bad
+    state.mass_matrix = value
+    for _ in range(2):  # steps 1 and 2 use the task inertia of step 0
+        assert np.all(np.isfinite(controller.torques(state, state.position, state.quaternion, 0.01)))
+    with pytest.raises(ValueError, match="mass_matrix"):
+        controller.torques(state, state.position, state.quaternion, 0.01)  # step 3 reads it
 
 
 @pytest.mark.parametrize("name", ["p_d", "q_d", "omega", "nu"])

@@ -224,8 +224,11 @@ def test_jacobian_and_twist_match_finite_differences(world):
     world._joints = None
     s3 = world.robot.read()
     assert np.allclose(s3.linear_velocity, s3.jacobian[:3] @ s3.dq) and np.allclose(s3.dq, dq * 1e3, atol=1e-6)
-    M = s0.mass_matrix
+    M = s0.mass_matrix  # computed when read (after the world moved on): that of the joint positions of s0
     assert M.shape == (7, 7) and np.allclose(M, M.T, atol=1e-9) and np.all(np.linalg.eigvalsh(M) > 0)
+    world.reset(s0.q)
+    assert np.array_equal(world.robot.read().mass_matrix, M)
+    assert not np.array_equal(s1.mass_matrix, M)  # s1 was read at q - dq / 2
 
 
 def test_command_saturates_and_rejects_bad_input(world):

@@ -233,6 +233,31 @@ def tool_urdf(config: WorldConfig) -> str:
 
 
 # ------------------------------------------------------------------------------------------------------ robot
+class SimState(RobotState):
+    """A :class:`pitrepro.robot.RobotState` of the simulated FR3 whose ``mass_matrix`` is computed when it is first
+    read (``calculateMassMatrix`` at the state's joint positions, the same numbers as computing it at once): the
+    AIC reads it only every ``inertia_update_period`` periods. Assigning ``mass_matrix`` replaces it; read it
+    before the world is closed."""
+
+    _mass_of = None  #: ``(body, q, client)`` of the pending mass matrix, None once computed or assigned
+
+    @property
+    def mass_matrix(self):
+        pending = self._mass_of
+        if pending is not None:
+            body, q, client = pending
+            n = len(q)
+            self._mass = np.fromiter(chain(*p.calculateMassMatrix(body, q, physicsClientId=client)), float,
+                                     n * n).reshape(n, n)
+            self._mass_of = None
+        return self._mass
+
+    @mass_matrix.setter
+    def mass_matrix(self, value):
+        self._mass = value
+        self._mass_of = None
+
+
 class SimRobot:
     """The simulated FR3 as a :class:`pitrepro.robot.Robot` (created by :class:`World`; do not build directly).
 
@@ -457,11 +482,12 @@ class World:
         dq = np.array(dql)
         twist = jacobian.dot(dq)  # the same product as ``@``, half its call overhead
         gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
-        mass = (np.fromiter(chain(*p.calculateMassMatrix(r, ql, physicsClientId=c)), float, n * n).reshape(n, n)
-                if self.config.mass_matrix else None)
-        return RobotState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
-                          linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
-                          wrench=self.sensor_wrench(reaction), mass_matrix=mass)
+        state = SimState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
+                         linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
+                         wrench=self.sensor_wrench(reaction))
+        if self.config.mass_matrix:
+            state._mass_of = (r, ql, c)
+        return state
 
     def _tcp_from_hand(self, hand_position, hand_xyzw) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame from the link frame of ``HAND_LINK`` (PyBullet tuples); scalar code (hot path)."""
