@@ -210,8 +210,15 @@ class Body:
         norm = qw * qw + qx * qx + qy * qy + qz * qz
         if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-6):
             raise ValueError(f"quaternion must be a finite unit quaternion, got {quaternion!r}")
-        q = (qw, qx, qy, qz)
-        if linear_velocity is None or angular_velocity is None:
+        self._drive((px, py, pz), (qw, qx, qy, qz),
+                    None if linear_velocity is None else _finite3(linear_velocity, "linear_velocity"),
+                    None if angular_velocity is None else _finite3(angular_velocity, "angular_velocity"))
+
+    def _drive(self, position, q, v, w) -> None:
+        """:meth:`drive_pose` on checked Python floats: ``position``, ``q`` (unit), ``v``, ``w`` tuples, or None for a
+        velocity from the previous call's pose."""
+        px, py, pz = position
+        if v is None or w is None:
             if self._last is None:
                 v_fd, w_fd = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
             else:
@@ -222,10 +229,10 @@ class Body:
                 s = math.sqrt(d[1] * d[1] + d[2] * d[2] + d[3] * d[3])
                 scale = 0.0 if s < 1e-15 else sign * 2.0 * math.atan2(s, abs(d[0])) / s / self.dt
                 w_fd = (d[1] * scale, d[2] * scale, d[3] * scale)
-        vx, vy, vz = v_fd if linear_velocity is None else _finite3(linear_velocity, "linear_velocity")
-        wx, wy, wz = w_fd if angular_velocity is None else _finite3(angular_velocity, "angular_velocity")
-        self._last = ((px, py, pz), q)
-        self._update_com_points((px, py, pz), q)
+        vx, vy, vz = v_fd if v is None else v
+        wx, wy, wz = w_fd if w is None else w
+        self._last = (position, q)
+        self._update_com_points(position, q)
         lead = self.lead
         target_q = Q.qmul(_qexp(wx * lead, wy * lead, wz * lead), q)
         self._set_targets((px + vx * lead, py + vy * lead, pz + vz * lead), target_q)
@@ -286,12 +293,14 @@ class Rod(Body):
         else:
             tx, ty, tz = _finite3(translation, "translation")
             position = (place_p[0] + tx, place_p[1] + ty, place_p[2] + tz)
+        if not self.driven:
+            raise ValueError(f"{self.name} is static (created with driven=False): place it with set_pose")
         if angular_velocity is None or (translation is not None and velocity is None):
             linear, angular = None, None  # both from the previous call
         else:
-            angular = angular_velocity
-            linear = (0.0, 0.0, 0.0) if velocity is None else velocity
-        self.drive_pose(position, q, linear, angular)
+            angular = _finite3(angular_velocity, "angular_velocity")
+            linear = (0.0, 0.0, 0.0) if velocity is None else _finite3(velocity, "velocity")
+        self._drive(position, q, linear, angular)  # q is unit: a product of unit quaternions
 
 
 def rod_pieces(wire: Wire, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
