@@ -48,8 +48,8 @@ Frames and sign conventions of :class:`pitrepro.robot.RobotState`
   rest in free space it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
   :meth:`World.tool_gravity_wrench` for the contact part). A tool with ``sensor=False`` reads zero.
 - ``gravity``: joint torques that hold arm + tool against gravity (``calculateInverseDynamics`` at zero
-  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` unless
-  ``WorldConfig.mass_matrix=False``.
+  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (computed when first read, :class:`SimState`)
+  unless ``WorldConfig.mass_matrix=False``.
 
 Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
 ----------------------------------------------------------------------------------------------
