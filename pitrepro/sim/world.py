@@ -48,8 +48,8 @@ Frames and sign conventions of :class:`pitrepro.robot.RobotState`
   rest in free space it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
   :meth:`World.tool_gravity_wrench` for the contact part). A tool with ``sensor=False`` reads zero.
 - ``gravity``: joint torques that hold arm + tool against gravity (``calculateInverseDynamics`` at zero
-  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` unless
-  ``WorldConfig.mass_matrix=False``.
+  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (computed when first read, :class:`SimState`)
+  unless ``WorldConfig.mass_matrix=False``.
 
 Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
 ----------------------------------------------------------------------------------------------
@@ -233,6 +233,31 @@ def tool_urdf(config: WorldConfig) -> str:
 
 
 # ------------------------------------------------------------------------------------------------------ robot
+class SimState(RobotState):
+    """A :class:`pitrepro.robot.RobotState` of the simulated FR3 whose ``mass_matrix`` is computed when it is first
+    read (``calculateMassMatrix`` at the state's joint positions, the same numbers as computing it at once): the
+    AIC reads it only every ``inertia_update_period`` periods. Assigning ``mass_matrix`` replaces it; read it
+    before the world is closed."""
+
+    _mass_of = None  #: ``(body, q, client)`` of the pending mass matrix, None once computed or assigned
+
+    @property
+    def mass_matrix(self):
+        pending = self._mass_of
+        if pending is not None:
+            body, q, client = pending
+            n = len(q)
+            self._mass = np.fromiter(chain(*p.calculateMassMatrix(body, q, physicsClientId=client)), float,
+                                     n * n).reshape(n, n)
+            self._mass_of = None
+        return self._mass
+
+    @mass_matrix.setter
+    def mass_matrix(self, value):
+        self._mass = value
+        self._mass_of = None
+
+
 class SimRobot:
     """The simulated FR3 as a :class:`pitrepro.robot.Robot` (created by :class:`World`; do not build directly).
 
@@ -249,13 +274,14 @@ class SimRobot:
         self.dt = world.config.dt
         self.torque_limits = fr3.TORQUE_LIMITS.copy()
         self.velocity_limits = fr3.VELOCITY_LIMITS.copy()
-        self._tau = np.zeros(fr3.N_JOINTS)
+        self._limits = self.torque_limits.tolist()
+        self._tau = [0.0] * fr3.N_JOINTS  # the held torque as Python floats
         self._state = None
 
     @property
     def tau(self) -> np.ndarray:
         """The torque currently applied (after saturation), shape (7,)."""
-        return self._tau.copy()
+        return np.array(self._tau)
 
     def command(self, tau) -> None:
         """Joint torques ``(7,)`` Nm held for the next periods; saturated to :attr:`torque_limits`.
@@ -268,9 +294,10 @@ class SimRobot:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (fr3.N_JOINTS,):
             raise ValueError(f"tau must have shape ({fr3.N_JOINTS},), got {tau.shape}")
-        if not np.isfinite(tau.sum()):  # one reduction: NaN or inf anywhere makes the sum non-finite
+        values = tau.tolist()  # scalar code (hot path): NaN or inf anywhere makes the sum non-finite
+        if not math.isfinite(sum(values)):
             raise ValueError(f"tau contains NaN or inf: {tau}")
-        self._tau = np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
+        self._tau = [min(max(v, -limit), limit) for v, limit in zip(values, self._limits)]
 
     def step(self) -> None:
         """Apply the held torque for one period and advance the physics.
@@ -407,7 +434,7 @@ class World:
             raise ValueError(f"q must be {fr3.N_JOINTS} finite joint positions, got {q}")
         for j in self.joints:
             p.resetJointState(self.robot_id, j, float(q[j]), 0.0, physicsClientId=self.client)
-        self.robot._tau = np.zeros(fr3.N_JOINTS)
+        self.robot._tau = [0.0] * fr3.N_JOINTS
         self.robot._state = None
         self._joints = None
         self.t = 0.0
@@ -453,13 +480,14 @@ class World:
         n = fr3.N_JOINTS
         jacobian = np.fromiter(chain(*jl, *ja), float, 6 * n).reshape(6, n)  # faster than np.array of tuples
         dq = np.array(dql)
-        twist = jacobian @ dq
+        twist = jacobian.dot(dq)  # the same product as ``@``, half its call overhead
         gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
-        mass = (np.fromiter(chain(*p.calculateMassMatrix(r, ql, physicsClientId=c)), float, n * n).reshape(n, n)
-                if self.config.mass_matrix else None)
-        return RobotState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
-                          linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
-                          wrench=self.sensor_wrench(reaction), mass_matrix=mass)
+        state = SimState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
+                         linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
+                         wrench=self.sensor_wrench(reaction))
+        if self.config.mass_matrix:
+            state._mass_of = (r, ql, c)
+        return state
 
     def _tcp_from_hand(self, hand_position, hand_xyzw) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame from the link frame of ``HAND_LINK`` (PyBullet tuples); scalar code (hot path)."""
@@ -694,7 +722,7 @@ class World:
         return q
 
     def _step(self, tau) -> None:
-        p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau.tolist(),
+        p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau,
                                     physicsClientId=self.client)
         for body, point, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
             p.applyExternalForce(body, -1, force, point, p.WORLD_FRAME, physicsClientId=self.client)
