@@ -539,9 +539,10 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
     result = BulbResult(scenario=s, outcome={})
     try:
         driven = s.housing_amplitude > 0.0
-        casing = add_casing(world.client, s.plate, geometry, driven=driven)
-        world._register(casing.housing)  # adapter: World has no add_casing; carries a driven housing's weight
-        world._register(casing.plate)
+        drive = dict(dt=world.config.dt, erp=world.config.contact_erp) if driven else {}
+        casing = add_casing(world.client, s.plate, geometry, driven=driven, **drive)
+        world.add_body(casing.housing)  # checks a driven housing's time step; the world carries its weight
+        world.add_body(casing.plate)
         truth = casing.frame()
         result.truth = truth
         result.info.update(grasp_angle_deg=math.degrees(grasp))
