@@ -35,6 +35,7 @@ from pitrepro.vision.registration import (
     Registration,
     RegistrationParams,
     check_cloud,
+    open3d_threads,
     prepare_cloud,
     prepare_views,
     register,
@@ -48,7 +49,8 @@ def centre_and_axes(points) -> tuple[np.ndarray, np.ndarray]:
     Each axis' sign is chosen so that its largest component is positive (deterministic for a given cloud).
     """
     pts = check_cloud(points, "cloud", 3)
-    centre, cov = to_open3d(pts).compute_mean_and_covariance()
+    with open3d_threads(1):  # a parallel reduction's order would change the last bits from run to run
+        centre, cov = to_open3d(pts).compute_mean_and_covariance()
     values, vectors = np.linalg.eigh(np.asarray(cov))
     axes = vectors[:, ::-1].copy()
     for k in range(2):

@@ -8,11 +8,17 @@ least ``min_fitness``, its inlier RMSE at most ``max_rmse``, and at least ``min_
 :class:`RegistrationError` is raised, with a ``reason`` (``"low_fitness"``, ``"high_rmse"``, ``"disagreement"``):
 a failed registration is never returned as if it were a result.
 
+**Reproducible**: open3d runs RANSAC (and the other point-cloud steps) on TBB threads, whose schedule changes the
+result from run to run (up to millimetres, not only the last bits) even with a fixed seed; :func:`prepare_views`
+and :func:`register` run with open3d limited to ``RegistrationParams.threads`` threads (default 1: the same
+clouds and seeds give bit-identical results), and restore the limit afterwards.
+
 Why agreement and not fitness alone: on a near-symmetric part (the casing alone) a wrong rotation about the
 symmetry axis fits as well as the right one, so fitness cannot reveal it; independent RANSAC runs landing on
 different answers can.  The asymmetric plate and mount of :mod:`pitrepro.sim.casing` make the answer unique.
 """
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -67,6 +73,9 @@ class RegistrationParams:
         Agreement tolerances of two candidates: rotation angle (deg) and displacement of the source centroid (m).
     min_points : int
         Smallest number of points of each cloud after down-sampling.
+    threads : int
+        open3d's thread limit during the registration (``o3d.utility.set_max_threads``); 1 makes it
+        reproducible, more threads are not.
     """
 
     voxel: float = 0.003
@@ -85,6 +94,7 @@ class RegistrationParams:
     agreement_deg: float = 3.0
     agreement_m: float = 0.003
     min_points: int = 60
+    threads: int = 1
 
     def __post_init__(self):
         for name in ("voxel", "normal_radius", "feature_radius", "ransac_distance", "icp_distance", "refine_voxel",
@@ -99,7 +109,7 @@ class RegistrationParams:
             raise ValueError(f"RegistrationParams.min_fitness must be in [0, 1], got {self.min_fitness}")
         if len(self.seeds) == 0 or any(int(s) != s or s < 0 for s in self.seeds):
             raise ValueError(f"RegistrationParams.seeds must be non-negative integers, got {self.seeds}")
-        for name in ("ransac_iterations", "min_agreeing", "min_points"):
+        for name in ("ransac_iterations", "min_agreeing", "min_points", "threads"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise ValueError(f"RegistrationParams.{name} must be a positive integer, got {value}")
@@ -131,6 +141,17 @@ class Registration:
     n_agreeing: int
     candidates: np.ndarray = field(repr=False)
     seconds: float = 0.0
+
+
+@contextlib.contextmanager
+def open3d_threads(n: int):
+    """Limit open3d to ``n`` threads inside the block (process-wide), restoring the previous limit after it."""
+    previous = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(int(n))
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(previous)
 
 
 def check_cloud(points, name: str = "cloud", min_points: int = 3) -> np.ndarray:
@@ -222,6 +243,11 @@ def prepare_views(views, params: RegistrationParams = RegistrationParams(), name
     single view, which keeps ICP unbiased where one view alone would see parts the other does not.
     """
     views = _check_views(views, params, name)
+    with open3d_threads(params.threads):
+        return _prepare_views(views, params, name)
+
+
+def _prepare_views(views, params: RegistrationParams, name: str) -> PreparedCloud:
     v = params.voxel
     points, normals = [], []
     for pts, viewpoint in views:
@@ -301,6 +327,11 @@ def register(source, target, params: RegistrationParams | None = None) -> Regist
         raise ValueError("the clouds were prepared with other RegistrationParams than the ones given")
     src = source if isinstance(source, PreparedCloud) else prepare_cloud(source, params, name="source cloud")
     dst = target if isinstance(target, PreparedCloud) else prepare_cloud(target, params, name="target cloud")
+    with open3d_threads(params.threads):
+        return _register(src, dst, params, start)
+
+
+def _register(src: PreparedCloud, dst: PreparedCloud, params: RegistrationParams, start: float) -> Registration:
     v = params.voxel
     checkers = [_REG.CorrespondenceCheckerBasedOnEdgeLength(0.9),
                 _REG.CorrespondenceCheckerBasedOnDistance(params.ransac_distance * v)]
