@@ -15,6 +15,11 @@ Figures (``python -m pitrepro bench experiments``):
   times themselves).
 
 ``PITREPRO_FAST=1`` times the first 2 s of each run instead of the whole run.
+
+The bulb experiment (:func:`bulb_figures`, from :mod:`pitrepro.benchmarks.bulb`'s whole trials):
+``bulb_rtf`` (simulated time / wall time of a whole trial: world, capture, registration, search, insertion),
+``bulb_rtf_cpu`` (the same with the process CPU time, one core), ``bulb_loop_rtf_median`` (per control period)
+and ``registration_s`` (median wall time of the registration).
 """
 
 import numpy as np
@@ -67,4 +72,15 @@ def run() -> dict[str, float]:
         "wire_step_us": float(np.median(step_us)),
         "sim_contact_step_us": float(np.median(sim_us)),
         "loop_over_sim": float(np.median(step_us) / np.median(sim_us)),
+        **bulb_figures(),
     }
+
+
+def bulb_figures() -> dict[str, float]:
+    """``bulb_rtf``, ``bulb_rtf_cpu``, ``bulb_loop_rtf_median``, ``registration_s`` (module docstring)."""
+    from pitrepro.benchmarks import bulb
+
+    figures = bulb.run()
+    names = {"rtf": "bulb_rtf", "rtf_cpu": "bulb_rtf_cpu", "loop_rtf_median": "bulb_loop_rtf_median",
+             "registration_s": "registration_s"}
+    return {new: figures[old] for old, new in names.items() if old in figures}
