@@ -131,7 +131,7 @@ print(f"registration: {s['registration_error_mm']:.2f} mm, {s['registration_erro
 print(f"found the initial pose after {s['search_time_s']:.2f} s, locked at {s['locked_at_s']:.2f} s; "
       f"peak contact force {s['contact_force_peak_N']:.0f} N; success: {s['success']}")
 numbers.claim("the single trial finds the initial pose and locks the bulb", bool(s["success"]))
-numbers.record("single.search_time_s", s["search_time_s"], tol=0.5, rel=0.3, quiet=True)
+numbers.record("single.search_time_s", s["search_time_s"], tol=1e-6, quiet=True)
 numbers.record("single.registration_error_mm", s["registration_error_mm"], tol=0.3, quiet=True)
 numbers.record("single.registration_error_deg", s["registration_error_deg"], tol=0.3, quiet=True)
 
@@ -169,8 +169,9 @@ scene.show(height=480)
 # setting in each column), the same speed limit of the searcher and the same start at the prior's mean. A trial
 # succeeds when the initial pose is found within the search limit (30 s; shorter in FAST mode, printed below)
 # and the bulb is then locked. The trials run over a process pool (`sweep.run_sweep`) and the table is written
-# as CSV beside the figure. Unlike the wire experiment, these trials are not bitwise reproducible (the
-# registration is multi-threaded), so a rerun can move a rate by a few trials.
+# as CSV beside the figure. Like the wire experiment, a trial is bitwise reproducible for its seed, whichever
+# worker runs it: the registration runs open3d on one thread (its multi-threaded RANSAC moved the result by up
+# to millimetres from run to run, which the contacts then amplified), so the rates below are checked exactly.
 
 # %%
 SEEDS = pick(30, 2)
@@ -194,17 +195,15 @@ display(Markdown(sweep.markdown_table(rows, {
     "method": "method", "n": "trials", "found": "found in time", "locked": "locked", "mean_s": ("mean [s]", ".1f"),
     "median_s": ("median [s]", ".1f"), "reg_mm_max": ("max reg. error [mm]", ".2f"),
     "reg_deg_max": ("max reg. error [deg]", ".2f")})))
-# The bulb trials are not bitwise reproducible from run to run: open3d's registration is multi-threaded, its
-# result differs in the last bits, and the contact-rich search and lock amplify that. Two full runs of this
-# sweep differed by up to 0.1 in a rate (3 of 30 trials), so the rates are checked within RATE_TOL.
-RATE_TOL = 0.2
+# The trials are reproducible (the registration single-threaded), so a rate is a count: checked exactly.
+RATE_TOL = 0.0
 for row in rows:
     key = f"methods.{row['method']}"
     numbers.record(f"{key}.found_rate", row["found"] / row["n"], tol=RATE_TOL, quiet=True)
     numbers.record(f"{key}.locked_rate", row["locked"] / row["n"], tol=RATE_TOL, quiet=True)
     if np.isfinite(row["mean_s"]):
-        numbers.record(f"{key}.mean_search_s", row["mean_s"], tol=0.5, rel=0.2, quiet=True)
-        numbers.record(f"{key}.median_search_s", row["median_s"], tol=0.5, rel=0.2, quiet=True)
+        numbers.record(f"{key}.mean_search_s", row["mean_s"], tol=1e-6, quiet=True)
+        numbers.record(f"{key}.median_search_s", row["median_s"], tol=1e-6, quiet=True)
 numbers.claim("every registration of the sweep is within 2 mm and 2 deg of the ground truth",
               all((r["registration_error_mm"] or 99) < 2.0 and (r["registration_error_deg"] or 99) < 2.0
                   for r in table))
