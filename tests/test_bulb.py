@@ -178,6 +178,14 @@ def test_search_space_maps_the_prior_and_poses():
     assert np.allclose(p2, p_) and np.allclose(Q.rotate(q2, [1.0, 0, 0]), Q.rotate(q_, [1.0, 0, 0]))
     assert np.allclose(turned.mixture.mean(), 0.0, atol=1e-12)
     assert turned.mixture.covariances[0, 0, 2] == pytest.approx(-space.mixture.covariances[0, 0, 2])
+    # lateral coordinates in units of 3 mm: the same poses, the lateral variances 9 times smaller
+    coarse = SearchSpace.from_prior(prior, grasp_std_deg=3.0, lateral_unit=3e-3)
+    p3, q3 = coarse.pose(x * [1 / 3, 1 / 3, 1.0], axial=0.003)
+    assert np.allclose(p3, p_) and np.allclose(q3, q_)
+    assert coarse.mixture.covariances[0, 0, 0] == pytest.approx(expected / 9)
+    assert coarse.turned_half().lateral_unit == 3e-3
+    with pytest.raises(ValueError, match="lateral_unit"):
+        SearchSpace.from_prior(prior, lateral_unit=0.0)
 
 
 def test_scenario_rejects_bad_input():
@@ -203,8 +211,9 @@ def test_driven_housing_moves_through_its_velocity():
     from pitrepro.experiments.disturbances import OperatorMotion
 
     with World(WorldConfig(tool=bulb())) as world:
-        casing = add_casing(world.client, PlatePose(inclination=0.3), driven=True)
-        world._register(casing.housing)
+        casing = add_casing(world.client, PlatePose(inclination=0.3), driven=True, dt=world.config.dt,
+                            erp=world.config.contact_erp)
+        world.add_body(casing.housing)
         motion = OperatorMotion(3.0, rng=1, translation_amplitude=0.003, translation_speed_cap=0.01,
                                 speed_cap_deg=10.0)
         drive = HousingDrive(casing.housing, motion, world.config.dt)

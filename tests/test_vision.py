@@ -284,6 +284,24 @@ def test_moved_prior_contains_the_true_initial_pose(client, teaching, seed):
     assert np.degrees(np.arccos(np.clip(x_axis @ frame_after[:3, 0], -1, 1))) < 2.0
 
 
+def test_registration_is_reproducible_and_restores_the_thread_limit(client, teaching):
+    """Single-threaded (RegistrationParams.threads = 1), the same view and seeds give bit-identical candidates and
+    transform on every call; open3d's own thread limit is the same before and after."""
+    import open3d as o3d
+
+    pose = PlatePose.random(np.random.default_rng(0))
+    casing = add_casing(client, pose)
+    camera = work_camera()
+    cloud = camera.point_cloud(client, np.random.default_rng(0), casing.body_ids)
+    before = o3d.utility.get_max_threads()
+    first, second = (locate(teaching[0], cloud, camera.pose[:3, 3]) for _ in range(2))
+    assert o3d.utility.get_max_threads() == before
+    assert np.array_equal(first.registration.candidates, second.registration.candidates)
+    assert np.array_equal(first.motion, second.motion)
+    with pytest.raises(ValueError, match="threads"):
+        RegistrationParams(threads=0)
+
+
 def test_registration_failure_is_detected_on_a_wrong_object(client, teaching):
     """A cloud of another object (a box with a cylinder on it) must not be registered to the casing."""
     shapes = [p.createVisualShape(p.GEOM_BOX, halfExtents=[0.03, 0.05, 0.01], physicsClientId=client),

@@ -15,8 +15,10 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner 
    ``T_a T_b T_a^-1``.  A failed registration ends the trial with the failure ``"registration: ..."``.
 3. **Search** (:class:`BulbTask`, mode ``"search"``): the robot holds the bulb 10 mm back along the prior's axis
    and comes in while the searcher moves it over the moved prior; the AIC (constant stiffness: soft along the
-   axis with a spring target beyond the mouth, i.e. pressing lightly; soft laterally and in tilt so that the bore
-   aligns the bulb; stiffer about the axis) follows the searcher.  **Search dimensions** (:data:`SEARCH_DIMS`):
+   axis with a spring target beyond the mouth, i.e. pressing lightly; soft laterally so that the bore centres
+   the bulb; stiffer in tilt, since vision gives the axis well and a bulb left free to tilt enters the bore
+   tilted and wedges the pins on a slot's edge; stiff about the axis, so that the bulb's angle follows the
+   searcher's instead of lagging it by the rim's friction) follows the searcher.  **Search dimensions** (:data:`SEARCH_DIMS`):
    the two lateral positions across the axis and the angle about it, in mm and degrees (one speed limit for
    both).  The axial coordinate is not searched: it is what the force sets (pressing) and what the detection
    reads.  The angle is the coordinate that matters physically: the bulb's rounded bottom centres the base in
@@ -99,7 +101,8 @@ class BulbScenario:
     grasp_angle_deg: float | None = None  #: rotation of the bulb about its axis in the gripper
     grasp_max_deg: float = 5.0  #: bound of the drawn grasp rotation
     grasp_std_deg: float = 3.0  #: grasp uncertainty added to the prior's angle
-    search_speed: float = 6.0  #: speed limit of the searcher, search units (mm, deg) per s
+    search_speed: float = 6.0  #: speed limit of the searcher, search units (lateral units, deg) per s
+    search_lateral_unit_mm: float = 1.0  #: mm per lateral search unit (:class:`SearchSpace`)
     search_limit: float = 30.0  #: the search fails after this long, s
     t_max: float = 40.0  #: the trial ends after this long, s
     standoff: float = 0.010  #: start this far back along the prior's axis, m
@@ -108,8 +111,8 @@ class BulbScenario:
     press_stiffness: float = 400.0  #: axial stiffness of the search, N/m
     policy_press: float = 3.0  #: axial force the AIC's force feedback keeps on the bulb during the policy, N
     lateral_stiffness: float = 100.0  #: lateral stiffness of the search, N/m
-    twist_stiffness: float = 2.0  #: stiffness about the axis in the search, N m/rad
-    tilt_stiffness: float = 0.3  #: stiffness of the tilt in the search, N m/rad
+    twist_stiffness: float = 10.0  #: stiffness about the axis in the search, N m/rad
+    tilt_stiffness: float = 3.0  #: stiffness of the tilt in the search, N m/rad
     contact_force: float = 0.8  #: axial force above which the pins rest on something, N
     drop_threshold: float = 0.0012  #: axial advance beyond the resting position that detects the slots, m
     #: where the pins would rest on the rim relative to the prior's initial pose (minus the pin radius), m; the
@@ -131,7 +134,7 @@ class BulbScenario:
         if int(self.seed) != self.seed:
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         _finite(self.housing_amplitude, "housing_amplitude", 0.0, 10.0)
-        for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_limit", "t_max",
+        for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_lateral_unit_mm", "search_limit", "t_max",
                      "standoff", "approach_speed", "press_depth", "press_stiffness", "policy_press",
                      "lateral_stiffness", "twist_stiffness", "tilt_stiffness", "contact_force", "drop_threshold",
                      "force_limit", "hold"):
@@ -229,30 +232,35 @@ def teaching(n_views: int = 32, seed: int = 0):
 class SearchSpace:
     """The search coordinates (:data:`SEARCH_DIMS`) of a pose prior and the maps between them and poses.
 
-    ``x = (1e3 (R_ref^T (p - p_ref))_y, 1e3 (...)_z, deg(theta - theta_ref))`` for a pose ``(p, q_ref exp(theta
-    e_x / 2))`` of the prior's coordinates; ``p_ref``, ``theta_ref`` the prior mixture's mean.
+    ``x = ((R_ref^T (p - p_ref))_y / u, (...)_z / u, deg(theta - theta_ref))`` for a pose ``(p, q_ref exp(theta
+    e_x / 2))`` of the prior's coordinates; ``p_ref``, ``theta_ref`` the prior mixture's mean, ``u`` the lateral
+    unit (m per search unit).
     """
 
     mixture: object  #: GaussianMixture, d = 3, in search units
     reference_position: np.ndarray  #: p_ref (3,)
     reference_quaternion: np.ndarray  #: q_ref exp(theta_ref e_x / 2) (4,)
+    lateral_unit: float = 1e-3  #: m per lateral search unit
 
     @classmethod
-    def from_prior(cls, prior, grasp_std_deg: float = 0.0) -> "SearchSpace":
+    def from_prior(cls, prior, grasp_std_deg: float = 0.0, lateral_unit: float = 1e-3) -> "SearchSpace":
         """From a :class:`pitrepro.vision.prior.PosePrior` (its mixture mapped linearly, the axial coordinate
-        marginalised out), with ``grasp_std_deg`` added to the angle's standard deviation of every component."""
+        marginalised out), with ``grasp_std_deg`` added to the angle's standard deviation of every component and
+        the lateral positions in units of ``lateral_unit`` m."""
         from pitrepro.search.gmm import GaussianMixture
+
+        lateral_unit = _finite(lateral_unit, "lateral_unit", positive=True)
 
         mix = prior.mixture
         mean = mix.mean()
         R = Q.matrix_from_quaternion(prior.reference)
         A = np.zeros((3, 4))
-        A[0, :3], A[1, :3], A[2, 3] = 1e3 * R[:, 1], 1e3 * R[:, 2], np.degrees(1.0)
+        A[0, :3], A[1, :3], A[2, 3] = R[:, 1] / lateral_unit, R[:, 2] / lateral_unit, np.degrees(1.0)
         means = (mix.means - mean) @ A.T
         covs = np.einsum("ij,kjl,ml->kim", A, mix.covariances, A)
         covs[:, 2, 2] += grasp_std_deg ** 2
         q_ref = Q.multiply(prior.reference, Q.from_rotation_vector(np.array([mean[3], 0.0, 0.0])))
-        return cls(GaussianMixture(mix.weights, means, covs), mean[:3].copy(), q_ref)
+        return cls(GaussianMixture(mix.weights, means, covs), mean[:3].copy(), q_ref, lateral_unit)
 
     def turned_half(self) -> "SearchSpace":
         """The same space about the reference turned by 180° about the axis: the two pins make the bulb
@@ -263,12 +271,13 @@ class SearchSpace:
         M = np.diag([-1.0, -1.0, 1.0])  # the lateral axes turn over
         m = self.mixture
         mixture = GaussianMixture(m.weights, m.means @ M, np.einsum("ij,kjl,lm->kim", M, m.covariances, M))
-        return SearchSpace(mixture, self.reference_position.copy(), q)
+        return SearchSpace(mixture, self.reference_position.copy(), q, self.lateral_unit)
 
     def pose(self, x, axial: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World pose ``(p (3,), q (4,))`` of search coordinates ``x (3,)`` at ``axial`` m along the axis."""
         R = Q.matrix_from_quaternion(self.reference_quaternion)
-        p = self.reference_position + R @ np.array([axial, 1e-3 * x[0], 1e-3 * x[1]])
+        u = self.lateral_unit
+        p = self.reference_position + R @ np.array([axial, u * x[0], u * x[1]])
         return p, Q.multiply(self.reference_quaternion, Q.from_rotation_vector(np.array([np.radians(x[2]), 0, 0])))
 
     def coordinates(self, position, quaternion) -> tuple[np.ndarray, float]:
@@ -278,7 +287,8 @@ class SearchSpace:
         dq = Q.multiply(Q.conjugate(self.reference_quaternion), np.asarray(quaternion, dtype=float))
         theta = 2.0 * math.atan2(dq[1], dq[0])
         theta = (theta + math.pi) % (2 * math.pi) - math.pi
-        return np.array([1e3 * local[1], 1e3 * local[2], math.degrees(theta)]), float(local[0])
+        u = self.lateral_unit
+        return np.array([local[1] / u, local[2] / u, math.degrees(theta)]), float(local[0])
 
 
 #: The bulb rests on something when its axial speed stays below this (m/s) for :data:`SETTLE_TIME` s in contact.
@@ -379,6 +389,7 @@ class BulbTask:
         self._axes = tuple(tuple(float(v) for v in R[:, j]) for j in range(3))  # the prior frame's x, y, z axes
         self._origin = tuple(float(v) for v in space.reference_position)
         self._q_ref = tuple(float(v) for v in space.reference_quaternion)
+        self._lateral_unit = float(space.lateral_unit)
         self.last = None
         self._zero = np.zeros(3)
 
@@ -395,7 +406,7 @@ class BulbTask:
         y, z, theta = ((1 - a) * x0[0] + a * x1[0], (1 - a) * x0[1] + a * x1[1], (1 - a) * x0[2] + a * x1[2])
         axial = min(-s.standoff + s.approach_speed * t, s.press_depth)
         (ax, ay, az), (bx, by, bz), (cx, cy, cz) = self._axes
-        y, z = 1e-3 * y, 1e-3 * z
+        y, z = self._lateral_unit * y, self._lateral_unit * z
         px, py, pz = self._origin
         p_d = np.array((px + axial * ax + y * bx + z * cx, py + axial * ay + y * by + z * cy,
                         pz + axial * az + y * bz + z * cz))
@@ -564,7 +575,7 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
         result.info["registration_s"] = time.perf_counter() - started
         result.located = located
         registration = _registration_outcome(located, frame_before, truth)
-        space = SearchSpace.from_prior(located.prior, s.grasp_std_deg)
+        space = SearchSpace.from_prior(located.prior, s.grasp_std_deg, 1e-3 * s.search_lateral_unit_mm)
         home_q = world.tcp_pose()[1]
         flipped = space.turned_half()
         if abs(float(home_q @ flipped.reference_quaternion)) > abs(float(home_q @ space.reference_quaternion)):
