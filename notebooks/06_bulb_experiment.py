@@ -172,6 +172,21 @@ scene.show(height=480)
 # as CSV beside the figure. Like the wire experiment, a trial is bitwise reproducible for its seed, whichever
 # worker runs it: the registration runs open3d on one thread (its multi-threaded RANSAC moved the result by up
 # to millimetres from run to run, which the contacts then amplified), so the rates below are checked exactly.
+#
+# **What the failures taught us.** An earlier version held the bulb softly in tilt (0.3 N m/rad) and about its
+# axis (2 N m/rad) during the search. Looking at the failing seeds showed three mechanisms: (i) the bulb entered
+# the bore tilted by up to 6° and wedged its pins on a slot's edge; the policy's lag compensation then ran the
+# phase on to the turn, which pressed the pins against the slot's side, and the lock turn stalled short of the
+# groove's end; (ii) the rim's friction made the bulb's angle lag the searcher's by 1–2°, so that passes of the
+# searcher over the slots (a window of about ±1°) were missed and the search took 20 s or more; (iii) with GMM
+# sampling's jumps, the rounded bottom rested on the mouth's edge off the axis and then slid into the bore,
+# which the detection took for the pins' drop. The fixes are in the method, not in the clearances: vision gives
+# the axis to a fraction of a degree, so the search holds the tilt stiffer (3 N m/rad) and the angle stiffer
+# (10 N m/rad); and the detection never takes the resting position shallower than the rim at the registered
+# pose, so only an advance past the rim counts. Two other changes were tried and not kept: a faster searcher
+# (10 instead of 6 units per second) missed more passes, and bounding the policy's lead (so that the turn cannot
+# start before the insertion ends) stalled the turn, because the policy needs its lead to skip the part of the
+# demonstrated insertion the found pose has already done.
 
 # %%
 SEEDS = pick(30, 2)

@@ -255,3 +255,33 @@ def test_each_searchers_path_starts_at_the_mean_and_keeps_the_speed_limit(method
     assert np.allclose(path.at(10 * path.n), samples[-1])  # held at the end
     with pytest.raises(ValueError, match="method"):
         experiment.SearchPath(space, "zigzag", 5.0, 6.0, np.random.default_rng(0))
+
+
+def test_detection_fires_on_a_drop_beyond_the_rim_not_on_sliding_into_the_bore():
+    """The detection rule alone, fed axial positions (m from the registered initial pose) in contact and at rest:
+    resting 4 mm short of the rim (the rounded bottom on the mouth's edge) and then advancing by 2 mm is not a
+    detection; advancing beyond the rim (the expected rest) by the threshold is; resting on the rim and
+    dropping by the threshold is."""
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([1.0], [[0.0, 0.0, 0.0]], [np.diag([1.0, 1.0, 4.0])])
+    space = SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]))
+    scenario = BulbScenario()
+    path = experiment.SearchPath(space, "ergodic", 1.0, 6.0, np.random.default_rng(0))
+
+    def detections(rest, moves):
+        task = experiment.BulbTask(scenario, space, path, experiment.demonstration_policy(), np.full(7, 87.0), 1e-3)
+        task.axial_force, task.axial_speed, task.axial = 2.0, 0.0, rest
+        for _ in range(200):  # resting long enough to track the position
+            assert not task._detect(0.0)
+        out = []
+        for axial in moves:
+            task.axial_force, task.axial_speed, task.axial = 0.5, 0.02, axial
+            out.append(task._detect(0.0))
+        return out
+
+    edge = scenario.expected_rest - 0.004
+    assert detections(edge, [edge + 0.002]) == [False]
+    assert detections(edge, [scenario.expected_rest + 1.1 * scenario.drop_threshold]) == [True]
+    rim = scenario.expected_rest
+    assert detections(rim, [rim + 0.5 * scenario.drop_threshold, rim + 1.1 * scenario.drop_threshold]) == [False, True]

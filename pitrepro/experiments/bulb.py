@@ -30,7 +30,10 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner 
    **Detection** (from position and force only, what the robot measures): while the wrist sensor reads an axial
    contact force above :attr:`BulbScenario.contact_force` the robot tracks its axial position (a low-pass, the
    pins resting on the rim); the initial pose is found when the bulb advances more than
-   :attr:`BulbScenario.drop_threshold` beyond it: the pins dropped into the slots.
+   :attr:`BulbScenario.drop_threshold` beyond it: the pins dropped into the slots.  The resting position is
+   never taken shallower than :attr:`BulbScenario.expected_rest` (the pins on the rim at the registered
+   pose): a bulb that rested on the mouth's edge off the axis and then slid into the bore has not dropped its
+   pins (a false detection measured with the GMM sampling's jumps, which then turned the pins on the rim).
 4. **Insertion and lock** (mode ``"policy"``): from the found pose (the current pose becomes the initial one,
    as in the paper) the policy's executor (Sec. II-B, incremental updates, lag compensation) and the AIC with
    its variable stiffness (Eqs. 31-33) insert and turn the bulb.
@@ -445,9 +448,10 @@ class BulbTask:
                 self.rest = self.axial if self.rest is None else self.rest + alpha * (self.axial - self.rest)
             return False
         self.settled = 0
-        if self.rest is None:  # never rested (the pins went straight in): beyond the prior's initial pose
-            return self.axial > s.drop_threshold + s.expected_rest
-        return self.axial > self.rest + s.drop_threshold
+        # never rested (the pins went straight in), or rested short of the rim (the rounded bottom on the mouth's
+        # edge off the axis, then sliding into the bore: not a drop of the pins): beyond the expected rest
+        floor = s.expected_rest if self.rest is None else max(self.rest, s.expected_rest)
+        return self.axial > floor + s.drop_threshold
 
     # --- controller
     def torques(self, state, p_d, q_d, nu, omega):

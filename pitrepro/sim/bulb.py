@@ -18,6 +18,7 @@ Shapes (tool frame):
 The casing of :mod:`pitrepro.sim.casing` is made for it (:func:`bulb_for`); the mass is a car bulb's.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,13 +163,14 @@ def lock_state(bulb_frame, casing_frame, casing: CasingGeometry = CasingGeometry
     B, C = np.asarray(bulb_frame, dtype=float), np.asarray(casing_frame, dtype=float)
     if B.shape != (4, 4) or C.shape != (4, 4) or not (np.all(np.isfinite(B)) and np.all(np.isfinite(C))):
         raise ValueError("bulb_frame and casing_frame must be finite 4x4 matrices")
-    E = np.linalg.inv(C) @ B
-    depth = float(E[0, 3])
-    lateral = float(np.hypot(E[1, 3], E[2, 3]))
-    tilt = float(np.degrees(np.arccos(np.clip(E[0, 0], -1.0, 1.0))))
-    q = Q.quaternion_from_matrix(E[:3, :3])
-    angle = 2.0 * np.arctan2(q[1], q[0])
-    angle = float((angle + np.pi / 2) % np.pi - np.pi / 2)
+    # E = C^-1 B for rigid frames: (R_C^T R_B, R_C^T (p_B - p_C))
+    R = C[:3, :3].T @ B[:3, :3]
+    depth, ey, ez = (C[:3, :3].T @ (B[:3, 3] - C[:3, 3])).tolist()
+    lateral = math.hypot(ey, ez)
+    tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(R[0, 0])))))
+    # the turn about x, 2 atan2(q_x, q_w) of E's quaternion: q_x / q_w = (R_21 - R_12) / (1 + trace R)
+    angle = 2.0 * math.atan2(float(R[2, 1] - R[1, 2]), float(1.0 + R[0, 0] + R[1, 1] + R[2, 2]))
+    angle = (angle + math.pi / 2) % math.pi - math.pi / 2
     inserted = abs(depth - casing.groove_depth) <= depth_tolerance
     locked = inserted and abs(angle - casing.lock_angle) <= angle_tolerance
     return LockState(depth=depth, lateral=lateral, tilt_deg=tilt, angle=angle, inserted=bool(inserted),
