@@ -200,14 +200,17 @@ rows = []
 for method in bulb.METHODS:
     group = [r for r in table if r["method"] == method]
     times = np.array([r["search_time_s"] for r in group if r["search_time_s"] is not None], dtype=float)
-    rows.append({"method": method, "n": len(group), "found": len(times),
-                 "locked": sum(bool(r["success"]) for r in group),
+    locked = sum(bool(r["success"]) for r in group)
+    low, high = sweep.wilson_interval(locked, len(group))
+    rows.append({"method": method, "n": len(group), "found": len(times), "locked": locked, "ci_low": low,
+                 "ci_high": high,
                  "mean_s": float(times.mean()) if len(times) else float("nan"),
                  "median_s": float(np.median(times)) if len(times) else float("nan"),
                  "reg_mm_max": max(r["registration_error_mm"] or 0.0 for r in group),
                  "reg_deg_max": max(r["registration_error_deg"] or 0.0 for r in group)})
 display(Markdown(sweep.markdown_table(rows, {
-    "method": "method", "n": "trials", "found": "found in time", "locked": "locked", "mean_s": ("mean [s]", ".1f"),
+    "method": "method", "n": "trials", "found": "found in time", "locked": "locked",
+    "ci_low": ("locked 95 % low", ".2f"), "ci_high": ("95 % high", ".2f"), "mean_s": ("mean [s]", ".1f"),
     "median_s": ("median [s]", ".1f"), "reg_mm_max": ("max reg. error [mm]", ".2f"),
     "reg_deg_max": ("max reg. error [deg]", ".2f")})))
 # The trials are reproducible (the registration single-threaded), so a rate is a count: checked exactly.
@@ -225,6 +228,28 @@ numbers.claim("every registration of the sweep is within 2 mm and 2 deg of the g
 plots.bulb_search_time(table, limit=LIMIT, save="bulb_search_time");
 
 # %% [markdown]
+# The goals of the full run (30 plates, 30 s limit): the ergodic search locks at least 95 % of the plates and
+# finds the initial pose in at most 9 s on average (the paper's figure). They are checked below in the full
+# run; FAST mode's shorter limit and two seeds say nothing about them. In the full run ergodic search is
+# **not** the fastest searcher (checked and printed below; the table has the mean and median search times of
+# GMM sampling and the spiral next to it). The search is three-dimensional but only the angle decides (the
+# base centres itself laterally once its rounded bottom is in the bore), and the GMM sampling's straight jumps
+# and the spiral's tight loops around the prior's mean cross the ±1° window of the slots sooner than the
+# ergodic path, which spends its speed covering the lateral coordinates too.
+
+# %%
+ergodic = next(row for row in rows if row["method"] == "ergodic")
+if LIMIT >= 30.0 and SEEDS >= 30:
+    numbers.claim("ergodic search locks at least 95 % of the plates with the 30 s limit",
+                  ergodic["locked"] >= 0.95 * ergodic["n"])
+    numbers.claim("ergodic search finds the initial pose in at most 9 s on average", ergodic["mean_s"] <= 9.0)
+    faster = [row["method"] for row in rows if row["mean_s"] < ergodic["mean_s"]]
+    print("baselines with a shorter mean search time than ergodic search:", faster or "none")
+    numbers.claim("in the full run ergodic search is not the fastest searcher", len(faster) > 0)
+else:
+    print(f"FAST mode ({SEEDS} seeds, {LIMIT:g} s limit): the 30 s goals are checked in the full run")
+
+# %% [markdown]
 # ## 4. The housing held by a hand
 #
 # The casing is now a driven body, moved through the dynamics by a seeded band-limited random motion (the
@@ -232,6 +257,14 @@ plots.bulb_search_time(table, limit=LIMIT, save="bulb_search_time");
 # degrees and a translation of the same number in millimetres, from the start of the search to the lock. The
 # driven housing moves through its velocity (the contacts see it): `tests/test_bulb.py` checks that the body's
 # velocity equals the finite difference of its poses and the commanded one.
+#
+# The goal is at least 90 % locked at the amplitudes a hand produces. A hand holding the housing still moves it
+# by a degree or two and a millimetre or two (amplitudes 1 and 2 here); amplitude 4 is a deliberately rough
+# hand. The moving housing showed one more failure of the method: the housing moving away under the pins
+# resting on the rim looks like their drop to a detection that reads the axial position, and the policy then
+# turned the pins on the rim (protective stops, diverged simulations). So the insertion now confirms a
+# detection: shortly after it the bulb must have advanced along the axis (the numbers are printed below), or
+# the detection was false and the search resumes.
 
 # %%
 AMPLITUDES = pick([1.0, 2.0, 4.0], [2.0])
@@ -247,6 +280,13 @@ for row in motion_summary:
     numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=RATE_TOL, quiet=True)
 failures = sorted({str(r["failure"]) for r in motion_table if not r["success"]})
 print("failures:", failures if failures else "none")
+defaults = bulb.BulbScenario()
+print(f"a detection is confirmed by an advance of {1e3 * defaults.verify_advance:g} mm within "
+      f"{defaults.verify_time:g} s; false detections (search resumed): "
+      f"{sum(r.get('false_detections') or 0 for r in motion_table)} in {len(motion_table)} trials")
+if not fast_mode():
+    numbers.claim("with the housing moved by amplitudes up to 2 (deg and mm), at least 90 % of the trials lock",
+                  all(row["success_rate"] >= 0.9 for row in motion_summary if row["amplitude_deg"] <= 2.0))
 plots.bulb_success_vs_motion(motion_summary, save="bulb_success_vs_motion");
 
 # %% [markdown]

@@ -285,3 +285,37 @@ def test_detection_fires_on_a_drop_beyond_the_rim_not_on_sliding_into_the_bore()
     assert detections(edge, [scenario.expected_rest + 1.1 * scenario.drop_threshold]) == [True]
     rim = scenario.expected_rest
     assert detections(rim, [rim + 0.5 * scenario.drop_threshold, rim + 1.1 * scenario.drop_threshold]) == [False, True]
+
+
+def test_a_detection_the_insertion_does_not_confirm_resumes_the_search():
+    """Fed poses along the prior's axis: the bulb rests on the rim, 'drops' past the threshold (detected, the policy
+    runs), then stays there (as when the housing moved away under the pins): after ``verify_time`` the search
+    resumes, the false detection is counted, and a bulb that has not rested again is not detected."""
+    from types import SimpleNamespace
+
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([1.0], [[0.0, 0.0, 0.0]], [np.diag([1.0, 1.0, 4.0])])
+    origin = np.array([0.45, 0.0, 0.1])
+    space = SearchSpace(mixture, origin, np.array([1.0, 0.0, 0.0, 0.0]))  # the axis is world x
+    scenario = BulbScenario()
+    path = experiment.SearchPath(space, "ergodic", 2.0, 6.0, np.random.default_rng(0))
+    task = experiment.BulbTask(scenario, space, path, experiment.demonstration_policy(), np.full(7, 87.0), 1e-3)
+
+    def state(axial, force, speed=0.0):
+        return SimpleNamespace(position=origin + [axial, 0.0, 0.0], quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                               wrench=np.array([-force, 0, 0, 0, 0, 0.0]), linear_velocity=np.array([speed, 0, 0]))
+
+    rim = scenario.expected_rest
+    for _ in range(300):
+        task(state(rim, 2.0))
+    dropped = rim + 1.1 * scenario.drop_threshold
+    task(state(dropped, 0.0, 0.02))  # dropping: moving, the contact force fading
+    assert task.mode == "policy" and task.found_at is not None
+    for _ in range(int(scenario.verify_time / 1e-3) + 2):
+        task(state(dropped + 0.5 * scenario.verify_advance, 0.0))
+    assert task.mode == "search" and task.found_at is None and task.false_detections == 1
+    task(state(rim + 2.0 * scenario.drop_threshold, 0.0, 0.02))  # no resting position since: not a detection
+    assert task.mode == "search"
+    with pytest.raises(ValueError, match="verify_time"):
+        BulbScenario(verify_time=-1.0)

@@ -34,6 +34,10 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner 
    never taken shallower than :attr:`BulbScenario.expected_rest` (the pins on the rim at the registered
    pose): a bulb that rested on the mouth's edge off the axis and then slid into the bore has not dropped its
    pins (a false detection measured with the GMM sampling's jumps, which then turned the pins on the rim).
+   A detection is confirmed by the insertion: :attr:`BulbScenario.verify_time` after it the bulb must have
+   advanced by :attr:`BulbScenario.verify_advance`, or the search resumes (a housing that moves away under
+   the pins resting on the rim looks like a drop; the policy would then turn the pins on the rim); after such a
+   false detection the next one needs the bulb to have rested first.
 4. **Insertion and lock** (mode ``"policy"``): from the found pose (the current pose becomes the initial one,
    as in the paper) the policy's executor (Sec. II-B, incremental updates, lag compensation) and the AIC with
    its variable stiffness (Eqs. 31-33) insert and turn the bulb.
@@ -123,6 +127,10 @@ class BulbScenario:
     expected_rest: float = -0.001
     force_limit: float = 150.0  #: protective stop, N (as the wire experiment)
     hold: float = 0.2  #: locked this long ends the trial, s
+    #: this long after a detection the bulb must have advanced by ``verify_advance`` along the axis, or the
+    #: detection was false and the search resumes (0: never checked), s
+    verify_time: float = 0.3
+    verify_advance: float = 0.001  #: m
     measure_every: int = 10
     frame_every: int = 40
 
@@ -143,6 +151,8 @@ class BulbScenario:
                      "force_limit", "hold"):
             _finite(getattr(self, name), name, positive=True)
         _finite(self.expected_rest, "expected_rest", -0.01, 0.01)
+        _finite(self.verify_time, "verify_time", 0.0, 5.0)
+        _finite(self.verify_advance, "verify_advance", positive=True)
         _finite(self.grasp_max_deg, "grasp_max_deg", 0.0, 20.0)
         _finite(self.grasp_std_deg, "grasp_std_deg", 0.0, 20.0)
         if self.grasp_angle_deg is not None:
@@ -383,6 +393,10 @@ class BulbTask:
         self.k = 0
         self.found_at = None
         self.found_pose = None
+        self.false_detections = 0  # detections the insertion did not confirm (the search resumed)
+        self._check_at = None  # when to check the advance since the detection, s
+        self._found_axial = 0.0
+        self._require_rest = False
         self.rest = None  # low-passed axial position while resting on something
         self.axial = float("nan")
         self.axial_force = 0.0
@@ -420,6 +434,14 @@ class BulbTask:
     def __call__(self, state):
         t = self.k * self.dt
         self.k += 1
+        if self._check_at is not None and t >= self._check_at:
+            self._check_at = None
+            if self._axial_of(state.position) - self._found_axial < self.scenario.verify_advance:
+                # the pins did not go in (e.g. the housing moved away under them): not the initial pose
+                self.mode, self.found_at, self.found_pose = "search", None, None
+                self.false_detections += 1
+                self.rest, self.settled = None, 0
+                self._require_rest = True  # the next detection needs a resting position to drop from
         if self.mode == "search":
             (ax, ay, az), (px, py, pz) = self._axes[0], self._origin
             x, y, z = state.position.tolist()
@@ -433,11 +455,19 @@ class BulbTask:
                 self.found_at = t
                 self.found_pose = (state.position.copy(), state.quaternion.copy())
                 self.executor.reset(state.position, state.quaternion)
+                self._found_axial = self.axial
+                if self.scenario.verify_time > 0:
+                    self._check_at = t + self.scenario.verify_time
             else:
                 p_d, q_d = self._search_command(t)
                 return p_d, q_d, 0.0, self._zero, 0.0, False
         c = self.executor.step(state.position, state.quaternion)
         return c.p_d, c.q_d, c.nu, c.omega, c.s, c.done
+
+    def _axial_of(self, position) -> float:
+        (ax, ay, az), (px, py, pz) = self._axes[0], self._origin
+        x, y, z = position.tolist()
+        return (x - px) * ax + (y - py) * ay + (z - pz) * az
 
     def _detect(self, t) -> bool:
         s = self.scenario
@@ -450,6 +480,8 @@ class BulbTask:
         self.settled = 0
         # never rested (the pins went straight in), or rested short of the rim (the rounded bottom on the mouth's
         # edge off the axis, then sliding into the bore: not a drop of the pins): beyond the expected rest
+        if self.rest is None and self._require_rest:
+            return False
         floor = s.expected_rest if self.rest is None else max(self.rest, s.expected_rest)
         return self.axial > floor + s.drop_threshold
 
@@ -669,6 +701,7 @@ def judge(run: Run, scenario: BulbScenario, task: BulbTask, locked_at) -> dict:
         "locked_at_s": float(locked_at) if (locked_at is not None and failure is None) else None,
         "locked": failure is None,
         "final_depth_mm": float(1e3 * depth[-1]) if len(depth) else None,
+        "false_detections": int(task.false_detections),
         "final_angle_deg": float(np.degrees(m["angle"][-1])) if len(depth) else None,
     }
 
