@@ -293,7 +293,8 @@ plots.bulb_success_vs_motion(motion_summary, save="bulb_success_vs_motion");
 # ## 5. Speed
 #
 # The real-time factor of the single trial above (simulated time over the wall time of the episode loop, and
-# per control period without the preemptions of a shared machine); `python -m pitrepro bench bulb` measures the
+# per control period without the preemptions of a shared machine); `python -m pitrepro bench bulb` (and `bench
+# experiments`, as `experiments.bulb_rtf` and `experiments.registration_s`) measures the
 # whole trial (world, capture, registration, search, insertion).
 
 # %%

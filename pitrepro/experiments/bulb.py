@@ -18,10 +18,10 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner 
    axis with a spring target beyond the mouth, i.e. pressing lightly; soft laterally so that the bore centres
    the bulb; stiffer in tilt, since vision gives the axis well and a bulb left free to tilt enters the bore
    tilted and wedges the pins on a slot's edge; stiff about the axis, so that the bulb's angle follows the
-   searcher's instead of lagging it by the rim's friction) follows the searcher.  **Search dimensions** (:data:`SEARCH_DIMS`):
-   the two lateral positions across the axis and the angle about it, in mm and degrees (one speed limit for
-   both).  The axial coordinate is not searched: it is what the force sets (pressing) and what the detection
-   reads.  The angle is the coordinate that matters physically: the bulb's rounded bottom centres the base in
+   searcher's instead of lagging it by the rim's friction) follows the searcher.
+   **Search dimensions** (:data:`SEARCH_DIMS`): the two lateral positions across the axis and the angle about
+   it, in mm (:attr:`BulbScenario.search_lateral_unit_mm`) and degrees (one speed limit for both).  The axial
+   coordinate is not searched: it is what the force sets (pressing) and what the detection reads.  The angle is the coordinate that matters physically: the bulb's rounded bottom centres the base in
    the bore from a few mm off the axis, so a lateral error of the prior only costs a lateral preload, while the
    pins only pass the mouth within about ±1° of the slots; the rotation of the bulb in the gripper (a grasp
    error about the bulb axis, :attr:`BulbScenario.grasp_max_deg`) is what vision cannot see, so the search
@@ -145,7 +145,8 @@ class BulbScenario:
         if int(self.seed) != self.seed:
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         _finite(self.housing_amplitude, "housing_amplitude", 0.0, 10.0)
-        for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_lateral_unit_mm", "search_limit", "t_max",
+        for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_lateral_unit_mm",
+                     "search_limit", "t_max",
                      "standoff", "approach_speed", "press_depth", "press_stiffness", "policy_press",
                      "lateral_stiffness", "twist_stiffness", "tilt_stiffness", "contact_force", "drop_threshold",
                      "force_limit", "hold"):
