@@ -21,8 +21,9 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner 
    searcher's instead of lagging it by the rim's friction) follows the searcher.
    **Search dimensions** (:data:`SEARCH_DIMS`): the two lateral positions across the axis and the angle about
    it, in mm (:attr:`BulbScenario.search_lateral_unit_mm`) and degrees (one speed limit for both).  The axial
-   coordinate is not searched: it is what the force sets (pressing) and what the detection reads.  The angle is the coordinate that matters physically: the bulb's rounded bottom centres the base in
-   the bore from a few mm off the axis, so a lateral error of the prior only costs a lateral preload, while the
+   coordinate is not searched: it is what the force sets (pressing) and what the detection reads.  The angle
+   is the coordinate that matters physically: the bulb's rounded bottom centres the base in the bore from a
+   few mm off the axis, so a lateral error of the prior only costs a lateral preload, while the
    pins only pass the mouth within about ±1° of the slots; the rotation of the bulb in the gripper (a grasp
    error about the bulb axis, :attr:`BulbScenario.grasp_max_deg`) is what vision cannot see, so the search
    distribution is the moved vision prior with that grasp uncertainty added to its angle
