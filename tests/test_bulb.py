@@ -178,6 +178,14 @@ def test_search_space_maps_the_prior_and_poses():
     assert np.allclose(p2, p_) and np.allclose(Q.rotate(q2, [1.0, 0, 0]), Q.rotate(q_, [1.0, 0, 0]))
     assert np.allclose(turned.mixture.mean(), 0.0, atol=1e-12)
     assert turned.mixture.covariances[0, 0, 2] == pytest.approx(-space.mixture.covariances[0, 0, 2])
+    # lateral coordinates in units of 3 mm: the same poses, the lateral variances 9 times smaller
+    coarse = SearchSpace.from_prior(prior, grasp_std_deg=3.0, lateral_unit=3e-3)
+    p3, q3 = coarse.pose(x * [1 / 3, 1 / 3, 1.0], axial=0.003)
+    assert np.allclose(p3, p_) and np.allclose(q3, q_)
+    assert coarse.mixture.covariances[0, 0, 0] == pytest.approx(expected / 9)
+    assert coarse.turned_half().lateral_unit == 3e-3
+    with pytest.raises(ValueError, match="lateral_unit"):
+        SearchSpace.from_prior(prior, lateral_unit=0.0)
 
 
 def test_scenario_rejects_bad_input():
@@ -203,8 +211,9 @@ def test_driven_housing_moves_through_its_velocity():
     from pitrepro.experiments.disturbances import OperatorMotion
 
     with World(WorldConfig(tool=bulb())) as world:
-        casing = add_casing(world.client, PlatePose(inclination=0.3), driven=True)
-        world._register(casing.housing)
+        casing = add_casing(world.client, PlatePose(inclination=0.3), driven=True, dt=world.config.dt,
+                            erp=world.config.contact_erp)
+        world.add_body(casing.housing)
         motion = OperatorMotion(3.0, rng=1, translation_amplitude=0.003, translation_speed_cap=0.01,
                                 speed_cap_deg=10.0)
         drive = HousingDrive(casing.housing, motion, world.config.dt)
@@ -246,3 +255,67 @@ def test_each_searchers_path_starts_at_the_mean_and_keeps_the_speed_limit(method
     assert np.allclose(path.at(10 * path.n), samples[-1])  # held at the end
     with pytest.raises(ValueError, match="method"):
         experiment.SearchPath(space, "zigzag", 5.0, 6.0, np.random.default_rng(0))
+
+
+def test_detection_fires_on_a_drop_beyond_the_rim_not_on_sliding_into_the_bore():
+    """The detection rule alone, fed axial positions (m from the registered initial pose) in contact and at rest:
+    resting 4 mm short of the rim (the rounded bottom on the mouth's edge) and then advancing by 2 mm is not a
+    detection; advancing beyond the rim (the expected rest) by the threshold is; resting on the rim and
+    dropping by the threshold is."""
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([1.0], [[0.0, 0.0, 0.0]], [np.diag([1.0, 1.0, 4.0])])
+    space = SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]))
+    scenario = BulbScenario()
+    path = experiment.SearchPath(space, "ergodic", 1.0, 6.0, np.random.default_rng(0))
+
+    def detections(rest, moves):
+        task = experiment.BulbTask(scenario, space, path, experiment.demonstration_policy(), np.full(7, 87.0), 1e-3)
+        task.axial_force, task.axial_speed, task.axial = 2.0, 0.0, rest
+        for _ in range(200):  # resting long enough to track the position
+            assert not task._detect(0.0)
+        out = []
+        for axial in moves:
+            task.axial_force, task.axial_speed, task.axial = 0.5, 0.02, axial
+            out.append(task._detect(0.0))
+        return out
+
+    edge = scenario.expected_rest - 0.004
+    assert detections(edge, [edge + 0.002]) == [False]
+    assert detections(edge, [scenario.expected_rest + 1.1 * scenario.drop_threshold]) == [True]
+    rim = scenario.expected_rest
+    assert detections(rim, [rim + 0.5 * scenario.drop_threshold, rim + 1.1 * scenario.drop_threshold]) == [False, True]
+
+
+def test_a_detection_the_insertion_does_not_confirm_resumes_the_search():
+    """Fed poses along the prior's axis: the bulb rests on the rim, 'drops' past the threshold (detected, the policy
+    runs), then stays there (as when the housing moved away under the pins): after ``verify_time`` the search
+    resumes, the false detection is counted, and a bulb that has not rested again is not detected."""
+    from types import SimpleNamespace
+
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([1.0], [[0.0, 0.0, 0.0]], [np.diag([1.0, 1.0, 4.0])])
+    origin = np.array([0.45, 0.0, 0.1])
+    space = SearchSpace(mixture, origin, np.array([1.0, 0.0, 0.0, 0.0]))  # the axis is world x
+    scenario = BulbScenario()
+    path = experiment.SearchPath(space, "ergodic", 2.0, 6.0, np.random.default_rng(0))
+    task = experiment.BulbTask(scenario, space, path, experiment.demonstration_policy(), np.full(7, 87.0), 1e-3)
+
+    def state(axial, force, speed=0.0):
+        return SimpleNamespace(position=origin + [axial, 0.0, 0.0], quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                               wrench=np.array([-force, 0, 0, 0, 0, 0.0]), linear_velocity=np.array([speed, 0, 0]))
+
+    rim = scenario.expected_rest
+    for _ in range(300):
+        task(state(rim, 2.0))
+    dropped = rim + 1.1 * scenario.drop_threshold
+    task(state(dropped, 0.0, 0.02))  # dropping: moving, the contact force fading
+    assert task.mode == "policy" and task.found_at is not None
+    for _ in range(int(scenario.verify_time / 1e-3) + 2):
+        task(state(dropped + 0.5 * scenario.verify_advance, 0.0))
+    assert task.mode == "search" and task.found_at is None and task.false_detections == 1
+    task(state(rim + 2.0 * scenario.drop_threshold, 0.0, 0.02))  # no resting position since: not a detection
+    assert task.mode == "search"
+    with pytest.raises(ValueError, match="verify_time"):
+        BulbScenario(verify_time=-1.0)
