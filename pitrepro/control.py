@@ -368,9 +368,26 @@ class AdaptiveImpedanceController:
         self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the previous command (rate limit restarts from gravity) and restart the dither counter."""
-        self._tau_prev = None
+    def reset(self, tau_prev=None) -> None:
+        """Forget the previous command and restart the dither counter and the inertia refresh.
+
+        Parameters
+        ----------
+        tau_prev : array-like, shape (n,), optional
+            The torque applied last (e.g. by the controller this one takes over from): the torque-rate limit
+            starts from it. Default: from the gravity torque of the first state.
+
+        Raises
+        ------
+        ValueError
+            If ``tau_prev`` has the wrong shape or is not finite.
+        """
+        if tau_prev is not None:
+            tau_prev = np.asarray(tau_prev, dtype=float)
+            if tau_prev.shape != (self.n,) or not np.all(np.isfinite(tau_prev)):
+                raise ValueError(f"tau_prev must be a finite array of shape ({self.n},), got {tau_prev!r}")
+            tau_prev = tau_prev.tolist()
+        self._tau_prev = tau_prev  # Python floats (the rate limit's hot path)
         self._k = 0
         self._lambda = None
         self._inertia = None

@@ -335,6 +335,22 @@ def test_torques_finite_saturated_and_rate_limited():
     assert np.all(np.abs(tau - start) <= 1000.0 * DT + 1e-9)
 
 
+def test_reset_with_a_previous_torque_rate_limits_from_it():
+    """A controller taking over from another starts its rate limit at the other's last torque."""
+    rng = np.random.default_rng(5)
+    limits = np.array([87.0, 87, 87, 87, 12, 12, 12])
+    controller = AdaptiveImpedanceController(AICParameters(variable_stiffness=False), limits, DT)
+    state = random_state(rng)
+    handed_over = np.clip(state.gravity + rng.normal(size=7) * 5.0, -limits, limits)
+    controller.reset(tau_prev=handed_over)
+    tau = controller.torques(state, state.position + 0.5, state.quaternion, 0.0)
+    assert np.all(np.abs(tau - handed_over) <= 1000.0 * DT + 1e-9)
+    assert controller.last.rate_limited and controller.last.step == 0
+    for bad in (np.zeros(6), np.full(7, np.nan)):
+        with pytest.raises(ValueError, match="tau_prev"):
+            controller.reset(tau_prev=bad)
+
+
 def test_null_space_term_is_dissipative_and_in_the_null_space():
     rng = np.random.default_rng(4)
     state = random_state(rng)

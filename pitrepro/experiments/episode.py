@@ -44,7 +44,9 @@ class CommandSource(Protocol):
         """Called once with the robot and its first state before the loop."""
 
     def __call__(self, state) -> tuple:
-        """``(p_d (3,), q_d (4,), nu, omega (3,), phase, done)`` for the measured ``state``."""
+        """``(p_d (3,), q_d (4,), nu, omega (3,), phase, done)`` for the measured ``state``.
+
+        The arrays must be new objects each call: :func:`run_episode` logs them without copying."""
 
 
 class PolicySource:
@@ -251,6 +253,10 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                 on_frame: Callable | None = None, frame_every: int = 40) -> Run:
     """Run one closed-loop episode on ``world`` and log it.
 
+    The arrays that the robot's state, the source and the controller return each period are logged without a
+    copy, so they must be new objects each period (as :class:`pitrepro.sim.world.World`'s states, the sources
+    here and :class:`pitrepro.control.AdaptiveImpedanceController` return).
+
     Parameters
     ----------
     world : pitrepro.sim.world.World
@@ -301,7 +307,6 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     get_contacts = p.getContactPoints
     clock = time.perf_counter
     zero_k = (0.0,) * 6
-    k = -1
     started = clock()
     for k in range(n_max):
         tick = clock()
@@ -327,7 +332,6 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             robot.step()
         except SimulationDiverged as error:
             ended = f"simulation diverged: {error}"
-            k -= 1
             break
         # contact force of the environment on the tool (normal plus both friction directions), scalar sums
         ax = ay = az = 0.0

@@ -265,18 +265,27 @@ class SimRobot:
     ----------
     dt : float
         Control period (= physics step), s.
-    torque_limits : ndarray, shape (7,)
-        FR3 joint torque limits, Nm.
+    torque_limits, velocity_limits : ndarray, shape (7,)
+        FR3 joint torque (Nm) and velocity (rad/s) limits; read-only (copies): :meth:`command` saturates to them.
     """
 
     def __init__(self, world: "World"):
         self._world = world
         self.dt = world.config.dt
-        self.torque_limits = fr3.TORQUE_LIMITS.copy()
-        self.velocity_limits = fr3.VELOCITY_LIMITS.copy()
-        self._limits = self.torque_limits.tolist()
+        self._limits = fr3.TORQUE_LIMITS.tolist()
+        self._velocity_limits = fr3.VELOCITY_LIMITS.copy()
         self._tau = [0.0] * fr3.N_JOINTS  # the held torque as Python floats
         self._state = None
+
+    @property
+    def torque_limits(self) -> np.ndarray:
+        """FR3 joint torque limits, Nm, shape (7,) (a copy)."""
+        return np.array(self._limits)
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """FR3 joint velocity limits, rad/s, shape (7,) (a copy)."""
+        return self._velocity_limits.copy()
 
     @property
     def tau(self) -> np.ndarray:
