@@ -95,14 +95,34 @@ class ExecutorParams:
     end_push: float = 0.0
     max_overrun: float = 0.01  #: with ``end_push``: done anyway after moving on this far past the end, m
     path_resolution: float = 1e-4  #: phase step of the tabulated policy path, m
+    #: how the measured increment becomes a phase increment (step 1): ``"sum"`` (translation on x plus the
+    #: rotation on the commanded axis) or ``"path"`` (least squares on the policy's own direction at the phase)
+    projection: str = "sum"
+    #: phases (m, increasing, inside the policy) where the execution waits for contact: the phase stops there and
+    #: the tool presses on along x until stalled (``guard_push``), then the phase resumes from the guard (step 5)
+    guards: tuple = ()
+    guard_push: float = 0.005  #: full press at a guard, m (stalled once it is reached)
+    guard_overrun: float = 0.03  #: a guard is passed anyway after the tool moved on this far while pressing, m
 
     def __post_init__(self):
         if not (math.isfinite(self.path_resolution) and self.path_resolution > 0):
             raise ValueError(f"path_resolution must be > 0, got {self.path_resolution!r}")
-        for name in ("delta", "lead_time", "max_lead", "min_phase_rate", "end_tolerance", "end_push", "max_overrun"):
+        for name in ("delta", "lead_time", "max_lead", "min_phase_rate", "end_tolerance", "end_push", "max_overrun",
+                     "guard_push", "guard_overrun"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.projection not in ("sum", "path"):
+            raise ValueError(f"projection must be 'sum' or 'path', got {self.projection!r}")
+        try:
+            guards = tuple(float(g) for g in self.guards)
+        except (TypeError, ValueError):
+            raise ValueError(f"guards must be a sequence of phases, got {self.guards!r}") from None
+        if any(not (math.isfinite(g) and g > 0) for g in guards) or list(guards) != sorted(set(guards)):
+            raise ValueError(f"guards must be finite, positive and strictly increasing, got {self.guards!r}")
+        if guards and self.guard_push <= 0:
+            raise ValueError("guard_push must be > 0 when there are guards")
+        object.__setattr__(self, "guards", guards)
         if not (math.isfinite(self.rotation_reference) and self.rotation_reference > 0):
             raise ValueError(f"rotation_reference must be > 0, got {self.rotation_reference!r}")
 
@@ -218,6 +238,10 @@ class PolicyExecutor:
         self.gamma = float(gamma)
         self.params = params
         self.length = float(policy.length)
+        if params.guards and params.guards[-1] >= self.length - params.end_tolerance:
+            raise ValueError(f"guards must lie inside the policy (below {self.length - params.end_tolerance:.4g} m),"
+                             f" got {params.guards}")
+        self._guards = list(params.guards)
         self._lag_max = params.max_lead / params.delta if params.delta > 0 else 0.0
         self._build_path(params.path_resolution)
         self._started = False
@@ -293,8 +317,13 @@ class PolicyExecutor:
         self.lag = 0.0  # integral of the phase error (Eq. 25), phase units
         self.push = 0.0  # the press past the end of the policy (end_push), m
         self.overrun = 0.0  # how far the measured pose moved on along x while pressing, m
+        self._guard = 0  # index of the next guard not yet passed
+        while self._guard < len(self._guards) and self._guards[self._guard] <= self.s:
+            self._guard += 1
+        self.guarding = False  # pressing at a guard
         nu, omega = self.invariances(self.s)
         self._omega_cmd = omega
+        self._nu_cmd = nu
         self._rate_cmd = nu + self.gamma * math.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
         self._q_d_prev = self._q
         self._started = True
@@ -328,21 +357,32 @@ class PolicyExecutor:
         ds_translation = (p[0] - self._p[0]) * a[0] + (p[1] - self._p[1]) * a[1] + (p[2] - self._p[2]) * a[2]
         rot = rotation_vector(qmul(qconj(self._q), q))  # ω_m Δt, body frame of pose k-1 (sign of q irrelevant)
         wx, wy, wz = self._omega_cmd
-        w_scale = max(math.sqrt(wx * wx + wy * wy + wz * wz), prm.rotation_reference)
-        ds_rotation = gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / w_scale
-        ds = ds_translation + ds_rotation
-        self.s = min(max(self.s + ds, 0.0), self.length)
+        w_norm = math.sqrt(wx * wx + wy * wy + wz * wz)
+        rate_prev = self._rate_cmd
+        if prm.projection == "path" and rate_prev > RATE_FLOOR:
+            # least squares on the policy's direction u = (ν̂ a, γ ω̂) / ṡ in (translation, γ rotation) space:
+            # exact for a motion along the path, and each part weighted by its share of the phase there
+            alpha, beta = self._nu_cmd / rate_prev, gamma * w_norm / rate_prev
+            ds_rotation = gamma * gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / rate_prev
+            ds = (alpha * ds_translation + ds_rotation) / (alpha * alpha + beta * beta)
+        else:
+            w_scale = max(w_norm, prm.rotation_reference)
+            ds_rotation = gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / w_scale
+            ds = ds_translation + ds_rotation
+        guard = self._guards[self._guard] if self._guard < len(self._guards) else self.length
+        self.s = min(max(self.s + ds, 0.0), guard)
         # -- step 2, Eq. 24: signed phase-rate error (commanded at k-1 vs measured over k-1..k)
         e_s = max(self._rate_cmd, prm.min_phase_rate) - ds / dt
         # -- Eq. 25: integrate (anti-windup to [0, max_lead / δ]) and compensate
         self.lag = min(max(self.lag + e_s * dt, 0.0), self._lag_max)
-        s_star = min(self.s + prm.delta * self.lag, self.length)
+        s_star = min(self.s + prm.delta * self.lag, guard)
         # -- step 3, Eqs. 26-27: invariances at the compensated phase
         nu, omega = self.invariances(s_star)
         ox, oy, oz = omega
         rate = nu + gamma * math.sqrt(ox * ox + oy * oy + oz * oz)
+        nu_policy = nu
         # -- how far ahead: the commanded rate times lead_time plus the compensated lag, not past the end
-        lead = min(max(rate, 0.0) * prm.lead_time + (s_star - self.s), self.length - self.s)
+        lead = min(max(rate, 0.0) * prm.lead_time + (s_star - self.s), guard - self.s)
         h = lead / rate if rate > RATE_FLOOR else 0.0
         # -- Eqs. 1, 4, 9: compose the policy's increments over [s, s + lead] onto the measured pose
         p_a, q_a = self.path_pose(self.s)
@@ -356,8 +396,27 @@ class PolicyExecutor:
         prev = self._q_d_prev
         if q_d[0] * prev[0] + q_d[1] * prev[1] + q_d[2] * prev[2] + q_d[3] * prev[3] < 0.0:
             q_d = (-q_d[0], -q_d[1], -q_d[2], -q_d[3])
-        done = self.s >= self.length - prm.end_tolerance
-        if prm.end_push > 0.0:
+        done = guard == self.length and self.s >= self.length - prm.end_tolerance
+        if guard < self.length:
+            done = False
+            if s_star >= guard - RATE_FLOOR:
+                # step 5, a guard: hold the phase and press on along x at the floor rate, the press growing while
+                # the tool moves slower (as at the end); once stalled at the full press (the contact the
+                # demonstration paused at) or moved on guard_overrun, the phase resumes from the guard
+                self.guarding = True
+                self.push = min(max(self.push + (prm.min_phase_rate * dt - ds_translation), 0.0), prm.guard_push)
+                self.overrun += max(ds_translation, 0.0)
+                extra = prm.min_phase_rate * prm.lead_time + self.push
+                ax = x_axis(q_d)
+                p_d = np.array((p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2]))
+                nu = max(nu, prm.min_phase_rate)
+                if self.push >= prm.guard_push or self.overrun >= prm.guard_overrun:
+                    self.s, self.lag, self.push, self.overrun, self.guarding = guard, 0.0, 0.0, 0.0, False
+                    self._guard += 1
+            else:
+                self.guarding = False
+                self.push = self.overrun = 0.0
+        elif prm.end_push > 0.0:
             if done:
                 # at the end of the policy: press on along the final x axis at the floor rate, the press growing
                 # while the measured motion along x is slower (an integral as Eq. 25); done once it is stalled
@@ -374,10 +433,40 @@ class PolicyExecutor:
         # -- bookkeeping for the next step
         self._p, self._q = p, q
         self._omega_cmd = omega
+        self._nu_cmd = nu_policy
         self._rate_cmd = rate
         self._q_d_prev = q_d
         return Command(p_d=p_d, q_d=np.array(q_d), nu=nu, omega=np.array(omega), s=self.s, s_star=s_star,
                        e_s=e_s, lead=lead, horizon=h, done=done)
+
+
+def rest_phases(policy, fraction: float = 0.2, gamma: float | None = None) -> tuple:
+    """Phases where the demonstration came to rest between two motions: the guards of :class:`ExecutorParams`.
+
+    A rest has no length in phase (Eq. 17 counts motion only), so in the fitted policy it shows as a dip of the
+    phase rate ``ν̂ + γ‖ω̂‖`` between two parts that move: every stretch of the phase where the rate is below
+    ``fraction`` of its largest value and that has faster stretches on both sides gives the phase of its minimum
+    (the rests at the start and the end of the policy are not interior and give nothing).
+
+    Returns
+    -------
+    tuple of float
+        Increasing phases, m.
+    """
+    if not (math.isfinite(fraction) and 0.0 < fraction < 1.0):
+        raise ValueError(f"fraction must be in (0, 1), got {fraction!r}")
+    gamma = policy.gamma if gamma is None else float(gamma)
+    s = np.linspace(0.0, float(policy.length), max(int(math.ceil(policy.length / 1e-4)), 2) + 1)
+    values = rbf_basis(s, policy.centers, policy.widths) @ policy.weights
+    rate = values[:, 0] + gamma * np.linalg.norm(values[:, 1:], axis=1)
+    slow = rate < fraction * rate.max()
+    edges = np.flatnonzero(np.diff(slow.astype(int)))  # i: slow[i] != slow[i + 1]
+    out = []
+    for begin, end in zip(edges[:-1], edges[1:]):
+        if not slow[begin] and slow[begin + 1]:  # fast -> slow at begin, slow -> fast at end
+            i = begin + 1 + int(np.argmin(rate[begin + 1:end + 1]))
+            out.append(float(s[i]))
+    return tuple(out)
 
 
 @dataclass(slots=True)

@@ -60,9 +60,15 @@ THREAD_PITCH = 0.01
 #: (:func:`pitrepro.sim.tools.bracket_ring`, :data:`GRASP_ROLL`) and the thread is half a turn: what the arm can
 #: screw with joint 7 from a start that leaves it room (notebook 05 prints the measured margin).
 THREAD_TURNS = 0.5
-#: The thread catches the ring only within this of its start, m (a lead-in: pushed deeper without turning, the
-#: ring meets the thread's flank, :mod:`pitrepro.sim.thread`).
+#: The thread's chamfer, m: the ring slides freely over the first ``LEAD_IN`` of the thread zone and is caught at
+#: the first full flank (:class:`pitrepro.sim.thread.ThreadSpec` ``chamfer``), where pushing on without turning
+#: meets the helix. The demonstrator pushed the ring this far onto the thread before turning (:data:`PUSH_IN`),
+#: so the half turn from the flank screws the ring the remaining ``THREAD_TURNS * THREAD_PITCH - LEAD_IN`` to the
+#: end stop and tightens it there by the rest (36 degrees at 1 mm).
 LEAD_IN = 1e-3
+#: Past the flank, the thread still catches the ring within this, m (beyond, a ring that arrives tilted more than
+#: :data:`CAPTURE_ANGLE` is not caught).
+CAPTURE_WINDOW = 1e-3
 #: The lead-in catches a ring whose axis is within this of the thread's, rad (its chamfer): on the bent rod the
 #: ring arrives tilted by up to about 20 degrees inside its 1.5 mm clearance.
 CAPTURE_ANGLE = 0.5
@@ -76,9 +82,12 @@ THREAD_STIFFNESS = 1.5e5
 GRASP_ROLL = float(np.radians(240.0))
 #: Joint posture the inverse kinematics of the start pose begins from (the hand pointing forward, joint 7 low).
 Q_START = (0.0, 0.0, 0.0, -2.0, 0.0, 2.5, 0.0)
-#: The executor of the wire experiment: at the end of the policy it presses on along the rod until the ring is
-#: stalled (seated) instead of stopping where the measured phase ends (:class:`pitrepro.execution.ExecutorParams`).
-EXECUTOR = ExecutorParams(end_push=0.005)
+#: The executor of the wire experiment (:class:`pitrepro.execution.ExecutorParams`; the guards are added per
+#: policy by :func:`executor_params`): the phase by least squares on the policy's own direction
+#: (``projection="path"``), so that during the screw the ring's turn, not its axial motion (which a moving rod
+#: carries), measures the phase; and at the end of the policy it presses on along the rod until the ring is
+#: stalled (seated) instead of stopping where the measured phase ends.
+EXECUTOR = ExecutorParams(end_push=0.005, projection="path")
 #: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
 CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
 
@@ -248,8 +257,8 @@ def build_world(scenario: WireScenario, seed: int = 0):
             from pitrepro.sim.thread import ThreadSpec
 
             kwargs["thread"] = ThreadSpec(pitch=THREAD_PITCH, turns=THREAD_TURNS, seat_tolerance=SEAT_TOLERANCE,
-                                          stiffness=THREAD_STIFFNESS, capture_depth=LEAD_IN,
-                                          capture_angle=CAPTURE_ANGLE)
+                                          stiffness=THREAD_STIFFNESS, capture_depth=CAPTURE_WINDOW,
+                                          chamfer=LEAD_IN, capture_angle=CAPTURE_ANGLE)
         rod = world.add_rod(scenario.rod_wire(), radius=scenario.rod_radius, **kwargs)
         wire = rod.wire
         dq = Q.from_rotation_vector(np.radians(np.asarray(scenario.rod_rotation_deg, dtype=float)))
@@ -396,6 +405,20 @@ def scenario_length(run: Run) -> float:
 
 
 # ------------------------------------------------------------------------------------------ runs
+def executor_params(policy: InvariantPolicy, base: ExecutorParams = EXECUTOR) -> ExecutorParams:
+    """:data:`EXECUTOR` with a guard at each rest of the demonstration (:func:`pitrepro.execution.rest_phases`).
+
+    The demonstrator paused where the ring met the thread, before screwing. On a moving rod the phase measured by
+    projection (Eq. 23) drifts from the ring's true progress: the rod slides through the ring along its own
+    tangent, which the ring's pose cannot tell from the ring's own motion. At the guard the executor holds the
+    phase and presses on until the ring is stalled on the thread, then screws from there: the contact the
+    demonstration paused at re-synchronises the phase.
+    """
+    from pitrepro.execution import rest_phases
+
+    return dataclasses.replace(base, guards=rest_phases(policy))
+
+
 def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = None,
                       aic: AICParameters | None = None, executor: ExecutorParams | None = None, on_frame=None,
                       seed: int = 0) -> Run:
@@ -406,7 +429,7 @@ def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = N
     Run
         Judged: ``run.summary()`` has ``success``, ``failure``, ``time_to_seat_s`` ...
     """
-    return _run(PolicySource(policy, executor or EXECUTOR), scenario, aic or AICParameters(), on_frame, seed)
+    return _run(PolicySource(policy, executor or executor_params(policy)), scenario, aic or AICParameters(), on_frame, seed)
 
 
 def run_replay_on_rod(demo: Demo, scenario: WireScenario | None = None, aic: AICParameters | None = None,

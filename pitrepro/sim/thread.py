@@ -18,7 +18,9 @@ frictionless thread). At the thread's end (``a = length``) an end stop pushes ba
 that turning further tightens the ring against it. "Seated" is ``a >= length - seat_tolerance`` while engaged.
 
 - **Engagement.** The ring engages when its centre enters the zone (``0 <= a <= length``, or only the lead-in
-  ``0 <= a <= capture_depth`` when given: a real thread catches at its start) within
+  ``0 <= a <= capture_depth`` when given: a real thread catches at its start; with a ``chamfer`` the first
+  ``chamfer`` m are cut away, the ring slides over them freely and every bound above starts at ``chamfer``,
+  the first full flank) within
   ``capture_radius`` of the axis and with its x axis within ``capture_angle`` of ``t``; ``psi_0`` is set so
   that the helix error is zero at that moment (the thread catches wherever the ring is). Pushing without turning
   then meets the helix spring; turning at the pitch advances the ring. It disengages when it is turned back out
@@ -59,8 +61,11 @@ class ThreadSpec:
     capture_angle: float = 0.35  #: rad, ring axis within this angle of the thread axis to engage
     seat_tolerance: float = 5e-4  #: m, seated when within this of the end stop
     couple_arm: float = 0.01  #: m, half distance between the two forces of the torque couple
-    #: m, the ring engages only within this of the thread's start (a lead-in); None: anywhere on the thread
+    #: m, the ring engages only within this of the thread's first flank (a lead-in); None: anywhere on the thread
     capture_depth: float | None = None
+    #: m, the first part of the thread zone is a chamfer: the ring slides over it freely and is caught at its end
+    #: (the first full flank, where the helix starts); 0: the helix starts at the zone's start
+    chamfer: float = 0.0
 
     def __post_init__(self):
         for name in ("pitch", "turns", "stiffness", "stop_stiffness", "capture_radius", "capture_angle",
@@ -74,6 +79,9 @@ class ThreadSpec:
                                                    and math.isfinite(self.capture_depth)
                                                    and 0 < self.capture_depth <= self.length):
             raise ValueError(f"ThreadSpec.capture_depth must be in (0, length], got {self.capture_depth!r}")
+        if not (isinstance(self.chamfer, (int, float)) and math.isfinite(self.chamfer)
+                and 0.0 <= self.chamfer < self.length - self.seat_tolerance):
+            raise ValueError(f"ThreadSpec.chamfer must be in [0, length - seat_tolerance), got {self.chamfer!r}")
         if self.seat_tolerance >= self.length:
             raise ValueError(f"seat_tolerance {self.seat_tolerance} must be below the thread length {self.length}")
 
@@ -233,10 +241,11 @@ class Thread:
             psi = self._psi + math.remainder(raw - self._psi_raw, 2.0 * math.pi)
         self._psi, self._psi_raw = psi, raw
         aligned = _dot(_rotate(ring_q, (1.0, 0.0, 0.0)), t) > math.cos(spec.capture_angle)
+        first = spec.chamfer  # the first full flank
         if self._engaged:
-            if a < -spec.capture_radius or radial > 2.0 * spec.capture_radius:
+            if a < first - spec.capture_radius or radial > 2.0 * spec.capture_radius:
                 self._engaged = False
-        elif 0.0 <= a <= (spec.length if spec.capture_depth is None else spec.capture_depth) \
+        elif first <= a <= (spec.length if spec.capture_depth is None else first + spec.capture_depth) \
                 and radial < spec.capture_radius and aligned:
             self._engaged = True
             self._psi0 = psi - 2.0 * math.pi * a / spec.pitch
