@@ -114,6 +114,9 @@ class WireScenario:
     t_max: float = 14.0  #: give up after this long, s
     force_limit: float = 150.0  #: protective stop when the rod pushes the ring harder, N
     linger: float = 1.0  #: after the command source ended, wait this long for the ring to seat, s
+    hold: float = 0.3  #: a seated ring is judged this long after the command source ended (it may still turn), s
+    stall_time: float = 3.0  #: stuck: the ring gained less than ``stall_distance`` along the rod in this long, s
+    stall_distance: float = 1e-3  #: m (see ``stall_time``)
     end_tolerance: float = 2e-3  #: a rod without a thread counts as done within this of its end, m
     curve_samples: int = 3501  #: samples of the rod curve for the arc length reached
     measure_every: int = 10  #: measure the ring on the rod every this many steps
@@ -135,8 +138,12 @@ class WireScenario:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
-        if not (math.isfinite(self.linger) and self.linger >= 0):
-            raise ValueError(f"linger must be >= 0, got {self.linger}")
+        for name in ("linger", "hold", "stall_time", "stall_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        if self.hold > self.linger:
+            raise ValueError(f"hold ({self.hold} s) must not exceed linger ({self.linger} s)")
         if self.curve_samples < 100 or self.frame_every < 1 or self.measure_every < 1:
             raise ValueError("curve_samples must be >= 100, frame_every and measure_every >= 1")
         if self.wire is not None:
@@ -347,18 +354,62 @@ class RingOnRod:
     end_tolerance = 2e-3
 
 
-def stop_rule(scenario: WireScenario):
-    """The wire experiment's stop rule: seated; a protective stop; or the command source ended ``linger`` s ago."""
-    def stop(step):
-        if step.contact_force > scenario.force_limit:
-            return f"protective stop: contact force {step.contact_force:.0f} N above {scenario.force_limit:g} N"
-        if step.measurement is not None and step.measurement["seated"]:
+class stop_rule:
+    """The wire experiment's stop rule (defined once, here), checked after every period:
+
+    - ``"protective stop: ..."``: the contact force on the ring exceeds ``force_limit``;
+    - ``"stuck: ..."``: while the command source has not ended and the ring is not on the thread, its arc
+      length along the rod has not grown by ``stall_distance`` over its best so far for ``stall_time`` s: it is
+      wedged, or pressing where the thread does not catch it. A failure of its own; it ends a hopeless run early
+      (:func:`longest_stall` measures the same in a run that was not stopped);
+    - ``"seated"``: the ring is seated on the thread ``hold`` s after the command source ended (the screw may
+      tighten it after it first seats, so a run is not cut when the thread first counts it as seated); on a
+      rod without a thread, as soon as the ring reaches the end (there is nothing to screw);
+    - ``"command ended"``: the command source ended ``linger`` s ago and the ring is not seated.
+
+    Otherwise the episode ends at ``t_max``.
+    """
+
+    def __init__(self, scenario: WireScenario):
+        self.scenario = scenario
+        self.best = -math.inf  # the longest arc length reached so far, m, and when it was reached
+        self.best_t = 0.0
+
+    def __call__(self, step):
+        sc = self.scenario
+        if step.contact_force > sc.force_limit:
+            return f"protective stop: contact force {step.contact_force:.0f} N above {sc.force_limit:g} N"
+        m = step.measurement
+        if m is None:
+            return None
+        seated = bool(m["seated"])
+        if seated and (not sc.thread or (step.done_at is not None and step.t - step.done_at >= sc.hold)):
             return "seated"
-        if step.done_at is not None and step.t - step.done_at > scenario.linger:
-            return "command ended"
+        if step.done_at is not None:
+            return "command ended" if step.t - step.done_at > sc.linger else None
+        if m["arc_length"] >= self.best + sc.stall_distance or m["engaged"]:
+            self.best, self.best_t = max(m["arc_length"], self.best), step.t
+        elif step.t - self.best_t > sc.stall_time:
+            return (f"stuck: less than {1e3 * sc.stall_distance:g} mm along the rod in {sc.stall_time:g} s, "
+                    f"{1e3 * (self.length - m['arc_length']):.1f} mm before the end")
         return None
 
-    return stop
+    length = 0.0  #: the rod's length, set by the scenario (for the message)
+
+
+def longest_stall(run: Run, stall_distance: float = 1e-3) -> float:
+    """The longest time (s) the ring went without gaining ``stall_distance`` along the rod over its best so far,
+    while off the thread and before the command source ended: what the ``stuck`` rule of :class:`stop_rule`
+    compares with ``stall_time``."""
+    m = run.measurements
+    best, best_t, longest = -math.inf, 0.0, 0.0
+    for t, arc, engaged in zip(m["t"], m["arc_length"], m["engaged"]):
+        if run.done_at is not None and t > run.done_at:
+            break
+        if arc >= best + stall_distance or engaged:
+            best, best_t = max(arc, best), t
+        longest = max(longest, t - best_t)
+    return float(longest)
 
 
 def judge(run: Run, scenario: WireScenario) -> dict:
@@ -367,7 +418,7 @@ def judge(run: Run, scenario: WireScenario) -> dict:
 
     m = run.measurements
     turns = np.unwrap(m["twist"]) if len(m["twist"]) else np.zeros(1)
-    seated = run.ended == "seated"
+    seated = run.ended == "seated" or (run.ended == "t_max" and len(m["seated"]) > 0 and bool(m["seated"][-1]))
     inside = bool(np.all(run.q >= fr3.JOINT_LIMITS_LOWER) and np.all(run.q <= fr3.JOINT_LIMITS_UPPER))
     failure = None
     if not seated:
@@ -378,13 +429,14 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         failure = "joint limit"
     elif bool(run.saturated.any()):
         failure = "torque limit"
+    seated_at = np.asarray(m["seated"], dtype=bool)
     engaged = np.asarray(m["engaged"], dtype=bool)
     engaged_at = float(m["t"][int(np.argmax(engaged))]) if engaged.any() else None
     before = run.contact_force[run.t < engaged_at] if engaged_at is not None else run.contact_force
     return {
         "success": failure is None,
         "failure": failure,
-        "time_to_seat_s": float(run.t[-1]) if seated else None,
+        "time_to_seat_s": float(m["t"][int(np.argmax(seated_at))]) if seated and seated_at.any() else None,
         "engaged_at_s": engaged_at,
         "slide_contact_force_p99_N": float(np.percentile(before, 99)) if len(before) else 0.0,
         "slide_contact_force_peak_N": float(before.max()) if len(before) else 0.0,
@@ -397,6 +449,7 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         "screw_error_deg": float(360.0 * ((turns[-1] - turns[0]) / (2 * math.pi) - THREAD_TURNS)),
         "thread_advance_m": float(m["advance"][-1]),
         "misalignment_max_deg": float(np.max(m["misalignment_deg"])),
+        "longest_stall_s": longest_stall(run, scenario.stall_distance),
     }
 
 
@@ -456,8 +509,10 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
         motion = scenario.motion()
         measure = RingOnRod(world, rod, scenario.curve_samples)
         measure.end_tolerance = scenario.end_tolerance
+        stop = stop_rule(scenario)
+        stop.length = measure.length
         run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion, robot.dt) if motion else None,
-                          stop=stop_rule(scenario), t_max=scenario.t_max, measure=measure,
+                          stop=stop, t_max=scenario.t_max, measure=measure,
                           measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
                           frame_every=scenario.frame_every)
         run.info.update(rod_length_m=measure.length, scenario=scenario)
@@ -477,7 +532,7 @@ class TrialSettings:
     bandwidth: float = 0.5  #: of the operator's motion, Hz
     speed_cap_deg: float = 30.0  #: of the operator's motion, deg/s
     demo_seed: int = 7  #: the one demonstration of every trial
-    extra_time: float = 4.0  #: ``t_max`` = the demonstration's duration + this, s
+    extra_time: float = 2.0  #: ``t_max`` = the demonstration's duration + this, s
 
 
 def trial_scenario(condition: str, amplitude_deg: float, seed: int,
@@ -534,10 +589,9 @@ def run_condition(condition: str, amplitude_deg: float, seed: int, settings: Tri
     return run
 
 
-def run_trial(condition: str, amplitude_deg: float, seed: int, fast: bool | None = None) -> dict:
-    """One trial as a flat, picklable dict (for :mod:`pitrepro.experiments.sweep` over any executor).
-
-    ``fast`` (default: ``PITREPRO_FAST``) leaves less time after the demonstrated duration (2 s instead of 4 s).
+def run_trial(condition: str, amplitude_deg: float, seed: int) -> dict:
+    """One trial as a flat, picklable dict (for :mod:`pitrepro.experiments.sweep` over any executor); the same
+    trial in FAST and full mode (FAST runs fewer of them).
 
     Returns
     -------
@@ -545,9 +599,5 @@ def run_trial(condition: str, amplitude_deg: float, seed: int, fast: bool | None
         ``condition, amplitude_deg, seed`` and :meth:`Run.summary` (``success, failure, time_to_seat_s``,
         contact-force peak and p99, sensor force/torque peaks and p99 in the ring's frame, ...).
     """
-    from pitrepro.config import fast_mode
-
-    fast = fast_mode() if fast is None else bool(fast)
-    settings = TrialSettings(extra_time=2.0 if fast else 4.0)
-    run = run_condition(condition, amplitude_deg, seed, settings)
+    run = run_condition(condition, amplitude_deg, seed, TrialSettings())
     return {"condition": condition, "amplitude_deg": float(amplitude_deg), "seed": int(seed), **run.summary()}
