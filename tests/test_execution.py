@@ -52,9 +52,11 @@ def test_tabulated_path_is_the_policy_rollout(policy):
     assert Q.angle_between(np.array(q_end), quaternions[-1]) < 0.02
 
 
-def test_measured_phase_of_the_demonstration_is_its_offline_phase(demo, policy):
-    """On a fixed object, the projection of Eq. 23 reproduces the phase of Eq. 17 (as encoded)."""
-    executor = PolicyExecutor(policy, demo.dt, delta=0.0)
+@pytest.mark.parametrize("projection", ["sum", "path"])
+def test_measured_phase_of_the_demonstration_is_its_offline_phase(demo, policy, projection):
+    """On a fixed object, the projection of Eq. 23 reproduces the phase of Eq. 17 (as encoded), both as the sum
+    of its parts and as least squares on the policy's own direction (exact for a motion along the path)."""
+    executor = PolicyExecutor(policy, demo.dt, params=ExecutorParams(delta=0.0, projection=projection))
     executor.reset(demo.positions[0], demo.quaternions[0])
     s = np.array([executor.step(p, q).s for p, q in zip(demo.positions[1:], demo.quaternions[1:])])
     offline = encode(demo.positions, demo.quaternions, demo.dt, policy.gamma).s[1:]
@@ -282,3 +284,81 @@ def test_end_push_presses_on_until_stalled(policy):
     assert (p - p0) @ axis == pytest.approx(params.max_overrun, abs=5e-5)
     with pytest.raises(ValueError, match="end_push"):
         ExecutorParams(end_push=-1.0)
+
+
+def test_path_projection_discounts_motion_off_the_policys_direction(policy):
+    """Where the policy mostly turns (its screw), a translation along x moves the least-squares phase by the
+    translation's share of the direction, the plain sum by the whole translation."""
+    executor = {name: PolicyExecutor(policy, 1e-3, params=ExecutorParams(delta=0.0, projection=name))
+                for name in ("sum", "path")}
+    s_grid = np.linspace(0.0, policy.length, 4001)
+    values = [executor["path"].invariances(s) for s in s_grid]
+    nu, omega = np.array([v[0] for v in values]), np.array([np.linalg.norm(v[1]) for v in values])
+    share = nu / (nu + policy.gamma * omega)
+    i = int(np.argmin(np.where(omega > 1.0, share, np.inf)))  # the most rotational point with a fast turn
+    assert share[i] < 0.5
+    p0, q0 = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    moved = {}
+    for name, ex in executor.items():
+        ex.reset(p0, q0, s=s_grid[i])
+        moved[name] = ex.step(np.array([1e-4, 0.0, 0.0]), q0).s - s_grid[i]
+    alpha, beta = share[i], 1.0 - share[i]
+    assert moved["sum"] == pytest.approx(1e-4, rel=1e-6)
+    assert moved["path"] == pytest.approx(1e-4 * alpha / (alpha ** 2 + beta ** 2), rel=1e-6)
+    assert moved["path"] < 0.8 * moved["sum"]
+
+
+def test_a_guard_holds_the_phase_until_the_tool_is_stalled(policy):
+    """At a guard the measured phase stops however far the tool moves (up to ``guard_overrun``), the command
+    presses on along x, and once the tool stands still for the full press the phase resumes from the guard."""
+    guard = 0.5 * policy.length
+    params = ExecutorParams(guards=(guard,), guard_push=0.004, guard_overrun=0.02, delta=0.0)
+    executor = PolicyExecutor(policy, 1e-3, params=params)
+    p0, q0 = np.array([0.1, -0.2, 0.3]), Q.normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+    axis = Q.rotate(q0, np.array([1.0, 0.0, 0.0]))
+    executor.reset(p0, q0, s=guard - 0.002)
+    p = p0.copy()
+    for _ in range(800):  # 8 mm along x at the floor rate: past the guard, not past the overrun
+        p = p + params.min_phase_rate * 1e-3 * axis
+        c = executor.step(p, q0)
+        assert c.s <= guard and not c.done
+    assert c.s == guard and executor.guarding
+    steps = []
+    while executor.guarding:  # standing still: the press grows to guard_push
+        steps.append(executor.step(p, q0))
+        assert len(steps) < 2000
+    assert len(steps) == pytest.approx(params.guard_push / (params.min_phase_rate * 1e-3), abs=2)
+    press = (steps[-2].p_d - p) @ axis
+    assert press == pytest.approx(params.guard_push, rel=0.05)
+    assert steps[-1].s == guard
+    c = executor.step(p + 1e-3 * axis, q0)
+    assert c.s > guard  # the phase moves on from the guard
+
+
+def test_rest_phases_find_the_demonstrated_pause():
+    """The wire demonstration pauses 0.3 s between the slide and the screw: one rest, at the offline phase of
+    the middle of the pause (within 3 mm); the rests at the start and the end give no guard."""
+    from pitrepro.experiments import wire
+    from pitrepro.execution import rest_phases
+    from pitrepro.representation import fitting_phase
+
+    demo = wire.demonstration(seed=7)
+    policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
+    rests = rest_phases(policy)
+    s = fitting_phase(encode(demo.positions, demo.quaternions, demo.dt, policy.gamma))
+    pause = s[int(np.searchsorted(demo.t, 5.0 + 0.15))]
+    assert len(rests) == 1 and abs(rests[0] - pause) < 3e-3
+    with pytest.raises(ValueError, match="fraction"):
+        rest_phases(policy, fraction=1.5)
+
+
+def test_new_executor_parameters_reject_bad_input(policy):
+    with pytest.raises(ValueError, match="projection"):
+        ExecutorParams(projection="nearest")
+    for guards in ((0.2, 0.1), (-0.1,), (float("nan"),), "abc"):
+        with pytest.raises(ValueError, match="guards"):
+            ExecutorParams(guards=guards)
+    with pytest.raises(ValueError, match="guard_push"):
+        ExecutorParams(guards=(0.1,), guard_push=0.0)
+    with pytest.raises(ValueError, match="inside the policy"):
+        PolicyExecutor(policy, 1e-3, params=ExecutorParams(guards=(policy.length,)))

@@ -163,7 +163,27 @@ def test_a_lead_in_catches_the_ring_only_at_the_threads_start():
             world.close()
 
 
+def test_a_chamfer_lets_the_ring_slide_to_the_first_flank():
+    """With a 1 mm chamfer the ring placed 0.5 mm into the thread zone is free; placed 1.5 mm in (0.5 mm past
+    the first flank) it is caught, with the helix error zero there (the turns count from the zone's start)."""
+    for s, caught in ((THREAD_START + 0.0005, False), (THREAD_START + 0.0015, True), (THREAD_START + 0.0025, False)):
+        spec = ThreadSpec(pitch=0.005, turns=2.5, chamfer=1e-3, capture_depth=1e-3)
+        world, rod = _world(spec)
+        try:
+            _place(world, s)
+            state = world.thread_state(rod)
+            assert state.engaged == caught, s
+            if caught:
+                assert state.turns == pytest.approx(state.advance / spec.pitch, abs=1e-9)
+                assert state.error == pytest.approx(0.0, abs=1e-12)
+        finally:
+            world.close()
+
+
 def test_thread_spec_rejects_bad_input():
+    for chamfer in (-1e-3, float("nan"), 0.0125):
+        with pytest.raises(ValueError, match="chamfer"):
+            ThreadSpec(pitch=0.005, turns=2.5, chamfer=chamfer)
     with pytest.raises(ValueError, match="pitch"):
         ThreadSpec(pitch=0.0)
     with pytest.raises(ValueError, match="turns"):
