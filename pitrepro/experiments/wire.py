@@ -458,7 +458,7 @@ def scenario_length(run: Run) -> float:
 
 
 # ------------------------------------------------------------------------------------------ runs
-def executor_params(policy: InvariantPolicy, base: ExecutorParams = EXECUTOR) -> ExecutorParams:
+def executor_params(policy: InvariantPolicy, base: ExecutorParams | None = None) -> ExecutorParams:
     """:data:`EXECUTOR` with a guard at each rest of the demonstration (:func:`pitrepro.execution.rest_phases`).
 
     The demonstrator paused where the ring met the thread, before screwing. On a moving rod the phase measured by
@@ -469,7 +469,7 @@ def executor_params(policy: InvariantPolicy, base: ExecutorParams = EXECUTOR) ->
     """
     from pitrepro.execution import rest_phases
 
-    return dataclasses.replace(base, guards=rest_phases(policy))
+    return dataclasses.replace(EXECUTOR if base is None else base, guards=rest_phases(policy))
 
 
 def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = None,
