@@ -32,10 +32,10 @@
 # The library does the work: `pitrepro.experiments.wire` (the scenario: world, conditions, success),
 # `pitrepro.experiments.disturbances` (the operator), `pitrepro.experiments.sweep` (seeded trials over a
 # process pool), `pitrepro.sim.render` and `pitrepro.plots.wire` (pictures and figures). The sweep of section 5
-# runs 4 seeds per cell in full mode and 1 under `PITREPRO_FAST=1` (the issue asks for 50: one closed-loop run
-# is a few seconds of one core, slower than the issue's 10x real time, and 50 seeds per cell would take about
-# an hour on this machine's 2 cores); every number quoted below is printed by a cell and recorded
-# (`numbers.record`), every statement that can be checked is (`numbers.claim`).
+# runs `SEEDS` seeds per cell in full mode and 1 under `PITREPRO_FAST=1` (the issue asks for 50; the count is
+# what fits the issue's 6 minutes on 2 cores at the speed of the closed loop, printed with the sweep's wall
+# time); every number quoted below is printed by a cell and recorded (`numbers.record`), every statement that
+# can be checked is (`numbers.claim`).
 
 # %%
 import numpy as np
@@ -61,8 +61,10 @@ numbers.start("05_wire_experiment")
 # The rod has the shape of the demo rod of the earlier notebooks (0.15 m straight, then a 0.2 m arc of radius
 # 0.15 m), clamped at its start, here running forward from the robot and bending down (`wire.wire_rod`); any
 # `pitrepro.wire.Wire` can replace it (`WireScenario(wire=...)`), and the demonstration is then taught on that
-# shape. Its free end carries a right-handed thread of **pitch 10 mm and half a turn (5 mm)**. The ring starts
-# threaded at the clamp.
+# shape. Its free end carries a right-handed thread of **pitch 10 mm and half a turn (5 mm)**, whose first
+# millimetre is a chamfer (`wire.LEAD_IN`): the ring slides over it freely and is caught at the first full
+# flank, where pushing on without turning meets the helix (`pitrepro.sim.thread`, `ThreadSpec.chamfer`). The
+# ring starts threaded at the clamp.
 #
 # **Why half a turn, and why this grasp.** The issue asked for 2–3 turns over 10–15 mm. The ring is screwed by
 # turning it about its own axis, and on the FR3 only joint 7 turns the hand about an axis without swinging the
@@ -109,8 +111,9 @@ plots.fig5_left_wire_mockup([overview, closeup], titles=["the FR3 and the rod", 
 # ## 2. The demonstration and its invariances
 #
 # The kinesthetic demonstration is simulated (`pitrepro.data.ring_on_wire_demo`): the ring slides along the rod,
-# pauses, is pressed 2 mm onto the thread's start (`wire.PUSH_IN`) and screwed the half turn onto it and held,
-# with sensor noise on the recorded poses. It is
+# pauses, is pressed 1 mm onto the thread, over its chamfer to the first flank (`wire.PUSH_IN`), screwed the
+# half turn onto it (the last millimetre of it tightens the ring against the end stop) and held, with sensor
+# noise on the recorded poses. It is
 # encoded once as an invariant policy; every condition below uses this one demonstration.
 #
 # The invariances must not invent motion the demonstration does not have: at the end of the policy, $\hat\nu$
@@ -155,15 +158,50 @@ numbers.record("policy.end_omega_rad_s", float(np.linalg.norm(omega_end)), tol=0
 # a peak angle (the *amplitude*), a bandwidth and a speed cap of a hand (printed below), starting from rest.
 # **Success is defined once, in the library** (`wire.judge`): the ring is seated on the thread before `t_max`,
 # with no protective stop (contact force above a limit), the joints inside the FR3's position limits and no
-# torque at its limit.
+# torque at its limit. A run ends (`wire.stop_rule`) at a protective stop; when the ring is stuck (off the thread,
+# less than 1 mm gained along the rod in 3 s: wedged, or pressing where the thread does not catch it, a failure
+# reason of its own); or a short hold after the command source has ended, when the ring is judged (the screw may
+# still tighten it after it first counts as seated, so a run is not cut there); `t_max` is the demonstration's
+# duration plus 2 s (all printed below).
+#
+# **How the executor of (d) differs from Sec. II-B, and why.** On a moving rod the phase measured by projection
+# (Eq. 23) is not the ring's progress along the rod: where the rod is bent, the operator's rotation about the
+# clamp slides the rod through the ring along its own tangent, and the ring's pose cannot tell that from the
+# ring's own motion. Executed as printed, the phase ran ahead of the ring by the end of the slide (the cell after
+# the runs measures by how much in run (d): how far the ring slid while its phase waited at the guard), the
+# screw's half turn was spent before the ring had reached the thread, and most failures of (d) were "command
+# ended before the end". Three changes, in `pitrepro.execution` (all off by default;
+# `wire.executor_params` switches them on):
+#
+# 1. **A guard at the demonstration's rest.** The demonstrator paused where the ring met the thread, before
+#    screwing; a pause has no length in phase, so it shows in the policy as a dip of the phase rate
+#    (`execution.rest_phases`). There the executor holds the phase and presses on along x at the floor rate
+#    until the ring is stalled at the full press (caught by the thread's first flank), then screws from there:
+#    the contact the demonstration paused at re-synchronises the phase with the rod. A ring that arrives early
+#    (the phase behind) stalls there too; the lag compensation (Eq. 25) brings the phase up to the guard.
+# 2. **The phase by least squares on the policy's own direction** (`projection="path"`): the measured increment
+#    in (translation, γ·rotation) is projected on the policy's direction there, `(ν̂ a, γ ω̂)/ṡ`. For a motion
+#    along the path this is the printed sum; where the policy mostly turns (the screw), the axial motion, which
+#    a moving rod carries through the thread, weighs by its small share. With the plain sum the moved rod
+#    over-turned the screw until protective stops.
+# 3. **At the end** the executor presses on along x until the ring is stalled (seated against the end stop)
+#    before it reports done (`end_push`), as before.
 
 # %%
 AMPLITUDE = 12.0  # deg: the operator's peak angle in (c) and (d), the static displacement in (e)
 SEED = 0
 settings = wire.TrialSettings()
+defaults = wire.WireScenario()
 print(f"placement error: {settings.placement_deg:g} deg about a seeded axis, {settings.placement_mm:g} mm shift; "
       f"operator: bandwidth {settings.bandwidth:g} Hz, speed cap {settings.speed_cap_deg:g} deg/s; "
-      f"protective stop above {wire.WireScenario().force_limit:g} N")
+      f"protective stop above {defaults.force_limit:g} N")
+print(f"stop rule: stuck when less than {1e3 * defaults.stall_distance:g} mm along the rod in "
+      f"{defaults.stall_time:g} s off the thread; judged {defaults.hold:g} s after the command ended "
+      f"(unseated: {defaults.linger:g} s); t_max = demonstration ({demo.t[-1]:.1f} s) + {settings.extra_time:g} s")
+guards = wire.executor_params(policy).guards
+print(f"guard of the executor (the demonstration's rest): phase {1e3 * guards[0]:.1f} mm of "
+      f"{1e3 * policy.length:.1f} mm")
+numbers.claim("the policy has one rest (the pause before the screw) and so one guard", len(guards) == 1)
 motion = OperatorMotion(AMPLITUDE, bandwidth=settings.bandwidth, speed_cap_deg=settings.speed_cap_deg,
                         rng=np.random.default_rng([SEED, 11]))
 t_grid = np.linspace(0.0, 15.0, 15001)
@@ -197,6 +235,19 @@ display(Markdown(sweep.markdown_table(single, {
     "sensor_fx_peak_N": ("peak |F_x| [N]", ".1f"), "screw_turns": ("screw [turns]", ".3f"),
     "real_time_factor": ("× real time", ".1f")})))
 
+# %%
+d_run = runs["policy_aic_moving"]
+at_guard = np.isclose(d_run.phase, guards[0], atol=1e-9)
+if at_guard.any():
+    t_wait = d_run.t[at_guard]
+    m_t, m_arc = d_run.measurements["t"], d_run.measurements["arc_length"]
+    slid = np.interp(t_wait[-1], m_t, m_arc) - np.interp(t_wait[0], m_t, m_arc)
+    print(f"run (d): the phase waited at the guard from {t_wait[0]:.2f} s to {t_wait[-1]:.2f} s, while the ring "
+          f"slid {1e3 * slid:.1f} mm on to the thread's flank: how far the measured phase had run ahead")
+    numbers.record("single.policy_aic_moving.guard_slide_mm", 1e3 * slid, tol=0.5, rel=0.3, quiet=True)
+else:
+    print("run (d): the phase never waited at the guard")
+
 # %% [markdown]
 # Fig. 6 shows three of these runs as the paper does: the replay (a), the replay with the AIC (b), and the
 # invariant policy with the AIC while the operator moves the rod (d). Rows: the measured TCP position against
@@ -214,8 +265,9 @@ plots.fig6_wire_experiment({"(a) replay, constant stiffness": runs["replay"],
 # replay commands the demonstrated *world* poses; with the rod placed a few mm and degrees off between teaching
 # and execution, the thread's 1 mm lead-in (`wire.LEAD_IN`) is not where the replay goes, and a ring that does
 # not reach it is not caught (a failure says how far short of the rod's end the ring stopped). The invariant
-# policy composes its motion on the measured pose and presses on at its end (`wire.EXECUTOR`). The screw is
-# judged by the ring's executed turn about the rod against the demonstrated half turn.
+# policy composes its motion on the measured pose, waits at the guard for the thread's flank and presses on at its
+# end (`wire.executor_params`). The screw is judged by the ring's executed turn about the rod against the
+# demonstrated half turn.
 
 # %%
 PAPER = {"replay": False, "replay_aic": True, "replay_aic_moving": False, "policy_aic_moving": True,
@@ -291,11 +343,18 @@ scene.show(height=480)
 # %%
 SWEEP_CONDITIONS = ["replay", "replay_aic_moving", "policy_aic_moving"]
 AMPLITUDES = pick([0.0, 3.0, 6.0, 9.0, 12.0, 15.0], [0.0, 12.0])
-SEEDS = pick(4, 1)  # the issue asks 50 per cell: 4 keep full mode within ~6 min on 2 cores (see above)
+SEEDS = pick(30, 1)  # the issue asks 50 per cell: 30 is what fits ~6 min on 2 cores (printed below)
 csv_path = figures_dir() / "wire_success_vs_disturbance.csv"
+import time  # noqa: E402
+
+started = time.perf_counter()
 table = sweep.run_sweep(wire.run_trial, SWEEP_CONDITIONS, AMPLITUDES, SEEDS, csv_path=csv_path,
                         desc="wire trials", record_errors=(SimulationDiverged,))
-diverged = [row for row in table if str(row["failure"]).startswith("SimulationDiverged")]
+sweep_wall = time.perf_counter() - started
+simulated = sum(row["duration_s"] or 0.0 for row in table if row.get("duration_s") is not None)
+print(f"sweep: {sweep_wall:.0f} s of wall time on {sweep.default_workers()} workers for {simulated:.0f} s simulated"
+      f" ({simulated / max(sweep_wall, 1e-9):.1f} x real time in all)")
+diverged = [row for row in table if wire.failure_kind(row["failure"]) == "diverged"]
 summary = sweep.summarize(table)
 print(f"{len(table)} trials ({len(SWEEP_CONDITIONS)} conditions x {len(AMPLITUDES)} amplitudes x {SEEDS} seeds)"
       f" written to {csv_path.name}; {len(diverged)} diverged (counted as failures)")
@@ -309,6 +368,14 @@ for row in summary:
         numbers.record(f"{key}.force_p99_median_N", row["force_median_N"], tol=0.5, rel=0.1, quiet=True)
 
 # %%
+from collections import Counter  # noqa: E402
+
+for row in summary:  # why the runs of each cell failed (wire.failure_kind)
+    kinds = Counter(wire.failure_kind(r["failure"]) for r in table if r["condition"] == row["condition"]
+                    and r["amplitude_deg"] == row["amplitude_deg"] and not r["success"])
+    row["failures"] = ", ".join(f"{kind} {count}" for kind, count in kinds.most_common()) or "none"
+
+# %%
 LABELS = {"replay": "(a) replay", "replay_aic_moving": "(b)/(c) replay + AIC",
           "policy_aic_moving": "(d) policy + AIC"}
 plots.wire_success_vs_disturbance(table, labels=LABELS, save="wire_success_vs_disturbance");
@@ -317,7 +384,8 @@ plots.wire_success_vs_disturbance(table, labels=LABELS, save="wire_success_vs_di
 display(Markdown(sweep.markdown_table(summary, {
     "condition": "condition", "amplitude_deg": ("amplitude [deg]", ".0f"), "n": "n", "success_rate":
     ("success", ".0%"), "ci_low": ("95 % CI low", ".0%"), "ci_high": ("95 % CI high", ".0%"),
-    "force_median_N": ("median p99 force [N]", ".1f"), "force_max_N": ("largest p99 force [N]", ".1f")})))
+    "force_median_N": ("median p99 force [N]", ".1f"), "force_max_N": ("largest p99 force [N]", ".1f"),
+    "failures": "failures"})))
 
 # %% [markdown]
 # The issue's goal for the invariant policy (d): a success rate of at least 95 % at every amplitude up to 12°,
@@ -336,6 +404,13 @@ if static["force_median_N"] and moving["force_median_N"]:
     ratio = moving["force_median_N"] / static["force_median_N"]
     print(f"(d) median p99 contact force: {static['force_median_N']:.1f} N static, {moving['force_median_N']:.1f} N"
           f" at 12 deg: ratio {ratio:.2f} -> goal <= 2: {'met' if ratio <= 2.0 else 'not met'}")
+turned = [(row["amplitude_deg"], row["screw_error_deg"]) for row in table
+          if row["condition"] == "policy_aic_moving" and row["success"]]
+for a in AMPLITUDES:
+    errors = [e for amplitude, e in turned if amplitude == a]
+    if errors:
+        print(f"(d) at {a:g} deg: executed turn minus the demonstrated half turn, seated runs: "
+              f"{min(errors):+.0f} to {max(errors):+.0f} deg")
 for condition in ("replay", "replay_aic_moving"):
     rates = ", ".join(f"{cells[(condition, a)]['success_rate']:.0%}" for a in AMPLITUDES)
     print(f"{LABELS[condition]}: success {rates} at {', '.join(f'{a:g}' for a in AMPLITUDES)} deg")

@@ -453,6 +453,22 @@ def judge(run: Run, scenario: WireScenario) -> dict:
     }
 
 
+#: The kinds of failure :func:`judge` (and the sweep's recorded errors) report, by the start of the reason.
+FAILURE_KINDS = {"command ended": "short of the end", "stuck": "stuck", "protective stop": "protective stop",
+                 "simulation diverged": "diverged", "SimulationDiverged": "diverged", "torque limit": "torque limit",
+                 "joint limit": "joint limit", "not seated before t_max": "t_max"}
+
+
+def failure_kind(failure) -> str | None:
+    """The kind of a failure reason (:data:`FAILURE_KINDS`; ``None`` for a success, ``"other"`` if unknown)."""
+    if failure is None or failure == "":
+        return None
+    for start, kind in FAILURE_KINDS.items():
+        if str(failure).startswith(start):
+            return kind
+    return "other"
+
+
 def scenario_length(run: Run) -> float:
     return float(run.info["rod_length_m"])
 
