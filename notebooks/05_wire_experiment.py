@@ -267,7 +267,10 @@ plots.fig6_wire_experiment({"(a) replay, constant stiffness": runs["replay"],
 # not reach it is not caught (a failure says how far short of the rod's end the ring stopped). The invariant
 # policy composes its motion on the measured pose, waits at the guard for the thread's flank and presses on at its
 # end (`wire.executor_params`). The screw is judged by the ring's executed turn about the rod against the
-# demonstrated half turn.
+# demonstrated half turn, within 10° on a static rod. On a moving rod the turn is counted relative to the rod,
+# and the rod's own rotation about its axis is, to the ring's pose, the same as the screw's: there the executed
+# turn can exceed the demonstrated one (the end stop takes the excess as tightening), and the sweep of section 5
+# prints its range.
 
 # %%
 PAPER = {"replay": False, "replay_aic": True, "replay_aic_moving": False, "policy_aic_moving": True,
@@ -283,9 +286,11 @@ for name, run in runs.items():
                if o["success"] else "not seated: the ring turned without being on the thread")
     print(f"({LETTERS[name]}) turned {o['turns_executed']:.3f} turns about the rod against the demonstrated "
           f"{screw_turns} ({o['screw_error_deg']:+.1f} deg), {o['screw_turns']:.3f} turns along the thread; {verdict}")
-seated_errors = [abs(run.outcome["screw_error_deg"]) for run in runs.values() if run.outcome["success"]]
+STATIC = ("replay", "replay_aic", "policy_aic_displaced")  # the rod does not move in these runs
+seated_errors = [abs(runs[name].outcome["screw_error_deg"]) for name in STATIC if runs[name].outcome["success"]]
 if seated_errors:
-    numbers.claim("every seated run turned within 10 deg of the demonstrated screw", max(seated_errors) <= 10.0)
+    numbers.claim("every seated run on a static rod turned within 10 deg of the demonstrated screw",
+                  max(seated_errors) <= 10.0)
 from pitrepro.sim import fr3  # noqa: E402
 
 q7 = np.concatenate([run.q[:, 6] for run in runs.values()])

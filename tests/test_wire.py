@@ -175,3 +175,45 @@ def test_the_replay_with_the_aic_seats_only_on_the_rod_where_it_was_taught():
     assert abs(home["screw_error_deg"]) < 10.0
     placed = wire.run_condition("replay_aic", 0.0, 0).summary()
     assert not placed["success"] and placed["failure"].startswith("command ended")
+
+
+def _step(t, arc=0.1, engaged=False, seated=False, done_at=None, force=0.0):
+    from pitrepro.experiments.episode import Step
+
+    m = {"arc_length": arc, "engaged": engaged, "seated": seated}
+    return Step(int(round(t * 1e3)), t, done_at is not None, done_at, force, m)
+
+
+def test_the_stop_rule_stuck_hold_and_protective_stop():
+    """Stuck: off the thread and no millimetre gained along the rod for ``stall_time``; never while on the
+    thread. A seated ring is judged ``hold`` s after the command ended (at once on a plain rod); an unseated one
+    ``linger`` s after; a contact force above the limit stops at once."""
+    scenario = WireScenario()
+    rule = wire.stop_rule(scenario)
+    rule.length = 0.35
+    times = np.arange(0.0, scenario.stall_time + 0.5, 0.01)
+    reasons = [rule(_step(t, arc=0.1 + 1e-4 * min(t, 1.0))) for t in times]
+    first = next(i for i, r in enumerate(reasons) if r)
+    assert reasons[first].startswith("stuck") and "249.9 mm before the end" in reasons[first]
+    assert times[first] == pytest.approx(scenario.stall_time, abs=0.02)
+    on_thread = wire.stop_rule(scenario)
+    assert not any(on_thread(_step(t, engaged=True)) for t in times)
+    seated = wire.stop_rule(scenario)
+    assert seated(_step(5.0, seated=True)) is None  # the command has not ended: the screw may go on
+    assert seated(_step(5.0 + 0.5 * scenario.hold, seated=True, done_at=5.0)) is None
+    assert seated(_step(5.0 + scenario.hold, seated=True, done_at=5.0)) == "seated"
+    assert seated(_step(5.0 + scenario.linger + 0.01, done_at=5.0)) == "command ended"
+    plain = wire.stop_rule(WireScenario(thread=False))
+    assert plain(_step(2.0, seated=True)) == "seated"
+    assert wire.stop_rule(scenario)(_step(1.0, force=scenario.force_limit + 1.0)).startswith("protective stop")
+    assert [wire.failure_kind(f) for f in (None, "stuck: x", "command ended 3 mm before", "SimulationDiverged: x",
+                                           "simulation diverged: y", "torque limit", "?")] == \
+        [None, "stuck", "short of the end", "diverged", "diverged", "torque limit", "other"]
+
+
+def test_stop_rule_settings_reject_bad_input():
+    for name in ("hold", "stall_time", "stall_distance", "linger"):
+        with pytest.raises(ValueError, match=name):
+            WireScenario(**{name: -1.0})
+    with pytest.raises(ValueError, match="hold"):
+        WireScenario(hold=2.0, linger=1.0)
