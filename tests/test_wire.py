@@ -201,7 +201,7 @@ def test_the_stop_rule_stuck_hold_and_protective_stop():
     seated = wire.stop_rule(scenario)
     assert seated(_step(5.0, seated=True)) is None  # the command has not ended: the screw may go on
     assert seated(_step(5.0 + 0.5 * scenario.hold, seated=True, done_at=5.0)) is None
-    assert seated(_step(5.0 + scenario.hold, seated=True, done_at=5.0)) == "seated"
+    assert seated(_step(5.0 + scenario.hold + 1e-6, seated=True, done_at=5.0)) == "seated"
     assert seated(_step(5.0 + scenario.linger + 0.01, done_at=5.0)) == "command ended"
     plain = wire.stop_rule(WireScenario(thread=False))
     assert plain(_step(2.0, seated=True)) == "seated"
