@@ -19,6 +19,17 @@ Each :meth:`PolicyExecutor.step` does:
    the measured rotation on the commanded axis counts the same rotations the policy counts (the screw about x, the
    bend along the arc) and ignores rotations of the wire about other axes. Below ``ω_ref`` (``rotation_reference``)
    the commanded axis is not trusted and the rotational term fades out linearly.
+
+   *Least squares on the policy's direction* (``ExecutorParams.projection = "path"``, optional). The sum above
+   counts a measured translation along x in full even where the policy mostly turns (a screw). With ``"path"``
+   the measured increment ``m = (Δp·a, γ ω_m Δt)`` is projected on the policy's own direction at the phase,
+   ``u = (α, β) = (ν̂, γ ω̂) / ṡ`` (``ṡ = ν̂ + γ‖ω̂‖``, the rotation on the commanded axis), by least squares::
+
+       Δs = (α Δp·a + γ² ω_m·ω̂ Δt / ṡ) / (α² + β²)
+
+   For a motion along the path (``Δp·a = α Δs``, rotation ``β Δs``) it is the same ``Δs`` as the sum; a motion
+   off that direction moves the phase by its component along it, so where the policy turns, an axial motion
+   (e.g. carried by a moving object) weighs by its small share ``α``.
 2. **Lag compensation (Eqs. 24–25).** The phase error compares the commanded and measured *phase rates*, i.e. the
    tangential components of the desired and measured velocities::
 
@@ -59,6 +70,13 @@ Each :meth:`PolicyExecutor.step` does:
    floor rate ``min_phase_rate``, the press growing (up to ``end_push``) while the tool moves slower than that,
    and ``done`` is reported only when the tool is stalled at the full press (an end stop, a seated thread) or
    has moved on ``max_overrun``.
+5. **Guards** (optional, ``ExecutorParams.guards``, e.g. the demonstration's rests of :func:`rest_phases`). The
+   measured and the compensated phase stop at the next guard; once ``s*`` is there the desired pose is pressed
+   on along x exactly as at the end (floor rate, a press growing up to ``guard_push`` while the tool moves
+   slower), and when the tool is stalled at the full press (the contact the demonstrator paused at) or has
+   moved on ``guard_overrun``, the phase is set to the guard, the lag to zero, and the execution goes on. This
+   re-synchronises a phase that has drifted from the tool's true progress (an object moving along its own
+   tangent, which the tool's pose cannot tell from the tool's motion) at a contact event; not in the paper.
 
 All per-step arithmetic is scalar (``math``): the policy's path and its invariances are tabulated once on a fine
 phase grid and interpolated (``python -m pitrepro bench execution`` times one step).
