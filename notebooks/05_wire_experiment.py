@@ -180,10 +180,13 @@ numbers.record("policy.end_omega_rad_s", float(np.linalg.norm(omega_end)), tol=0
 #    the contact the demonstration paused at re-synchronises the phase with the rod. A ring that arrives early
 #    (the phase behind) stalls there too; the lag compensation (Eq. 25) brings the phase up to the guard.
 # 2. **The phase by least squares on the policy's own direction** (`projection="path"`): the measured increment
-#    in (translation, γ·rotation) is projected on the policy's direction there, `(ν̂ a, γ ω̂)/ṡ`. For a motion
-#    along the path this is the printed sum; where the policy mostly turns (the screw), the axial motion, which
-#    a moving rod carries through the thread, weighs by its small share. With the plain sum the moved rod
-#    over-turned the screw until protective stops.
+#    in (translation, γ·rotation) is projected on the policy's direction there, `(ν̂ a, γ ω̂)/ṡ`, the
+#    translation weighted a tenth of the rotation (`translation_weight`). For a motion along the path this is
+#    the printed sum; where the policy mostly turns (the screw), the axial motion, which a moving rod carries
+#    through the thread, hardly counts. Why the weight: a rod turned about its clamp moves the ring by its lever
+#    arm (tenths of a metre) per radian, and turns it by that radian, which the phase counts as only γ (printed
+#    below) per radian. With the plain sum the moved rod over-turned the screw until protective stops; with equal
+#    weights it still over-turned it by tens of degrees.
 # 3. **At the end** the executor presses on along x until the ring is stalled (seated against the end stop)
 #    before it reports done (`end_push`), as before.
 
@@ -199,6 +202,8 @@ print(f"stop rule: stuck when less than {1e3 * defaults.stall_distance:g} mm alo
       f"{defaults.stall_time:g} s off the thread; judged {defaults.hold:g} s after the command ended "
       f"(unseated: {defaults.linger:g} s); t_max = demonstration ({demo.t[-1]:.1f} s) + {settings.extra_time:g} s")
 guards = wire.executor_params(policy).guards
+print(f"phase weight of rotation gamma = {1e3 * policy.gamma:g} mm/rad; executor: projection "
+      f"{wire.EXECUTOR.projection!r}, translation weight {wire.EXECUTOR.translation_weight:g}")
 print(f"guard of the executor (the demonstration's rest): phase {1e3 * guards[0]:.1f} mm of "
       f"{1e3 * policy.length:.1f} mm")
 numbers.claim("the policy has one rest (the pause before the screw) and so one guard", len(guards) == 1)

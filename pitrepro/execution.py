@@ -116,6 +116,8 @@ class ExecutorParams:
     #: how the measured increment becomes a phase increment (step 1): ``"sum"`` (translation on x plus the
     #: rotation on the commanded axis) or ``"path"`` (least squares on the policy's own direction at the phase)
     projection: str = "sum"
+    #: with ``projection="path"``: weight of the translation against the rotation in the least squares (1: equal)
+    translation_weight: float = 1.0
     #: phases (m, increasing, inside the policy) where the execution waits for contact: the phase stops there and
     #: the tool presses on along x until stalled (``guard_push``), then the phase resumes from the guard (step 5)
     guards: tuple = ()
@@ -130,6 +132,8 @@ class ExecutorParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(self.translation_weight) and self.translation_weight > 0):
+            raise ValueError(f"translation_weight must be finite and > 0, got {self.translation_weight!r}")
         if self.projection not in ("sum", "path"):
             raise ValueError(f"projection must be 'sum' or 'path', got {self.projection!r}")
         try:
@@ -382,7 +386,8 @@ class PolicyExecutor:
             # exact for a motion along the path, and each part weighted by its share of the phase there
             alpha, beta = self._nu_cmd / rate_prev, gamma * w_norm / rate_prev
             ds_rotation = gamma * gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / rate_prev
-            ds = (alpha * ds_translation + ds_rotation) / (alpha * alpha + beta * beta)
+            wt = prm.translation_weight
+            ds = (wt * alpha * ds_translation + ds_rotation) / (wt * alpha * alpha + beta * beta)
         else:
             w_scale = max(w_norm, prm.rotation_reference)
             ds_rotation = gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / w_scale

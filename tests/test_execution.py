@@ -306,6 +306,11 @@ def test_path_projection_discounts_motion_off_the_policys_direction(policy):
     assert moved["sum"] == pytest.approx(1e-4, rel=1e-6)
     assert moved["path"] == pytest.approx(1e-4 * alpha / (alpha ** 2 + beta ** 2), rel=1e-6)
     assert moved["path"] < 0.8 * moved["sum"]
+    weighted = PolicyExecutor(policy, 1e-3, params=ExecutorParams(delta=0.0, projection="path",
+                                                                   translation_weight=0.1))
+    weighted.reset(p0, q0, s=s_grid[i])
+    moved_weighted = weighted.step(np.array([1e-4, 0.0, 0.0]), q0).s - s_grid[i]
+    assert moved_weighted == pytest.approx(1e-4 * 0.1 * alpha / (0.1 * alpha ** 2 + beta ** 2), rel=1e-6)
 
 
 def test_a_guard_holds_the_phase_until_the_tool_is_stalled(policy):
@@ -355,6 +360,9 @@ def test_rest_phases_find_the_demonstrated_pause():
 def test_new_executor_parameters_reject_bad_input(policy):
     with pytest.raises(ValueError, match="projection"):
         ExecutorParams(projection="nearest")
+    for weight in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="translation_weight"):
+            ExecutorParams(projection="path", translation_weight=weight)
     for guards in ((0.2, 0.1), (-0.1,), (float("nan"),), "abc"):
         with pytest.raises(ValueError, match="guards"):
             ExecutorParams(guards=guards)

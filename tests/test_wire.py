@@ -22,14 +22,14 @@ def slide_policy():
 
 def test_invariant_policy_threads_the_ring_along_a_displaced_rod(slide_policy):
     """Rod rotated by 20° about its clamp (a rigid motion the policy never saw): the ring reaches the rod's end
-    (measured at 5.4 s, against 5 s of demonstrated slide: with the least-squares phase of the wire executor the
-    phase runs a little ahead on the bend, where the ring turns less than the policy, and the last millimetres
-    are crept at the floor rate; 4.4 s with the plain sum), measured p99 contact force 29 N: the ring on its
-    bracket, the hand pointing along the rod, presses harder on the bend than the ring held across the hand did."""
+    within the demonstration's 5 s slide (measured 4.6 s with the wire executor; 5.4 s with equal weights in its
+    least squares, whose phase runs ahead on the bend, 4.4 s with the plain sum), measured p99 contact force
+    33 N: the ring on its bracket, the hand pointing along the rod, presses harder on the bend than the ring held
+    across the hand did."""
     run = run_policy_on_rod(slide_policy, WireScenario(rod_rotation_deg=(12.4, -15.5, 2.5), t_max=7.0, **PLAIN))
     summary = run.summary()
     assert summary["success"], summary["failure"]
-    assert summary["time_to_seat_s"] < 6.0
+    assert summary["time_to_seat_s"] < 5.0
     assert summary["arc_length_reached_m"] > summary["rod_length_m"] - 3e-3
     assert summary["contact_force_p99_N"] < 45.0
     assert np.all(np.abs(run.tau) <= fr3.TORQUE_LIMITS + 1e-12)
@@ -62,8 +62,7 @@ def test_replay_with_the_aic_is_driven_by_the_demonstrations_invariances():
 
 def test_the_demonstrated_screw_catches_the_thread():
     """The policy of the full demonstration (slide, press onto the thread, screw) brings the ring onto the
-    thread: the thread engages at its first flank, past the chamfer (measured at 4.9 s, 1.04 mm into the
-    thread zone, the ring's axis 19° off the rod's there), while the executor holds the phase at the
+    thread: the thread engages at its first flank, past the chamfer (1.08 mm into the thread zone, measured at 4.5 s, the ring's axis 18° off the rod's there), while the executor holds the phase at the
     demonstration's rest (the guard) and presses on."""
     demo, policy = wire._default_demo(7)
     params = wire.executor_params(policy)
@@ -149,8 +148,8 @@ def test_replay_stiff_presses_harder_than_replay_with_the_aic():
 
 def test_the_policy_seats_the_ring_with_the_demonstrated_half_turn_and_the_moved_replay_does_not():
     """Condition (d) on the static rod (seed 0) seats the ring, the executed turn about the rod within 10° of
-    the demonstrated half turn (measured +3.7°), and the ring's place on the helix (turns from the thread zone's
-    start, the chamfer's 0.1 turn included) is the half turn from the flank (measured 0.609: tightened 1.1 mm
+    the demonstrated half turn (measured +1.8°), and the ring's place on the helix (turns from the thread zone's
+    start, the chamfer's 0.1 turn included) is the half turn from the flank (measured 0.605: tightened 1.05 mm
     past the end stop, the demonstrator's push-in), joint 7 inside its limits with room left; the replay with
     the AIC under a 12° operator (c, seed 0) ends before the thread (measured 3.0 mm short)."""
     d = wire.run_condition("policy_aic_moving", 0.0, 0)

@@ -84,10 +84,12 @@ GRASP_ROLL = float(np.radians(240.0))
 Q_START = (0.0, 0.0, 0.0, -2.0, 0.0, 2.5, 0.0)
 #: The executor of the wire experiment (:class:`pitrepro.execution.ExecutorParams`; the guards are added per
 #: policy by :func:`executor_params`): the phase by least squares on the policy's own direction
-#: (``projection="path"``), so that during the screw the ring's turn, not its axial motion (which a moving rod
-#: carries), measures the phase; and at the end of the policy it presses on along the rod until the ring is
-#: stalled (seated) instead of stopping where the measured phase ends.
-EXECUTOR = ExecutorParams(end_push=0.005, projection="path")
+#: (``projection="path"``), the translation weighted 0.1 against the rotation, so that during the screw the
+#: ring's turn, not its axial motion, measures the phase: a rod turned about its clamp carries the ring at its
+#: lever arm (0.1-0.3 m per radian at the bend and the thread) while it turns it by the same radian, which the
+#: phase counts as only ``gamma`` (0.01 m) per radian; and at the end of the policy it presses on along the rod
+#: until the ring is stalled (seated) instead of stopping where the measured phase ends.
+EXECUTOR = ExecutorParams(end_push=0.005, projection="path", translation_weight=0.1)
 #: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
 CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
 
