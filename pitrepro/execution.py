@@ -25,11 +25,13 @@ Each :meth:`PolicyExecutor.step` does:
    the measured increment ``m = (Δp·a, γ ω_m Δt)`` is projected on the policy's own direction at the phase,
    ``u = (α, β) = (ν̂, γ ω̂) / ṡ`` (``ṡ = ν̂ + γ‖ω̂‖``, the rotation on the commanded axis), by least squares::
 
-       Δs = (α Δp·a + γ² ω_m·ω̂ Δt / ṡ) / (α² + β²)
+       Δs = (w α Δp·a + γ² ω_m·ω̂ Δt / ṡ) / (w α² + β²)
 
-   For a motion along the path (``Δp·a = α Δs``, rotation ``β Δs``) it is the same ``Δs`` as the sum; a motion
-   off that direction moves the phase by its component along it, so where the policy turns, an axial motion
-   (e.g. carried by a moving object) weighs by its small share ``α``.
+   with ``w`` the weight of the translation against the rotation (``translation_weight``, 1: plain least
+   squares). For a motion along the path (``Δp·a = α Δs``, rotation ``β Δs``) it is the same ``Δs`` as the sum,
+   whatever ``w``; a motion off that direction moves the phase by its weighted component along it, so where the
+   policy turns, an axial motion (e.g. carried by a moving object) weighs by its small share ``α`` (times
+   ``w``).
 2. **Lag compensation (Eqs. 24–25).** The phase error compares the commanded and measured *phase rates*, i.e. the
    tangential components of the desired and measured velocities::
 

@@ -62,8 +62,9 @@ def test_replay_with_the_aic_is_driven_by_the_demonstrations_invariances():
 
 def test_the_demonstrated_screw_catches_the_thread():
     """The policy of the full demonstration (slide, press onto the thread, screw) brings the ring onto the
-    thread: the thread engages at its first flank, past the chamfer (1.08 mm into the thread zone, measured at 4.5 s, the ring's axis 18° off the rod's there), while the executor holds the phase at the
-    demonstration's rest (the guard) and presses on."""
+    thread: the thread engages at its first flank, past the chamfer (measured at 4.5 s, 1.08 mm into the thread
+    zone, the ring's axis 18° off the rod's there), while the executor holds the phase at the demonstration's
+    rest (the guard) and presses on."""
     demo, policy = wire._default_demo(7)
     params = wire.executor_params(policy)
     assert len(params.guards) == 1

@@ -500,7 +500,8 @@ def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = N
     Run
         Judged: ``run.summary()`` has ``success``, ``failure``, ``time_to_seat_s`` ...
     """
-    return _run(PolicySource(policy, executor or executor_params(policy)), scenario, aic or AICParameters(), on_frame, seed)
+    source = PolicySource(policy, executor or executor_params(policy))
+    return _run(source, scenario, aic or AICParameters(), on_frame, seed)
 
 
 def run_replay_on_rod(demo: Demo, scenario: WireScenario | None = None, aic: AICParameters | None = None,
