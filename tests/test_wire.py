@@ -217,3 +217,20 @@ def test_stop_rule_settings_reject_bad_input():
             WireScenario(**{name: -1.0})
     with pytest.raises(ValueError, match="hold"):
         WireScenario(hold=2.0, linger=1.0)
+
+
+def test_the_policy_seats_the_ring_while_the_operator_moves_the_rod():
+    """Condition (d) on the threaded rod under a 12° operator, seed 2 (before the guard, its phase ran ahead and
+    the half turn was spent 10 mm short of the thread): the phase waits at the guard while the ring slides on to
+    the flank, then the ring is seated, the executed turn within 14° of the demonstrated one (measured 7°; the
+    largest of seeds 0-7 was 13.6°) and the p99 contact force within twice that of the static rod (measured 8.5 N
+    against 8.5 N)."""
+    run = wire.run_condition("policy_aic_moving", 12.0, 2)
+    summary = run.summary()
+    assert summary["success"], summary["failure"]
+    guard = wire.executor_params(wire._default_demo(7)[1]).guards[0]
+    waited = run.t[np.isclose(run.phase, guard, atol=1e-12)]
+    assert len(waited) > 100  # at least 0.1 s pressing at the guard
+    assert abs(summary["screw_error_deg"]) < 14.0
+    static = wire.run_condition("policy_aic_moving", 0.0, 2).summary()
+    assert summary["contact_force_p99_N"] < 2.0 * static["contact_force_p99_N"]
