@@ -180,6 +180,29 @@ def test_a_chamfer_lets_the_ring_slide_to_the_first_flank():
             world.close()
 
 
+def test_an_uncaught_ring_is_stopped_at_the_first_flank():
+    """A ring the thread cannot catch (a capture angle of 1e-4 rad, the ring tilted 0.05 rad inside its
+    clearance), pushed along the rod: with ``flank_stop`` it stays at the first flank (within 0.2 mm), held back
+    by the flank's force; without, it passes through the thread zone."""
+    tilt = Q.from_rotation_vector([0.0, 0.05, 0.0])
+    advances = {}
+    for stop in (True, False):
+        spec = ThreadSpec(pitch=0.005, turns=2.5, chamfer=1e-3, capture_depth=1e-3, capture_angle=1e-4,
+                          flank_stop=stop)
+        world, rod = _world(spec)
+        try:
+            _place(world, THREAD_START - 0.003)
+            end_p, end_q = WIRE.frame(WIRE.length)
+            log = _run(world, rod, 2500, lambda k: (end_p, Q.multiply(end_q, tilt)), push=5.0)
+            engaged, advance, _, _, axial, _ = log[-1]
+            assert not engaged
+            advances[stop] = (advance, axial)
+        finally:
+            world.close()
+    assert 1e-3 <= advances[True][0] < 1.2e-3 and advances[True][1] < -5.0
+    assert advances[False][0] > 3e-3
+
+
 def test_thread_spec_rejects_bad_input():
     for chamfer in (-1e-3, float("nan"), 0.0125):
         with pytest.raises(ValueError, match="chamfer"):

@@ -66,8 +66,8 @@ THREAD_TURNS = 0.5
 #: so the half turn from the flank screws the ring the remaining ``THREAD_TURNS * THREAD_PITCH - LEAD_IN`` to the
 #: end stop and tightens it there by the rest (36 degrees at 1 mm).
 LEAD_IN = 1e-3
-#: Past the flank, the thread still catches the ring within this, m (beyond, a ring that arrives tilted more than
-#: :data:`CAPTURE_ANGLE` is not caught).
+#: Past the flank, the thread still catches the ring within this, m; a ring that arrives tilted more than
+#: :data:`CAPTURE_ANGLE` is stopped at the flank until it is aligned (``ThreadSpec.flank_stop``).
 CAPTURE_WINDOW = 1e-3
 #: The lead-in catches a ring whose axis is within this of the thread's, rad (its chamfer): on the bent rod the
 #: ring arrives tilted by up to about 20 degrees inside its 1.5 mm clearance.
@@ -267,7 +267,7 @@ def build_world(scenario: WireScenario, seed: int = 0):
 
             kwargs["thread"] = ThreadSpec(pitch=THREAD_PITCH, turns=THREAD_TURNS, seat_tolerance=SEAT_TOLERANCE,
                                           stiffness=THREAD_STIFFNESS, capture_depth=CAPTURE_WINDOW,
-                                          chamfer=LEAD_IN, capture_angle=CAPTURE_ANGLE)
+                                          chamfer=LEAD_IN, capture_angle=CAPTURE_ANGLE, flank_stop=True)
         rod = world.add_rod(scenario.rod_wire(), radius=scenario.rod_radius, **kwargs)
         wire = rod.wire
         dq = Q.from_rotation_vector(np.radians(np.asarray(scenario.rod_rotation_deg, dtype=float)))

@@ -20,7 +20,8 @@ that turning further tightens the ring against it. "Seated" is ``a >= length - s
 - **Engagement.** The ring engages when its centre enters the zone (``0 <= a <= length``, or only the lead-in
   ``0 <= a <= capture_depth`` when given: a real thread catches at its start; with a ``chamfer`` the first
   ``chamfer`` m are cut away, the ring slides over them freely and every bound above starts at ``chamfer``,
-  the first full flank) within
+  the first full flank; with ``flank_stop`` a ring that reaches the first flank without being caught is
+  stopped there, like the end stop, until it is aligned and caught) within
   ``capture_radius`` of the axis and with its x axis within ``capture_angle`` of ``t``; ``psi_0`` is set so
   that the helix error is zero at that moment (the thread catches wherever the ring is). Pushing without turning
   then meets the helix spring; turning at the pitch advances the ring. It disengages when it is turned back out
@@ -66,6 +67,9 @@ class ThreadSpec:
     #: m, the first part of the thread zone is a chamfer: the ring slides over it freely and is caught at its end
     #: (the first full flank, where the helix starts); 0: the helix starts at the zone's start
     chamfer: float = 0.0
+    #: a ring that reaches the first flank without being caught (tilted beyond ``capture_angle``, off the axis)
+    #: is stopped there (``stop_stiffness``) instead of passing through the thread; it is caught once aligned
+    flank_stop: bool = False
 
     def __post_init__(self):
         for name in ("pitch", "turns", "stiffness", "stop_stiffness", "capture_radius", "capture_angle",
@@ -119,6 +123,10 @@ class ThreadState:
     axial_force: float
     error: float
 
+
+#: With ``ThreadSpec.flank_stop``: an uncaught ring is stopped within this past the first flank, m (a ring found
+#: deeper, e.g. placed there, is left alone).
+FLANK_DEPTH = 2e-3
 
 #: Bound on the speed (m/s) at which the ring can approach the thread (the FR3's Cartesian limit 3 m/s plus an
 #: operator's motion of the rod): while the ring is far, the thread is evaluated only as often as needed.
@@ -249,12 +257,11 @@ class Thread:
                 and radial < spec.capture_radius and aligned:
             self._engaged = True
             self._psi0 = psi - 2.0 * math.pi * a / spec.pitch
-        if not self._engaged:
+        blocked = (not self._engaged and spec.flank_stop and first < a <= first + FLANK_DEPTH
+                   and radial < 2.0 * spec.capture_radius)
+        if not self._engaged and not blocked:
             self._state = ThreadState(False, a, 0.0, False, 0.0, 0.0)
             return
-        lead = spec.pitch / (2.0 * math.pi)
-        turns = (psi - self._psi0) / (2.0 * math.pi)
-        error = a - spec.pitch * turns
         # velocities of the ring's centre and of the rod's material point there, relative, along t
         v_com, w_ring = ls[6], ls[7]
         com = ls[0]
@@ -269,6 +276,14 @@ class Thread:
         else:
             v_rod, w_rod = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         a_dot = _dot(v_ring, t) - _dot(v_rod, t)
+        if blocked:  # not caught: the ring's own thread meets the first flank and cannot pass it
+            axial = -max(spec.stop_stiffness * (a - first) + spec.damping * a_dot, 0.0)
+            self._state = ThreadState(False, a, 0.0, False, axial, 0.0)
+            self._forces = (ring_p, t, y_w, z_w, axial, 0.0)
+            return
+        lead = spec.pitch / (2.0 * math.pi)
+        turns = (psi - self._psi0) / (2.0 * math.pi)
+        error = a - spec.pitch * turns
         spin = _dot(w_ring, t) - _dot(w_rod, t)
         force = spec.stiffness * error + spec.damping * (a_dot - lead * spin)
         axial = -force
