@@ -63,8 +63,9 @@ numbers.start("05_wire_experiment")
 # `pitrepro.wire.Wire` can replace it (`WireScenario(wire=...)`), and the demonstration is then taught on that
 # shape. Its free end carries a right-handed thread of **pitch 10 mm and half a turn (5 mm)**, whose first
 # millimetre is a chamfer (`wire.LEAD_IN`): the ring slides over it freely and is caught at the first full
-# flank, where pushing on without turning meets the helix (`pitrepro.sim.thread`, `ThreadSpec.chamfer`). The
-# ring starts threaded at the clamp.
+# flank, where pushing on without turning meets the helix (`pitrepro.sim.thread`, `ThreadSpec.chamfer`). A
+# ring that reaches the flank too tilted to be caught is stopped there, as by the end stop, until it is aligned
+# and caught (`ThreadSpec.flank_stop`): it cannot pass through the thread. The ring starts threaded at the clamp.
 #
 # **Why half a turn, and why this grasp.** The issue asked for 2–3 turns over 10–15 mm. The ring is screwed by
 # turning it about its own axis, and on the FR3 only joint 7 turns the hand about an axis without swinging the
