@@ -22,8 +22,10 @@ def slide_policy():
 
 def test_invariant_policy_threads_the_ring_along_a_displaced_rod(slide_policy):
     """Rod rotated by 20° about its clamp (a rigid motion the policy never saw): the ring reaches the rod's end
-    within the demonstration's 5 s slide (measured p99 contact force 34 N: the ring on its bracket, the hand
-    pointing along the rod, presses harder on the bend than the ring held across the hand did)."""
+    within the demonstration's 5 s slide (measured 4.6 s with the wire executor; 5.4 s with equal weights in its
+    least squares, whose phase runs ahead on the bend, 4.4 s with the plain sum), measured p99 contact force
+    33 N: the ring on its bracket, the hand pointing along the rod, presses harder on the bend than the ring held
+    across the hand did."""
     run = run_policy_on_rod(slide_policy, WireScenario(rod_rotation_deg=(12.4, -15.5, 2.5), t_max=7.0, **PLAIN))
     summary = run.summary()
     assert summary["success"], summary["failure"]
@@ -60,14 +62,20 @@ def test_replay_with_the_aic_is_driven_by_the_demonstrations_invariances():
 
 def test_the_demonstrated_screw_catches_the_thread():
     """The policy of the full demonstration (slide, press onto the thread, screw) brings the ring onto the
-    thread: the thread engages (measured at 4.0-4.5 s) with the ring's axis within its capture angle."""
+    thread: the thread engages at its first flank, past the chamfer (measured at 4.5 s, 1.08 mm into the thread
+    zone, the ring's axis 18° off the rod's there), while the executor holds the phase at the demonstration's
+    rest (the guard) and presses on."""
     demo, policy = wire._default_demo(7)
-    run = run_policy_on_rod(policy, WireScenario(t_max=4.8))
+    params = wire.executor_params(policy)
+    assert len(params.guards) == 1
+    run = run_policy_on_rod(policy, WireScenario(t_max=5.5), executor=params)
     engaged = run.measurements["engaged"]
     assert engaged.any()
     first = int(np.argmax(engaged))
-    assert run.measurements["misalignment_deg"][first] < 20.0
-    assert run.measurements["advance"][first] >= 0.0
+    assert run.measurements["misalignment_deg"][first] < 25.0
+    assert wire.LEAD_IN <= run.measurements["advance"][first] < wire.LEAD_IN + 2e-4
+    i = int(np.searchsorted(run.t, run.measurements["t"][first]))
+    assert run.phase[i] <= params.guards[0]  # the screw has not started: the phase waits at the guard
 
 
 def test_trial_scenarios_follow_the_conditions():
@@ -141,15 +149,15 @@ def test_replay_stiff_presses_harder_than_replay_with_the_aic():
 
 def test_the_policy_seats_the_ring_with_the_demonstrated_half_turn_and_the_moved_replay_does_not():
     """Condition (d) on the static rod (seed 0) seats the ring, the executed turn about the rod within 10° of
-    the demonstrated half turn (measured -4.7°), joint 7 inside its limits with room left (measured margin
-    1.27 rad); the replay with the AIC under a 12° operator (c, seed 0) ends before the thread (measured 3.4 mm
-    short)."""
+    the demonstrated half turn (measured +1.8°), and the ring's place on the helix (turns from the thread zone's
+    start, the chamfer's 0.1 turn included) is the half turn from the flank (measured 0.605: tightened 1.05 mm
+    past the end stop, the demonstrator's push-in), joint 7 inside its limits with room left; the replay with
+    the AIC under a 12° operator (c, seed 0) ends before the thread (measured 3.0 mm short)."""
     d = wire.run_condition("policy_aic_moving", 0.0, 0)
     summary = d.summary()
     assert summary["success"], summary["failure"]
     assert abs(summary["screw_error_deg"]) < 10.0
-    assert summary["screw_turns"] == pytest.approx(wire.THREAD_TURNS, abs=wire.SEAT_TOLERANCE / wire.THREAD_PITCH
-                                                   + 0.01)
+    assert summary["screw_turns"] == pytest.approx(wire.THREAD_TURNS + wire.LEAD_IN / wire.THREAD_PITCH, abs=0.03)
     margin = min(d.q[:, 6].min() - fr3.JOINT_LIMITS_LOWER[6], fr3.JOINT_LIMITS_UPPER[6] - d.q[:, 6].max())
     assert margin > 0.5
     c = wire.run_condition("replay_aic_moving", 12.0, 0).summary()
@@ -167,3 +175,62 @@ def test_the_replay_with_the_aic_seats_only_on_the_rod_where_it_was_taught():
     assert abs(home["screw_error_deg"]) < 10.0
     placed = wire.run_condition("replay_aic", 0.0, 0).summary()
     assert not placed["success"] and placed["failure"].startswith("command ended")
+
+
+def _step(t, arc=0.1, engaged=False, seated=False, done_at=None, force=0.0):
+    from pitrepro.experiments.episode import Step
+
+    m = {"arc_length": arc, "engaged": engaged, "seated": seated}
+    return Step(int(round(t * 1e3)), t, done_at is not None, done_at, force, m)
+
+
+def test_the_stop_rule_stuck_hold_and_protective_stop():
+    """Stuck: off the thread and no millimetre gained along the rod for ``stall_time``; never while on the
+    thread. A seated ring is judged ``hold`` s after the command ended (at once on a plain rod); an unseated one
+    ``linger`` s after; a contact force above the limit stops at once."""
+    scenario = WireScenario()
+    rule = wire.stop_rule(scenario)
+    rule.length = 0.35
+    times = np.arange(0.0, scenario.stall_time + 0.5, 0.01)
+    reasons = [rule(_step(t, arc=0.1 + 1e-4 * min(t, 1.0))) for t in times]
+    first = next(i for i, r in enumerate(reasons) if r)
+    assert reasons[first].startswith("stuck") and "249.9 mm before the end" in reasons[first]
+    assert times[first] == pytest.approx(scenario.stall_time, abs=0.02)
+    on_thread = wire.stop_rule(scenario)
+    assert not any(on_thread(_step(t, engaged=True)) for t in times)
+    seated = wire.stop_rule(scenario)
+    assert seated(_step(5.0, seated=True)) is None  # the command has not ended: the screw may go on
+    assert seated(_step(5.0 + 0.5 * scenario.hold, seated=True, done_at=5.0)) is None
+    assert seated(_step(5.0 + scenario.hold + 1e-6, seated=True, done_at=5.0)) == "seated"
+    assert seated(_step(5.0 + scenario.linger + 0.01, done_at=5.0)) == "command ended"
+    plain = wire.stop_rule(WireScenario(thread=False))
+    assert plain(_step(2.0, seated=True)) == "seated"
+    assert wire.stop_rule(scenario)(_step(1.0, force=scenario.force_limit + 1.0)).startswith("protective stop")
+    assert [wire.failure_kind(f) for f in (None, "stuck: x", "command ended 3 mm before", "SimulationDiverged: x",
+                                           "simulation diverged: y", "torque limit", "?")] == \
+        [None, "stuck", "short of the end", "diverged", "diverged", "torque limit", "other"]
+
+
+def test_stop_rule_settings_reject_bad_input():
+    for name in ("hold", "stall_time", "stall_distance", "linger"):
+        with pytest.raises(ValueError, match=name):
+            WireScenario(**{name: -1.0})
+    with pytest.raises(ValueError, match="hold"):
+        WireScenario(hold=2.0, linger=1.0)
+
+
+def test_the_policy_seats_the_ring_while_the_operator_moves_the_rod():
+    """Condition (d) on the threaded rod under a 12° operator, seed 2 (before the guard, its phase ran ahead and
+    the half turn was spent 10 mm short of the thread): the phase waits at the guard while the ring slides on to
+    the flank, then the ring is seated, the executed turn within 14° of the demonstrated one (measured 7°; the
+    largest of seeds 0-7 was 13.6°) and the p99 contact force within twice that of the static rod (measured 8.5 N
+    against 8.5 N)."""
+    run = wire.run_condition("policy_aic_moving", 12.0, 2)
+    summary = run.summary()
+    assert summary["success"], summary["failure"]
+    guard = wire.executor_params(wire._default_demo(7)[1]).guards[0]
+    waited = run.t[np.isclose(run.phase, guard, atol=1e-12)]
+    assert len(waited) > 100  # at least 0.1 s pressing at the guard
+    assert abs(summary["screw_error_deg"]) < 14.0
+    static = wire.run_condition("policy_aic_moving", 0.0, 2).summary()
+    assert summary["contact_force_p99_N"] < 2.0 * static["contact_force_p99_N"]

@@ -60,9 +60,15 @@ THREAD_PITCH = 0.01
 #: (:func:`pitrepro.sim.tools.bracket_ring`, :data:`GRASP_ROLL`) and the thread is half a turn: what the arm can
 #: screw with joint 7 from a start that leaves it room (notebook 05 prints the measured margin).
 THREAD_TURNS = 0.5
-#: The thread catches the ring only within this of its start, m (a lead-in: pushed deeper without turning, the
-#: ring meets the thread's flank, :mod:`pitrepro.sim.thread`).
+#: The thread's chamfer, m: the ring slides freely over the first ``LEAD_IN`` of the thread zone and is caught at
+#: the first full flank (:class:`pitrepro.sim.thread.ThreadSpec` ``chamfer``), where pushing on without turning
+#: meets the helix. The demonstrator pushed the ring this far onto the thread before turning (:data:`PUSH_IN`),
+#: so the half turn from the flank screws the ring the remaining ``THREAD_TURNS * THREAD_PITCH - LEAD_IN`` to the
+#: end stop and tightens it there by the rest (36 degrees at 1 mm).
 LEAD_IN = 1e-3
+#: Past the flank, the thread still catches the ring within this, m; a ring that arrives tilted more than
+#: :data:`CAPTURE_ANGLE` is stopped at the flank until it is aligned (``ThreadSpec.flank_stop``).
+CAPTURE_WINDOW = 1e-3
 #: The lead-in catches a ring whose axis is within this of the thread's, rad (its chamfer): on the bent rod the
 #: ring arrives tilted by up to about 20 degrees inside its 1.5 mm clearance.
 CAPTURE_ANGLE = 0.5
@@ -76,9 +82,14 @@ THREAD_STIFFNESS = 1.5e5
 GRASP_ROLL = float(np.radians(240.0))
 #: Joint posture the inverse kinematics of the start pose begins from (the hand pointing forward, joint 7 low).
 Q_START = (0.0, 0.0, 0.0, -2.0, 0.0, 2.5, 0.0)
-#: The executor of the wire experiment: at the end of the policy it presses on along the rod until the ring is
-#: stalled (seated) instead of stopping where the measured phase ends (:class:`pitrepro.execution.ExecutorParams`).
-EXECUTOR = ExecutorParams(end_push=0.005)
+#: The executor of the wire experiment (:class:`pitrepro.execution.ExecutorParams`; the guards are added per
+#: policy by :func:`executor_params`): the phase by least squares on the policy's own direction
+#: (``projection="path"``), the translation weighted 0.1 against the rotation, so that during the screw the
+#: ring's turn, not its axial motion, measures the phase: a rod turned about its clamp carries the ring at its
+#: lever arm (0.1-0.3 m per radian at the bend and the thread) while it turns it by the same radian, which the
+#: phase counts as only ``gamma`` (0.01 m) per radian; and at the end of the policy it presses on along the rod
+#: until the ring is stalled (seated) instead of stopping where the measured phase ends.
+EXECUTOR = ExecutorParams(end_push=0.005, projection="path", translation_weight=0.1)
 #: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
 CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
 
@@ -105,6 +116,9 @@ class WireScenario:
     t_max: float = 14.0  #: give up after this long, s
     force_limit: float = 150.0  #: protective stop when the rod pushes the ring harder, N
     linger: float = 1.0  #: after the command source ended, wait this long for the ring to seat, s
+    hold: float = 0.3  #: a seated ring is judged this long after the command source ended (it may still turn), s
+    stall_time: float = 3.0  #: stuck: the ring gained less than ``stall_distance`` along the rod in this long, s
+    stall_distance: float = 1e-3  #: m (see ``stall_time``)
     end_tolerance: float = 2e-3  #: a rod without a thread counts as done within this of its end, m
     curve_samples: int = 3501  #: samples of the rod curve for the arc length reached
     measure_every: int = 10  #: measure the ring on the rod every this many steps
@@ -126,8 +140,12 @@ class WireScenario:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
-        if not (math.isfinite(self.linger) and self.linger >= 0):
-            raise ValueError(f"linger must be >= 0, got {self.linger}")
+        for name in ("linger", "hold", "stall_time", "stall_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        if self.hold > self.linger:
+            raise ValueError(f"hold ({self.hold} s) must not exceed linger ({self.linger} s)")
         if self.curve_samples < 100 or self.frame_every < 1 or self.measure_every < 1:
             raise ValueError("curve_samples must be >= 100, frame_every and measure_every >= 1")
         if self.wire is not None:
@@ -248,8 +266,8 @@ def build_world(scenario: WireScenario, seed: int = 0):
             from pitrepro.sim.thread import ThreadSpec
 
             kwargs["thread"] = ThreadSpec(pitch=THREAD_PITCH, turns=THREAD_TURNS, seat_tolerance=SEAT_TOLERANCE,
-                                          stiffness=THREAD_STIFFNESS, capture_depth=LEAD_IN,
-                                          capture_angle=CAPTURE_ANGLE)
+                                          stiffness=THREAD_STIFFNESS, capture_depth=CAPTURE_WINDOW,
+                                          chamfer=LEAD_IN, capture_angle=CAPTURE_ANGLE, flank_stop=True)
         rod = world.add_rod(scenario.rod_wire(), radius=scenario.rod_radius, **kwargs)
         wire = rod.wire
         dq = Q.from_rotation_vector(np.radians(np.asarray(scenario.rod_rotation_deg, dtype=float)))
@@ -338,18 +356,62 @@ class RingOnRod:
     end_tolerance = 2e-3
 
 
-def stop_rule(scenario: WireScenario):
-    """The wire experiment's stop rule: seated; a protective stop; or the command source ended ``linger`` s ago."""
-    def stop(step):
-        if step.contact_force > scenario.force_limit:
-            return f"protective stop: contact force {step.contact_force:.0f} N above {scenario.force_limit:g} N"
-        if step.measurement is not None and step.measurement["seated"]:
+class stop_rule:
+    """The wire experiment's stop rule (defined once, here), checked after every period:
+
+    - ``"protective stop: ..."``: the contact force on the ring exceeds ``force_limit``;
+    - ``"stuck: ..."``: while the command source has not ended and the ring is not on the thread, its arc
+      length along the rod has not grown by ``stall_distance`` over its best so far for ``stall_time`` s: it is
+      wedged, or pressing where the thread does not catch it. A failure of its own; it ends a hopeless run early
+      (:func:`longest_stall` measures the same in a run that was not stopped);
+    - ``"seated"``: the ring is seated on the thread ``hold`` s after the command source ended (the screw may
+      tighten it after it first seats, so a run is not cut when the thread first counts it as seated); on a
+      rod without a thread, as soon as the ring reaches the end (there is nothing to screw);
+    - ``"command ended"``: the command source ended ``linger`` s ago and the ring is not seated.
+
+    Otherwise the episode ends at ``t_max``.
+    """
+
+    def __init__(self, scenario: WireScenario):
+        self.scenario = scenario
+        self.best = -math.inf  # the longest arc length reached so far, m, and when it was reached
+        self.best_t = 0.0
+
+    def __call__(self, step):
+        sc = self.scenario
+        if step.contact_force > sc.force_limit:
+            return f"protective stop: contact force {step.contact_force:.0f} N above {sc.force_limit:g} N"
+        m = step.measurement
+        if m is None:
+            return None
+        seated = bool(m["seated"])
+        if seated and (not sc.thread or (step.done_at is not None and step.t - step.done_at >= sc.hold)):
             return "seated"
-        if step.done_at is not None and step.t - step.done_at > scenario.linger:
-            return "command ended"
+        if step.done_at is not None:
+            return "command ended" if step.t - step.done_at > sc.linger else None
+        if m["arc_length"] >= self.best + sc.stall_distance or m["engaged"]:
+            self.best, self.best_t = max(m["arc_length"], self.best), step.t
+        elif step.t - self.best_t > sc.stall_time:
+            return (f"stuck: less than {1e3 * sc.stall_distance:g} mm along the rod in {sc.stall_time:g} s, "
+                    f"{1e3 * (self.length - m['arc_length']):.1f} mm before the end")
         return None
 
-    return stop
+    length = 0.0  #: the rod's length, set by the scenario (for the message)
+
+
+def longest_stall(run: Run, stall_distance: float = 1e-3) -> float:
+    """The longest time (s) the ring went without gaining ``stall_distance`` along the rod over its best so far,
+    while off the thread and before the command source ended: what the ``stuck`` rule of :class:`stop_rule`
+    compares with ``stall_time``."""
+    m = run.measurements
+    best, best_t, longest = -math.inf, 0.0, 0.0
+    for t, arc, engaged in zip(m["t"], m["arc_length"], m["engaged"]):
+        if run.done_at is not None and t > run.done_at:
+            break
+        if arc >= best + stall_distance or engaged:
+            best, best_t = max(arc, best), t
+        longest = max(longest, t - best_t)
+    return float(longest)
 
 
 def judge(run: Run, scenario: WireScenario) -> dict:
@@ -358,7 +420,7 @@ def judge(run: Run, scenario: WireScenario) -> dict:
 
     m = run.measurements
     turns = np.unwrap(m["twist"]) if len(m["twist"]) else np.zeros(1)
-    seated = run.ended == "seated"
+    seated = run.ended == "seated" or (run.ended == "t_max" and len(m["seated"]) > 0 and bool(m["seated"][-1]))
     inside = bool(np.all(run.q >= fr3.JOINT_LIMITS_LOWER) and np.all(run.q <= fr3.JOINT_LIMITS_UPPER))
     failure = None
     if not seated:
@@ -369,13 +431,14 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         failure = "joint limit"
     elif bool(run.saturated.any()):
         failure = "torque limit"
+    seated_at = np.asarray(m["seated"], dtype=bool)
     engaged = np.asarray(m["engaged"], dtype=bool)
     engaged_at = float(m["t"][int(np.argmax(engaged))]) if engaged.any() else None
     before = run.contact_force[run.t < engaged_at] if engaged_at is not None else run.contact_force
     return {
         "success": failure is None,
         "failure": failure,
-        "time_to_seat_s": float(run.t[-1]) if seated else None,
+        "time_to_seat_s": float(m["t"][int(np.argmax(seated_at))]) if seated and seated_at.any() else None,
         "engaged_at_s": engaged_at,
         "slide_contact_force_p99_N": float(np.percentile(before, 99)) if len(before) else 0.0,
         "slide_contact_force_peak_N": float(before.max()) if len(before) else 0.0,
@@ -388,7 +451,24 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         "screw_error_deg": float(360.0 * ((turns[-1] - turns[0]) / (2 * math.pi) - THREAD_TURNS)),
         "thread_advance_m": float(m["advance"][-1]),
         "misalignment_max_deg": float(np.max(m["misalignment_deg"])),
+        "longest_stall_s": longest_stall(run, scenario.stall_distance),
     }
+
+
+#: The kinds of failure :func:`judge` (and the sweep's recorded errors) report, by the start of the reason.
+FAILURE_KINDS = {"command ended": "short of the end", "stuck": "stuck", "protective stop": "protective stop",
+                 "simulation diverged": "diverged", "SimulationDiverged": "diverged", "torque limit": "torque limit",
+                 "joint limit": "joint limit", "not seated before t_max": "t_max"}
+
+
+def failure_kind(failure) -> str | None:
+    """The kind of a failure reason (:data:`FAILURE_KINDS`; ``None`` for a success, ``"other"`` if unknown)."""
+    if failure is None or failure == "":
+        return None
+    for start, kind in FAILURE_KINDS.items():
+        if str(failure).startswith(start):
+            return kind
+    return "other"
 
 
 def scenario_length(run: Run) -> float:
@@ -396,6 +476,20 @@ def scenario_length(run: Run) -> float:
 
 
 # ------------------------------------------------------------------------------------------ runs
+def executor_params(policy: InvariantPolicy, base: ExecutorParams | None = None) -> ExecutorParams:
+    """:data:`EXECUTOR` with a guard at each rest of the demonstration (:func:`pitrepro.execution.rest_phases`).
+
+    The demonstrator paused where the ring met the thread, before screwing. On a moving rod the phase measured by
+    projection (Eq. 23) drifts from the ring's true progress: the rod slides through the ring along its own
+    tangent, which the ring's pose cannot tell from the ring's own motion. At the guard the executor holds the
+    phase and presses on until the ring is stalled on the thread, then screws from there: the contact the
+    demonstration paused at re-synchronises the phase.
+    """
+    from pitrepro.execution import rest_phases
+
+    return dataclasses.replace(EXECUTOR if base is None else base, guards=rest_phases(policy))
+
+
 def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = None,
                       aic: AICParameters | None = None, executor: ExecutorParams | None = None, on_frame=None,
                       seed: int = 0) -> Run:
@@ -406,7 +500,8 @@ def run_policy_on_rod(policy: InvariantPolicy, scenario: WireScenario | None = N
     Run
         Judged: ``run.summary()`` has ``success``, ``failure``, ``time_to_seat_s`` ...
     """
-    return _run(PolicySource(policy, executor or EXECUTOR), scenario, aic or AICParameters(), on_frame, seed)
+    source = PolicySource(policy, executor or executor_params(policy))
+    return _run(source, scenario, aic or AICParameters(), on_frame, seed)
 
 
 def run_replay_on_rod(demo: Demo, scenario: WireScenario | None = None, aic: AICParameters | None = None,
@@ -433,8 +528,10 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
         motion = scenario.motion()
         measure = RingOnRod(world, rod, scenario.curve_samples)
         measure.end_tolerance = scenario.end_tolerance
+        stop = stop_rule(scenario)
+        stop.length = measure.length
         run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion, robot.dt) if motion else None,
-                          stop=stop_rule(scenario), t_max=scenario.t_max, measure=measure,
+                          stop=stop, t_max=scenario.t_max, measure=measure,
                           measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
                           frame_every=scenario.frame_every)
         run.info.update(rod_length_m=measure.length, scenario=scenario)
@@ -454,7 +551,7 @@ class TrialSettings:
     bandwidth: float = 0.5  #: of the operator's motion, Hz
     speed_cap_deg: float = 30.0  #: of the operator's motion, deg/s
     demo_seed: int = 7  #: the one demonstration of every trial
-    extra_time: float = 4.0  #: ``t_max`` = the demonstration's duration + this, s
+    extra_time: float = 2.0  #: ``t_max`` = the demonstration's duration + this, s
 
 
 def trial_scenario(condition: str, amplitude_deg: float, seed: int,
@@ -511,10 +608,9 @@ def run_condition(condition: str, amplitude_deg: float, seed: int, settings: Tri
     return run
 
 
-def run_trial(condition: str, amplitude_deg: float, seed: int, fast: bool | None = None) -> dict:
-    """One trial as a flat, picklable dict (for :mod:`pitrepro.experiments.sweep` over any executor).
-
-    ``fast`` (default: ``PITREPRO_FAST``) leaves less time after the demonstrated duration (2 s instead of 4 s).
+def run_trial(condition: str, amplitude_deg: float, seed: int) -> dict:
+    """One trial as a flat, picklable dict (for :mod:`pitrepro.experiments.sweep` over any executor); the same
+    trial in FAST and full mode (FAST runs fewer of them).
 
     Returns
     -------
@@ -522,9 +618,5 @@ def run_trial(condition: str, amplitude_deg: float, seed: int, fast: bool | None
         ``condition, amplitude_deg, seed`` and :meth:`Run.summary` (``success, failure, time_to_seat_s``,
         contact-force peak and p99, sensor force/torque peaks and p99 in the ring's frame, ...).
     """
-    from pitrepro.config import fast_mode
-
-    fast = fast_mode() if fast is None else bool(fast)
-    settings = TrialSettings(extra_time=2.0 if fast else 4.0)
-    run = run_condition(condition, amplitude_deg, seed, settings)
+    run = run_condition(condition, amplitude_deg, seed, TrialSettings())
     return {"condition": condition, "amplitude_deg": float(amplitude_deg), "seed": int(seed), **run.summary()}
