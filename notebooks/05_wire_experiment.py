@@ -32,9 +32,9 @@
 # The library does the work: `pitrepro.experiments.wire` (the scenario: world, conditions, success),
 # `pitrepro.experiments.disturbances` (the operator), `pitrepro.experiments.sweep` (seeded trials over a
 # process pool), `pitrepro.sim.render` and `pitrepro.plots.wire` (pictures and figures). The sweep of section 5
-# runs `SEEDS` seeds per cell in full mode and 1 under `PITREPRO_FAST=1` (the issue asks for 50; the count is
-# what fits the issue's 6 minutes on 2 cores at the speed of the closed loop, printed with the sweep's wall
-# time); every number quoted below is printed by a cell and recorded (`numbers.record`), every statement that
+# runs `SEEDS` seeds per cell in full mode (50, as the issue asks) and 1 under `PITREPRO_FAST=1`; at the
+# closed loop's speed the full sweep takes longer than the issue's 6 minutes on 2 cores (its wall time is
+# printed with it); every number quoted below is printed by a cell and recorded (`numbers.record`), every statement that
 # can be checked is (`numbers.claim`).
 
 # %%
@@ -354,7 +354,7 @@ scene.show(height=480)
 # %%
 SWEEP_CONDITIONS = ["replay", "replay_aic_moving", "policy_aic_moving"]
 AMPLITUDES = pick([0.0, 3.0, 6.0, 9.0, 12.0, 15.0], [0.0, 12.0])
-SEEDS = pick(30, 1)  # the issue asks 50 per cell: 30 is what fits ~6 min on 2 cores (printed below)
+SEEDS = pick(50, 1)  # the issue asks 50 per cell
 csv_path = figures_dir() / "wire_success_vs_disturbance.csv"
 import time  # noqa: E402
 
