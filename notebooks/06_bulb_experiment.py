@@ -131,7 +131,7 @@ print(f"registration: {s['registration_error_mm']:.2f} mm, {s['registration_erro
 print(f"found the initial pose after {s['search_time_s']:.2f} s, locked at {s['locked_at_s']:.2f} s; "
       f"peak contact force {s['contact_force_peak_N']:.0f} N; success: {s['success']}")
 numbers.claim("the single trial finds the initial pose and locks the bulb", bool(s["success"]))
-numbers.record("single.search_time_s", s["search_time_s"], tol=1e-6, quiet=True)
+numbers.record("single.search_time_s", s["search_time_s"], tol=0.5, quiet=True)
 numbers.record("single.registration_error_mm", s["registration_error_mm"], tol=0.3, quiet=True)
 numbers.record("single.registration_error_deg", s["registration_error_deg"], tol=0.3, quiet=True)
 
@@ -170,29 +170,36 @@ scene.show(height=480)
 # succeeds when the initial pose is found within the search limit (30 s; shorter in FAST mode, printed below)
 # and the bulb is then locked. The trials run over a process pool (`sweep.run_sweep`) and the table is written
 # as CSV beside the figure. Like the wire experiment, a trial is bitwise reproducible for its seed, whichever
-# worker runs it: the registration runs open3d on one thread (its multi-threaded RANSAC moved the result by up
-# to millimetres from run to run, which the contacts then amplified), so the rates below are checked exactly.
+# worker runs it: the registration runs open3d on one thread (its multi-threaded RANSAC moved the result from
+# run to run by more than rounding, which the contacts then amplified). That was shown on this machine only;
+# another machine of the same kind (the CI's) may round differently and flip a trial, so a fresh run's rates
+# are checked to within one trial (1/n) and its mean and median search times to within 0.5 s (a reasoned
+# margin: the time one searcher pass over the slots takes), not exactly.
 #
-# **What the failures taught us.** An earlier version held the bulb softly in tilt (0.3 N m/rad) and about its
-# axis (2 N m/rad) during the search. Looking at the failing seeds showed three mechanisms: (i) the bulb entered
-# the bore tilted by up to 6° and wedged its pins on a slot's edge; the policy's lag compensation then ran the
-# phase on to the turn, which pressed the pins against the slot's side, and the lock turn stalled short of the
-# groove's end; (ii) the rim's friction made the bulb's angle lag the searcher's by 1–2°, so that passes of the
-# searcher over the slots (a window of about ±1°) were missed and the search took 20 s or more; (iii) with GMM
-# sampling's jumps, the rounded bottom rested on the mouth's edge off the axis and then slid into the bore,
-# which the detection took for the pins' drop. The fixes are in the method, not in the clearances: vision gives
-# the axis to a fraction of a degree, so the search holds the tilt stiffer (3 N m/rad) and the angle stiffer
-# (10 N m/rad); and the detection never takes the resting position shallower than the rim at the registered
-# pose, so only an advance past the rim counts. Two other changes were tried and not kept: a faster searcher
-# (10 instead of 6 units per second) missed more passes, and bounding the policy's lead (so that the turn cannot
-# start before the insertion ends) stalled the turn, because the policy needs its lead to skip the part of the
-# demonstrated insertion the found pose has already done.
+# **What the failures taught us.** An earlier version held the bulb softly in tilt and about its axis during the
+# search. Looking at the failing seeds showed three mechanisms: (i) the bulb entered the bore tilted and wedged
+# its pins on a slot's edge; the policy's lag compensation then ran the phase on to the turn, which pressed the
+# pins against the slot's side, and the lock turn stalled short of the groove's end; (ii) the rim's friction made
+# the bulb's angle lag the searcher's by about the width of the slots' window, so that passes of the searcher
+# over the slots were missed and the search took long; (iii) with GMM sampling's jumps, the rounded bottom
+# rested on the mouth's edge off the axis and then slid into the bore, which the detection took for the pins'
+# drop. The fixes are in the method, not in the clearances: vision gives the axis to a fraction of a degree (the
+# registration errors are in the table below), so the search now holds the tilt and the angle several times
+# stiffer (the stiffnesses in use are printed below); and the detection never takes the resting position
+# shallower than the rim at the registered pose, so only an advance past the rim counts. Two other changes were
+# tried and not kept: a faster searcher missed more passes, and bounding the policy's lead (so that the turn
+# cannot start before the insertion ends) stalled the turn, because the policy needs its lead to skip the part
+# of the demonstrated insertion the found pose has already done.
 
 # %%
 SEEDS = pick(30, 2)
 LIMIT = pick(30.0, 10.0)
 limits = {"search_limit": LIMIT, "t_max": LIMIT + 10.0}
 print(f"{SEEDS} seeds per method, search limit {LIMIT:g} s")
+defaults = bulb.BulbScenario()
+print(f"search stiffness: tilt {defaults.tilt_stiffness:g} N m/rad, about the axis {defaults.twist_stiffness:g} "
+      f"N m/rad, axial {defaults.press_stiffness:g} N/m, lateral {defaults.lateral_stiffness:g} N/m; searcher "
+      f"speed limit {defaults.search_speed:g} units/s")
 csv_path = figures_dir() / "bulb_search_time.csv"
 table = sweep.run_sweep(bulb.run_trial, list(bulb.METHODS), [0.0], SEEDS, csv_path=csv_path, desc="bulb trials",
                         **limits)
@@ -213,15 +220,16 @@ display(Markdown(sweep.markdown_table(rows, {
     "ci_low": ("locked 95 % low", ".2f"), "ci_high": ("95 % high", ".2f"), "mean_s": ("mean [s]", ".1f"),
     "median_s": ("median [s]", ".1f"), "reg_mm_max": ("max reg. error [mm]", ".2f"),
     "reg_deg_max": ("max reg. error [deg]", ".2f")})))
-# The trials are reproducible (the registration single-threaded), so a rate is a count: checked exactly.
-RATE_TOL = 0.0
+# Reproducible here, but another machine may flip a trial: a rate to within one trial, a time to within 0.5 s.
+TIME_TOL = 0.5
 for row in rows:
     key = f"methods.{row['method']}"
-    numbers.record(f"{key}.found_rate", row["found"] / row["n"], tol=RATE_TOL, quiet=True)
-    numbers.record(f"{key}.locked_rate", row["locked"] / row["n"], tol=RATE_TOL, quiet=True)
+    rate_tol = 1.0 / row["n"]
+    numbers.record(f"{key}.found_rate", row["found"] / row["n"], tol=rate_tol, quiet=True)
+    numbers.record(f"{key}.locked_rate", row["locked"] / row["n"], tol=rate_tol, quiet=True)
     if np.isfinite(row["mean_s"]):
-        numbers.record(f"{key}.mean_search_s", row["mean_s"], tol=1e-6, quiet=True)
-        numbers.record(f"{key}.median_search_s", row["median_s"], tol=1e-6, quiet=True)
+        numbers.record(f"{key}.mean_search_s", row["mean_s"], tol=TIME_TOL, quiet=True)
+        numbers.record(f"{key}.median_search_s", row["median_s"], tol=TIME_TOL, quiet=True)
 numbers.claim("every registration of the sweep is within 2 mm and 2 deg of the ground truth",
               all((r["registration_error_mm"] or 99) < 2.0 and (r["registration_error_deg"] or 99) < 2.0
                   for r in table))
@@ -231,11 +239,12 @@ plots.bulb_search_time(table, limit=LIMIT, save="bulb_search_time");
 # The goals of the full run (30 plates, 30 s limit): the ergodic search locks at least 95 % of the plates and
 # finds the initial pose in at most 9 s on average (the paper's figure). They are checked below in the full
 # run; FAST mode's shorter limit and two seeds say nothing about them. In the full run ergodic search is
-# **not** the fastest searcher (checked and printed below; the table has the mean and median search times of
-# GMM sampling and the spiral next to it). The search is three-dimensional but only the angle decides (the
-# base centres itself laterally once its rounded bottom is in the bore), and the GMM sampling's straight jumps
-# and the spiral's tight loops around the prior's mean cross the ±1° window of the slots sooner than the
-# ergodic path, which spends its speed covering the lateral coordinates too.
+# **not** the fastest searcher: at least one baseline has a shorter mean search time (checked below, and the
+# baselines that do are printed; the table has the mean and median search times of each). The search is
+# three-dimensional but only the angle decides (the base centres itself laterally once its rounded bottom is in
+# the bore), and a baseline that moves mostly in the angle — the GMM sampling's straight jumps, the spiral's
+# tight loops around the prior's mean — can cross the slots' window sooner than the ergodic path, which spends
+# its speed covering the lateral coordinates too.
 
 # %%
 ergodic = next(row for row in rows if row["method"] == "ergodic")
@@ -245,7 +254,8 @@ if LIMIT >= 30.0 and SEEDS >= 30:
     numbers.claim("ergodic search finds the initial pose in at most 9 s on average", ergodic["mean_s"] <= 9.0)
     faster = [row["method"] for row in rows if row["mean_s"] < ergodic["mean_s"]]
     print("baselines with a shorter mean search time than ergodic search:", faster or "none")
-    numbers.claim("in the full run ergodic search is not the fastest searcher", len(faster) > 0)
+    numbers.claim("in the full run ergodic search is not the fastest searcher: at least one baseline has a "
+                  "shorter mean search time", len(faster) > 0)
 else:
     print(f"FAST mode ({SEEDS} seeds, {LIMIT:g} s limit): the 30 s goals are checked in the full run")
 
@@ -259,8 +269,8 @@ else:
 # velocity equals the finite difference of its poses and the commanded one.
 #
 # The goal is at least 90 % locked at the amplitudes a hand produces. A hand holding the housing still moves it
-# by a degree or two and a millimetre or two (amplitudes 1 and 2 here); amplitude 4 is a deliberately rough
-# hand. The moving housing showed one more failure of the method: the housing moving away under the pins
+# by a degree or two and a millimetre or two (amplitudes 1 and 2 in the full run; FAST mode runs the
+# amplitudes printed below); the full run adds amplitude 4, a deliberately rough hand. The moving housing showed one more failure of the method: the housing moving away under the pins
 # resting on the rim looks like their drop to a detection that reads the axial position, and the policy then
 # turned the pins on the rim (protective stops, diverged simulations). So the insertion now confirms a
 # detection: shortly after it the bulb must have advanced along the axis (the numbers are printed below), or
@@ -269,6 +279,7 @@ else:
 # %%
 AMPLITUDES = pick([1.0, 2.0, 4.0], [2.0])
 MOTION_SEEDS = pick(10, 2)
+print(f"housing amplitudes {AMPLITUDES} (deg and mm), {MOTION_SEEDS} seeds each")
 motion_table = sweep.run_sweep(bulb.run_trial, ["ergodic"], AMPLITUDES, MOTION_SEEDS,
                                csv_path=figures_dir() / "bulb_success_vs_motion.csv", desc="moving housing", **limits)
 static = [dict(r, amplitude_deg=0.0) for r in table if r["method"] == "ergodic"][:MOTION_SEEDS]
@@ -277,10 +288,10 @@ display(Markdown(sweep.markdown_table(motion_summary, {
     "amplitude_deg": ("amplitude [deg, mm]", "g"), "n": "trials", "successes": "locked",
     "success_rate": ("rate", ".2f"), "ci_low": ("95 % low", ".2f"), "ci_high": ("95 % high", ".2f")})))
 for row in motion_summary:
-    numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=RATE_TOL, quiet=True)
+    numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=1.0 / row["n"],
+                   quiet=True)
 failures = sorted({str(r["failure"]) for r in motion_table if not r["success"]})
 print("failures:", failures if failures else "none")
-defaults = bulb.BulbScenario()
 print(f"a detection is confirmed by an advance of {1e3 * defaults.verify_advance:g} mm within "
       f"{defaults.verify_time:g} s; false detections (search resumed): "
       f"{sum(r.get('false_detections') or 0 for r in motion_table)} in {len(motion_table)} trials")

@@ -317,6 +317,40 @@ def test_registration_failure_is_detected_on_a_wrong_object(client, teaching):
     assert "fitness" in failure.value.details
 
 
+def test_thread_limit_is_restored_after_a_failing_registration(client, teaching, monkeypatch):
+    """A registration that raises leaves open3d's thread limit as it found it: the enclosing block's limit inside
+    one, open3d's automatic default (``set_max_threads(0)``) outside every block."""
+    import open3d as o3d
+
+    from pitrepro.vision import registration
+
+    calls = []
+    real = o3d.utility.set_max_threads
+    monkeypatch.setattr(o3d.utility, "set_max_threads", lambda n: (calls.append(n), real(n))[1])
+    ids = [p.createMultiBody(0, -1, p.createVisualShape(p.GEOM_BOX, halfExtents=[0.03, 0.05, 0.01],
+                                                        physicsClientId=client),
+                             basePosition=list(NOMINAL_PLATE_POSITION), physicsClientId=client)]
+    camera = work_camera()
+    cloud = camera.point_cloud(client, np.random.default_rng(0), ids)
+    with registration.open3d_threads(2):
+        with pytest.raises(RegistrationError):
+            locate(teaching[0], cloud, camera.pose[:3, 3])
+        assert calls[-1] == 2  # back to the enclosing limit
+    assert calls[-1] == 0 and registration._THREAD_LIMITS == []  # the automatic default, no limit left
+    with pytest.raises(RegistrationError):
+        locate(teaching[0], cloud, camera.pose[:3, 3])
+    assert calls[-1] == 0 and 1 in calls
+
+
+@pytest.mark.parametrize("n", [0, -1, 1.5, "2", True, None])
+def test_thread_limit_rejects_bad_counts(n):
+    from pitrepro.vision.registration import open3d_threads
+
+    with pytest.raises(ValueError, match="thread count"):
+        with open3d_threads(n):
+            pass
+
+
 @pytest.mark.parametrize("corruption", ["noise_3mm", "blob"])
 def test_registration_failure_is_detected_on_a_bad_cloud(client, teaching, corruption):
     """A view with 3 mm depth noise (three times the sensor's) or a blob of random points: low fitness, raised."""

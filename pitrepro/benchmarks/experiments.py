@@ -83,4 +83,8 @@ def bulb_figures() -> dict[str, float]:
     figures = bulb.run()
     names = {"rtf": "bulb_rtf", "rtf_cpu": "bulb_rtf_cpu", "loop_rtf_median": "bulb_loop_rtf_median",
              "registration_s": "registration_s"}
-    return {new: figures[old] for old, new in names.items() if old in figures}
+    missing = [old for old in names if old not in figures]
+    if missing:
+        raise RuntimeError(f"the bulb benchmark produced no {', '.join(missing)} (no trial ran to the end?): "
+                           f"the experiments.bulb_* and experiments.registration_s keys cannot be reported")
+    return {new: figures[old] for old, new in names.items()}

@@ -441,6 +441,7 @@ class BulbTask:
             if self._axial_of(state.position) - self._found_axial < self.scenario.verify_advance:
                 # the pins did not go in (e.g. the housing moved away under them): not the initial pose
                 self.mode, self.found_at, self.found_pose = "search", None, None
+                _hand_over(self.policy_controller, self.search_controller)
                 self.false_detections += 1
                 self.rest, self.settled = None, 0
                 self._require_rest = True  # the next detection needs a resting position to drop from
@@ -454,6 +455,7 @@ class BulbTask:
             self.axial_speed = vx * ax + vy * ay + vz * az
             if self._detect(t):
                 self.mode = "policy"
+                _hand_over(self.search_controller, self.policy_controller)
                 self.found_at = t
                 self.found_pose = (state.position.copy(), state.quaternion.copy())
                 self.executor.reset(state.position, state.quaternion)
@@ -493,6 +495,20 @@ class BulbTask:
         tau = controller.torques(state, p_d, q_d, nu, omega)
         self.last = controller.last
         return tau
+
+
+def _hand_over(outgoing: AdaptiveImpedanceController, incoming: AdaptiveImpedanceController) -> None:
+    """Switch controllers without a torque jump: restart ``incoming`` from ``outgoing``'s last torque.
+
+    ``incoming`` is reset (dither phase, inertia refresh, previous command), then its torque-rate limit is seeded
+    with the last torque ``outgoing`` commanded, so that the first command of ``incoming`` moves from the torque
+    the robot was given rather than from a stale one.  The controller has no public setter for its previous
+    torque, so this sets its ``_tau_prev`` (the list the rate limit compares against) directly.
+    """
+    incoming.reset()
+    last = outgoing.last
+    if last is not None:
+        incoming._tau_prev = [float(v) for v in np.asarray(last.tau, dtype=float).reshape(-1)]
 
 
 class HousingDrive:

@@ -9,7 +9,7 @@ least ``min_fitness``, its inlier RMSE at most ``max_rmse``, and at least ``min_
 a failed registration is never returned as if it were a result.
 
 **Reproducible**: open3d runs RANSAC (and the other point-cloud steps) on TBB threads, whose schedule changes the
-result from run to run (up to millimetres, not only the last bits) even with a fixed seed; :func:`prepare_views`
+result from run to run (by more than rounding) even with a fixed seed; :func:`prepare_views`
 and :func:`register` run with open3d limited to ``RegistrationParams.threads`` threads (default 1: the same
 clouds and seeds give bit-identical results), and restore the limit afterwards.
 
@@ -143,15 +143,29 @@ class Registration:
     seconds: float = 0.0
 
 
+_THREAD_LIMITS: list[int] = []  # the limits of the enclosing open3d_threads blocks, innermost last
+
+
 @contextlib.contextmanager
 def open3d_threads(n: int):
-    """Limit open3d to ``n`` threads inside the block (process-wide), restoring the previous limit after it."""
-    previous = o3d.utility.get_max_threads()
+    """Limit open3d to ``n`` threads inside the block (process-wide), restoring the previous limit after it.
+
+    open3d cannot report whether a limit is set (``get_max_threads`` returns the detected concurrency when none
+    is), so the limits set here are kept on a stack: leaving the block, also by an exception, restores the
+    enclosing block's limit, or open3d's automatic default (``set_max_threads(0)``) outside every block.  A limit
+    set by a direct ``set_max_threads`` call outside these blocks is not restored.
+
+    Raises ``ValueError`` unless ``n`` is an integer ``>= 1``.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"open3d thread count must be an integer >= 1, got {n!r}")
+    _THREAD_LIMITS.append(int(n))
     o3d.utility.set_max_threads(int(n))
     try:
         yield
     finally:
-        o3d.utility.set_max_threads(previous)
+        _THREAD_LIMITS.pop()
+        o3d.utility.set_max_threads(_THREAD_LIMITS[-1] if _THREAD_LIMITS else 0)
 
 
 def check_cloud(points, name: str = "cloud", min_points: int = 3) -> np.ndarray:
