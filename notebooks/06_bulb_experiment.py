@@ -270,10 +270,10 @@ else:
 #
 # The goal is at least 90 % locked at the amplitudes a hand produces. A hand holding the housing still moves it
 # by a degree or two and a millimetre or two (amplitudes 1 and 2 in the full run; FAST mode runs the
-# amplitudes printed below); the full run adds amplitude 4, a deliberately rough hand. The moving housing showed one more failure of the method: the housing moving away under the pins
-# resting on the rim looks like their drop to a detection that reads the axial position, and the policy then
-# turned the pins on the rim (protective stops, diverged simulations). So the insertion now confirms a
-# detection: shortly after it the bulb must have advanced along the axis (the numbers are printed below), or
+# amplitudes printed below); the full run adds amplitude 4, a deliberately rough hand. The moving housing
+# showed one more failure of the method: the housing moving away under the pins resting on the rim looks like
+# their drop to a detection that reads the axial position, and the policy then turned the pins on the rim
+# (protective stops, diverged simulations). So the insertion now confirms a detection: shortly after it the bulb must have advanced along the axis (the numbers are printed below), or
 # the detection was false and the search resumes.
 
 # %%

@@ -106,7 +106,9 @@ def test_lock_state_measures_depth_turn_and_lock():
 
 # ------------------------------------------------------------------------------------------ the experiment
 from pitrepro.experiments import bulb as experiment  # noqa: E402
-from pitrepro.experiments.bulb import BulbScenario, HousingDrive, SearchSpace  # noqa: E402
+from pitrepro.experiments import bulb_search  # noqa: E402
+from pitrepro.experiments.bulb import BulbScenario, HousingDrive  # noqa: E402
+from pitrepro.experiments.bulb_search import SearchSpace  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +137,7 @@ def test_a_trial_finds_the_slots_inserts_and_locks(trial):
     # the searcher's path starts at the prior's mean and respects its speed limit
     path = trial.path
     assert np.allclose(path[0], trial.space.mixture.mean())
-    speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / experiment.SEARCH_DT
+    speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / bulb_search.SEARCH_DT
     assert speeds.max() <= trial.scenario.search_speed * (1 + 1e-9)
 
 
@@ -243,18 +245,18 @@ def test_each_searchers_path_starts_at_the_mean_and_keeps_the_speed_limit(method
     mixture = GaussianMixture([0.6, 0.4], [[0.0, 0.0, 0.0], [1.0, -1.0, 2.0]],
                               [np.diag([9.0, 9.0, 12.0]), np.diag([6.0, 9.0, 9.0])])
     space = SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]))
-    path = experiment.SearchPath(space, method, 5.0, 6.0, np.random.default_rng(0))
+    path = bulb_search.SearchPath(space, method, 5.0, 6.0, np.random.default_rng(0))
     samples = np.array([path.at(i) for i in range(path.n)])
     assert np.allclose(samples[0], mixture.mean())
-    step = np.linalg.norm(np.diff(samples, axis=0), axis=1) / experiment.SEARCH_DT
+    step = np.linalg.norm(np.diff(samples, axis=0), axis=1) / bulb_search.SEARCH_DT
     assert step.max() <= 6.0 * (1 + 1e-9) and np.median(step) > 3.0  # it moves, within the limit
     assert np.all(samples >= path.bounds[0] - 1e-9) and np.all(samples <= path.bounds[1] + 1e-9)
     # computed on demand or at once: the same path
-    whole = experiment.search_path(space, method, 5.0, 6.0, np.random.default_rng(0))
+    whole = bulb_search.search_path(space, method, 5.0, 6.0, np.random.default_rng(0))
     assert np.allclose(whole, samples)
     assert np.allclose(path.at(10 * path.n), samples[-1])  # held at the end
     with pytest.raises(ValueError, match="method"):
-        experiment.SearchPath(space, "zigzag", 5.0, 6.0, np.random.default_rng(0))
+        bulb_search.SearchPath(space, "zigzag", 5.0, 6.0, np.random.default_rng(0))
 
 
 def test_detection_fires_on_a_drop_beyond_the_rim_not_on_sliding_into_the_bore():
@@ -267,7 +269,7 @@ def test_detection_fires_on_a_drop_beyond_the_rim_not_on_sliding_into_the_bore()
     mixture = GaussianMixture([1.0], [[0.0, 0.0, 0.0]], [np.diag([1.0, 1.0, 4.0])])
     space = SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]))
     scenario = BulbScenario()
-    path = experiment.SearchPath(space, "ergodic", 1.0, 6.0, np.random.default_rng(0))
+    path = bulb_search.SearchPath(space, "ergodic", 1.0, 6.0, np.random.default_rng(0))
 
     def detections(rest, moves):
         task = experiment.BulbTask(scenario, space, path, experiment.demonstration_policy(), np.full(7, 87.0), 1e-3)
@@ -299,7 +301,7 @@ def test_a_detection_the_insertion_does_not_confirm_resumes_the_search():
     origin = np.array([0.45, 0.0, 0.1])
     space = SearchSpace(mixture, origin, np.array([1.0, 0.0, 0.0, 0.0]))  # the axis is world x
     scenario = BulbScenario()
-    path = experiment.SearchPath(space, "ergodic", 2.0, 6.0, np.random.default_rng(0))
+    path = bulb_search.SearchPath(space, "ergodic", 2.0, 6.0, np.random.default_rng(0))
     task = experiment.BulbTask(scenario, space, path, experiment.demonstration_policy(), np.full(7, 87.0), 1e-3)
 
     def state(axial, force, speed=0.0):
@@ -319,3 +321,33 @@ def test_a_detection_the_insertion_does_not_confirm_resumes_the_search():
     assert task.mode == "search"
     with pytest.raises(ValueError, match="verify_time"):
         BulbScenario(verify_time=-1.0)
+
+
+def test_controller_hand_over_starts_from_the_outgoing_torque():
+    """On a mode change the incoming controller restarts (dither counter) and its torque-rate limit moves from
+    the outgoing controller's last torque, not from the stale command of its own earlier mode."""
+    from pitrepro.robot import RobotState
+
+    rng = np.random.default_rng(0)
+    n, dt = 7, 1e-3
+    A = rng.normal(size=(n, n))
+    state = RobotState(t=0.0, q=np.zeros(n), dq=np.zeros(n), position=np.array([0.5, 0.0, 0.3]),
+                       quaternion=np.array([1.0, 0.0, 0.0, 0.0]), linear_velocity=np.zeros(3),
+                       angular_velocity=np.zeros(3), jacobian=rng.normal(size=(6, n)), gravity=rng.normal(size=n),
+                       wrench=np.zeros(6), mass_matrix=A @ A.T + n * np.eye(n))
+    limits = np.full(n, 80.0)
+    params = AICParameters(variable_stiffness=False)
+    outgoing, incoming = (AdaptiveImpedanceController(params, limits, dt) for _ in range(2))
+    q = state.quaternion
+    for _ in range(200):  # the incoming controller's earlier mode: pulled one way
+        incoming.torques(state, state.position + [0.0, 0.05, 0.0], q)
+    for _ in range(200):  # the outgoing controller: pulled the other way
+        outgoing.torques(state, state.position - [0.0, 0.05, 0.0], q)
+    step = params.torque_rate_limit * dt
+    stale = incoming.last.tau.copy()
+    assert np.max(np.abs(stale - outgoing.last.tau)) > 10 * step  # a stale command would be far off
+    handed = outgoing.last.tau.copy()
+    experiment._hand_over(outgoing, incoming)
+    tau = incoming.torques(state, state.position + [0.0, 0.05, 0.0], q)
+    assert np.all(np.abs(tau - handed) <= step + 1e-12)  # one rate-limited step from the outgoing torque
+    assert incoming.last.step == 0  # restarted (dither phase, inertia refresh)
