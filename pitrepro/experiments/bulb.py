@@ -375,15 +375,12 @@ class BulbTask:
 def _hand_over(outgoing: AdaptiveImpedanceController, incoming: AdaptiveImpedanceController) -> None:
     """Switch controllers without a torque jump: restart ``incoming`` from ``outgoing``'s last torque.
 
-    ``incoming`` is reset (dither phase, inertia refresh, previous command), then its torque-rate limit is seeded
-    with the last torque ``outgoing`` commanded, so that the first command of ``incoming`` moves from the torque
-    the robot was given rather than from a stale one.  The controller has no public setter for its previous
-    torque, so this sets its ``_tau_prev`` (the list the rate limit compares against) directly.
+    ``incoming`` is reset (dither phase, inertia refresh) with its torque-rate limit starting from the last torque
+    ``outgoing`` commanded (:meth:`AdaptiveImpedanceController.reset`), so that its first command moves from the
+    torque the robot was given rather than from a stale one.
     """
-    incoming.reset()
     last = outgoing.last
-    if last is not None:
-        incoming._tau_prev = [float(v) for v in np.asarray(last.tau, dtype=float).reshape(-1)]
+    incoming.reset(tau_prev=None if last is None else last.tau)
 
 
 class HousingDrive:
