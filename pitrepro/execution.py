@@ -29,7 +29,8 @@ Each :meth:`PolicyExecutor.step` does:
 
    with ``w`` the weight of the translation against the rotation (``translation_weight``, 1: plain least
    squares). For a motion along the path (``Δp·a = α Δs``, rotation ``β Δs``) it is the same ``Δs`` as the sum,
-   whatever ``w``; a motion off that direction moves the phase by its weighted component along it, so where the
+   whatever ``w``, where ``‖ω̂‖ >= rotation_reference`` (below it the sum fades its rotational term out and the
+   two differ); a motion off that direction moves the phase by its weighted component along it, so where the
    policy turns, an axial motion (e.g. carried by a moving object) weighs by its small share ``α`` (times
    ``w``).
 2. **Lag compensation (Eqs. 24–25).** The phase error compares the commanded and measured *phase rates*, i.e. the
@@ -99,6 +100,8 @@ DEFAULT_DELTA = 1.0
 DEFAULT_LEAD_TIME = 0.01
 #: Phase rates below this (m/s) are treated as zero when converting a phase lead into a time horizon.
 RATE_FLOOR = 1e-9
+#: The compensated phase counts as at a guard within this of it, m (phase units).
+GUARD_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -424,7 +427,7 @@ class PolicyExecutor:
         done = guard == self.length and self.s >= self.length - prm.end_tolerance
         if guard < self.length:
             done = False
-            if s_star >= guard - RATE_FLOOR:
+            if s_star >= guard - GUARD_TOLERANCE:
                 # step 5, a guard: hold the phase and press on along x at the floor rate, the press growing while
                 # the tool moves slower (as at the end); once stalled at the full press (the contact the
                 # demonstration paused at) or moved on guard_overrun, the phase resumes from the guard
@@ -480,7 +483,10 @@ def rest_phases(policy, fraction: float = 0.2, gamma: float | None = None) -> tu
     """
     if not (math.isfinite(fraction) and 0.0 < fraction < 1.0):
         raise ValueError(f"fraction must be in (0, 1), got {fraction!r}")
-    gamma = policy.gamma if gamma is None else float(gamma)
+    gamma = policy.gamma if gamma is None else gamma
+    if not (isinstance(gamma, (int, float, np.floating, np.integer)) and math.isfinite(gamma) and gamma >= 0):
+        raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
+    gamma = float(gamma)
     s = np.linspace(0.0, float(policy.length), max(int(math.ceil(policy.length / 1e-4)), 2) + 1)
     values = rbf_basis(s, policy.centers, policy.widths) @ policy.weights
     rate = values[:, 0] + gamma * np.linalg.norm(values[:, 1:], axis=1)
