@@ -216,6 +216,12 @@ def test_thread_spec_rejects_bad_input():
     for depth in (0.0, -1e-3, float("nan"), 1.0):
         with pytest.raises(ValueError, match="capture_depth"):
             ThreadSpec(capture_depth=depth)
+    ThreadSpec(pitch=0.005, turns=1.0, chamfer=1e-3, capture_depth=4e-3)  # exactly the thread's length: fine
+    with pytest.raises(ValueError, match="chamfer \\+ capture_depth"):
+        ThreadSpec(pitch=0.005, turns=1.0, chamfer=1e-3, capture_depth=4.5e-3)
+    for flag in (1, "yes", None):
+        with pytest.raises(ValueError, match="flank_stop"):
+            ThreadSpec(flank_stop=flag)
     world = World(WorldConfig(tool="ring"))
     try:
         with pytest.raises(ValueError, match="shorter than the rod"):

@@ -20,15 +20,28 @@ that turning further tightens the ring against it. "Seated" is ``a >= length - s
 - **Engagement.** The ring engages when its centre enters the zone (``0 <= a <= length``, or only the lead-in
   ``0 <= a <= capture_depth`` when given: a real thread catches at its start; with a ``chamfer`` the first
   ``chamfer`` m are cut away, the ring slides over them freely and every bound above starts at ``chamfer``,
-  the first full flank; with ``flank_stop`` a ring that reaches the first flank without being caught is
-  stopped there, like the end stop, until it is aligned and caught) within
+  the first full flank; with ``flank_stop`` see *The flank stop* below) within
   ``capture_radius`` of the axis and with its x axis within ``capture_angle`` of ``t``; ``psi_0`` is set so
   that the helix error is zero at that moment (the thread catches wherever the ring is). Pushing without turning
   then meets the helix spring; turning at the pitch advances the ring. It disengages when it is turned back out
   of the zone or leaves the axis.
+- **The flank stop** (``flank_stop=True``). A ring that is not engaged, whose centre is past the first flank by
+  at most :data:`FLANK_DEPTH` (``chamfer < a <= chamfer + FLANK_DEPTH``) and within ``2 capture_radius`` of the
+  axis, is pushed back toward the flank by the end stop's law (``stop_stiffness`` on ``a - chamfer``, plus
+  damping, compressive only); it is caught as soon as the engagement conditions above hold (for
+  ``a <= chamfer + capture_depth``). Its limits, as modelled: a ring farther off the axis than
+  ``2 capture_radius``, or found deeper than ``FLANK_DEPTH`` (placed there, or pushed through the stop's spring
+  within one step), is not stopped and passes along the thread zone uncaught; a ring pressed against the stop
+  deeper than ``capture_depth`` past the flank (between ``chamfer + capture_depth`` and ``chamfer +
+  FLANK_DEPTH``) is held there but not caught even when it aligns, until it comes back within
+  ``capture_depth``; and the stop acts on the ring's centre along the axis only (no flank contact geometry, no
+  torque).
 - **Forces** act on the tool link (an axial force at the ring's centre and the torque as a couple of two forces,
   ``applyExternalForce`` in world coordinates), so the wrist sensor reads them (``f_axial`` is along the ring's
   local x); the reaction acts on the rod's last piece when the rod is driven (a static rod takes it implicitly).
+  They are external forces, not contacts: PyBullet's contact points (``getContactPoints``, hence a contact-force
+  measure such as the episode's ``contact_force`` and a protective stop built on it) do not include them; the
+  wrist sensor and ``ThreadState.axial_force`` do.
   They are computed from the state at the start of each step (explicit), which is stable for
   ``stiffness dt^2 < m`` and ``damping dt < m`` with ``m`` the tool's mass (checked when the rod is added; the
   arm behind the tool only adds mass).
@@ -67,8 +80,9 @@ class ThreadSpec:
     #: m, the first part of the thread zone is a chamfer: the ring slides over it freely and is caught at its end
     #: (the first full flank, where the helix starts); 0: the helix starts at the zone's start
     chamfer: float = 0.0
-    #: a ring that reaches the first flank without being caught (tilted beyond ``capture_angle``, off the axis)
-    #: is stopped there (``stop_stiffness``) instead of passing through the thread; it is caught once aligned
+    #: a ring not caught at the first flank (tilted beyond ``capture_angle``, off the axis) is pushed back to it
+    #: (``stop_stiffness``) while it is within :data:`FLANK_DEPTH` past it and near the axis; caught once the
+    #: engagement conditions hold (see *The flank stop* in the module docstring for what it does not stop)
     flank_stop: bool = False
 
     def __post_init__(self):
@@ -86,6 +100,11 @@ class ThreadSpec:
         if not (isinstance(self.chamfer, (int, float)) and math.isfinite(self.chamfer)
                 and 0.0 <= self.chamfer < self.length - self.seat_tolerance):
             raise ValueError(f"ThreadSpec.chamfer must be in [0, length - seat_tolerance), got {self.chamfer!r}")
+        if not isinstance(self.flank_stop, bool):
+            raise ValueError(f"ThreadSpec.flank_stop must be a bool, got {self.flank_stop!r}")
+        if self.capture_depth is not None and self.chamfer + self.capture_depth > self.length:
+            raise ValueError(f"ThreadSpec.chamfer + capture_depth ({self.chamfer!r} + {self.capture_depth!r} m) must "
+                             f"not exceed the thread length {self.length!r} m")
         if self.seat_tolerance >= self.length:
             raise ValueError(f"seat_tolerance {self.seat_tolerance} must be below the thread length {self.length}")
 
@@ -124,8 +143,9 @@ class ThreadState:
     error: float
 
 
-#: With ``ThreadSpec.flank_stop``: an uncaught ring is stopped within this past the first flank, m (a ring found
-#: deeper, e.g. placed there, is left alone).
+#: With ``ThreadSpec.flank_stop``: the stop acts on an uncaught ring only while its centre is at most this far
+#: past the first flank, m; a ring found deeper (placed there, or through the stop's spring) is left alone and
+#: passes the thread zone uncaught (module docstring, *The flank stop*).
 FLANK_DEPTH = 2e-3
 
 #: Bound on the speed (m/s) at which the ring can approach the thread (the FR3's Cartesian limit 3 m/s plus an
