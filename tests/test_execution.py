@@ -341,8 +341,9 @@ def test_a_guard_holds_the_phase_until_the_tool_is_stalled(policy):
 
 
 def test_rest_phases_find_the_demonstrated_pause():
-    """The wire demonstration pauses 0.3 s between the slide and the screw: one rest, at the offline phase of
-    the middle of the pause (within 3 mm); the rests at the start and the end give no guard."""
+    """The wire demonstration pauses between the slide and the screw (``wire.PAUSE``): one rest, at the offline
+    phase of the middle of the pause (within 3 mm); the rests at the start and the end give no guard; a ``gamma``
+    that is NaN, negative or not a number is refused."""
     from pitrepro.experiments import wire
     from pitrepro.execution import rest_phases
     from pitrepro.representation import fitting_phase
@@ -351,10 +352,13 @@ def test_rest_phases_find_the_demonstrated_pause():
     policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
     rests = rest_phases(policy)
     s = fitting_phase(encode(demo.positions, demo.quaternions, demo.dt, policy.gamma))
-    pause = s[int(np.searchsorted(demo.t, 5.0 + 0.15))]
+    pause = s[int(np.searchsorted(demo.t, wire.SLIDE_DURATION + 0.5 * wire.PAUSE))]
     assert len(rests) == 1 and abs(rests[0] - pause) < 3e-3
     with pytest.raises(ValueError, match="fraction"):
         rest_phases(policy, fraction=1.5)
+    for gamma in (float("nan"), -0.01, float("inf"), "0.01"):
+        with pytest.raises(ValueError, match="gamma"):
+            rest_phases(policy, gamma=gamma)
 
 
 def test_new_executor_parameters_reject_bad_input(policy):

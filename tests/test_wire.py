@@ -63,8 +63,8 @@ def test_replay_with_the_aic_is_driven_by_the_demonstrations_invariances():
 def test_the_demonstrated_screw_catches_the_thread():
     """The policy of the full demonstration (slide, press onto the thread, screw) brings the ring onto the
     thread: the thread engages at its first flank, past the chamfer (measured at 4.5 s, 1.08 mm into the thread
-    zone, the ring's axis 18° off the rod's there), while the executor holds the phase at the demonstration's
-    rest (the guard) and presses on."""
+    zone, the ring's axis 18.3° off the rod's there), while the executor holds the phase at the demonstration's
+    rest (the guard) and presses on. (Engagement itself guarantees the advance is past the chamfer.)"""
     demo, policy = wire._default_demo(7)
     params = wire.executor_params(policy)
     assert len(params.guards) == 1
@@ -72,8 +72,8 @@ def test_the_demonstrated_screw_catches_the_thread():
     engaged = run.measurements["engaged"]
     assert engaged.any()
     first = int(np.argmax(engaged))
-    assert run.measurements["misalignment_deg"][first] < 25.0
-    assert wire.LEAD_IN <= run.measurements["advance"][first] < wire.LEAD_IN + 2e-4
+    assert run.measurements["misalignment_deg"][first] < 20.0
+    assert run.measurements["advance"][first] < wire.LEAD_IN + 2e-4
     i = int(np.searchsorted(run.t, run.measurements["t"][first]))
     assert run.phase[i] <= params.guards[0]  # the screw has not started: the phase waits at the guard
 
@@ -189,23 +189,22 @@ def test_the_stop_rule_stuck_hold_and_protective_stop():
     thread. A seated ring is judged ``hold`` s after the command ended (at once on a plain rod); an unseated one
     ``linger`` s after; a contact force above the limit stops at once."""
     scenario = WireScenario()
-    rule = wire.stop_rule(scenario)
-    rule.length = 0.35
+    rule = wire.stop_rule(scenario, 0.35)
     times = np.arange(0.0, scenario.stall_time + 0.5, 0.01)
     reasons = [rule(_step(t, arc=0.1 + 1e-4 * min(t, 1.0))) for t in times]
     first = next(i for i, r in enumerate(reasons) if r)
     assert reasons[first].startswith("stuck") and "249.9 mm before the end" in reasons[first]
     assert times[first] == pytest.approx(scenario.stall_time, abs=0.02)
-    on_thread = wire.stop_rule(scenario)
+    on_thread = wire.stop_rule(scenario, 0.35)
     assert not any(on_thread(_step(t, engaged=True)) for t in times)
-    seated = wire.stop_rule(scenario)
+    seated = wire.stop_rule(scenario, 0.35)
     assert seated(_step(5.0, seated=True)) is None  # the command has not ended: the screw may go on
     assert seated(_step(5.0 + 0.5 * scenario.hold, seated=True, done_at=5.0)) is None
     assert seated(_step(5.0 + scenario.hold + 1e-6, seated=True, done_at=5.0)) == "seated"
     assert seated(_step(5.0 + scenario.linger + 0.01, done_at=5.0)) == "command ended"
-    plain = wire.stop_rule(WireScenario(thread=False))
+    plain = wire.stop_rule(WireScenario(thread=False), 0.35)
     assert plain(_step(2.0, seated=True)) == "seated"
-    assert wire.stop_rule(scenario)(_step(1.0, force=scenario.force_limit + 1.0)).startswith("protective stop")
+    assert wire.stop_rule(scenario, 0.35)(_step(1.0, force=scenario.force_limit + 1.0)).startswith("protective stop")
     assert [wire.failure_kind(f) for f in (None, "stuck: x", "command ended 3 mm before", "SimulationDiverged: x",
                                            "simulation diverged: y", "torque limit", "?")] == \
         [None, "stuck", "short of the end", "diverged", "diverged", "torque limit", "other"]
@@ -217,20 +216,28 @@ def test_stop_rule_settings_reject_bad_input():
             WireScenario(**{name: -1.0})
     with pytest.raises(ValueError, match="hold"):
         WireScenario(hold=2.0, linger=1.0)
+    for length in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="length"):
+            wire.stop_rule(WireScenario(), length)
 
 
 def test_the_policy_seats_the_ring_while_the_operator_moves_the_rod():
-    """Condition (d) on the threaded rod under a 12° operator, seed 2 (before the guard, its phase ran ahead and
-    the half turn was spent 10 mm short of the thread): the phase waits at the guard while the ring slides on to
-    the flank, then the ring is seated, the executed turn within 14° of the demonstrated one (measured 7°; the
-    largest of seeds 0-7 was 13.6°) and the p99 contact force within twice that of the static rod (measured 8.5 N
-    against 8.5 N)."""
-    run = wire.run_condition("policy_aic_moving", 12.0, 2)
+    """Condition (d) on the threaded rod under a 12° operator, seed 9: a seed outside 0-7, on which the wire
+    executor's translation weight was chosen by hand (measured on seed 9 with the plain executor, no guard: its
+    phase reached the rest 6.4 mm short of the thread's flank). The phase waits at the guard while the ring
+    slides on to the flank (measured 0.38 s), then the ring is seated, the executed turn within 10° of the
+    demonstrated one (measured +3.3°) and the p99 contact force within twice that of the static rod (measured
+    7.5 N against 8.9 N)."""
+    run = wire.run_condition("policy_aic_moving", 12.0, 9)
     summary = run.summary()
     assert summary["success"], summary["failure"]
     guard = wire.executor_params(wire._default_demo(7)[1]).guards[0]
-    waited = run.t[np.isclose(run.phase, guard, atol=1e-12)]
-    assert len(waited) > 100  # at least 0.1 s pressing at the guard
-    assert abs(summary["screw_error_deg"]) < 14.0
-    static = wire.run_condition("policy_aic_moving", 0.0, 2).summary()
+    waited = run.t[np.abs(run.phase - guard) <= 1e-12]
+    assert len(waited) > 200  # at least 0.2 s pressing at the guard
+    assert abs(summary["screw_error_deg"]) < 10.0
+    static = wire.run_condition("policy_aic_moving", 0.0, 9).summary()
     assert summary["contact_force_p99_N"] < 2.0 * static["contact_force_p99_N"]
+    # the thread's forces are external, not contacts: reported beside the contact force (measured 8.0 N peak)
+    forces = np.abs(run.measurements["thread_force"])
+    assert summary["thread_force_peak_N"] == forces.max() > 1.0
+

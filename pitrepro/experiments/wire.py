@@ -88,7 +88,10 @@ Q_START = (0.0, 0.0, 0.0, -2.0, 0.0, 2.5, 0.0)
 #: ring's turn, not its axial motion, measures the phase: a rod turned about its clamp carries the ring at its
 #: lever arm (0.1-0.3 m per radian at the bend and the thread) while it turns it by the same radian, which the
 #: phase counts as only ``gamma`` (0.01 m) per radian; and at the end of the policy it presses on along the rod
-#: until the ring is stalled (seated) instead of stopping where the measured phase ends.
+#: until the ring is stalled (seated) instead of stopping where the measured phase ends. The weight 0.1 was
+#: chosen by hand, by trying a few values on a few seeds of condition (d) at one amplitude, seeds that are also
+#: part of notebook 05's sweep (the notebook says which); it is not fitted, and the sweep does not test it on
+#: held-out trials.
 EXECUTOR = ExecutorParams(end_push=0.005, projection="path", translation_weight=0.1)
 #: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
 CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
@@ -206,11 +209,15 @@ def _check_wire(wire):
 PUSH_IN = LEAD_IN
 #: Duration of the demonstrated screw, s.
 SCREW_DURATION = 1.5
+#: Duration of the demonstrated slide, s (the default of :func:`demonstration`).
+SLIDE_DURATION = 5.0
+#: The demonstrator's pause between the slide and the screw, s (the rest the executor's guard finds).
+PAUSE = 0.3
 
 
-def demonstration(wire: Wire | None = None, seed: int = 7, slide_duration: float = 5.0,
+def demonstration(wire: Wire | None = None, seed: int = 7, slide_duration: float = SLIDE_DURATION,
                   screw: bool = True, push_in: float = PUSH_IN) -> Demo:
-    """The noisy demonstration on the rod's shape at its home pose: slide, pause 0.3 s, screw
+    """The noisy demonstration on the rod's shape at its home pose: slide, pause :data:`PAUSE`, screw
     :data:`THREAD_TURNS` turns at :data:`THREAD_PITCH` in :data:`SCREW_DURATION` (``screw=False``: no screw),
     hold 0.3 s;
     ``seed`` draws the sensor noise.
@@ -229,7 +236,7 @@ def demonstration(wire: Wire | None = None, seed: int = 7, slide_duration: float
     if not (math.isfinite(push_in) and 0.0 <= push_in <= 0.01):
         raise ValueError(f"push_in must be in [0, 0.01] m, got {push_in!r}")
     if screw:
-        params = RingDemoParameters(slide_duration=slide_duration, pause=0.3, screw_turns=THREAD_TURNS,
+        params = RingDemoParameters(slide_duration=slide_duration, pause=PAUSE, screw_turns=THREAD_TURNS,
                                     thread_pitch=THREAD_PITCH, screw_duration=SCREW_DURATION, hold=0.3, seed=seed)
         if push_in > 0:
             wire = Wire(list(wire.segments) + [Line(push_in)], wire.position, wire.quaternion)
@@ -347,9 +354,9 @@ class RingOnRod:
         if self.has_thread:
             thread = world.thread_state(self.rod)
             out.update(engaged=bool(thread.engaged), advance=float(thread.advance), turns=float(thread.turns),
-                       seated=bool(thread.seated))
+                       seated=bool(thread.seated), thread_force=float(thread.axial_force))
         else:
-            out.update(engaged=False, advance=0.0, turns=0.0,
+            out.update(engaged=False, advance=0.0, turns=0.0, thread_force=0.0,
                        seated=bool(self.sigma[i] >= self.length - self.end_tolerance))
         return out
 
@@ -369,11 +376,19 @@ class stop_rule:
       rod without a thread, as soon as the ring reaches the end (there is nothing to screw);
     - ``"command ended"``: the command source ended ``linger`` s ago and the ring is not seated.
 
-    Otherwise the episode ends at ``t_max``.
+    Otherwise the episode ends at ``t_max``. ``length`` is the rod's length, m (for the ``stuck`` message).
+
+    The contact force is the episode's ``contact_force``, over the contact points with the rod only: the thread's
+    forces (helix, end stop, flank stop) are external forces (:mod:`pitrepro.sim.thread`) and never trigger the
+    protective stop.
     """
 
-    def __init__(self, scenario: WireScenario):
+    def __init__(self, scenario: WireScenario, length: float):
+        length = float(length)
+        if not (math.isfinite(length) and length > 0):
+            raise ValueError(f"length (the rod's, m) must be finite and > 0, got {length!r}")
         self.scenario = scenario
+        self.length = length  # the rod's length, m (for the message)
         self.best = -math.inf  # the longest arc length reached so far, m, and when it was reached
         self.best_t = 0.0
 
@@ -396,8 +411,6 @@ class stop_rule:
                     f"{1e3 * (self.length - m['arc_length']):.1f} mm before the end")
         return None
 
-    length = 0.0  #: the rod's length, set by the scenario (for the message)
-
 
 def longest_stall(run: Run, stall_distance: float = 1e-3) -> float:
     """The longest time (s) the ring went without gaining ``stall_distance`` along the rod over its best so far,
@@ -415,7 +428,14 @@ def longest_stall(run: Run, stall_distance: float = 1e-3) -> float:
 
 
 def judge(run: Run, scenario: WireScenario) -> dict:
-    """Success as defined for the wire experiment (module docstring), why not, the time to seat and the turns."""
+    """Success as defined for the wire experiment (module docstring), why not, the time to seat and the turns.
+
+    The contact forces of the run (``contact_force``, and the protective stop of :class:`stop_rule`) are those of
+    the contact points with the rod only: the thread's forces on the ring (helix, end stop, flank stop) are applied
+    as external forces (:mod:`pitrepro.sim.thread`), so neither sees them. ``thread_force_peak_N`` reports the
+    largest magnitude of the thread's axial force over the measured samples (every ``measure_every`` steps); it
+    does not enter success.
+    """
     from pitrepro.sim import fr3
 
     m = run.measurements
@@ -450,6 +470,7 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         "screw_turns": float(m["turns"][-1]) if len(m["turns"]) else 0.0,
         "screw_error_deg": float(360.0 * ((turns[-1] - turns[0]) / (2 * math.pi) - THREAD_TURNS)),
         "thread_advance_m": float(m["advance"][-1]),
+        "thread_force_peak_N": float(np.max(np.abs(m["thread_force"]))) if len(m["thread_force"]) else 0.0,
         "misalignment_max_deg": float(np.max(m["misalignment_deg"])),
         "longest_stall_s": longest_stall(run, scenario.stall_distance),
     }
@@ -528,8 +549,7 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
         motion = scenario.motion()
         measure = RingOnRod(world, rod, scenario.curve_samples)
         measure.end_tolerance = scenario.end_tolerance
-        stop = stop_rule(scenario)
-        stop.length = measure.length
+        stop = stop_rule(scenario, measure.length)
         run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion, robot.dt) if motion else None,
                           stop=stop, t_max=scenario.t_max, measure=measure,
                           measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
