@@ -32,10 +32,9 @@
 # The library does the work: `pitrepro.experiments.wire` (the scenario: world, conditions, success),
 # `pitrepro.experiments.disturbances` (the operator), `pitrepro.experiments.sweep` (seeded trials over a
 # process pool), `pitrepro.sim.render` and `pitrepro.plots.wire` (pictures and figures). The sweep of section 5
-# runs `SEEDS` seeds per cell in full mode (50, as the issue asks) and 1 under `PITREPRO_FAST=1`; at the
-# closed loop's speed the full sweep takes longer than the issue's 6 minutes on 2 cores (its wall time is
-# printed with it); every number quoted below is printed by a cell and recorded (`numbers.record`), every statement that
-# can be checked is (`numbers.claim`).
+# runs `SEEDS` seeds per cell in full mode (50, as the issue asks) and 1 under `PITREPRO_FAST=1`; its wall
+# time is printed with it (the issue's goal was 6 minutes); every number quoted below is printed by a cell and
+# recorded (`numbers.record`), every statement that can be checked is (`numbers.claim`).
 
 # %%
 import numpy as np
@@ -49,7 +48,9 @@ from pitrepro.experiments.disturbances import OperatorMotion
 from pitrepro.plots import wire as plots
 from pitrepro.plots.representation import plot_invariances
 from pitrepro.representation import InvariantPolicy, encode
+from pitrepro.sim import fr3
 from pitrepro.sim.render import render
+from pitrepro.sim.thread import FLANK_DEPTH
 from pitrepro.sim.world import SimulationDiverged
 
 print("fast mode:", fast_mode())
@@ -62,21 +63,32 @@ numbers.start("05_wire_experiment")
 # 0.15 m), clamped at its start, here running forward from the robot and bending down (`wire.wire_rod`); any
 # `pitrepro.wire.Wire` can replace it (`WireScenario(wire=...)`), and the demonstration is then taught on that
 # shape. Its free end carries a right-handed thread of **pitch 10 mm and half a turn (5 mm)**, whose first
-# millimetre is a chamfer (`wire.LEAD_IN`): the ring slides over it freely and is caught at the first full
-# flank, where pushing on without turning meets the helix (`pitrepro.sim.thread`, `ThreadSpec.chamfer`). A
-# ring that reaches the flank too tilted to be caught is stopped there, as by the end stop, until it is aligned
-# and caught (`ThreadSpec.flank_stop`): it cannot pass through the thread. The ring starts threaded at the clamp.
+# millimetre is a chamfer (`wire.LEAD_IN`, printed below): the ring slides over it freely and is caught at the
+# first full flank, where pushing on without turning meets the helix (`pitrepro.sim.thread`,
+# `ThreadSpec.chamfer`), if it arrives there within the catch window (`wire.CAPTURE_WINDOW` past the flank) with
+# its axis within `wire.CAPTURE_ANGLE` of the thread's. A ring that reaches the flank too tilted to be caught is
+# stopped there, as by the end stop, until it is aligned and caught (`ThreadSpec.flank_stop`). The flank stop
+# is a force on the ring's centre that acts only within `thread.FLANK_DEPTH` past the flank and near the axis:
+# a ring deeper than that or farther off the axis is not stopped, and a ring pressed past the catch window
+# against it is not caught even when it aligns (the module docstring of `pitrepro.sim.thread` lists these
+# limits). The ring starts threaded at the clamp.
+#
+# **The thread's forces are not contact forces.** The helix, the end stop and the flank stop act on the ring as
+# external forces (`applyExternalForce`), not through PyBullet's contact points: the wrist sensor feels them,
+# but the contact force reported below (and the protective stop, which is built on it) does not include them.
+# Each run reports the thread's peak axial force of its own (`thread_force_peak_N`, sampled with the ring's
+# measurements) next to the contact force; it does not enter success.
 #
 # **Why half a turn, and why this grasp.** The issue asked for 2–3 turns over 10–15 mm. The ring is screwed by
 # turning it about its own axis, and on the FR3 only joint 7 turns the hand about an axis without swinging the
-# arm; joint 7 spans 6.03 rad, *less than one turn*, so no single grasp screws a held ring several turns. With
-# the ring's axis across the hand (the ring of notebook 03), a turn about the rod makes the whole hand circle the
-# rod, and joint 6 reached its limit after about 0.4 turn (protective stops at 150–690 N). So the ring is held on
+# arm; joint 7 spans less than one turn (printed below), so no single grasp screws a held ring several turns.
+# With the ring's axis across the hand (the ring of notebook 03), a turn about the rod makes the whole hand
+# circle the rod, and in our trials of that grasp joint 6 reached its limit before half a turn. So the ring is held on
 # a **bracket beside the fingers with its axis parallel to joint 7** (`pitrepro.sim.tools.bracket_ring`, 50 mm
 # off the hand's axis, so the rod passes beside the fingers rather than through the hand; arm collisions are
 # off in the simulator), and the thread is the half turn that joint 7 can give from the start posture, with the
 # margin to its limits measured in section 3. The hand then points along the rod, which the demo rod's
-# placement of notebooks 01–03 (across the robot at 0.3 m height) does not allow at its end; hence the rod's
+# placement of notebooks 01–03 (across the robot) does not allow at its end; hence the rod's
 # placement here. In PyBullet the rod is a *driven* body: an operator's motion moves it
 # through a constraint, so the contacts see a rod with a velocity rather than a teleported one.
 #
@@ -98,7 +110,13 @@ try:
     print(f"control period: {world.robot.dt * 1e3:g} ms ({1 / world.robot.dt:g} Hz torque control)")
     print(f"grasp: ring axis along the hand's z axis, {1e3 * wire.ring_tool().meta['offset']:g} mm beside it")
     print(f"thread: {wire.THREAD_TURNS} turns of pitch {wire.THREAD_PITCH * 1e3:g} mm = "
-          f"{wire.THREAD_TURNS * wire.THREAD_PITCH * 1e3:g} mm at the free end")
+          f"{wire.THREAD_TURNS * wire.THREAD_PITCH * 1e3:g} mm at the free end; chamfer (LEAD_IN) "
+          f"{1e3 * wire.LEAD_IN:g} mm, catch window (CAPTURE_WINDOW) {1e3 * wire.CAPTURE_WINDOW:g} mm past the "
+          f"flank within {np.degrees(wire.CAPTURE_ANGLE):.1f} deg (CAPTURE_ANGLE), flank stop within "
+          f"{1e3 * FLANK_DEPTH:g} mm (FLANK_DEPTH); the demonstrator's push-in (PUSH_IN) {1e3 * wire.PUSH_IN:g} mm")
+    span7 = fr3.JOINT_LIMITS_UPPER[6] - fr3.JOINT_LIMITS_LOWER[6]
+    print(f"joint 7 spans {span7:.2f} rad = {span7 / (2 * np.pi):.2f} turn")
+    numbers.claim("joint 7 spans less than one turn", span7 < 2 * np.pi)
     print(f"rod pixels: overview {overview.pixels_of(rod.ids)}, close-up {closeup.pixels_of(rod.ids)}")
     numbers.record("rod.length_m", placed.length, tol=1e-9, quiet=True)
     numbers.claim("the rod is in view in both pictures", min(overview.pixels_of(rod.ids),
@@ -112,10 +130,12 @@ plots.fig5_left_wire_mockup([overview, closeup], titles=["the FR3 and the rod", 
 # ## 2. The demonstration and its invariances
 #
 # The kinesthetic demonstration is simulated (`pitrepro.data.ring_on_wire_demo`): the ring slides along the rod,
-# pauses, is pressed 1 mm onto the thread, over its chamfer to the first flank (`wire.PUSH_IN`), screwed the
-# half turn onto it (the last millimetre of it tightens the ring against the end stop) and held, with sensor
-# noise on the recorded poses. It is
-# encoded once as an invariant policy; every condition below uses this one demonstration.
+# the slide's last `wire.PUSH_IN` pressing it onto the thread over its chamfer, so that the slide ends at the
+# first flank (`LEAD_IN` into the thread, i.e. the thread's length minus `LEAD_IN` before the rod's end); it
+# pauses there (`wire.PAUSE`), is screwed the half turn, whose advance of the thread's length carries the ring
+# `PUSH_IN` past the end stop (that part tightens it against the stop), and is held, with sensor noise on the
+# recorded poses (all printed below). It is encoded once as an invariant policy; every condition below uses this
+# one demonstration.
 #
 # The invariances must not invent motion the demonstration does not have: at the end of the policy, $\hat\nu$
 # and $\hat\omega$ should be zero within the demonstration's own noise, and the screw the policy turns should be
@@ -132,8 +152,11 @@ nu_end, omega_end = policy.evaluate(policy.length)
 rest = demo.t[1:] >= demo.t[-1] - 0.25  # the last quarter second: the ring is held still
 noise_nu, noise_omega = float(np.std(inv.nu[rest])), float(np.std(inv.omega[rest], axis=0).max())
 screw_turns = wire.THREAD_TURNS
-print(f"demonstration: {demo.t[-1]:.2f} s, {len(demo.t)} samples, screw {screw_turns} turns at "
-      f"{1e3 * wire.THREAD_PITCH:g} mm pitch = {360 * screw_turns:.0f} deg")
+print(f"demonstration: {demo.t[-1]:.2f} s, {len(demo.t)} samples: slide {wire.SLIDE_DURATION:g} s ending "
+      f"{1e3 * (wire.THREAD_TURNS * wire.THREAD_PITCH - wire.PUSH_IN):g} mm before the rod's end (at the flank), "
+      f"pause {wire.PAUSE:g} s, screw {screw_turns} turns at {1e3 * wire.THREAD_PITCH:g} mm pitch = "
+      f"{360 * screw_turns:.0f} deg in {wire.SCREW_DURATION:g} s, ending {1e3 * wire.PUSH_IN:g} mm past the end stop")
+numbers.claim("the demonstrated slide ends at the thread's first flank", wire.PUSH_IN == wire.LEAD_IN)
 print(f"policy at its end: |nu| = {1e3 * abs(nu_end):.2f} mm/s against the noise of the resting samples "
       f"{1e3 * noise_nu:.2f} mm/s; |omega| = {np.linalg.norm(omega_end):.3f} rad/s against {noise_omega:.3f} rad/s"
       f" -> {'within' if abs(nu_end) <= noise_nu and np.linalg.norm(omega_end) <= noise_omega else 'outside'}"
@@ -168,11 +191,11 @@ numbers.record("policy.end_omega_rad_s", float(np.linalg.norm(omega_end)), tol=0
 # **How the executor of (d) differs from Sec. II-B, and why.** On a moving rod the phase measured by projection
 # (Eq. 23) is not the ring's progress along the rod: where the rod is bent, the operator's rotation about the
 # clamp slides the rod through the ring along its own tangent, and the ring's pose cannot tell that from the
-# ring's own motion. Executed as printed, the phase ran ahead of the ring by the end of the slide (the cell after
-# the runs measures by how much in run (d): how far the ring slid while its phase waited at the guard), the
-# screw's half turn was spent before the ring had reached the thread, and most failures of (d) were "command
-# ended before the end". Three changes, in `pitrepro.execution` (all off by default;
-# `wire.executor_params` switches them on):
+# ring's own motion: the measured phase drifts ahead of the ring or behind it, and the screw's half turn is then
+# not turned where the thread is. The cell after the single runs below compares, on two seeds, the executor
+# described here with the plain one (the printed sum, no guard) and with equal weights in its least squares,
+# and prints where the ring was when the plain executor's phase reached the demonstration's rest. Three
+# changes, in `pitrepro.execution` (all off by default; `wire.executor_params` switches them on):
 #
 # 1. **A guard at the demonstration's rest.** The demonstrator paused where the ring met the thread, before
 #    screwing; a pause has no length in phase, so it shows in the policy as a dip of the phase rate
@@ -185,9 +208,11 @@ numbers.record("policy.end_omega_rad_s", float(np.linalg.norm(omega_end)), tol=0
 #    translation weighted a tenth of the rotation (`translation_weight`). For a motion along the path this is
 #    the printed sum; where the policy mostly turns (the screw), the axial motion, which a moving rod carries
 #    through the thread, hardly counts. Why the weight: a rod turned about its clamp moves the ring by its lever
-#    arm (tenths of a metre) per radian, and turns it by that radian, which the phase counts as only γ (printed
-#    below) per radian. With the plain sum the moved rod over-turned the screw until protective stops; with equal
-#    weights it still over-turned it by tens of degrees.
+#    arm (the thread's distance from the clamp, printed below) per radian, and turns it by that radian, which the
+#    phase counts as only γ (printed below) per radian. **The weight 0.1 was chosen by hand**, by trying a few
+#    values on seeds 0–7 of (d) at 12°; those seeds are part of the sweep of section 5, so its (d) cells are not
+#    held out on them (the sweep also prints (d) on the seeds from 8 on alone, in full mode). The comparison
+#    below uses seeds 8 and 9, outside them.
 # 3. **At the end** the executor presses on along x until the ring is stalled (seated against the end stop)
 #    before it reports done (`end_push`), as before.
 
@@ -203,8 +228,12 @@ print(f"stop rule: stuck when less than {1e3 * defaults.stall_distance:g} mm alo
       f"{defaults.stall_time:g} s off the thread; judged {defaults.hold:g} s after the command ended "
       f"(unseated: {defaults.linger:g} s); t_max = demonstration ({demo.t[-1]:.1f} s) + {settings.extra_time:g} s")
 guards = wire.executor_params(policy).guards
-print(f"phase weight of rotation gamma = {1e3 * policy.gamma:g} mm/rad; executor: projection "
-      f"{wire.EXECUTOR.projection!r}, translation weight {wire.EXECUTOR.translation_weight:g}")
+home_rod = wire.wire_rod()
+lever = np.linalg.norm(home_rod.frame(home_rod.length - wire.THREAD_TURNS * wire.THREAD_PITCH)[0]
+                       - home_rod.frame(0.0)[0])
+print(f"phase weight of rotation gamma = {1e3 * policy.gamma:g} mm/rad; the thread's distance from the clamp "
+      f"{1e3 * lever:.0f} mm; executor: projection {wire.EXECUTOR.projection!r}, translation weight "
+      f"{wire.EXECUTOR.translation_weight:g}")
 print(f"guard of the executor (the demonstration's rest): phase {1e3 * guards[0]:.1f} mm of "
       f"{1e3 * policy.length:.1f} mm")
 numbers.claim("the policy has one rest (the pause before the screw) and so one guard", len(guards) == 1)
@@ -238,21 +267,57 @@ single = [{"condition": f"({LETTERS[name]}) {name}", **run.summary()} for name, 
 display(Markdown(sweep.markdown_table(single, {
     "condition": "condition", "success": "success", "failure": "why not", "time_to_seat_s": ("seated at [s]", ".2f"),
     "contact_force_peak_N": ("peak force [N]", ".1f"), "contact_force_p99_N": ("p99 force [N]", ".1f"),
+    "thread_force_peak_N": ("thread peak |F| [N]", ".1f"),
     "sensor_fx_peak_N": ("peak |F_x| [N]", ".1f"), "screw_turns": ("screw [turns]", ".3f"),
     "real_time_factor": ("× real time", ".1f")})))
 
+# %% [markdown]
+# **The executor's changes, compared.** Run (d) at the same amplitude on two seeds outside the seeds the weight was
+# chosen on, with three executors: the wire executor (the three changes above), the plain one (the printed sum,
+# no guard; the end push kept) and the wire executor with equal weights (`translation_weight=1`). For the plain
+# executor, the ring's distance short of the first flank when its measured phase reached the demonstration's rest
+# (the guard's phase): positive when the phase ran ahead of the ring, negative when behind. The screw error is
+# the executed turn about the rod minus the demonstrated half turn.
+
 # %%
-d_run = runs["policy_aic_moving"]
-at_guard = np.isclose(d_run.phase, guards[0], atol=1e-9)
-if at_guard.any():
-    t_wait = d_run.t[at_guard]
-    m_t, m_arc = d_run.measurements["t"], d_run.measurements["arc_length"]
-    slid = np.interp(t_wait[-1], m_t, m_arc) - np.interp(t_wait[0], m_t, m_arc)
-    print(f"run (d): the phase waited at the guard from {t_wait[0]:.2f} s to {t_wait[-1]:.2f} s, while the ring "
-          f"slid {1e3 * slid:.1f} mm on to the thread's flank: how far the measured phase had run ahead")
-    numbers.record("single.policy_aic_moving.guard_slide_mm", 1e3 * slid, tol=0.5, rel=0.3, quiet=True)
-else:
-    print("run (d): the phase never waited at the guard")
+import dataclasses  # noqa: E402
+
+from pitrepro.control import AICParameters  # noqa: E402
+
+COMPARE_SEEDS = (8, 9)  # outside seeds 0-7, on which translation_weight was chosen
+VARIANTS = {"wire executor": wire.executor_params(policy),
+            "plain sum, no guard": dataclasses.replace(wire.EXECUTOR, projection="sum", translation_weight=1.0),
+            "equal weights": wire.executor_params(policy, dataclasses.replace(wire.EXECUTOR, translation_weight=1.0))}
+flank = home_rod.length - (wire.THREAD_TURNS * wire.THREAD_PITCH - wire.LEAD_IN)  # arc length of the first flank
+compared = []
+for seed in COMPARE_SEEDS:
+    scenario = wire.trial_scenario("policy_aic_moving", AMPLITUDE, seed)
+    for name, executor in VARIANTS.items():
+        run = wire.run_policy_on_rod(policy, scenario, AICParameters(), executor=executor, seed=seed)
+        row = {"seed": seed, "executor": name, **run.summary()}
+        reached = np.flatnonzero(run.phase >= guards[0])
+        row["ahead_mm"] = (1e3 * (flank - np.interp(run.t[reached[0]], run.measurements["t"],
+                                                    run.measurements["arc_length"]))
+                           if name.startswith("plain") and reached.size else None)
+        compared.append(row)
+        numbers.record(f"compare.seed{seed}.{name}.success", bool(row["success"]), quiet=True)
+        numbers.record(f"compare.seed{seed}.{name}.screw_error_deg", row["screw_error_deg"], tol=2.0, quiet=True)
+display(Markdown(sweep.markdown_table(compared, {
+    "seed": "seed", "executor": "executor", "success": "success", "failure": "why not",
+    "screw_error_deg": ("screw error [deg]", "+.1f"), "contact_force_p99_N": ("p99 force [N]", ".1f"),
+    "ahead_mm": ("phase ahead at the rest [mm]", "+.1f")})))
+by = {(row["seed"], row["executor"]): row for row in compared}
+numbers.claim("the wire executor seats the ring on both seeds",
+              all(by[(k, "wire executor")]["success"] for k in COMPARE_SEEDS))
+numbers.claim("the plain executor fails on both seeds, its screw over-turned by more than the 10 deg goal",
+              all(not by[(k, "plain sum, no guard")]["success"]
+                  and by[(k, "plain sum, no guard")]["screw_error_deg"] > 10.0 for k in COMPARE_SEEDS))
+numbers.claim("with equal weights the screw over-turns by more than 10 deg on both seeds, and by more than with "
+              "the weight 0.1", all(by[(k, "equal weights")]["screw_error_deg"] > max(
+                  10.0, by[(k, "wire executor")]["screw_error_deg"]) for k in COMPARE_SEEDS))
+aheads = [by[(k, "plain sum, no guard")]["ahead_mm"] for k in COMPARE_SEEDS]
+numbers.claim("the plain executor's phase ran ahead of the ring on one seed and behind it on the other",
+              None not in aheads and min(aheads) < 0.0 < max(aheads))
 
 # %% [markdown]
 # Fig. 6 shows three of these runs as the paper does: the replay (a), the replay with the AIC (b), and the
@@ -269,9 +334,9 @@ plots.fig6_wire_experiment({"(a) replay, constant stiffness": runs["replay"],
 # %% [markdown]
 # The paper's verdicts against these single runs (one seed; the Monte Carlo of section 5 gives the rates). A
 # replay commands the demonstrated *world* poses; with the rod placed a few mm and degrees off between teaching
-# and execution, the thread's 1 mm lead-in (`wire.LEAD_IN`) is not where the replay goes, and a ring that does
-# not reach it is not caught (a failure says how far short of the rod's end the ring stopped). The invariant
-# policy composes its motion on the measured pose, waits at the guard for the thread's flank and presses on at its
+# and execution, the thread's catch window (`wire.CAPTURE_WINDOW` past its first flank) is not where the replay
+# goes, and a ring that does not reach it is not caught (a failure says how far short of the rod's end the ring
+# stopped). The invariant policy composes its motion on the measured pose, waits at the guard for the thread's flank and presses on at its
 # end (`wire.executor_params`). The screw is judged by the ring's executed turn about the rod against the
 # demonstrated half turn, within 10° on a static rod. On a moving rod the turn is counted relative to the rod,
 # and the rod's own rotation about its axis is, to the ring's pose, the same as the screw's: there the executed
@@ -297,8 +362,6 @@ seated_errors = [abs(runs[name].outcome["screw_error_deg"]) for name in STATIC i
 if seated_errors:
     numbers.claim("every seated run on a static rod turned within 10 deg of the demonstrated screw",
                   max(seated_errors) <= 10.0)
-from pitrepro.sim import fr3  # noqa: E402
-
 q7 = np.concatenate([run.q[:, 6] for run in runs.values()])
 margin = min(q7.min() - fr3.JOINT_LIMITS_LOWER[6], fr3.JOINT_LIMITS_UPPER[6] - q7.max())
 print(f"joint 7 over the five runs: {q7.min():.2f} to {q7.max():.2f} rad, smallest margin to its limits "
@@ -316,8 +379,6 @@ for name, run in runs.items():
 # its taught pose (no placement error, static):
 
 # %%
-from pitrepro.control import AICParameters  # noqa: E402
-
 at_home = {"replay": wire.run_replay_on_rod(demo, wire.WireScenario(t_max=float(demo.t[-1]) + 4.0)),
            "replay_aic": wire.run_replay_on_rod(demo, wire.WireScenario(t_max=float(demo.t[-1]) + 4.0),
                                                 AICParameters(), invariances=True)}
@@ -362,9 +423,11 @@ started = time.perf_counter()
 table = sweep.run_sweep(wire.run_trial, SWEEP_CONDITIONS, AMPLITUDES, SEEDS, csv_path=csv_path,
                         desc="wire trials", record_errors=(SimulationDiverged,))
 sweep_wall = time.perf_counter() - started
-simulated = sum(row["duration_s"] or 0.0 for row in table if row.get("duration_s") is not None)
+timed = [row for row in table if row.get("duration_s") is not None]  # rows recorded as errors have no duration
+simulated = sum(row["duration_s"] for row in timed)
 print(f"sweep: {sweep_wall:.0f} s of wall time on {sweep.default_workers()} workers for {simulated:.0f} s simulated"
-      f" ({simulated / max(sweep_wall, 1e-9):.1f} x real time in all)")
+      f" ({simulated / max(sweep_wall, 1e-9):.1f} x real time in all; the {len(table) - len(timed)} trials "
+      f"recorded as errors have no duration and are left out of the simulated time)")
 diverged = [row for row in table if wire.failure_kind(row["failure"]) == "diverged"]
 summary = sweep.summarize(table)
 print(f"{len(table)} trials ({len(SWEEP_CONDITIONS)} conditions x {len(AMPLITUDES)} amplitudes x {SEEDS} seeds)"
@@ -401,7 +464,9 @@ display(Markdown(sweep.markdown_table(summary, {
 # %% [markdown]
 # The issue's goal for the invariant policy (d): a success rate of at least 95 % at every amplitude up to 12°,
 # with the p99 contact force at 12° at most twice its static value. The cell below measures both; it reports,
-# it does not tune (with 4 seeds per cell, 1 in FAST mode, the rates are coarse).
+# it does not tune (with `SEEDS` seeds per cell, printed above, the rates are coarse in FAST mode). Seeds 0–7
+# were used to choose the executor's translation weight at 12°; the rates of (d) on the other seeds alone are
+# printed too (none in FAST mode).
 
 # %%
 cells = {(row["condition"], row["amplitude_deg"]): row for row in summary}
@@ -425,3 +490,9 @@ for a in AMPLITUDES:
 for condition in ("replay", "replay_aic_moving"):
     rates = ", ".join(f"{cells[(condition, a)]['success_rate']:.0%}" for a in AMPLITUDES)
     print(f"{LABELS[condition]}: success {rates} at {', '.join(f'{a:g}' for a in AMPLITUDES)} deg")
+held_out = [row for row in table if row["condition"] == "policy_aic_moving" and row["seed"] >= 8]
+for a in AMPLITUDES:
+    cell_rows = [row for row in held_out if row["amplitude_deg"] == a]
+    if cell_rows:
+        print(f"(d) at {a:g} deg on seeds 8 and up (not used to choose the weight): "
+              f"{sum(bool(row['success']) for row in cell_rows)}/{len(cell_rows)} seated")
