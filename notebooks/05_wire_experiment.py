@@ -206,7 +206,7 @@ numbers.record("policy.end_omega_rad_s", float(np.linalg.norm(omega_end)), tol=0
 # 2. **The phase by least squares on the policy's own direction** (`projection="path"`): the measured increment
 #    in (translation, γ·rotation) is projected on the policy's direction there, `(ν̂ a, γ ω̂)/ṡ`, the
 #    translation weighted a tenth of the rotation (`translation_weight`). For a motion along the path this is
-#    the printed sum; where the policy mostly turns (the screw), the axial motion, which a moving rod carries
+#    the printed sum (where ‖ω̂‖ is at least the executor's `rotation_reference`); where the policy mostly turns (the screw), the axial motion, which a moving rod carries
 #    through the thread, hardly counts. Why the weight: a rod turned about its clamp moves the ring by its lever
 #    arm (the thread's distance from the clamp, printed below) per radian, and turns it by that radian, which the
 #    phase counts as only γ (printed below) per radian. **The weight 0.1 was chosen by hand**, by trying a few
