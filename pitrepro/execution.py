@@ -355,6 +355,18 @@ class PolicyExecutor:
         self._q_d_prev = self._q
         self._started = True
 
+    def _press(self, p_d, q_d, nu, ds_translation, dt, limit):
+        """Press on along the desired x axis at the floor rate (at a guard, or at the end): the press grows up to
+        ``limit`` while the measured motion along x is slower than the floor rate (an integral as Eq. 25), and
+        the motion made meanwhile accumulates in ``overrun``. Returns the pushed ``(p_d, nu)``."""
+        prm = self.params
+        self.push = min(max(self.push + (prm.min_phase_rate * dt - ds_translation), 0.0), limit)
+        self.overrun += max(ds_translation, 0.0)
+        extra = prm.min_phase_rate * prm.lead_time + self.push
+        ax = x_axis(q_d)
+        p_d = np.array((p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2]))
+        return p_d, max(nu, prm.min_phase_rate)
+
     def step(self, p_measured, q_measured) -> Command:
         """One control period: measured pose in, desired pose and commanded invariances out.
 
@@ -432,12 +444,7 @@ class PolicyExecutor:
                 # the tool moves slower (as at the end); once stalled at the full press (the contact the
                 # demonstration paused at) or moved on guard_overrun, the phase resumes from the guard
                 self.guarding = True
-                self.push = min(max(self.push + (prm.min_phase_rate * dt - ds_translation), 0.0), prm.guard_push)
-                self.overrun += max(ds_translation, 0.0)
-                extra = prm.min_phase_rate * prm.lead_time + self.push
-                ax = x_axis(q_d)
-                p_d = np.array((p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2]))
-                nu = max(nu, prm.min_phase_rate)
+                p_d, nu = self._press(p_d, q_d, nu, ds_translation, dt, prm.guard_push)
                 if self.push >= prm.guard_push or self.overrun >= prm.guard_overrun:
                     self.s, self.lag, self.push, self.overrun, self.guarding = guard, 0.0, 0.0, 0.0, False
                     self._guard += 1
@@ -449,12 +456,7 @@ class PolicyExecutor:
                 # at the end of the policy: press on along the final x axis at the floor rate, the press growing
                 # while the measured motion along x is slower (an integral as Eq. 25); done once it is stalled
                 # with the full press (an end stop, the seated thread) or has moved on max_overrun
-                self.push = min(max(self.push + (prm.min_phase_rate * dt - ds_translation), 0.0), prm.end_push)
-                self.overrun += max(ds_translation, 0.0)
-                extra = prm.min_phase_rate * prm.lead_time + self.push
-                ax = x_axis(q_d)
-                p_d = np.array((p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2]))
-                nu = max(nu, prm.min_phase_rate)
+                p_d, nu = self._press(p_d, q_d, nu, ds_translation, dt, prm.end_push)
                 done = self.push >= prm.end_push or self.overrun >= prm.max_overrun
             else:
                 self.push = self.overrun = 0.0
