@@ -490,8 +490,7 @@ def rest_phases(policy, fraction: float = 0.2, gamma: float | None = None) -> tu
         raise ValueError(f"gamma must be a finite number >= 0, got {gamma!r}")
     gamma = float(gamma)
     s = np.linspace(0.0, float(policy.length), max(int(math.ceil(policy.length / 1e-4)), 2) + 1)
-    values = rbf_basis(s, policy.centers, policy.widths) @ policy.weights
-    rate = values[:, 0] + gamma * np.linalg.norm(values[:, 1:], axis=1)
+    rate = policy.nu(s) + gamma * np.linalg.norm(policy.omega(s), axis=1)  # Eq. 16 with this gamma
     slow = rate < fraction * rate.max()
     edges = np.flatnonzero(np.diff(slow.astype(int)))  # i: slow[i] != slow[i + 1]
     out = []

@@ -363,6 +363,23 @@ class RingOnRod:
     end_tolerance = 2e-3
 
 
+class _Stall:
+    """How long the ring has gone without gaining ``distance`` along the rod over its best so far (the ``stuck``
+    rule of :class:`stop_rule`, online, and :func:`longest_stall`, over a logged run); on the thread it never
+    stalls."""
+
+    def __init__(self, distance: float):
+        self.distance = distance
+        self.best = -math.inf  # the longest arc length reached so far, m, and when it was reached
+        self.best_t = 0.0
+
+    def update(self, t: float, arc_length: float, engaged: bool) -> float:
+        """The stalled time at ``t``, s, after this measurement."""
+        if arc_length >= self.best + self.distance or engaged:
+            self.best, self.best_t = max(arc_length, self.best), t
+        return t - self.best_t
+
+
 class stop_rule:
     """The wire experiment's stop rule (defined once, here), checked after every period:
 
@@ -389,8 +406,7 @@ class stop_rule:
             raise ValueError(f"length (the rod's, m) must be finite and > 0, got {length!r}")
         self.scenario = scenario
         self.length = length  # the rod's length, m (for the message)
-        self.best = -math.inf  # the longest arc length reached so far, m, and when it was reached
-        self.best_t = 0.0
+        self.stall = _Stall(scenario.stall_distance)
 
     def __call__(self, step):
         sc = self.scenario
@@ -404,9 +420,7 @@ class stop_rule:
             return "seated"
         if step.done_at is not None:
             return "command ended" if step.t - step.done_at > sc.linger else None
-        if m["arc_length"] >= self.best + sc.stall_distance or m["engaged"]:
-            self.best, self.best_t = max(m["arc_length"], self.best), step.t
-        elif step.t - self.best_t > sc.stall_time:
+        if self.stall.update(step.t, m["arc_length"], m["engaged"]) > sc.stall_time:
             return (f"stuck: less than {1e3 * sc.stall_distance:g} mm along the rod in {sc.stall_time:g} s, "
                     f"{1e3 * (self.length - m['arc_length']):.1f} mm before the end")
         return None
@@ -417,13 +431,11 @@ def longest_stall(run: Run, stall_distance: float = 1e-3) -> float:
     while off the thread and before the command source ended: what the ``stuck`` rule of :class:`stop_rule`
     compares with ``stall_time``."""
     m = run.measurements
-    best, best_t, longest = -math.inf, 0.0, 0.0
+    stall, longest = _Stall(stall_distance), 0.0
     for t, arc, engaged in zip(m["t"], m["arc_length"], m["engaged"]):
         if run.done_at is not None and t > run.done_at:
             break
-        if arc >= best + stall_distance or engaged:
-            best, best_t = max(arc, best), t
-        longest = max(longest, t - best_t)
+        longest = max(longest, stall.update(t, arc, engaged))
     return float(longest)
 
 
