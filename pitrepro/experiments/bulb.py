@@ -472,7 +472,9 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
     geometry = CasingGeometry()
     rng = np.random.default_rng([int(s.seed), 17])
     grasp = s.grasp_angle()
-    world = World(WorldConfig(tool=bulb(bulb_for(geometry)), seed=int(s.seed), grasp_offset_rpy=(grasp, 0.0, 0.0)))
+    # the robot's meshes only for a drawn run (the camera sees the casing alone, segmented)
+    world = World(WorldConfig(tool=bulb(bulb_for(geometry)), seed=int(s.seed), grasp_offset_rpy=(grasp, 0.0, 0.0),
+                              visual_shapes=on_frame is not None or world_hook is not None))
     result = BulbResult(scenario=s, outcome={})
     try:
         driven = s.housing_amplitude > 0.0

@@ -261,12 +261,15 @@ def _default_demo(seed: int):
 
 
 # ------------------------------------------------------------------------------------------ world and measurement
-def build_world(scenario: WireScenario, seed: int = 0):
-    """The FR3 with the ring threaded at arc length 0 on the placed rod; returns ``(world, rod)``."""
+def build_world(scenario: WireScenario, seed: int = 0, visual_shapes: bool = True):
+    """The FR3 with the ring threaded at arc length 0 on the placed rod; returns ``(world, rod)``.
+
+    ``visual_shapes=False``: without the robot's meshes (:class:`pitrepro.sim.world.WorldConfig`), for a run that
+    is not drawn."""
     from pitrepro.sim import fr3
     from pitrepro.sim.world import World, WorldConfig
 
-    world = World(WorldConfig(tool=ring_tool(scenario.tool_friction), seed=seed))
+    world = World(WorldConfig(tool=ring_tool(scenario.tool_friction), seed=seed, visual_shapes=visual_shapes))
     try:
         kwargs = {}
         if scenario.thread:
@@ -554,7 +557,7 @@ def run_replay_on_rod(demo: Demo, scenario: WireScenario | None = None, aic: AIC
 
 def _run(source, scenario, aic, on_frame, seed) -> Run:
     scenario = scenario or WireScenario()
-    world, rod = build_world(scenario, seed)
+    world, rod = build_world(scenario, seed, visual_shapes=on_frame is not None)
     try:
         robot = world.robot
         controller = AdaptiveImpedanceController(aic.replace(tool_mass=0.0), robot.torque_limits, robot.dt)

@@ -145,6 +145,10 @@ class WorldConfig:
     contact_breaking_threshold: float = 0.01
     #: let the arm (base, links 1-8, hand, fingers) collide with the environment; False: only the tool does
     arm_collisions: bool = False
+    #: load the robot's (and tool's) visual meshes; False skips them (most of the load time of a world, nothing
+    #: changes in the physics) for a world that is never drawn: PyBullet's camera and :mod:`pitrepro.viz` see
+    #: no robot then
+    visual_shapes: bool = True
     # divergence and state
     divergence_factor: float = 4.0  #: raise when |dq| > factor * velocity limit
     mass_matrix: bool = True  #: provide RobotState.mass_matrix
@@ -370,7 +374,8 @@ class World:
         self.tool = tools.from_config(config)
         self.urdf = fr3.urdf_path(tool_urdf(config))
         self.robot_id = p.loadURDF(self.urdf, useFixedBase=True,
-                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
+                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
+                                   | (0 if config.visual_shapes else p.URDF_IGNORE_VISUAL_SHAPES),
                                    physicsClientId=c)
         n_links = p.getNumJoints(self.robot_id, physicsClientId=c)
         self.joints = list(range(fr3.N_JOINTS))
