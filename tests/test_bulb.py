@@ -351,3 +351,37 @@ def test_controller_hand_over_starts_from_the_outgoing_torque():
     tau = incoming.torques(state, state.position + [0.0, 0.05, 0.0], q)
     assert np.all(np.abs(tau - handed) <= step + 1e-12)  # one rate-limited step from the outgoing torque
     assert incoming.last.step == 0  # restarted (dither phase, inertia refresh)
+
+
+def test_housing_drive_rows_are_the_motion_at_each_period():
+    """The drive evaluates the motion a block at a time: each period's pose is the motion at that time, the
+    rotation about the housing frame's origin applied to the placed pose, whichever block it falls in."""
+    from pitrepro.experiments.disturbances import OperatorMotion
+
+    with World(WorldConfig(tool=None, visual_shapes=False)) as world:
+        casing = add_casing(world.client, PlatePose(inclination=0.3), driven=True, dt=world.config.dt,
+                            erp=world.config.contact_erp)
+        motion = OperatorMotion(3.0, rng=2, translation_amplitude=0.002, translation_speed_cap=0.01)
+        drive = HousingDrive(casing.housing, motion, world.config.dt, block=64)
+        place_p, place_q = casing.housing.placed_pose()
+        for k in (0, 1, 63, 64, 65, 300, 129, 5):  # across block edges, and back
+            t = k * world.config.dt
+            position, quaternion, velocity, angular = drive.pose(t)
+            expected_q = Q.multiply(Q.from_rotation_vector(motion.rotation_vector(t)), place_q)
+            np.testing.assert_allclose(position, place_p + motion.translation(t), rtol=0, atol=1e-15)
+            np.testing.assert_allclose(quaternion, expected_q, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(velocity, motion.velocity(t), rtol=0, atol=1e-15)
+            np.testing.assert_allclose(angular, motion.angular_velocity(t), rtol=0, atol=1e-15)
+
+
+def test_the_camera_sees_the_casing_without_the_robots_meshes():
+    """A trial's world skips the robot's visual meshes: the casing's cloud from the work camera (the arm at home,
+    out of view) is the same point for point as with them."""
+    clouds = []
+    for visual in (True, False):
+        with World(WorldConfig(tool=bulb(), visual_shapes=visual)) as world:
+            casing = add_casing(world.client, PlatePose(inclination=0.4, yaw=2.0))
+            camera = experiment.work_camera()
+            clouds.append(camera.point_cloud(world.client, np.random.default_rng(3), casing.body_ids))
+    assert len(clouds[0]) > 1000
+    np.testing.assert_array_equal(np.asarray(clouds[0]), np.asarray(clouds[1]))

@@ -396,24 +396,29 @@ class HousingDrive:
         self._start, self._n = 0, 0
 
     def _load(self, k):
+        """Evaluate the motion on the next ``block`` periods at once (the quaternions as one batch, the same numbers
+        as row by row) and keep the rows as tuples of Python floats (what :meth:`apply` hands on per period)."""
         times = (k + np.arange(self.block)) * self.dt
         m = self.motion
-        self._r, self._w = np.asarray(m.rotation_vector(times)), np.asarray(m.angular_velocity(times))
-        self._d, self._v = np.asarray(m.translation(times)), np.asarray(m.velocity(times))
+        positions = self.place_p + np.asarray(m.translation(times))
+        quaternions = Q.multiply(Q.from_rotation_vector(np.asarray(m.rotation_vector(times))), self.place_q)
+        self._rows = list(zip(map(tuple, positions.tolist()), map(tuple, quaternions.tolist()),
+                              map(tuple, np.asarray(m.velocity(times)).tolist()),
+                              map(tuple, np.asarray(m.angular_velocity(times)).tolist())))
         self._start, self._n = k, self.block
 
-    def pose(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(position, quaternion, velocity, angular velocity)`` of the housing frame at time ``t``."""
+    def _row(self, t):
         k = int(round(t / self.dt))
         if not (self._start <= k < self._start + self._n):
             self._load(k)
-        i = k - self._start
-        q = Q.multiply(Q.from_rotation_vector(self._r[i]), self.place_q)
-        return self.place_p + self._d[i], q, self._v[i], self._w[i]
+        return self._rows[k - self._start]
+
+    def pose(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(position, quaternion, velocity, angular velocity)`` of the housing frame at time ``t``."""
+        return tuple(np.array(v) for v in self._row(t))
 
     def apply(self, t) -> None:
-        position, quaternion, velocity, angular = self.pose(t)
-        self.body.drive_pose(position, quaternion, velocity, angular)
+        self.body.drive_pose(*self._row(t))
 
 
 # ------------------------------------------------------------------------------------------ a trial
