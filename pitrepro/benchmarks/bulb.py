@@ -1,7 +1,8 @@
 """The bulb experiment (issue 10): speed of one whole trial and of the registration.
 
 ``pick(3, 1)`` ergodic trials on seeded random plate poses (:func:`pitrepro.experiments.bulb.run_bulb_trial`,
-static housing), after the teaching (cached, not timed).  Figures:
+static housing), after the teaching (cached, not timed) and an untimed trial of 50 ms (the compiled kernels of
+:mod:`pitrepro._jit` load on their first call).  Figures:
 
 - ``rtf``: simulated time of the trial / wall time of the whole trial (world, capture, registration, search,
   insertion), median over the trials; ``rtf_cpu``: the same with the process CPU time (the figure to read on a
@@ -25,6 +26,8 @@ def run() -> dict[str, float]:
 
     experiment.teaching()
     experiment.demonstration_policy()
+    # an untimed trial cut short first: the compiled kernels (pitrepro._jit) load or compile on their first call
+    experiment.run_bulb_trial(experiment.BulbScenario(seed=0, search_limit=0.05, t_max=0.05))
     rtf, rtf_cpu, loop, registration, success = [], [], [], [], []
     for seed in range(pick(3, 1)):
         plate = PlatePose.random(np.random.default_rng([seed, 5]))

@@ -14,6 +14,9 @@ Figures (``python -m pitrepro bench experiments``):
   ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
   times themselves).
 
+An untimed 50 ms run comes first, so that loading (or compiling) the loop's kernels (:mod:`pitrepro._jit`) is not
+timed, as an import would not be.
+
 ``PITREPRO_FAST=1`` times the first 2 s of each run instead of the whole run.
 
 The bulb experiment (:func:`bulb_figures`, from :mod:`pitrepro.benchmarks.bulb`'s whole trials):
@@ -52,13 +55,17 @@ def run() -> dict[str, float]:
     from pitrepro.experiments import wire
 
     t_limit = pick(None, 2.0)
+    settings = wire.TrialSettings()
+    _, policy = wire._default_demo(settings.demo_seed)
+    # an untimed short run first: the compiled kernels (pitrepro._jit) are loaded or compiled on their first call
+    warm_up = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, 0, settings)
+    warm_up.t_max = 0.05
+    wire.run_policy_on_rod(policy, warm_up, seed=0)
     rtf, rtf_median, step_us, sim_us = [], [], [], []
     for seed in range(N_RUNS):
-        settings = wire.TrialSettings()
         scenario = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, seed, settings)
         if t_limit is not None:
             scenario.t_max = t_limit
-        _, policy = wire._default_demo(settings.demo_seed)
         run = wire.run_policy_on_rod(policy, scenario, seed=seed)
         rtf.append(run.real_time_factor)
         rtf_median.append(run.real_time_factor_median)
