@@ -69,6 +69,7 @@ import math
 import numpy as np
 from scipy.linalg.lapack import dgesv, dposv
 
+from pitrepro._jit import kernel
 from pitrepro.robot import RobotState
 
 
@@ -224,12 +225,236 @@ class AICParameters:
         return AICParameters(**values)
 
 
+# ---------------------------------------------------------------------------------------------------- kernels
+# The per-step arithmetic of AdaptiveImpedanceController.torques, compiled (pitrepro._jit).  Every operation is
+# the one of the scalar Python it replaces, in the same order, so the results are the same bits; the products
+# with the Jacobian and the task inertia stay numpy (BLAS) calls between the two kernels.
+
+# the record of one step (one float64 array, the storage of AICLog): offsets of its parts
+_REC_ROTATION = 0  # R_o, 9, row-major
+_REC_STIFFNESS = 9  # the following six are 6 each, object frame
+_REC_DAMPING = 15
+_REC_INERTIA = 21
+_REC_ERROR = 27
+_REC_WRENCH_IMPEDANCE = 33
+_REC_WRENCH_FEEDBACK = 39
+_REC_CONTACT = 45
+_REC_DITHER = 51
+_REC_SATURATED = 52  # 1.0 or 0.0
+_REC_RATE_LIMITED = 53
+_REC_TAU_DESIRED = 54  # n, then tau, n
+_REC_SIZE = 54  # + 2 n
+
+# the controller's constant gains (one float64 array built from AICParameters): offsets of its parts
+_P_K_PS = 0
+_P_K_OS = 1
+_P_K_MAX = 2  # 6: k_p_max, k_o_max
+_P_D_MIN = 8  # 6: d_p_min, d_o_min
+_P_K_FF = 14  # 6: k_f, k_m
+_P_W_D = 20  # 6: f_d, m_d
+_P_TWO_ZETA = 26
+_P_TOOL_WEIGHT = 27  # 3, world frame
+_P_TOOL_COM = 30  # 3, tool frame
+_P_KAPPA = 33
+_P_SIZE = 34
+
+
+@kernel
+def _min(a, b):
+    """Python's ``min(a, b)`` (the first unless the second is smaller: the same for NaN and signed zeros)."""
+    return b if b < a else a
+
+
+@kernel
+def _max(a, b):
+    """Python's ``max(a, b)``."""
+    return b if b > a else a
+
+
+@kernel
+def _object_frame(quaternion, rotation):
+    """``R_o`` from the TCP quaternion ``(w, x, y, z)`` into ``rotation`` (9, row-major)."""
+    w, x, y, z = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+    rotation[0] = 1 - 2 * (y * y + z * z)
+    rotation[1] = 2 * (x * y - w * z)
+    rotation[2] = 2 * (x * z + w * y)
+    rotation[3] = 2 * (x * y + w * z)
+    rotation[4] = 1 - 2 * (x * x + z * z)
+    rotation[5] = 2 * (y * z - w * x)
+    rotation[6] = 2 * (x * z - w * y)
+    rotation[7] = 2 * (y * z + w * x)
+    rotation[8] = 1 - 2 * (x * x + y * y)
+
+
+@kernel
+def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity, wrench, p_d, q_d, nu, omega,
+                         omega_world, s, inertia, gains, variable_stiffness, velocity_feedforward, tool_weight,
+                         feedback, dither, dither_tangential, step, record, wrench_s):
+    """Eqs. 29-36 of one step: the object-frame quantities into ``record`` (``_REC_*``), the wrench to ``wrench_s``.
+
+    ``wrench_s`` receives ``T wrench_o + s``: the commanded wrench rotated to the world frame plus the null-space
+    term ``s = (J Jᵀ + λ² I)⁻¹ J y_n`` (computed by the caller), ready for ``Jᵀ``.
+    """
+    # object frame R_o from the TCP quaternion (w, x, y, z)
+    _object_frame(quaternion, record[_REC_ROTATION:_REC_ROTATION + 9])
+    r00, r01, r02 = record[0], record[1], record[2]
+    r10, r11, r12 = record[3], record[4], record[5]
+    r20, r21, r22 = record[6], record[7], record[8]
+
+    # orientation error e_q = 2 log(q̄ * q_d), a rotation vector in the object (body) frame (Eq. 30)
+    w, x, y, z = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+    dw, dx, dy, dz = q_d[0], q_d[1], q_d[2], q_d[3]
+    ew = w * dw + x * dx + y * dy + z * dz
+    ex = w * dx - x * dw - y * dz + z * dy
+    ey = w * dy + x * dz - y * dw - z * dx
+    ez = w * dz - x * dy + y * dx - z * dw
+    if ew < 0.0:  # q and -q are the same rotation: take the short way
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    norm_u = math.sqrt(ex * ex + ey * ey + ez * ez)
+    scale = 2.0 * math.atan2(norm_u, ew) / norm_u if norm_u > 1e-12 else 2.0 / _max(ew, 1e-300)
+
+    # position error e_p = p_d - p (world frame); errors and twist in the object frame:
+    # e = [R_oᵀ e_p, e_q], xdot_o = [R_oᵀ ṗ; R_oᵀ ω]
+    epx, epy, epz = p_d[0] - position[0], p_d[1] - position[1], p_d[2] - position[2]
+    error = record[_REC_ERROR:_REC_ERROR + 6]
+    error[0] = r00 * epx + r10 * epy + r20 * epz
+    error[1] = r01 * epx + r11 * epy + r21 * epz
+    error[2] = r02 * epx + r12 * epy + r22 * epz
+    error[3] = scale * ex
+    error[4] = scale * ey
+    error[5] = scale * ez
+    vx, vy, vz = linear_velocity[0], linear_velocity[1], linear_velocity[2]
+    wx, wy, wz = angular_velocity[0], angular_velocity[1], angular_velocity[2]
+    t0, t1, t2 = r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz
+    t3, t4, t5 = r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz, r02 * wx + r12 * wy + r22 * wz
+
+    # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
+    ox, oy, oz = omega[0], omega[1], omega[2]
+    if omega_world:
+        ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
+                      r02 * ox + r12 * oy + r22 * oz)
+    k = record[_REC_STIFFNESS:_REC_STIFFNESS + 6]
+    if variable_stiffness:
+        k_ps, k_os = gains[_P_K_PS], gains[_P_K_OS]
+        k[0] = _min(k_ps * abs(nu), gains[_P_K_MAX])  # Eq. 31: stiff only along the commanded tangent, ∝ speed
+        k[1] = 0.0  # Eq. 31: compliant laterally
+        k[2] = 0.0
+        k[3] = _min(k_os * abs(ox), gains[_P_K_MAX + 3])  # Eq. 33: stiff only about the commanded axes (Eq. 32)
+        k[4] = _min(k_os * abs(oy), gains[_P_K_MAX + 4])
+        k[5] = _min(k_os * abs(oz), gains[_P_K_MAX + 5])
+    else:
+        k[:] = gains[_P_K_MAX:_P_K_MAX + 6]
+    if velocity_feedforward:  # damp the error to the commanded twist (ν e_x, ω_o)
+        t0, t3, t4, t5 = t0 - nu, t3 - ox, t4 - oy, t5 - oz
+
+    # critical damping with a floor where the stiffness vanishes (inertia: diag(Tᵀ Λ T) or the nominal one);
+    # Eqs. 29-30 in the object frame: K e - D xdot_o
+    record[_REC_INERTIA:_REC_INERTIA + 6] = inertia
+    two_zeta = gains[_P_TWO_ZETA]
+    damping = record[_REC_DAMPING:_REC_DAMPING + 6]
+    for i in range(6):
+        damping[i] = _max(two_zeta * math.sqrt(k[i] * inertia[i]), gains[_P_D_MIN + i])
+    wrench_imp = record[_REC_WRENCH_IMPEDANCE:_REC_WRENCH_IMPEDANCE + 6]
+    wrench_imp[0] = k[0] * error[0] - damping[0] * t0
+    wrench_imp[1] = k[1] * error[1] - damping[1] * t1
+    wrench_imp[2] = k[2] * error[2] - damping[2] * t2
+    wrench_imp[3] = k[3] * error[3] - damping[3] * t3
+    wrench_imp[4] = k[4] * error[4] - damping[4] * t4
+    wrench_imp[5] = k[5] * error[5] - damping[5] * t5
+
+    # Eqs. 34-35: force feedback on the contact wrench (sensor minus tool weight, tool frame)
+    contact = record[_REC_CONTACT:_REC_CONTACT + 6]
+    contact[:] = wrench
+    if tool_weight:
+        gx, gy, gz = gains[_P_TOOL_WEIGHT], gains[_P_TOOL_WEIGHT + 1], gains[_P_TOOL_WEIGHT + 2]
+        fx = r00 * gx + r10 * gy + r20 * gz
+        fy = r01 * gx + r11 * gy + r21 * gz
+        fz = r02 * gx + r12 * gy + r22 * gz
+        cx, cy, cz = gains[_P_TOOL_COM], gains[_P_TOOL_COM + 1], gains[_P_TOOL_COM + 2]
+        contact[0] = wrench[0] - fx
+        contact[1] = wrench[1] - fy
+        contact[2] = wrench[2] - fz
+        contact[3] = wrench[3] - (cy * fz - cz * fy)
+        contact[4] = wrench[4] - (cz * fx - cx * fz)
+        contact[5] = wrench[5] - (cx * fy - cy * fx)
+    # f = -contact is the wrench the tool exerts on the environment: f_a = K_f (f_d - f)
+    wrench_fb = record[_REC_WRENCH_FEEDBACK:_REC_WRENCH_FEEDBACK + 6]
+    a0, a1, a2 = wrench_imp[0], wrench_imp[1], wrench_imp[2]
+    b0, b1, b2 = wrench_imp[3], wrench_imp[4], wrench_imp[5]
+    if feedback:
+        for i in range(6):
+            wrench_fb[i] = gains[_P_K_FF + i] * (gains[_P_W_D + i] + contact[i])
+        a0, a1, a2 = a0 + wrench_fb[0], a1 + wrench_fb[1], a2 + wrench_fb[2]
+        b0, b1, b2 = b0 + wrench_fb[3], b1 + wrench_fb[4], b2 + wrench_fb[5]
+    else:
+        wrench_fb[:] = 0.0
+
+    # Eq. 36: tangential dither along ±x of the object frame (dither: on, κ > 0 and ν ≠ 0)
+    dither_force = 0.0
+    if dither and nu != 0.0:
+        if dither_tangential:
+            magnitude = abs(error[0])  # |a · e_p|
+        else:
+            magnitude = math.sqrt(epx * epx + epy * epy + epz * epz)  # |e_p|
+        dither_force = math.copysign(gains[_P_KAPPA] * magnitude * (math.sin(step * math.pi / 4.0) + 1.0), nu)
+        a0 += dither_force
+    record[_REC_DITHER] = dither_force
+
+    # F = T wrench_o in the world frame, plus the null-space term s
+    wrench_s[0] = (r00 * a0 + r01 * a1 + r02 * a2) + s[0]
+    wrench_s[1] = (r10 * a0 + r11 * a1 + r12 * a2) + s[1]
+    wrench_s[2] = (r20 * a0 + r21 * a1 + r22 * a2) + s[2]
+    wrench_s[3] = (r00 * b0 + r01 * b1 + r02 * b2) + s[3]
+    wrench_s[4] = (r10 * b0 + r11 * b1 + r12 * b2) + s[4]
+    wrench_s[5] = (r20 * b0 + r21 * b1 + r22 * b2) + s[5]
+
+
+@kernel
+def _limited_torque(jt_wrench, gravity, y_n, q, mass_matrix_sum, limits, max_step, tau_prev, have_prev, record):
+    """Eq. 28's torque ``Jᵀ (F + s) + g - y_n``, tested finite, then rate-limited and saturated.
+
+    ``jt_wrench = Jᵀ (F + s)`` (numpy), ``y_n = K_n θ̇``.  The torque before and after the limits and the two
+    flags go to ``record`` (``_REC_*``), the limited torque to ``tau_prev`` too (the next step's reference; with
+    ``have_prev`` False it starts from the saturated gravity torque).  Returns False, writing only
+    ``record``'s ``tau_desired``, if the torque, ``q``, the contact wrench in ``record`` or ``mass_matrix_sum`` is
+    not finite.
+    """
+    n = limits.size
+    tau_desired = record[_REC_TAU_DESIRED:_REC_TAU_DESIRED + n]
+    finite = math.isfinite(mass_matrix_sum)
+    for i in range(n):
+        tau_desired[i] = jt_wrench[i] + gravity[i] - y_n[i]
+        finite = finite and math.isfinite(tau_desired[i]) and math.isfinite(q[i])
+    for i in range(6):
+        finite = finite and math.isfinite(record[_REC_CONTACT + i])
+    if not finite:
+        return False
+
+    # rate limit against the previous command, then saturation (both hold afterwards)
+    if not have_prev:
+        for i in range(n):
+            tau_prev[i] = _min(_max(gravity[i], -limits[i]), limits[i])
+    tau = record[_REC_TAU_DESIRED + n:_REC_TAU_DESIRED + 2 * n]
+    rate_limited = False
+    saturated = False
+    for i in range(n):
+        rated = _min(_max(tau_desired[i], tau_prev[i] - max_step), tau_prev[i] + max_step)
+        tau[i] = _min(_max(rated, -limits[i]), limits[i])
+        rate_limited = rate_limited or rated != tau_desired[i]
+        saturated = saturated or tau[i] != rated
+        tau_prev[i] = tau[i]
+    record[_REC_SATURATED] = 1.0 if saturated else 0.0
+    record[_REC_RATE_LIMITED] = 1.0 if rate_limited else 0.0
+    return True
+
+
 class AICLog:
     """What the controller computed in its last step (for logging and plots).
 
     Object-frame quantities have the axis order ``(x, y, z, rx, ry, rz)``.  The wrenches are stored in the object
     frame (cheap to log at 1 kHz); the ``*_world`` properties rotate them to the world frame, ``(f, m)``.  The
-    controller keeps the numbers it computed; each array attribute is built when it is read.
+    controller keeps the numbers it computed in one array per step (the kernels' output, never written again);
+    each array attribute is a new copy of its part, built when it is read.
 
     Attributes
     ----------
@@ -261,21 +486,52 @@ class AICLog:
         A joint hit its torque limit / the torque-rate limit.
     """
 
-    __slots__ = ("step", "_rotation", "_vectors", "dither_force", "tau_desired", "tau", "saturated", "rate_limited")
-    _NAMES = ("stiffness", "damping", "inertia", "error", "wrench_impedance", "wrench_feedback", "contact_wrench")
+    __slots__ = ("step", "_record")
 
     def __init__(self, step, rotation, stiffness, damping, inertia, error, wrench_impedance, wrench_feedback,
                  dither_force, contact_wrench, tau_desired, tau, saturated, rate_limited):
         self.step = step
-        self._rotation = rotation  # (3, 3) array or 9 floats, row-major
-        self._vectors = (stiffness, damping, inertia, error, wrench_impedance, wrench_feedback, contact_wrench)
-        self.dither_force = dither_force
-        self.tau_desired, self.tau = tau_desired, tau
-        self.saturated, self.rate_limited = saturated, rate_limited
+        self._record = np.concatenate([
+            np.asarray(rotation, dtype=float).reshape(9), np.asarray(stiffness, dtype=float).reshape(6),
+            np.asarray(damping, dtype=float).reshape(6), np.asarray(inertia, dtype=float).reshape(6),
+            np.asarray(error, dtype=float).reshape(6), np.asarray(wrench_impedance, dtype=float).reshape(6),
+            np.asarray(wrench_feedback, dtype=float).reshape(6), np.asarray(contact_wrench, dtype=float).reshape(6),
+            [float(dither_force), float(bool(saturated)), float(bool(rate_limited))],
+            np.asarray(tau_desired, dtype=float).reshape(-1), np.asarray(tau, dtype=float).reshape(-1)])
+
+    @classmethod
+    def _of_record(cls, step, record):
+        """The log of step ``step`` over a record laid out as ``_REC_*`` (not copied: it must not change later)."""
+        log = cls.__new__(cls)
+        log.step = step
+        log._record = record
+        return log
 
     @property
     def rotation(self) -> np.ndarray:
-        return np.asarray(self._rotation, dtype=float).reshape(3, 3)
+        return self._record[_REC_ROTATION:_REC_ROTATION + 9].reshape(3, 3).copy()
+
+    @property
+    def dither_force(self) -> float:
+        return float(self._record[_REC_DITHER])
+
+    @property
+    def saturated(self) -> bool:
+        return self._record[_REC_SATURATED] != 0.0
+
+    @property
+    def rate_limited(self) -> bool:
+        return self._record[_REC_RATE_LIMITED] != 0.0
+
+    @property
+    def tau_desired(self) -> np.ndarray:
+        n = (self._record.size - _REC_TAU_DESIRED) // 2
+        return self._record[_REC_TAU_DESIRED:_REC_TAU_DESIRED + n].copy()
+
+    @property
+    def tau(self) -> np.ndarray:
+        n = (self._record.size - _REC_TAU_DESIRED) // 2
+        return self._record[_REC_TAU_DESIRED + n:].copy()
 
     def _world(self, wrench_o):
         wrench_o = np.asarray(wrench_o, dtype=float)
@@ -297,12 +553,14 @@ class AICLog:
         return np.concatenate([self.dither_force * self.rotation[:, 0], np.zeros(3)])
 
 
-def _log_vector(index):
-    return property(lambda self: np.array(self._vectors[index], dtype=float))
+def _log_vector(offset):
+    return property(lambda self: self._record[offset:offset + 6].copy())
 
 
-for _i, _name in enumerate(AICLog._NAMES):
-    setattr(AICLog, _name, _log_vector(_i))
+for _name, _offset in (("stiffness", _REC_STIFFNESS), ("damping", _REC_DAMPING), ("inertia", _REC_INERTIA),
+                       ("error", _REC_ERROR), ("wrench_impedance", _REC_WRENCH_IMPEDANCE),
+                       ("wrench_feedback", _REC_WRENCH_FEEDBACK), ("contact_wrench", _REC_CONTACT)):
+    setattr(AICLog, _name, _log_vector(_offset))
 
 
 _ZERO3 = np.zeros(3)
@@ -343,29 +601,32 @@ class AdaptiveImpedanceController:
             raise ValueError(f"k_n has shape {np.shape(params.k_n)}, expected a scalar or {limits.shape}")
         self.params = params
         self.torque_limits = limits
-        self._neg_limits = -limits
         self.dt = dt
         self.n = limits.size
         self._max_step = params.torque_rate_limit * dt
         self._k_max = np.concatenate([params.k_p_max, params.k_o_max])
         self._k_max_list = self._k_max.tolist()  # the same bounds as Python floats for the scalar Eqs. 31-33
-        self._d_min = np.concatenate([params.d_p_min, params.d_o_min])
-        self._k_ff = np.concatenate([params.k_f, params.k_m])
-        self._w_d = np.concatenate([params.f_d, params.m_d])
         self._lambda2_eye = params.jacobian_damping ** 2 * np.eye(6)
-        self._two_zeta = 2.0 * params.damping_ratio
-        self._tool_weight = params.tool_mass * params.gravity
-        # the same as Python floats for the scalar per-step code
-        self._d_min_list = self._d_min.tolist()
-        self._k_ff_list = self._k_ff.tolist()
-        self._w_d_list = self._w_d.tolist()
-        self._feedback = bool(np.any(self._k_ff != 0.0))
-        self._nominal_list = params.nominal_inertia.tolist()
-        self._tool_weight_list = self._tool_weight.tolist()
-        self._tool_com_list = params.tool_com.tolist()
-        self._limits_list = limits.tolist()
+        # the constant gains of the kernels, one array (offsets _P_*)
+        gains = np.zeros(_P_SIZE)
+        gains[_P_K_PS], gains[_P_K_OS] = params.k_ps, params.k_os
+        gains[_P_K_MAX:_P_K_MAX + 6] = self._k_max
+        gains[_P_D_MIN:_P_D_MIN + 6] = np.concatenate([params.d_p_min, params.d_o_min])
+        gains[_P_K_FF:_P_K_FF + 6] = np.concatenate([params.k_f, params.k_m])
+        gains[_P_W_D:_P_W_D + 6] = np.concatenate([params.f_d, params.m_d])
+        gains[_P_TWO_ZETA] = 2.0 * params.damping_ratio
+        gains[_P_TOOL_WEIGHT:_P_TOOL_WEIGHT + 3] = params.tool_mass * params.gravity
+        gains[_P_TOOL_COM:_P_TOOL_COM + 3] = params.tool_com
+        gains[_P_KAPPA] = params.kappa
+        self._gains = gains
+        self._feedback = bool(np.any(gains[_P_K_FF:_P_K_FF + 6] != 0.0))
+        self._dither = params.dither and params.kappa > 0.0
+        self._nominal = params.nominal_inertia.copy()
         self._eye6 = np.eye(6)
         self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
+        self._rotation = np.empty(9)  # R_o of the steps that refresh the task inertia
+        self._wrench_s = np.empty(6)  # the world-frame wrench (plus the null-space term) handed to Jᵀ
+        self._tau_prev = np.empty(self.n)  # the previous command (the rate limit's reference)
         self.reset()
 
     def reset(self, tau_prev=None) -> None:
@@ -386,8 +647,8 @@ class AdaptiveImpedanceController:
             tau_prev = np.asarray(tau_prev, dtype=float)
             if tau_prev.shape != (self.n,) or not np.all(np.isfinite(tau_prev)):
                 raise ValueError(f"tau_prev must be a finite array of shape ({self.n},), got {tau_prev!r}")
-            tau_prev = tau_prev.tolist()
-        self._tau_prev = tau_prev  # Python floats (the rate limit's hot path)
+            self._tau_prev[:] = tau_prev
+        self._have_prev = tau_prev is not None
         self._k = 0
         self._lambda = None
         self._inertia = None
@@ -413,13 +674,6 @@ class AdaptiveImpedanceController:
         if not self.params.variable_stiffness:
             return self._k_max.copy()
         return self._variable_stiffness(nu, np.asarray(omega_o, dtype=float))
-
-    def _scalar_stiffness(self, nu, wx, wy, wz) -> list:
-        """Eqs. 31-33 on Python floats (the per-step path)."""
-        P = self.params
-        kp_max_x, _, _, ko_max_x, ko_max_y, ko_max_z = self._k_max_list
-        return [min(P.k_ps * abs(nu), kp_max_x), 0.0, 0.0, min(P.k_os * abs(wx), ko_max_x),
-                min(P.k_os * abs(wy), ko_max_y), min(P.k_os * abs(wz), ko_max_z)]
 
     def _variable_stiffness(self, nu, omega_o: np.ndarray) -> np.ndarray:
         """Eqs. 31-33 on Python scalars (a handful of numbers: cheaper than numpy calls)."""
@@ -468,6 +722,7 @@ class AdaptiveImpedanceController:
         p_d = _as3(p_d, 3)
         q_d = _as3(q_d, 4)
         omega = _as3(omega, 3)
+        nu = float(nu)
         if p_d.shape != (3,) or q_d.shape != (4,) or omega.shape != (3,):
             raise ValueError(f"p_d, q_d, omega must have shapes (3,), (4,), (3,), got "
                              f"{p_d.shape}, {q_d.shape}, {omega.shape}")
@@ -477,60 +732,18 @@ class AdaptiveImpedanceController:
         if J.shape != (6, self.n):
             raise ValueError(f"state.jacobian has shape {J.shape}, expected (6, {self.n})")
 
-        # Per-call overhead dominates at this size: every 3- and 6-vector is handled as Python floats, and numpy
-        # is used only for the products with the (6, n) Jacobian and the task inertia.
-        # object frame R_o from the TCP quaternion (w, x, y, z)
-        w, x, y, z = state.quaternion.tolist()
-        r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-        r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-        r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-
-        # orientation error e_q = 2 log(q̄ * q_d), a rotation vector in the object (body) frame (Eq. 30)
-        dw, dx, dy, dz = q_d.tolist()
-        ew = w * dw + x * dx + y * dy + z * dz
-        ex = w * dx - x * dw - y * dz + z * dy
-        ey = w * dy + x * dz - y * dw - z * dx
-        ez = w * dz - x * dy + y * dx - z * dw
-        if ew < 0.0:  # q and -q are the same rotation: take the short way
-            ew, ex, ey, ez = -ew, -ex, -ey, -ez
-        norm_u = math.sqrt(ex * ex + ey * ey + ez * ez)
-        scale = 2.0 * math.atan2(norm_u, ew) / norm_u if norm_u > 1e-12 else 2.0 / max(ew, 1e-300)
-
-        # position error e_p = p_d - p (world frame); errors and twist in the object frame:
-        # e = [R_oᵀ e_p, e_q], xdot_o = [R_oᵀ ṗ; R_oᵀ ω]
-        px, py, pz = state.position.tolist()
-        pdx, pdy, pdz = p_d.tolist()
-        epx, epy, epz = pdx - px, pdy - py, pdz - pz
-        error = [r00 * epx + r10 * epy + r20 * epz, r01 * epx + r11 * epy + r21 * epz,
-                 r02 * epx + r12 * epy + r22 * epz, scale * ex, scale * ey, scale * ez]
-        vx, vy, vz = state.linear_velocity.tolist()
-        wx, wy, wz = state.angular_velocity.tolist()
-        twist_o = [r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz,
-                   r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz, r02 * wx + r12 * wy + r22 * wz]
-
-        # Eqs. 31-33: variable stiffness (omega_o = omega in the body frame, R_oᵀ omega for a world-frame omega)
-        ox, oy, oz = omega.tolist()
-        if omega_frame == "world":
-            ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
-                          r02 * ox + r12 * oy + r22 * oz)
-        if P.variable_stiffness:
-            k = self._scalar_stiffness(nu, ox, oy, oz)
-        else:
-            k = self._k_max_list
-        if P.velocity_feedforward:  # damp the error to the commanded twist (ν e_x, ω_o)
-            twist_o = [twist_o[0] - nu, twist_o[1], twist_o[2], twist_o[3] - ox, twist_o[4] - oy, twist_o[5] - oz]
-
         # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia; refreshed every
         # inertia_update_period steps, the only steps that read state.mass_matrix (a simulator may compute it
         # on demand)
-        M = None
-        rotation = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
-        if self._inertia is None or self._k % P.inertia_update_period == 0:
+        refresh = self._k % P.inertia_update_period == 0
+        mass_matrix_sum = 0.0
+        if self._inertia is None or refresh:
             M = state.mass_matrix
             if M is None:
-                self._inertia = self._nominal_list
+                self._inertia = self._nominal
             else:
-                Rm = np.array(rotation).reshape(3, 3)
+                _object_frame(state.quaternion, self._rotation)
+                Rm = self._rotation.reshape(3, 3)
                 # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame (Cholesky solve, then one LU inverse), and its
                 # object-frame diagonal diag(Tᵀ Λ T), both kept for inertia_update_period steps
                 _, x_sol, info = dposv(M, J.T)
@@ -541,88 +754,41 @@ class AdaptiveImpedanceController:
                     raise ValueError("state.mass_matrix or state.jacobian is singular")
                 L = self._lambda
                 diagonal = np.concatenate([(Rm * L[:3, :3].dot(Rm)).sum(axis=0), (Rm * L[3:, 3:].dot(Rm)).sum(axis=0)])
-                self._inertia = [max(v, 0.0) for v in diagonal.tolist()]
-        inertia = self._inertia
-        # critical damping with a floor where the stiffness vanishes; Eqs. 29-30 in the object frame: K e - D xdot_o
-        two_zeta = self._two_zeta
-        damping = [max(two_zeta * math.sqrt(ki * li), di) for ki, li, di in zip(k, inertia, self._d_min_list)]
-        wrench_imp_o = [ki * ei - di * vi for ki, ei, di, vi in zip(k, error, damping, twist_o)]
-
-        # Eqs. 34-35: force feedback on the contact wrench (sensor minus tool weight, tool frame)
-        contact = state.wrench.tolist()
-        if P.tool_mass > 0.0:
-            gx, gy, gz = self._tool_weight_list
-            fx = r00 * gx + r10 * gy + r20 * gz
-            fy = r01 * gx + r11 * gy + r21 * gz
-            fz = r02 * gx + r12 * gy + r22 * gz
-            cx, cy, cz = self._tool_com_list
-            contact = [contact[0] - fx, contact[1] - fy, contact[2] - fz, contact[3] - (cy * fz - cz * fy),
-                       contact[4] - (cz * fx - cx * fz), contact[5] - (cx * fy - cy * fx)]
-        # f = -contact is the wrench the tool exerts on the environment: f_a = K_f (f_d - f)
-        if self._feedback:
-            wrench_fb_o = [kf * (wd + c) for kf, wd, c in zip(self._k_ff_list, self._w_d_list, contact)]
-            wrench_o = [a + b for a, b in zip(wrench_imp_o, wrench_fb_o)]
-        else:
-            wrench_fb_o = [0.0] * 6
-            wrench_o = list(wrench_imp_o)
-
-        # Eq. 36: tangential dither along ±x of the object frame
-        dither_force = 0.0
-        if P.dither and P.kappa > 0.0 and nu != 0.0:
-            if P.dither_error == "tangential":
-                magnitude = abs(error[0])  # |a · e_p|
-            else:
-                magnitude = math.sqrt(epx * epx + epy * epy + epz * epz)  # |e_p|
-            dither_force = math.copysign(P.kappa * magnitude * (math.sin(self._k * math.pi / 4.0) + 1.0), nu)
-            wrench_o[0] += dither_force
+                self._inertia = np.array([max(v, 0.0) for v in diagonal.tolist()])
+                mass_matrix_sum = M.ravel().dot(self._ones_nn)  # the M read in this step (a finiteness test)
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
         y_n = P.k_n * state.dq
         # s = (J Jᵀ + λ² I)⁻¹ J y_n, so that Jᵀ s = J⁺J y_n; the 6x6 inverse (one LU, LAPACK dgesv) is refreshed
         # with the task inertia, every inertia_update_period steps
-        if self._a_inv is None or self._k % P.inertia_update_period == 0:
+        if self._a_inv is None or refresh:
             _, _, self._a_inv, info = dgesv(J.dot(J.T) + self._lambda2_eye, self._eye6)
             if info != 0:
                 self._a_inv = None
                 state.check_finite()
                 raise ValueError("state.jacobian gives a singular damped least-squares system")
-        s0, s1, s2, s3, s4, s5 = self._a_inv.dot(J.dot(y_n)).tolist()
-        # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇, with F = T wrench_o rotated to the world frame
-        a0, a1, a2, b0, b1, b2 = wrench_o
-        wrench_s = np.array(((r00 * a0 + r01 * a1 + r02 * a2) + s0, (r10 * a0 + r11 * a1 + r12 * a2) + s1,
-                             (r20 * a0 + r21 * a1 + r22 * a2) + s2, (r00 * b0 + r01 * b1 + r02 * b2) + s3,
-                             (r10 * b0 + r11 * b1 + r12 * b2) + s4, (r20 * b0 + r21 * b1 + r22 * b2) + s5))
-        tau_desired = J.T.dot(wrench_s) + state.gravity - y_n
+        s = self._a_inv.dot(J.dot(y_n))
 
-        # one finiteness test of the result and of the state fields it may not see (sums of Python floats)
-        tau_list = tau_desired.tolist()
-        check = sum(tau_list) + sum(state.q.tolist()) + sum(contact)
-        if M is not None:
-            check += M.ravel().dot(self._ones_nn)  # the M read in this step
-        if not math.isfinite(check):
+        # Eqs. 29-36 in the object frame (kernel): errors, stiffness, damping, force feedback, dither, and the
+        # wrench F = T wrench_o rotated to the world frame plus s, into this step's record
+        record = np.empty(_REC_SIZE + 2 * self.n)
+        wrench_s = self._wrench_s
+        _object_frame_wrench(state.quaternion, state.position, state.linear_velocity, state.angular_velocity,
+                             state.wrench, p_d, q_d, nu, omega, omega_frame == "world", s, self._inertia,
+                             self._gains, P.variable_stiffness, P.velocity_feedforward, P.tool_mass > 0.0,
+                             self._feedback, self._dither, P.dither_error == "tangential", self._k, record, wrench_s)
+        # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇; tested finite, rate-limited and saturated (kernel)
+        if not _limited_torque(J.T.dot(wrench_s), state.gravity, y_n, state.q, mass_matrix_sum, self.torque_limits,
+                               self._max_step, self._tau_prev, self._have_prev, record):
             state.check_finite()
             for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):
                 if not np.all(np.isfinite(value)):
                     raise ValueError(f"command {name} contains NaN or inf")
             raise ValueError("the controller produced a non-finite torque from a finite state")
-
-        # rate limit against the previous command, then saturation (both hold afterwards), on Python floats
-        limits = self._limits_list
-        prev = self._tau_prev
-        if prev is None:
-            prev = [min(max(g, -l), l) for g, l in zip(state.gravity.tolist(), limits)]
-        step = self._max_step
-        rated = [min(max(t, a - step), a + step) for t, a in zip(tau_list, prev)]
-        tau_sat = [min(max(t, -l), l) for t, l in zip(rated, limits)]
-        rate_limited = rated != tau_list
-        saturated = tau_sat != rated
-        self._tau_prev = tau_sat
-        tau = np.array(tau_sat)
-
-        self.last = AICLog(self._k, rotation, k, damping, inertia, error, wrench_imp_o, wrench_fb_o, dither_force,
-                           contact, tau_desired, tau, saturated, rate_limited)
+        self._have_prev = True
+        self.last = AICLog._of_record(self._k, record)
         self._k += 1
-        return tau.copy()
+        return record[_REC_TAU_DESIRED + self.n:].copy()
 
 
 def _as3(value, n):
