@@ -245,7 +245,8 @@ _REC_RATE_LIMITED = 53
 _REC_TAU_DESIRED = 54  # n, then tau, n
 _REC_SIZE = 54  # + 2 n
 
-# the controller's constant gains (one float64 array built from AICParameters): offsets of its parts
+# the controller's constants (one float64 array built from AICParameters): offsets of its parts; the switches are
+# 1.0 or 0.0 (one array argument is cheaper to hand to a kernel than six booleans)
 _P_K_PS = 0
 _P_K_OS = 1
 _P_K_MAX = 2  # 6: k_p_max, k_o_max
@@ -256,7 +257,13 @@ _P_TWO_ZETA = 26
 _P_TOOL_WEIGHT = 27  # 3, world frame
 _P_TOOL_COM = 30  # 3, tool frame
 _P_KAPPA = 33
-_P_SIZE = 34
+_P_VARIABLE_STIFFNESS = 34  # switches: Eqs. 31-33 (else the constant k_max)
+_P_VELOCITY_FEEDFORWARD = 35  # damp the error to the commanded twist
+_P_TOOL = 36  # remove the tool's weight from the sensor wrench (tool_mass > 0)
+_P_FEEDBACK = 37  # Eqs. 34-35 (a non-zero k_f or k_m)
+_P_DITHER = 38  # Eq. 36 (dither on and κ > 0)
+_P_DITHER_TANGENTIAL = 39  # dither amplitude from |a · e_p| (else |e_p|)
+_P_SIZE = 40
 
 
 @kernel
@@ -287,10 +294,29 @@ def _object_frame(quaternion, rotation):
 
 
 @kernel
+def _task_inertia_diagonal(rotation, task_inertia, lr_p, lr_o, out):
+    """``max(diag(Tᵀ Λ T), 0)`` into ``out`` (6), given ``lr_p = Λ_pp R_o`` and ``lr_o = Λ_oo R_o`` (numpy).
+
+    ``rotation`` is ``R_o`` (9, row-major).  Returns False, writing nothing, if ``Λ`` (``task_inertia``) is not
+    finite.
+    """
+    for i in range(6):
+        for j in range(6):
+            if not math.isfinite(task_inertia[i, j]):
+                return False
+    for j in range(3):  # column j of R_o · (Λ R_o), summed over the rows: (R_oᵀ Λ R_o)_jj
+        out[j] = _max(rotation[j] * lr_p[0, j] + rotation[3 + j] * lr_p[1, j] + rotation[6 + j] * lr_p[2, j], 0.0)
+        out[3 + j] = _max(rotation[j] * lr_o[0, j] + rotation[3 + j] * lr_o[1, j] + rotation[6 + j] * lr_o[2, j],
+                          0.0)
+    return True
+
+
+@kernel
 def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity, wrench, p_d, q_d, nu, omega,
-                         omega_world, s, inertia, gains, variable_stiffness, velocity_feedforward, tool_weight,
-                         feedback, dither, dither_tangential, step, record, wrench_s):
-    """Eqs. 29-36 of one step: the object-frame quantities into ``record`` (``_REC_*``), the wrench to ``wrench_s``.
+                         omega_world, s, inertia, gains, step, record, wrench_s):
+    """Eqs. 29-36 of step ``step``: the object-frame quantities into ``record`` (``_REC_*``), the wrench to ``wrench_s``.
+
+    ``gains`` holds the constants and switches (``_P_*``), ``inertia`` the object-frame task inertia.
 
     ``wrench_s`` receives ``T wrench_o + s``: the commanded wrench rotated to the world frame plus the null-space
     term ``s = (J Jᵀ + λ² I)⁻¹ J y_n`` (computed by the caller), ready for ``Jᵀ``.
@@ -334,7 +360,7 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
         ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
                       r02 * ox + r12 * oy + r22 * oz)
     k = record[_REC_STIFFNESS:_REC_STIFFNESS + 6]
-    if variable_stiffness:
+    if gains[_P_VARIABLE_STIFFNESS] != 0.0:
         k_ps, k_os = gains[_P_K_PS], gains[_P_K_OS]
         k[0] = _min(k_ps * abs(nu), gains[_P_K_MAX])  # Eq. 31: stiff only along the commanded tangent, ∝ speed
         k[1] = 0.0  # Eq. 31: compliant laterally
@@ -344,7 +370,7 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
         k[5] = _min(k_os * abs(oz), gains[_P_K_MAX + 5])
     else:
         k[:] = gains[_P_K_MAX:_P_K_MAX + 6]
-    if velocity_feedforward:  # damp the error to the commanded twist (ν e_x, ω_o)
+    if gains[_P_VELOCITY_FEEDFORWARD] != 0.0:  # damp the error to the commanded twist (ν e_x, ω_o)
         t0, t3, t4, t5 = t0 - nu, t3 - ox, t4 - oy, t5 - oz
 
     # critical damping with a floor where the stiffness vanishes (inertia: diag(Tᵀ Λ T) or the nominal one);
@@ -365,7 +391,7 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
     # Eqs. 34-35: force feedback on the contact wrench (sensor minus tool weight, tool frame)
     contact = record[_REC_CONTACT:_REC_CONTACT + 6]
     contact[:] = wrench
-    if tool_weight:
+    if gains[_P_TOOL] != 0.0:
         gx, gy, gz = gains[_P_TOOL_WEIGHT], gains[_P_TOOL_WEIGHT + 1], gains[_P_TOOL_WEIGHT + 2]
         fx = r00 * gx + r10 * gy + r20 * gz
         fy = r01 * gx + r11 * gy + r21 * gz
@@ -381,7 +407,7 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
     wrench_fb = record[_REC_WRENCH_FEEDBACK:_REC_WRENCH_FEEDBACK + 6]
     a0, a1, a2 = wrench_imp[0], wrench_imp[1], wrench_imp[2]
     b0, b1, b2 = wrench_imp[3], wrench_imp[4], wrench_imp[5]
-    if feedback:
+    if gains[_P_FEEDBACK] != 0.0:
         for i in range(6):
             wrench_fb[i] = gains[_P_K_FF + i] * (gains[_P_W_D + i] + contact[i])
         a0, a1, a2 = a0 + wrench_fb[0], a1 + wrench_fb[1], a2 + wrench_fb[2]
@@ -391,8 +417,8 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
 
     # Eq. 36: tangential dither along ±x of the object frame (dither: on, κ > 0 and ν ≠ 0)
     dither_force = 0.0
-    if dither and nu != 0.0:
-        if dither_tangential:
+    if gains[_P_DITHER] != 0.0 and nu != 0.0:
+        if gains[_P_DITHER_TANGENTIAL] != 0.0:
             magnitude = abs(error[0])  # |a · e_p|
         else:
             magnitude = math.sqrt(epx * epx + epy * epy + epz * epz)  # |e_p|
@@ -618,10 +644,15 @@ class AdaptiveImpedanceController:
         gains[_P_TOOL_WEIGHT:_P_TOOL_WEIGHT + 3] = params.tool_mass * params.gravity
         gains[_P_TOOL_COM:_P_TOOL_COM + 3] = params.tool_com
         gains[_P_KAPPA] = params.kappa
+        gains[_P_VARIABLE_STIFFNESS] = params.variable_stiffness
+        gains[_P_VELOCITY_FEEDFORWARD] = params.velocity_feedforward
+        gains[_P_TOOL] = params.tool_mass > 0.0
+        gains[_P_FEEDBACK] = np.any(gains[_P_K_FF:_P_K_FF + 6] != 0.0)
+        gains[_P_DITHER] = params.dither and params.kappa > 0.0
+        gains[_P_DITHER_TANGENTIAL] = params.dither_error == "tangential"
         self._gains = gains
-        self._feedback = bool(np.any(gains[_P_K_FF:_P_K_FF + 6] != 0.0))
-        self._dither = params.dither and params.kappa > 0.0
         self._nominal = params.nominal_inertia.copy()
+        self._task_inertia = np.empty(6)  # diag(Tᵀ Λ T), refreshed in place
         self._eye6 = np.eye(6)
         self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
         self._rotation = np.empty(9)  # R_o of the steps that refresh the task inertia
@@ -749,12 +780,12 @@ class AdaptiveImpedanceController:
                 _, x_sol, info = dposv(M, J.T)
                 if info == 0:
                     _, _, self._lambda, info = dgesv(J.dot(x_sol), self._eye6)
-                if info != 0 or not math.isfinite(float(self._lambda.sum())):
+                L = self._lambda
+                if info != 0 or not _task_inertia_diagonal(self._rotation, L, L[:3, :3].dot(Rm), L[3:, 3:].dot(Rm),
+                                                           self._task_inertia):
                     state.check_finite()
                     raise ValueError("state.mass_matrix or state.jacobian is singular")
-                L = self._lambda
-                diagonal = np.concatenate([(Rm * L[:3, :3].dot(Rm)).sum(axis=0), (Rm * L[3:, 3:].dot(Rm)).sum(axis=0)])
-                self._inertia = np.array([max(v, 0.0) for v in diagonal.tolist()])
+                self._inertia = self._task_inertia
                 mass_matrix_sum = M.ravel().dot(self._ones_nn)  # the M read in this step (a finiteness test)
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
@@ -775,8 +806,7 @@ class AdaptiveImpedanceController:
         wrench_s = self._wrench_s
         _object_frame_wrench(state.quaternion, state.position, state.linear_velocity, state.angular_velocity,
                              state.wrench, p_d, q_d, nu, omega, omega_frame == "world", s, self._inertia,
-                             self._gains, P.variable_stiffness, P.velocity_feedforward, P.tool_mass > 0.0,
-                             self._feedback, self._dither, P.dither_error == "tangential", self._k, record, wrench_s)
+                             self._gains, self._k, record, wrench_s)
         # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇; tested finite, rate-limited and saturated (kernel)
         if not _limited_torque(J.T.dot(wrench_s), state.gravity, y_n, state.q, mass_matrix_sum, self.torque_limits,
                                self._max_step, self._tau_prev, self._have_prev, record):
