@@ -556,3 +556,145 @@ def test_omega_frame_is_checked_in_constant_stiffness_mode_too():
     controller = AdaptiveImpedanceController(AICParameters(variable_stiffness=False), [87.0] * 4 + [12.0] * 3, 1e-3)
     with pytest.raises(ValueError, match="omega_frame"):
         controller.torques(state, state.position, state.quaternion, 0.0, np.zeros(3), omega_frame="bdy")
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+
+def _random_gains(rng):
+    from pitrepro import control as C
+
+    gains = np.zeros(C._P_SIZE)
+    gains[C._P_K_PS], gains[C._P_K_OS] = rng.uniform(0, 2e5), rng.uniform(0, 100)
+    gains[C._P_K_MAX:C._P_K_MAX + 6] = rng.uniform(0, 3000, 6)
+    gains[C._P_D_MIN:C._P_D_MIN + 6] = rng.uniform(0, 60, 6)
+    gains[C._P_K_FF:C._P_K_FF + 6] = rng.uniform(0, 1, 6)
+    gains[C._P_W_D:C._P_W_D + 6] = rng.normal(size=6)
+    gains[C._P_TWO_ZETA] = rng.uniform(0, 3)
+    gains[C._P_TOOL_WEIGHT:C._P_TOOL_WEIGHT + 3] = rng.normal(size=3) * 5
+    gains[C._P_TOOL_COM:C._P_TOOL_COM + 3] = rng.normal(size=3) * 0.05
+    gains[C._P_KAPPA] = rng.uniform(0, 500)
+    for switch in (C._P_VARIABLE_STIFFNESS, C._P_VELOCITY_FEEDFORWARD, C._P_TOOL, C._P_FEEDBACK, C._P_DITHER,
+                   C._P_DITHER_TANGENTIAL):
+        gains[switch] = float(rng.integers(2))
+    return gains
+
+
+def test_kernel_object_frame_wrench_compiled_equals_python_bit_for_bit():
+    from pitrepro import control as C
+
+    rng = np.random.default_rng(11)
+    for i in range(400):
+        quaternion, q_d = Q.random(rng), Q.random(rng)
+        if i % 4 == 0:  # near the desired orientation (the small-angle branch of the log) and on the far side
+            q_d = (-1.0) ** i * Q.normalize(quaternion + rng.normal(size=4) * 10.0 ** rng.uniform(-16, -3))
+        vectors = [quaternion, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), rng.normal(size=6) * 10,
+                   rng.normal(size=3), q_d]
+        nu = 0.0 if i % 5 == 0 else rng.normal() * 0.05
+        omega, s, inertia = rng.normal(size=3), rng.normal(size=6), rng.uniform(0, 5, 6)
+        gains, step = _random_gains(rng), int(rng.integers(10000))
+        outputs = []
+        for function in (C._object_frame_wrench, C._object_frame_wrench.py_func):
+            record, wrench_s = np.full(C._REC_SIZE + 14, -1.0), np.full(6, -1.0)
+            function(*vectors, nu, omega, bool(i % 3 == 0), s, inertia, gains, step, record, wrench_s)
+            outputs.append((record[:C._REC_SATURATED], wrench_s))
+        assert outputs[0][0].tobytes() == outputs[1][0].tobytes()
+        assert outputs[0][1].tobytes() == outputs[1][1].tobytes()
+        assert np.all(outputs[0][0] != -1.0) or gains[C._P_DITHER] == 0.0  # every part written (but the flags)
+
+
+def test_kernel_limited_torque_compiled_equals_python_bit_for_bit():
+    from pitrepro import control as C
+
+    rng = np.random.default_rng(12)
+    n = 7
+    for i in range(400):
+        jt, gravity, y_n, q = (rng.normal(size=n) * 30 for _ in range(4))
+        limits = rng.uniform(5, 90, n)
+        have_prev = bool(i % 4)
+        prev = np.clip(gravity + rng.normal(size=n), -limits, limits)
+        bad = i % 7 == 0
+        if bad:  # a non-finite torque, q or contact wrench is reported, nothing limited
+            [jt, q][i % 2][rng.integers(n)] = np.nan
+        contact = rng.normal(size=6) if i % 11 else np.full(6, np.inf)
+        outputs = []
+        for function in (C._limited_torque, C._limited_torque.py_func):
+            record = np.zeros(C._REC_SIZE + 2 * n)
+            record[C._REC_CONTACT:C._REC_CONTACT + 6] = contact
+            tau_prev = prev.copy()
+            ok = function(jt, gravity, y_n, q, 0.0, limits, 1.0, tau_prev, have_prev, record)
+            outputs.append((ok, record.tobytes(), tau_prev.tobytes()))
+        assert outputs[0] == outputs[1]
+        ok, written = outputs[0][0], np.frombuffer(outputs[0][1])
+        assert ok == (not bad and i % 11 != 0)
+        if ok:
+            tau = written[C._REC_TAU_DESIRED + n:]
+            assert np.all(np.abs(tau) <= limits)
+            start = prev if have_prev else np.clip(gravity, -limits, limits)
+            assert np.all(np.abs(tau - start) <= 1.0 + 1e-12)
+    assert not C._limited_torque(jt, gravity, y_n, q, np.nan, limits, 1.0, tau_prev, True, record)  # M not finite
+
+
+def test_kernel_task_inertia_diagonal_equals_numpy_and_python():
+    from pitrepro import control as C
+
+    rng = np.random.default_rng(13)
+    for i in range(300):
+        A = rng.normal(size=(6, 6))
+        L = A @ A.T if i % 3 else A  # an indefinite one has negative diagonal entries (clipped to 0)
+        rotation = np.empty(9)
+        C._object_frame(Q.random(rng), rotation)
+        Rm = rotation.reshape(3, 3)
+        lr_p, lr_o = L[:3, :3].dot(Rm), L[3:, 3:].dot(Rm)
+        expected = [max(v, 0.0) for v in np.concatenate([(Rm * lr_p).sum(axis=0), (Rm * lr_o).sum(axis=0)])]
+        for function in (C._task_inertia_diagonal, C._task_inertia_diagonal.py_func):
+            out = np.empty(6)
+            assert function(rotation, L, lr_p, lr_o, out)
+            assert out.tobytes() == np.array(expected).tobytes()
+    L[2, 4] = np.inf
+    out = np.full(6, 7.0)
+    assert not C._task_inertia_diagonal(rotation, L, lr_p, lr_o, out) and np.all(out == 7.0)
+
+
+def test_kernel_object_frame_and_min_max_are_pythons():
+    from pitrepro import control as C
+
+    rng = np.random.default_rng(14)
+    for _ in range(200):
+        quaternion = Q.random(rng)
+        a, b = np.empty(9), np.empty(9)
+        C._object_frame(quaternion, a)
+        C._object_frame.py_func(quaternion, b)
+        assert a.tobytes() == b.tobytes()
+        np.testing.assert_allclose(a.reshape(3, 3), Q.matrix_from_quaternion(quaternion), atol=1e-12)
+    for x, y in [(0.0, -0.0), (-0.0, 0.0), (np.nan, 1.0), (1.0, np.nan), (2.0, 3.0), (3.0, 2.0)]:
+        for compiled, builtin in ((C._min, min), (C._max, max)):
+            assert np.array([compiled(x, y)]).tobytes() == np.array([builtin(x, y)]).tobytes()
+
+
+def test_last_log_of_a_step_is_not_changed_by_later_steps_and_tau_is_new():
+    plant = RigidBodyPlant()
+    controller = make_controller(k_f=[0.5] * 3, dither=True, kappa=100.0)
+    logs, taus = [], []
+    for i in range(12):
+        state = plant.read()
+        tau = controller.torques(state, plant.p + [0.01, 0.0, 0.0], plant.q, 0.02, [0.0, 0.0, 0.3 * (i % 2)])
+        last = controller.last
+        assert last.step == i and np.array_equal(last.tau, tau)
+        logs.append((last, last.stiffness, last.tau, last.error, last.dither_force, last.rotation))
+        taus.append(tau)
+        tau[:] = 1e3  # the caller owns the returned array
+        assert not np.array_equal(last.tau, tau)
+        plant.command(last.tau)
+        plant.step()
+    for log, stiffness, tau, error, dither, rotation in logs:
+        assert np.array_equal(log.stiffness, stiffness) and np.array_equal(log.tau, tau)
+        assert np.array_equal(log.error, error) and log.dither_force == dither
+        assert np.array_equal(log.rotation, rotation)
+    assert logs[0][0].stiffness[5] == 0.0 and logs[1][0].stiffness[5] > 0.0  # each step's own numbers
+    # the public constructor still builds a log from the parts
+    log = AICLog(3, np.eye(3), *[np.arange(6.0) + i for i in range(6)], 0.5, np.ones(6), np.zeros(7),
+                 np.ones(7), True, False)
+    assert log.step == 3 and np.array_equal(log.rotation, np.eye(3)) and log.dither_force == 0.5
+    assert np.array_equal(log.wrench_feedback, np.arange(6.0) + 5) and np.array_equal(log.contact_wrench, np.ones(6))
+    assert log.saturated and not log.rate_limited and np.array_equal(log.tau, np.ones(7))
