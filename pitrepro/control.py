@@ -1,4 +1,5 @@
-"""Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36, in numpy (one LAPACK solve through scipy).
+"""Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36: numba kernels (:mod:`pitrepro._jit`) for the per-step
+arithmetic, numpy (BLAS) for the products with the Jacobian, LAPACK through scipy for the task inertia.
 
 The controller sees the robot only through :class:`pitrepro.robot.RobotState` and returns joint torques; it never
 imports pybullet, so the same code runs on the PyBullet FR3, on the small analytic plants of the tests and, in
