@@ -315,7 +315,7 @@ def _task_inertia_diagonal(rotation, task_inertia, lr_p, lr_o, out):
 @kernel
 def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity, wrench, p_d, q_d, nu, omega,
                          omega_world, s, inertia, gains, step, record, wrench_s):
-    """Eqs. 29-36 of step ``step``: the object-frame quantities into ``record`` (``_REC_*``), the wrench to ``wrench_s``.
+    """Eqs. 29-36 of step ``step``: object-frame quantities into ``record`` (``_REC_*``), the wrench to ``wrench_s``.
 
     ``gains`` holds the constants and switches (``_P_*``), ``inertia`` the object-frame task inertia.
 
