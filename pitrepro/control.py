@@ -544,11 +544,11 @@ class AICLog:
 
     @property
     def saturated(self) -> bool:
-        return self._record[_REC_SATURATED] != 0.0
+        return bool(self._record[_REC_SATURATED] != 0.0)
 
     @property
     def rate_limited(self) -> bool:
-        return self._record[_REC_RATE_LIMITED] != 0.0
+        return bool(self._record[_REC_RATE_LIMITED] != 0.0)
 
     @property
     def tau_desired(self) -> np.ndarray:
