@@ -81,16 +81,22 @@ Each :meth:`PolicyExecutor.step` does:
    re-synchronises a phase that has drifted from the tool's true progress (an object moving along its own
    tangent, which the tool's pose cannot tell from the tool's motion) at a contact event; not in the paper.
 
-All per-step arithmetic is scalar (``math``): the policy's path and its invariances are tabulated once on a fine
-phase grid and interpolated (``python -m pitrepro bench execution`` times one step).
+All per-step arithmetic is scalar (``math``) in one compiled kernel (:func:`_step`, :mod:`pitrepro._jit`): the
+policy's path and its invariances are tabulated once on a fine phase grid (one float64 array) and interpolated; the
+executor's running state lives in a small float64 array the kernel updates in place (``python -m pitrepro bench
+execution`` times one step).
 """
 
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic, overload
 
 from pitrepro import quaternion as Q
+from pitrepro._jit import kernel
 from pitrepro.quaternion import qconj, qmul, qrot  # noqa: F401  (scalar kernels, also importable from here)
 from pitrepro.representation import DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, encode, rbf_basis
 
@@ -195,6 +201,216 @@ def rotation_vector(q):
     return (c * x, c * y, c * z)
 
 
+# ------------------------------------------------------------------ the same functions compiled, for the kernel
+def power(x, y):
+    """``x ** y`` as the interpreter computes it, also inside a kernel: the C library's ``pow``.
+
+    Compiled, ``x ** 2`` would become ``x * x``, which differs from ``pow(x, 2.0)`` in the last bit for some
+    arguments; this calls ``pow`` itself (:func:`_libm_pow`), so a kernel keeps the interpreter's bits.
+    """
+    return float(x) ** float(y)  # floats: numpy's own scalar ** 2 is x * x
+
+
+@intrinsic
+def _libm_pow(typingctx, x, y):
+    """A call of the C library's ``pow(x, y)`` that the compiler does not replace (``nobuiltin``: no ``x * x``)."""
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType(), ir.DoubleType()])
+        fn = builder.module.globals.get("pow")
+        if fn is None:
+            fn = ir.Function(builder.module, fnty, "pow")
+        fn.attributes.add("nobuiltin")
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.float64), codegen
+
+
+@overload(power)
+def _power_compiled(x, y):
+    def implementation(x, y):
+        return _libm_pow(float(x), float(y))
+
+    return implementation
+
+
+_x_axis = kernel(x_axis)
+_qmul = kernel(qmul)
+_qconj = kernel(qconj)
+_qrot = kernel(qrot)
+_rotation_vector = kernel(rotation_vector)
+
+# the tabulated path (PolicyExecutor._table): one row per grid node, columns
+_TP = 0  #: [0:3] position of the policy's path in its start frame, m
+_TQ = 3  #: [3:7] its orientation (w, x, y, z)
+_TV = 7  #: [7:11] the invariances (ν̂, ω̂x, ω̂y, ω̂z) of Eqs. 26-27 at the node
+
+# the constants (PolicyExecutor._cfg), then the guards from _N_CFG on
+_DT, _GAMMA, _LENGTH, _DS, _DELTA, _LEAD_TIME, _LAG_MAX, _MIN_RATE, _ROT_REF = range(9)
+_END_TOL, _END_PUSH, _MAX_OVERRUN, _PATH, _WEIGHT, _GUARD_PUSH, _GUARD_OVERRUN = range(9, 16)
+_N_CFG = 16
+
+# the running state (PolicyExecutor._state), updated in place by _step
+_S, _LAG, _PUSH, _OVERRUN, _GUARD, _GUARDING = range(6)  # phase, lag, press, overrun, next guard's index, 0/1
+_P = 6  #: [6:9] the previous measured position
+_Q = 9  #: [9:13] the previous measured orientation (normalised)
+_OMEGA = 13  #: [13:16] ω̂ commanded at the previous step
+_NU = 16  #: ν̂ commanded at the previous step (before any press)
+_RATE = 17  #: the phase rate ν̂ + γ|ω̂| commanded at the previous step
+_QD = 18  #: [18:22] the previous desired orientation (for its sign)
+_N_STATE = 22
+
+
+@kernel
+def _grid_cell(length, ds, n_nodes, s):
+    """Cell ``i`` and fraction ``f`` of phase ``s`` (clipped to ``[0, L]``) on the grid of spacing ``ds``."""
+    if s != s:
+        raise ValueError("phase is NaN")
+    x = min(max(s, 0.0), length) / ds
+    i = min(int(x), n_nodes - 2)
+    return i, x - i
+
+
+@kernel
+def _invariances(table, length, ds, s):
+    """``(ν̂(s), ω̂(s))`` of Eqs. 26-27, interpolated linearly on the grid (:meth:`PolicyExecutor.invariances`)."""
+    i, f = _grid_cell(length, ds, table.shape[0], s)
+    a, b = table[i], table[i + 1]
+    v = _TV
+    return (a[v] + f * (b[v] - a[v]),
+            (a[v + 1] + f * (b[v + 1] - a[v + 1]), a[v + 2] + f * (b[v + 2] - a[v + 2]),
+             a[v + 3] + f * (b[v + 3] - a[v + 3])))
+
+
+@kernel
+def _path_pose(table, length, ds, s):
+    """Pose of the policy's path at ``s`` in the frame of phase 0, interpolated (:meth:`PolicyExecutor.path_pose`)."""
+    i, f = _grid_cell(length, ds, table.shape[0], s)
+    a, b = table[i], table[i + 1]
+    t, u = _TP, _TQ
+    p = (a[t] + f * (b[t] - a[t]), a[t + 1] + f * (b[t + 1] - a[t + 1]), a[t + 2] + f * (b[t + 2] - a[t + 2]))
+    q = (a[u] + f * (b[u] - a[u]), a[u + 1] + f * (b[u + 1] - a[u + 1]), a[u + 2] + f * (b[u + 2] - a[u + 2]),
+         a[u + 3] + f * (b[u + 3] - a[u + 3]))
+    n = math.sqrt(power(q[0], 2) + power(q[1], 2) + power(q[2], 2) + power(q[3], 2))
+    return p, (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+@kernel
+def _press(p_d, q_d, nu, push, overrun, ds_translation, dt, min_rate, lead_time, limit):
+    """Press on along the desired x axis at the floor rate (at a guard, or at the end): the press grows up to
+    ``limit`` while the measured motion along x is slower than the floor rate (an integral as Eq. 25), and the
+    motion made meanwhile accumulates in ``overrun``. Returns the pushed ``(p_d, nu)`` and the new ``push``,
+    ``overrun``."""
+    push = min(max(push + (min_rate * dt - ds_translation), 0.0), limit)
+    overrun += max(ds_translation, 0.0)
+    extra = min_rate * lead_time + push
+    ax = _x_axis(q_d)
+    p_d = (p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2])
+    return p_d, max(nu, min_rate), push, overrun
+
+
+@kernel
+def _step(table, cfg, state, out, px, py, pz, qw, qx, qy, qz):
+    """One period of :meth:`PolicyExecutor.step` from the checked measured pose ``p, q`` (q normalised).
+
+    Updates ``state`` in place, writes the desired position, orientation and the commanded ω̂ into ``out[0:3]``,
+    ``out[3:7]``, ``out[7:10]`` and returns ``(nu, s, s_star, e_s, lead, horizon, done)``.
+    """
+    dt, gamma, length, ds_grid = cfg[_DT], cfg[_GAMMA], cfg[_LENGTH], cfg[_DS]
+    min_rate, lead_time = cfg[_MIN_RATE], cfg[_LEAD_TIME]
+    p = (px, py, pz)
+    q = (qw, qx, qy, qz)
+    p_prev = (state[_P], state[_P + 1], state[_P + 2])
+    q_prev = (state[_Q], state[_Q + 1], state[_Q + 2], state[_Q + 3])
+    # -- step 1, Eq. 23: measured phase by projection on the object frame of the previous measured pose
+    a = _x_axis(q_prev)
+    ds_translation = (p[0] - p_prev[0]) * a[0] + (p[1] - p_prev[1]) * a[1] + (p[2] - p_prev[2]) * a[2]
+    rot = _rotation_vector(_qmul(_qconj(q_prev), q))  # ω_m Δt, body frame of pose k-1 (sign of q irrelevant)
+    wx, wy, wz = state[_OMEGA], state[_OMEGA + 1], state[_OMEGA + 2]
+    w_norm = math.sqrt(wx * wx + wy * wy + wz * wz)
+    rate_prev = state[_RATE]
+    if cfg[_PATH] != 0.0 and rate_prev > RATE_FLOOR:
+        # least squares on the policy's direction u = (ν̂ a, γ ω̂) / ṡ in (translation, γ rotation) space:
+        # exact for a motion along the path, and each part weighted by its share of the phase there
+        alpha, beta = state[_NU] / rate_prev, gamma * w_norm / rate_prev
+        ds_rotation = gamma * gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / rate_prev
+        wt = cfg[_WEIGHT]
+        ds = (wt * alpha * ds_translation + ds_rotation) / (wt * alpha * alpha + beta * beta)
+    else:
+        w_scale = max(w_norm, cfg[_ROT_REF])
+        ds_rotation = gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / w_scale
+        ds = ds_translation + ds_rotation
+    k = int(state[_GUARD])
+    guard = cfg[_N_CFG + k] if k < cfg.shape[0] - _N_CFG else length
+    s = min(max(state[_S] + ds, 0.0), guard)
+    # -- step 2, Eq. 24: signed phase-rate error (commanded at k-1 vs measured over k-1..k)
+    e_s = max(rate_prev, min_rate) - ds / dt
+    # -- Eq. 25: integrate (anti-windup to [0, max_lead / δ]) and compensate
+    lag = min(max(state[_LAG] + e_s * dt, 0.0), cfg[_LAG_MAX])
+    s_star = min(s + cfg[_DELTA] * lag, guard)
+    # -- step 3, Eqs. 26-27: invariances at the compensated phase
+    nu, omega = _invariances(table, length, ds_grid, s_star)
+    ox, oy, oz = omega
+    rate = nu + gamma * math.sqrt(ox * ox + oy * oy + oz * oz)
+    nu_policy = nu
+    # -- how far ahead: the commanded rate times lead_time plus the compensated lag, not past the end
+    lead = min(max(rate, 0.0) * lead_time + (s_star - s), guard - s)
+    h = lead / rate if rate > RATE_FLOOR else 0.0
+    # -- Eqs. 1, 4, 9: compose the policy's increments over [s, s + lead] onto the measured pose
+    p_a, q_a = _path_pose(table, length, ds_grid, s)
+    p_b, q_b = _path_pose(table, length, ds_grid, s + lead)
+    q_a_inv = _qconj(q_a)
+    d = _qrot(q_a_inv, (p_b[0] - p_a[0], p_b[1] - p_a[1], p_b[2] - p_a[2]))  # in the frame at phase s
+    d = _qrot(q, d)  # ... placed on the measured pose
+    p_d = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
+    q_d = _qmul(q, _qmul(q_a_inv, q_b))
+    # keep the desired quaternion continuous in sign (the measured one may flip)
+    if (q_d[0] * state[_QD] + q_d[1] * state[_QD + 1] + q_d[2] * state[_QD + 2] + q_d[3] * state[_QD + 3]
+            < 0.0):
+        q_d = (-q_d[0], -q_d[1], -q_d[2], -q_d[3])
+    push, overrun, guarding = state[_PUSH], state[_OVERRUN], state[_GUARDING]
+    done = guard == length and s >= length - cfg[_END_TOL]
+    if guard < length:
+        done = False
+        if s_star >= guard - GUARD_TOLERANCE:
+            # step 5, a guard: hold the phase and press on along x at the floor rate, the press growing while
+            # the tool moves slower (as at the end); once stalled at the full press (the contact the
+            # demonstration paused at) or moved on guard_overrun, the phase resumes from the guard
+            guarding = 1.0
+            p_d, nu, push, overrun = _press(p_d, q_d, nu, push, overrun, ds_translation, dt, min_rate, lead_time,
+                                            cfg[_GUARD_PUSH])
+            if push >= cfg[_GUARD_PUSH] or overrun >= cfg[_GUARD_OVERRUN]:
+                s, lag, push, overrun, guarding = guard, 0.0, 0.0, 0.0, 0.0
+                k += 1
+        else:
+            guarding = 0.0
+            push = overrun = 0.0
+    elif cfg[_END_PUSH] > 0.0:
+        if done:
+            # at the end of the policy: press on along the final x axis at the floor rate, the press growing
+            # while the measured motion along x is slower (an integral as Eq. 25); done once it is stalled
+            # with the full press (an end stop, the seated thread) or has moved on max_overrun
+            p_d, nu, push, overrun = _press(p_d, q_d, nu, push, overrun, ds_translation, dt, min_rate, lead_time,
+                                            cfg[_END_PUSH])
+            done = push >= cfg[_END_PUSH] or overrun >= cfg[_MAX_OVERRUN]
+        else:
+            push = overrun = 0.0
+    # -- bookkeeping for the next step
+    state[_S], state[_LAG], state[_PUSH], state[_OVERRUN] = s, lag, push, overrun
+    state[_GUARD], state[_GUARDING] = k, guarding
+    for j in range(3):
+        state[_P + j] = p[j]
+        state[_OMEGA + j] = omega[j]
+        out[j] = p_d[j]
+        out[7 + j] = omega[j]
+    for j in range(4):
+        state[_Q + j] = q[j]
+        state[_QD + j] = q_d[j]
+        out[3 + j] = q_d[j]
+    state[_NU] = nu_policy
+    state[_RATE] = rate
+    return nu, s, s_star, e_s, lead, h, done
+
+
 # ------------------------------------------------------------------ the executor
 def _check_position(p):
     if type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64:
@@ -271,6 +487,19 @@ class PolicyExecutor:
         self._guards = list(params.guards)
         self._lag_max = params.max_lead / params.delta if params.delta > 0 else 0.0
         self._build_path(params.path_resolution)
+        # the kernel's constants (indices _DT... of the module), then the guards
+        constants = {_DT: self.dt, _GAMMA: self.gamma, _LENGTH: self.length, _DS: self._ds, _DELTA: params.delta,
+                     _LEAD_TIME: params.lead_time, _LAG_MAX: self._lag_max, _MIN_RATE: params.min_phase_rate,
+                     _ROT_REF: params.rotation_reference, _END_TOL: params.end_tolerance, _END_PUSH: params.end_push,
+                     _MAX_OVERRUN: params.max_overrun, _PATH: float(params.projection == "path"),
+                     _WEIGHT: params.translation_weight, _GUARD_PUSH: params.guard_push,
+                     _GUARD_OVERRUN: params.guard_overrun}
+        cfg = np.zeros(_N_CFG + len(self._guards))
+        for index, value in constants.items():
+            cfg[index] = value
+        cfg[_N_CFG:] = self._guards
+        self._cfg = cfg
+        self._state = np.zeros(_N_STATE)  # the running state (indices _S... of the module), set by reset()
         self._started = False
 
     def _build_path(self, resolution):
@@ -299,23 +528,14 @@ class PolicyExecutor:
             q = (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
             Qs[i + 1] = q
         self.path_positions, self.path_quaternions = P, Qs
-        self._P = [tuple(row) for row in P]
-        self._Qs = [tuple(row) for row in Qs]
-        # the invariances on the nodes of the same grid, interpolated linearly by invariances() (scalar code)
+        # the invariances on the nodes of the same grid, interpolated linearly by invariances()
         nodes = rbf_basis(np.arange(n + 1) * self._ds, self.policy.centers, self.policy.widths) @ self.policy.weights
-        self._V = [tuple(row) for row in nodes.tolist()]
+        # one row per node for the kernels: position, orientation, invariances (columns _TP, _TQ, _TV)
+        self._table = np.ascontiguousarray(np.hstack([P, Qs, nodes]), dtype=np.float64)
 
     def path_pose(self, s: float):
         """Pose ``(position, quaternion)`` of the policy's path at phase ``s``, in the frame of phase 0 (tuples)."""
-        x = min(max(s, 0.0), self.length) / self._ds
-        i = min(int(x), len(self._P) - 2)
-        f = x - i
-        a, b = self._P[i], self._P[i + 1]
-        p = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]))
-        a, b = self._Qs[i], self._Qs[i + 1]
-        q = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * (b[3] - a[3]))
-        n = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-        return p, (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        return _path_pose(self._table, self.length, self._ds, float(s))
 
     @property
     def delta(self) -> float:
@@ -327,45 +547,59 @@ class PolicyExecutor:
         Interpolated linearly between the RBF values (Eqs. 18–22) on the grid of the tabulated path (spacing
         ``path_resolution``, far below the basis widths), clipped to ``[0, L]``.
         """
-        x = min(max(s, 0.0), self.length) / self._ds
-        i = min(int(x), len(self._V) - 2)
-        f = x - i
-        a, b = self._V[i], self._V[i + 1]
-        return (a[0] + f * (b[0] - a[0]),
-                (a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), a[3] + f * (b[3] - a[3])))
+        return _invariances(self._table, self.length, self._ds, float(s))
+
+    # the running state, read from the kernel's array
+    @property
+    def s(self) -> float:
+        """The measured phase (Eq. 23), m."""
+        return float(self._state[_S])
+
+    @property
+    def lag(self) -> float:
+        """The integral of the phase error (Eq. 25), phase units."""
+        return float(self._state[_LAG])
+
+    @property
+    def push(self) -> float:
+        """The press past the end of the policy or at a guard (``end_push``, ``guard_push``), m."""
+        return float(self._state[_PUSH])
+
+    @property
+    def overrun(self) -> float:
+        """How far the measured pose moved on along x while pressing, m."""
+        return float(self._state[_OVERRUN])
+
+    @property
+    def guarding(self) -> bool:
+        """Pressing at a guard."""
+        return bool(self._state[_GUARDING])
 
     def reset(self, p, q, s: float = 0.0) -> None:
         """Start (or restart) the execution at the measured pose ``(p (3,), q (4,))`` and phase ``s``."""
-        self._p = _check_position(p)
-        self._q = _check_quaternion(q)
+        p = _check_position(p)
+        q = _check_quaternion(q)
         if not (math.isfinite(s) and 0.0 <= s <= self.length):
             raise ValueError(f"start phase must be within [0, {self.length}], got {s!r}")
-        self.s = float(s)
-        self.lag = 0.0  # integral of the phase error (Eq. 25), phase units
-        self.push = 0.0  # the press past the end of the policy (end_push), m
-        self.overrun = 0.0  # how far the measured pose moved on along x while pressing, m
-        self._guard = 0  # index of the next guard not yet passed
-        while self._guard < len(self._guards) and self._guards[self._guard] <= self.s:
-            self._guard += 1
-        self.guarding = False  # pressing at a guard
-        nu, omega = self.invariances(self.s)
-        self._omega_cmd = omega
-        self._nu_cmd = nu
-        self._rate_cmd = nu + self.gamma * math.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
-        self._q_d_prev = self._q
+        s = float(s)
+        guard = 0  # index of the next guard not yet passed
+        while guard < len(self._guards) and self._guards[guard] <= s:
+            guard += 1
+        nu, omega = self.invariances(s)
+        state = self._state
+        state[_S] = s
+        state[_LAG] = 0.0  # integral of the phase error (Eq. 25), phase units
+        state[_PUSH] = 0.0  # the press past the end of the policy (end_push), m
+        state[_OVERRUN] = 0.0  # how far the measured pose moved on along x while pressing, m
+        state[_GUARD] = guard
+        state[_GUARDING] = 0.0  # pressing at a guard
+        state[_P:_P + 3] = p
+        state[_Q:_Q + 4] = q
+        state[_OMEGA:_OMEGA + 3] = omega
+        state[_NU] = nu
+        state[_RATE] = nu + self.gamma * math.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
+        state[_QD:_QD + 4] = q
         self._started = True
-
-    def _press(self, p_d, q_d, nu, ds_translation, dt, limit):
-        """Press on along the desired x axis at the floor rate (at a guard, or at the end): the press grows up to
-        ``limit`` while the measured motion along x is slower than the floor rate (an integral as Eq. 25), and
-        the motion made meanwhile accumulates in ``overrun``. Returns the pushed ``(p_d, nu)``."""
-        prm = self.params
-        self.push = min(max(self.push + (prm.min_phase_rate * dt - ds_translation), 0.0), limit)
-        self.overrun += max(ds_translation, 0.0)
-        extra = prm.min_phase_rate * prm.lead_time + self.push
-        ax = x_axis(q_d)
-        p_d = np.array((p_d[0] + extra * ax[0], p_d[1] + extra * ax[1], p_d[2] + extra * ax[2]))
-        return p_d, max(nu, prm.min_phase_rate)
 
     def step(self, p_measured, q_measured) -> Command:
         """One control period: measured pose in, desired pose and commanded invariances out.
@@ -387,87 +621,12 @@ class PolicyExecutor:
         """
         if not self._started:
             raise ValueError("call reset(p, q) before step()")
-        prm = self.params
-        dt, gamma = self.dt, self.gamma
-        p = _check_position(p_measured)
-        q = _check_quaternion(q_measured)
-        # -- step 1, Eq. 23: measured phase by projection on the object frame of the previous measured pose
-        a = x_axis(self._q)
-        ds_translation = (p[0] - self._p[0]) * a[0] + (p[1] - self._p[1]) * a[1] + (p[2] - self._p[2]) * a[2]
-        rot = rotation_vector(qmul(qconj(self._q), q))  # ω_m Δt, body frame of pose k-1 (sign of q irrelevant)
-        wx, wy, wz = self._omega_cmd
-        w_norm = math.sqrt(wx * wx + wy * wy + wz * wz)
-        rate_prev = self._rate_cmd
-        if prm.projection == "path" and rate_prev > RATE_FLOOR:
-            # least squares on the policy's direction u = (ν̂ a, γ ω̂) / ṡ in (translation, γ rotation) space:
-            # exact for a motion along the path, and each part weighted by its share of the phase there
-            alpha, beta = self._nu_cmd / rate_prev, gamma * w_norm / rate_prev
-            ds_rotation = gamma * gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / rate_prev
-            wt = prm.translation_weight
-            ds = (wt * alpha * ds_translation + ds_rotation) / (wt * alpha * alpha + beta * beta)
-        else:
-            w_scale = max(w_norm, prm.rotation_reference)
-            ds_rotation = gamma * (rot[0] * wx + rot[1] * wy + rot[2] * wz) / w_scale
-            ds = ds_translation + ds_rotation
-        guard = self._guards[self._guard] if self._guard < len(self._guards) else self.length
-        self.s = min(max(self.s + ds, 0.0), guard)
-        # -- step 2, Eq. 24: signed phase-rate error (commanded at k-1 vs measured over k-1..k)
-        e_s = max(self._rate_cmd, prm.min_phase_rate) - ds / dt
-        # -- Eq. 25: integrate (anti-windup to [0, max_lead / δ]) and compensate
-        self.lag = min(max(self.lag + e_s * dt, 0.0), self._lag_max)
-        s_star = min(self.s + prm.delta * self.lag, guard)
-        # -- step 3, Eqs. 26-27: invariances at the compensated phase
-        nu, omega = self.invariances(s_star)
-        ox, oy, oz = omega
-        rate = nu + gamma * math.sqrt(ox * ox + oy * oy + oz * oz)
-        nu_policy = nu
-        # -- how far ahead: the commanded rate times lead_time plus the compensated lag, not past the end
-        lead = min(max(rate, 0.0) * prm.lead_time + (s_star - self.s), guard - self.s)
-        h = lead / rate if rate > RATE_FLOOR else 0.0
-        # -- Eqs. 1, 4, 9: compose the policy's increments over [s, s + lead] onto the measured pose
-        p_a, q_a = self.path_pose(self.s)
-        p_b, q_b = self.path_pose(self.s + lead)
-        q_a_inv = qconj(q_a)
-        d = qrot(q_a_inv, (p_b[0] - p_a[0], p_b[1] - p_a[1], p_b[2] - p_a[2]))  # in the frame at phase s
-        d = qrot(q, d)  # ... placed on the measured pose
-        p_d = np.array((p[0] + d[0], p[1] + d[1], p[2] + d[2]))
-        q_d = qmul(q, qmul(q_a_inv, q_b))
-        # keep the desired quaternion continuous in sign (the measured one may flip)
-        prev = self._q_d_prev
-        if q_d[0] * prev[0] + q_d[1] * prev[1] + q_d[2] * prev[2] + q_d[3] * prev[3] < 0.0:
-            q_d = (-q_d[0], -q_d[1], -q_d[2], -q_d[3])
-        done = guard == self.length and self.s >= self.length - prm.end_tolerance
-        if guard < self.length:
-            done = False
-            if s_star >= guard - GUARD_TOLERANCE:
-                # step 5, a guard: hold the phase and press on along x at the floor rate, the press growing while
-                # the tool moves slower (as at the end); once stalled at the full press (the contact the
-                # demonstration paused at) or moved on guard_overrun, the phase resumes from the guard
-                self.guarding = True
-                p_d, nu = self._press(p_d, q_d, nu, ds_translation, dt, prm.guard_push)
-                if self.push >= prm.guard_push or self.overrun >= prm.guard_overrun:
-                    self.s, self.lag, self.push, self.overrun, self.guarding = guard, 0.0, 0.0, 0.0, False
-                    self._guard += 1
-            else:
-                self.guarding = False
-                self.push = self.overrun = 0.0
-        elif prm.end_push > 0.0:
-            if done:
-                # at the end of the policy: press on along the final x axis at the floor rate, the press growing
-                # while the measured motion along x is slower (an integral as Eq. 25); done once it is stalled
-                # with the full press (an end stop, the seated thread) or has moved on max_overrun
-                p_d, nu = self._press(p_d, q_d, nu, ds_translation, dt, prm.end_push)
-                done = self.push >= prm.end_push or self.overrun >= prm.max_overrun
-            else:
-                self.push = self.overrun = 0.0
-        # -- bookkeeping for the next step
-        self._p, self._q = p, q
-        self._omega_cmd = omega
-        self._nu_cmd = nu_policy
-        self._rate_cmd = rate
-        self._q_d_prev = q_d
-        return Command(p_d=p_d, q_d=np.array(q_d), nu=nu, omega=np.array(omega), s=self.s, s_star=s_star,
-                       e_s=e_s, lead=lead, horizon=h, done=done)
+        px, py, pz = _check_position(p_measured)
+        qw, qx, qy, qz = _check_quaternion(q_measured)
+        out = np.empty(10)  # p_d, q_d, ω̂ (the Command's arrays are views of it)
+        nu, s, s_star, e_s, lead, h, done = _step(self._table, self._cfg, self._state, out,
+                                                  px, py, pz, qw, qx, qy, qz)
+        return Command(out[0:3], out[3:7], nu, out[7:10], s, s_star, e_s, lead, h, done)
 
 
 def rest_phases(policy, fraction: float = 0.2, gamma: float | None = None) -> tuple:

@@ -374,3 +374,94 @@ def test_new_executor_parameters_reject_bad_input(policy):
         ExecutorParams(guards=(0.1,), guard_push=0.0)
     with pytest.raises(ValueError, match="inside the policy"):
         PolicyExecutor(policy, 1e-3, params=ExecutorParams(guards=(policy.length,)))
+
+
+# ------------------------------------------------------------------ the compiled kernels are their own Python
+def _random_pose_stream(rng, n, policy_axis_speed=2e-5):
+    """Measured poses drifting along their x axis with noise, sign flips and repeated samples."""
+    p, q = np.array([0.3, 0.1, 0.2]), Q.normalize(rng.standard_normal(4))
+    out = []
+    for _ in range(n):
+        if out and rng.random() < 0.05:  # standing still
+            out.append(out[-1])
+            continue
+        p = p + rng.normal(0.0, 3e-5, 3) + policy_axis_speed * Q.rotate(q, np.array([1.0, 0.0, 0.0]))
+        q = Q.normalize(Q.multiply(q, Q.exp(rng.normal(0.0, 2e-4, 3))))
+        out.append((p.copy(), -q if rng.random() < 0.01 else q.copy()))
+    return out
+
+
+@pytest.mark.parametrize("params", [
+    ExecutorParams(),
+    ExecutorParams(projection="path", translation_weight=0.1, end_push=0.005),
+    ExecutorParams(projection="path", delta=0.5, guard_push=0.001, guard_overrun=0.002, guards=(0.05, 0.1, 0.15)),
+], ids=["sum", "path-end-push", "path-guards"])
+def test_step_kernel_is_bit_for_bit_its_python(policy, params):
+    """The compiled executor step and its uncompiled Python (``.py_func``) agree bit for bit, state included, on a
+    seeded stream of measured poses that crosses guards, presses at the end and flips the quaternion's sign."""
+    from pitrepro.execution import _GUARD, _check_position, _check_quaternion, _step
+
+    executor = PolicyExecutor(policy, 1e-3, params=params)
+    rng = np.random.default_rng(11)
+    stream = _random_pose_stream(rng, 1500)
+    executor.reset(*stream[0], s=0.04 if params.guards else policy.length - 0.001)
+    seen = set()
+    for p, q in stream[1:]:
+        args = _check_position(p) + _check_quaternion(q)
+        state_py, out_py, out = executor._state.copy(), np.empty(10), np.empty(10)
+        expected = _step.py_func(executor._table, executor._cfg, state_py, out_py, *args)
+        got = _step(executor._table, executor._cfg, executor._state, out, *args)
+        assert got == expected
+        assert np.array_equal(out, out_py) and np.array_equal(executor._state, state_py)
+        seen.add((executor.guarding, executor.push + executor.overrun > 0.0, got[-1]))
+    if params.guards:
+        assert (True, True, False) in seen and executor._state[_GUARD] >= 1  # pressed at a guard, passed it
+    else:
+        assert any(done for _, _, done in seen)  # at the end (with end_push: pressed, then done)
+        assert any(pressed for _, pressed, _ in seen) == (params.end_push > 0)
+
+
+def test_interpolation_kernels_are_bit_for_bit_their_python(policy):
+    """Path pose, invariances, the press and the quaternion helpers: compiled == Python on random inputs; a NaN
+    phase raises instead of reading outside the table."""
+    from pitrepro import execution as E
+
+    executor = PolicyExecutor(policy, 1e-3)
+    table, length, ds = executor._table, executor.length, executor._ds
+    rng = np.random.default_rng(5)
+    for s in np.concatenate([rng.uniform(-0.01, length + 0.01, 5000), [0.0, length, 17 * ds]]).tolist():
+        assert E._path_pose(table, length, ds, s) == E._path_pose.py_func(table, length, ds, s)
+        assert E._invariances(table, length, ds, s) == E._invariances.py_func(table, length, ds, s)
+    for _ in range(300):
+        q = tuple(Q.normalize(rng.standard_normal(4)).tolist())
+        r = tuple(Q.normalize(rng.standard_normal(4)).tolist())
+        v = tuple(rng.standard_normal(3).tolist())
+        assert E._x_axis(q) == E.x_axis(q)
+        assert E._qmul(q, r) == E.qmul(q, r) and E._qrot(q, v) == E.qrot(q, v)
+        assert E._rotation_vector(E._qmul(E._qconj(q), r)) == E.rotation_vector(E.qmul(E.qconj(q), r))
+        args = (v, q, float(rng.uniform(0, 0.1)), float(rng.uniform(0, 0.005)), float(rng.uniform(0, 0.01)),
+                float(rng.normal(0, 1e-5)), 1e-3, 0.01, 0.01, 0.005)
+        assert E._press(*args) == E._press.py_func(*args)
+    for method in (executor.path_pose, executor.invariances):
+        with pytest.raises(ValueError, match="NaN"):
+            method(float("nan"))
+
+
+def test_compiled_power_is_the_interpreters():
+    """``power(x, 2)`` compiled calls the C library's ``pow`` as ``x ** 2`` does, not ``x * x`` (which differs
+    in the last bit for some arguments: the reason for it)."""
+    import numba
+
+    from pitrepro.execution import power
+
+    @numba.njit
+    def squares(values):
+        out = np.empty_like(values)
+        for i in range(values.size):
+            out[i] = power(values[i], 2)
+        return out
+
+    x = np.random.default_rng(2).standard_normal(100_000)
+    interpreted = np.array([v ** 2 for v in x.tolist()])
+    assert np.array_equal(squares(x), interpreted)
+    assert np.any(x * x != interpreted)
