@@ -714,6 +714,7 @@ class Replay:
         self.nu, self.omega = _sample_invariances(self.positions, self.quaternions, self.dt, smoothing)
         self._nu = self.nu.tolist()
         self._omega = [tuple(row) for row in self.omega.tolist()]
+        self._rows = list(zip(self.positions, self.quaternions))  # views of each sample's row (cheap to index)
         self.k = 0
 
     def reset(self, p=None, q=None) -> None:
@@ -722,10 +723,11 @@ class Replay:
 
     def step(self, p_measured=None, q_measured=None) -> ReplayCommand:
         """The next demonstrated sample (the last one is held)."""
-        k = min(self.k, len(self.positions) - 1)
+        last = len(self._rows) - 1
+        k = min(self.k, last)
         self.k += 1
-        last = k == len(self.positions) - 1
-        return ReplayCommand(self.positions[k], self.quaternions[k], k, last, self._nu[k], self._omega[k])
+        p, q = self._rows[k]
+        return ReplayCommand(p, q, k, k == last, self._nu[k], self._omega[k])
 
 
 def _sample_invariances(positions, quaternions, dt, smoothing):
