@@ -60,6 +60,7 @@ import numpy as np
 import pybullet as p
 
 from pitrepro import quaternion as Q
+from pitrepro._jit import kernel
 
 
 @dataclass(frozen=True)
@@ -153,13 +154,159 @@ FLANK_DEPTH = 2e-3
 MAX_APPROACH_SPEED = 5.0
 
 
-def _rotate(q, v):
-    """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)``."""
-    return Q.qrot((q[3], q[0], q[1], q[2]), v)
+@kernel
+def _rotate_xyzw(q, v):
+    """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)`` (the operations
+    of ``Q.qrot``)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
 
 
-def _dot(a, b):
+@kernel
+def _dot3(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@kernel
+def _remainder(x, y):
+    """``math.remainder(x, y)`` for finite ``x`` and ``y != 0`` (CPython's algorithm; numba has no
+    ``math.remainder``). The IEEE remainder is exact, so this is bit for bit the same."""
+    absx, absy = abs(x), abs(y)
+    m = np.fmod(absx, absy)
+    c = absy - m
+    if m < c:
+        r = m
+    elif m > c:
+        r = -c
+    else:  # half way: round the quotient to even
+        r = m - 2.0 * np.fmod(0.5 * (absx - m), absy)
+    return np.copysign(1.0, x) * r
+
+
+#: Indices into a thread's memory array (``Thread._memory``, kept between evaluations by the kernels).
+_ENGAGED, _HAS_PSI, _PSI, _PSI_RAW, _PSI0 = 0, 1, 2, 3, 4
+#: Indices into its work array (from :func:`_locate` to :func:`_thread_forces` in the same evaluation).
+_T, _Y, _Z, _ADVANCE, _BLOCKED = 0, 3, 6, 9, 10
+
+#: What :func:`_locate` found: far from the thread, near it but free, on it (engaged) or held at the first flank.
+_FAR, _FREE, _ENGAGED_RING, _BLOCKED_RING = 0, 1, 2, 3
+
+
+@kernel
+def _locate(pos, orn, ring_p, ring_q, frame, params, memory, work):
+    """The ring's place on the thread from the rod's reported base pose ``pos, orn`` (xyzw) and the tool link's
+    pose ``ring_p, ring_q`` (xyzw): updates the turn tracking and the engagement in ``memory``, writes the thread
+    frame and the advance to ``work`` and returns ``(what, advance, distance)``, ``what`` one of ``_FAR``,
+    ``_FREE``, ``_ENGAGED_RING``, ``_BLOCKED_RING``, ``distance`` the ring's distance to the zone near the
+    thread (``_FAR`` only). ``frame``: the thread frame in the rod's body frame and the centre-of-mass frame
+    (``Thread._frame``); ``params``: the spec's numbers (``Thread._params``)."""
+    origin, axis, y_ref, z_ref, has_inertial, inertial_position, inertial_conjugate = frame
+    length, capture_radius, cos_capture_angle, first, catch_end, flank_stop = params[:6]
+    # the rod's body frame: the reported centre-of-mass frame times the inverse offset
+    if has_inertial:
+        ax, ay, az, aw = orn
+        bw, bx, by, bz = inertial_conjugate
+        rod_q = (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                 aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+        offset = _rotate_xyzw(rod_q, inertial_position)
+        rod_p = (pos[0] - offset[0], pos[1] - offset[1], pos[2] - offset[2])
+    else:
+        rod_q = orn
+        rod_p = pos
+    # the ring's centre in the thread frame: advance a along t, distance from the axis
+    t = _rotate_xyzw(rod_q, axis)
+    o = _rotate_xyzw(rod_q, origin)
+    o = (rod_p[0] + o[0], rod_p[1] + o[1], rod_p[2] + o[2])
+    d = (ring_p[0] - o[0], ring_p[1] - o[1], ring_p[2] - o[2])
+    a = _dot3(d, t)
+    radial = math.sqrt(max(_dot3(d, d) - a * a, 0.0))
+    engaged = memory[_ENGAGED] != 0.0
+    if not engaged and (a < -0.02 or a > length + 0.02 or radial > 0.02):
+        memory[_HAS_PSI] = 0.0  # far from the thread: nothing to track until the ring may have come near
+        return _FAR, a, max(-a - 0.02, a - length - 0.02, radial - 0.02, 0.0)
+    # the turn psi about t, unwrapped from the last evaluation
+    y_w, z_w = _rotate_xyzw(rod_q, y_ref), _rotate_xyzw(rod_q, z_ref)
+    ring_y = _rotate_xyzw(ring_q, (0.0, 1.0, 0.0))
+    raw = math.atan2(_dot3(ring_y, z_w), _dot3(ring_y, y_w))
+    if memory[_HAS_PSI] == 0.0:
+        psi = raw
+    else:
+        psi = memory[_PSI] + _remainder(raw - memory[_PSI_RAW], 2.0 * math.pi)
+    memory[_HAS_PSI], memory[_PSI], memory[_PSI_RAW] = 1.0, psi, raw
+    aligned = _dot3(_rotate_xyzw(ring_q, (1.0, 0.0, 0.0)), t) > cos_capture_angle
+    # engagement: caught on the thread's first part, released when turned out of it or off the axis
+    if engaged:
+        if a < first - capture_radius or radial > 2.0 * capture_radius:
+            engaged = False
+    elif first <= a <= catch_end and radial < capture_radius and aligned:
+        engaged = True
+        memory[_PSI0] = psi - 2.0 * math.pi * a / params[6]
+    memory[_ENGAGED] = 1.0 if engaged else 0.0
+    blocked = (not engaged and flank_stop != 0.0 and first < a <= first + FLANK_DEPTH
+               and radial < 2.0 * capture_radius)
+    if not engaged and not blocked:
+        return _FREE, a, 0.0
+    for i in range(3):
+        work[_T + i], work[_Y + i], work[_Z + i] = t[i], y_w[i], z_w[i]
+    work[_ADVANCE] = a
+    return (_BLOCKED_RING if blocked else _ENGAGED_RING), a, 0.0
+
+
+@kernel
+def _thread_forces(ring_p, com, v_com, w_ring, rod_com, v_rod, w_rod, moving, blocked, params, memory, work):
+    """The thread's force law on the ring found engaged or held by :func:`_locate` (whose ``work`` it reads).
+
+    ``com, v_com, w_ring``: the tool link's centre of mass, its velocity and angular velocity; ``rod_com, v_rod,
+    w_rod``: the rod piece's (``moving`` False: a static rod, the velocities are zero). Returns the state
+    ``(engaged, advance, turns, seated, axial_force, error)`` and the forces to apply, ``(point_plus,
+    force_plus, point_minus, force_minus)`` on the tool (the rod takes their opposites): the axial force at the
+    ring's centre, half at each of the couple's two points, plus the couple's ``+-f z_w``.
+    """
+    length, first = params[0], params[3]
+    pitch, stiffness, damping, stop_stiffness, seat_tolerance, arm = params[6:12]
+    t = (work[_T], work[_T + 1], work[_T + 2])
+    y_w = (work[_Y], work[_Y + 1], work[_Y + 2])
+    z_w = (work[_Z], work[_Z + 1], work[_Z + 2])
+    a = work[_ADVANCE]
+    # velocities of the ring's centre and of the rod's material point there, relative, along t
+    r = (ring_p[0] - com[0], ring_p[1] - com[1], ring_p[2] - com[2])
+    v_ring = (v_com[0] + w_ring[1] * r[2] - w_ring[2] * r[1], v_com[1] + w_ring[2] * r[0] - w_ring[0] * r[2],
+              v_com[2] + w_ring[0] * r[1] - w_ring[1] * r[0])
+    if moving:
+        q = (ring_p[0] - rod_com[0], ring_p[1] - rod_com[1], ring_p[2] - rod_com[2])
+        v_rod = (v_rod[0] + w_rod[1] * q[2] - w_rod[2] * q[1], v_rod[1] + w_rod[2] * q[0] - w_rod[0] * q[2],
+                 v_rod[2] + w_rod[0] * q[1] - w_rod[1] * q[0])
+    a_dot = _dot3(v_ring, t) - _dot3(v_rod, t)
+    if blocked:  # not caught: the ring's own thread meets the first flank and cannot pass it
+        axial = -max(stop_stiffness * (a - first) + damping * a_dot, 0.0)
+        torque = 0.0
+        state = (False, a, 0.0, False, axial, 0.0)
+    else:  # the helix spring-damper lambda = k e + c de/dt on e = a - pitch (psi - psi_0) / (2 pi)
+        lead = pitch / (2.0 * math.pi)
+        turns = (memory[_PSI] - memory[_PSI0]) / (2.0 * math.pi)
+        error = a - pitch * turns
+        spin = _dot3(w_ring, t) - _dot3(w_rod, t)
+        force = stiffness * error + damping * (a_dot - lead * spin)
+        axial = -force
+        if a > length:  # end stop (compressive only)
+            axial -= max(stop_stiffness * (a - length) + damping * a_dot, 0.0)
+        torque = force * lead
+        state = (True, a, turns, a >= length - seat_tolerance, axial, error)
+    # the axial force half at each point, the torque as a couple of +-f z_w at ring_p +- arm y_w (y x z = t)
+    f = torque / (2.0 * arm)
+    half = 0.5 * axial
+    plus, minus = 1.0, -1.0
+    point_plus = (ring_p[0] + plus * arm * y_w[0], ring_p[1] + plus * arm * y_w[1], ring_p[2] + plus * arm * y_w[2])
+    force_plus = (half * t[0] + plus * f * z_w[0], half * t[1] + plus * f * z_w[1], half * t[2] + plus * f * z_w[2])
+    point_minus = (ring_p[0] + minus * arm * y_w[0], ring_p[1] + minus * arm * y_w[1],
+                   ring_p[2] + minus * arm * y_w[2])
+    force_minus = (half * t[0] + minus * f * z_w[0], half * t[1] + minus * f * z_w[1],
+                   half * t[2] + minus * f * z_w[2])
+    return state, (point_plus, force_plus, point_minus, force_minus)
 
 
 def check(spec, rod_length: float, world) -> None:
@@ -194,32 +341,26 @@ class Thread:
         self._origin, self._axis, self._y = tuple(start.tolist()), tuple(axis.tolist()), tuple(y.tolist())
         self._z = tuple(np.cross(axis, y).tolist())
         self._piece = rod.ids[-1]
-        self._inertial = rod.inertials[-1] if rod.inertials else None
-        if self._inertial is not None:
-            self._inertial_position = tuple(float(v) for v in self._inertial[0])
-            self._inertial_conjugate = tuple(float(v) for v in Q.conjugate(self._inertial[1]))
-        self._engaged = False
-        self._psi = None  # unwrapped turn angle of the last evaluation, and its raw value
-        self._psi_raw = 0.0
-        self._psi0 = 0.0
-        self._key = None
+        inertial = rod.inertials[-1] if rod.inertials else None
+        self._moving = inertial is not None  # a driven rod (its base reported at its centre of mass)
+        # the kernels' constant inputs: the thread frame and the centre-of-mass frame (zeros for a static rod),
+        # and the spec's numbers (the end of the catching range: the lead-in's or the whole thread's)
+        first = spec.chamfer
+        self._frame = (self._origin, self._axis, self._y, self._z, self._moving,
+                       (0.0, 0.0, 0.0) if inertial is None else tuple(float(v) for v in inertial[0]),
+                       (1.0, 0.0, 0.0, 0.0) if inertial is None
+                       else tuple(float(v) for v in Q.conjugate(inertial[1])))
+        catch_end = spec.length if spec.capture_depth is None else first + spec.capture_depth
+        self._params = tuple(float(v) for v in (
+            spec.length, spec.capture_radius, math.cos(spec.capture_angle), first, catch_end, spec.flank_stop,
+            spec.pitch, spec.stiffness, spec.damping, spec.stop_stiffness, spec.seat_tolerance, spec.couple_arm))
+        self._memory = np.zeros(5)  # engaged, psi tracked, psi (unwrapped), its raw value, psi_0 (_locate)
+        self._work = np.zeros(11)  # from _locate to _thread_forces
+        self._steps = self._resets = None  # the step of the last evaluation
         self._skip = None  # (step, reset count) before which the ring cannot have reached the thread
-        self._state = ThreadState(False, -math.inf, 0.0, False, 0.0, 0.0)
+        self._values = (False, -math.inf, 0.0, False, 0.0, 0.0)  # the ThreadState's fields, built when asked
+        self._state = None
         self._forces = None
-
-    # -------------------------------------------------------------------------------------------------- frames
-    def _rod_frame(self):
-        """Rod body frame (position tuple, xyzw tuple) and its centre of mass (None for a static rod); scalar code
-        (called every step)."""
-        pos, orn = p.getBasePositionAndOrientation(self._piece, physicsClientId=self.world.client)
-        if self._inertial is None:
-            return pos, orn, None
-        ax, ay, az, aw = orn
-        bw, bx, by, bz = self._inertial_conjugate
-        body_q = (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                  aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
-        offset = _rotate(body_q, self._inertial_position)
-        return (pos[0] - offset[0], pos[1] - offset[1], pos[2] - offset[2]), body_q, pos
 
     def state(self, fresh: bool = True) -> ThreadState:
         """The state at the current simulation state (evaluated at most once per step).
@@ -228,107 +369,65 @@ class Thread:
         only re-evaluated as often as the ring could have come near (at :data:`MAX_APPROACH_SPEED`), and the
         returned ``advance`` may be that of an earlier step.
         """
-        world = self.world
-        key = (world._steps, world._resets)
-        if key != self._key:
-            skip = self._skip
-            if fresh or skip is None or key[1] != skip[1] or key[0] >= skip[0]:
-                self._key = key
-                self._skip = None
-                self._evaluate()
+        self._update(fresh)
+        if self._state is None:
+            self._state = ThreadState(*self._values)
         return self._state
 
+    def _update(self, fresh: bool) -> None:
+        """:meth:`state` without building the :class:`ThreadState`."""
+        world = self.world
+        steps, resets = world._steps, world._resets
+        if steps != self._steps or resets != self._resets:
+            skip = self._skip
+            if fresh or skip is None or resets != skip[1] or steps >= skip[0]:
+                self._steps, self._resets = steps, resets
+                self._skip = None
+                self._evaluate()
+
     def _evaluate(self) -> None:
-        world, spec = self.world, self.spec
+        world = self.world
         c = world.client
         self._forces = None
         if world.tool_link is None:
             return
-        rod_p, rod_q, rod_com = self._rod_frame()
-        t = _rotate(rod_q, self._axis)
-        o = _rotate(rod_q, self._origin)
-        o = (rod_p[0] + o[0], rod_p[1] + o[1], rod_p[2] + o[2])
+        pos, orn = p.getBasePositionAndOrientation(self._piece, physicsClientId=c)
         ls = p.getLinkState(world.robot_id, world.tool_link, computeLinkVelocity=1, computeForwardKinematics=1,
                             physicsClientId=c)
-        ring_p, ring_q = ls[4], ls[5]
-        d = (ring_p[0] - o[0], ring_p[1] - o[1], ring_p[2] - o[2])
-        a = _dot(d, t)
-        radial = math.sqrt(max(_dot(d, d) - a * a, 0.0))
-        if not self._engaged and (a < -0.02 or a > spec.length + 0.02 or radial > 0.02):
-            self._psi = None  # far from the thread: nothing to track until the ring may have come near
-            self._state = ThreadState(False, a, 0.0, False, 0.0, 0.0)
-            distance = max(-a - 0.02, a - spec.length - 0.02, radial - 0.02, 0.0)
+        what, a, distance = _locate(pos, orn, ls[4], ls[5], self._frame, self._params, self._memory, self._work)
+        self._state = None
+        if what == _FAR:
+            self._values = (False, a, 0.0, False, 0.0, 0.0)
             self._skip = (world._steps + int(distance / (MAX_APPROACH_SPEED * world.config.dt)), world._resets)
             return
-        y_w, z_w = _rotate(rod_q, self._y), _rotate(rod_q, self._z)
-        ring_y = _rotate(ring_q, (0.0, 1.0, 0.0))
-        raw = math.atan2(_dot(ring_y, z_w), _dot(ring_y, y_w))
-        if self._psi is None:
-            psi = raw
-        else:
-            psi = self._psi + math.remainder(raw - self._psi_raw, 2.0 * math.pi)
-        self._psi, self._psi_raw = psi, raw
-        aligned = _dot(_rotate(ring_q, (1.0, 0.0, 0.0)), t) > math.cos(spec.capture_angle)
-        first = spec.chamfer  # the first full flank
-        if self._engaged:
-            if a < first - spec.capture_radius or radial > 2.0 * spec.capture_radius:
-                self._engaged = False
-        elif first <= a <= (spec.length if spec.capture_depth is None else first + spec.capture_depth) \
-                and radial < spec.capture_radius and aligned:
-            self._engaged = True
-            self._psi0 = psi - 2.0 * math.pi * a / spec.pitch
-        blocked = (not self._engaged and spec.flank_stop and first < a <= first + FLANK_DEPTH
-                   and radial < 2.0 * spec.capture_radius)
-        if not self._engaged and not blocked:
-            self._state = ThreadState(False, a, 0.0, False, 0.0, 0.0)
+        if what == _FREE:
+            self._values = (False, a, 0.0, False, 0.0, 0.0)
             return
-        # velocities of the ring's centre and of the rod's material point there, relative, along t
-        v_com, w_ring = ls[6], ls[7]
-        com = ls[0]
-        r = (ring_p[0] - com[0], ring_p[1] - com[1], ring_p[2] - com[2])
-        v_ring = (v_com[0] + w_ring[1] * r[2] - w_ring[2] * r[1], v_com[1] + w_ring[2] * r[0] - w_ring[0] * r[2],
-                  v_com[2] + w_ring[0] * r[1] - w_ring[1] * r[0])
-        if rod_com is not None:
+        if self._moving:
             v_rod, w_rod = p.getBaseVelocity(self._piece, physicsClientId=c)
-            q = (ring_p[0] - rod_com[0], ring_p[1] - rod_com[1], ring_p[2] - rod_com[2])
-            v_rod = (v_rod[0] + w_rod[1] * q[2] - w_rod[2] * q[1], v_rod[1] + w_rod[2] * q[0] - w_rod[0] * q[2],
-                     v_rod[2] + w_rod[0] * q[1] - w_rod[1] * q[0])
         else:
-            v_rod, w_rod = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        a_dot = _dot(v_ring, t) - _dot(v_rod, t)
-        if blocked:  # not caught: the ring's own thread meets the first flank and cannot pass it
-            axial = -max(spec.stop_stiffness * (a - first) + spec.damping * a_dot, 0.0)
-            self._state = ThreadState(False, a, 0.0, False, axial, 0.0)
-            self._forces = (ring_p, t, y_w, z_w, axial, 0.0)
-            return
-        lead = spec.pitch / (2.0 * math.pi)
-        turns = (psi - self._psi0) / (2.0 * math.pi)
-        error = a - spec.pitch * turns
-        spin = _dot(w_ring, t) - _dot(w_rod, t)
-        force = spec.stiffness * error + spec.damping * (a_dot - lead * spin)
-        axial = -force
-        if a > spec.length:  # end stop (compressive only)
-            axial -= max(spec.stop_stiffness * (a - spec.length) + spec.damping * a_dot, 0.0)
-        torque = force * lead
-        seated = a >= spec.length - spec.seat_tolerance
-        self._state = ThreadState(True, a, turns, seated, axial, error)
-        self._forces = (ring_p, t, y_w, z_w, axial, torque)
+            v_rod = w_rod = (0.0, 0.0, 0.0)
+        self._values, self._forces = _thread_forces(ls[4], ls[0], ls[6], ls[7], pos, v_rod, w_rod, self._moving,
+                                                    what == _BLOCKED_RING, self._params, self._memory, self._work)
 
     def apply(self) -> None:
         """Apply the thread's forces for the coming step (called by the world before each physics step)."""
-        self.state(fresh=False)
-        if self._forces is None:
+        self._update(False)
+        forces = self._forces
+        if forces is None:
             return
-        ring_p, t, y_w, z_w, axial, torque = self._forces
-        arm = self.spec.couple_arm
-        f = torque / (2.0 * arm)  # a couple of +-f z_w at ring_p +- arm y_w: torque 2 arm f (y x z = t)
-        half = 0.5 * axial
-        c, world = self.world.client, self.world
-        targets = [(world.robot_id, world.tool_link, 1.0)]
+        point_plus, force_plus, point_minus, force_minus = forces
+        c, world, frame = self.world.client, self.world, p.WORLD_FRAME
+        robot, link = world.robot_id, world.tool_link
+        # the tool takes the forces, a driven rod their opposites, point by point
         if self.rod.driven:
-            targets.append((self._piece, -1, -1.0))
-        for sign_point in (1.0, -1.0):
-            point = [ring_p[i] + sign_point * arm * y_w[i] for i in range(3)]
-            force = [half * t[i] + sign_point * f * z_w[i] for i in range(3)]
-            for body, link, sign in targets:
-                p.applyExternalForce(body, link, [sign * v for v in force], point, p.WORLD_FRAME, physicsClientId=c)
+            piece = self._piece
+            p.applyExternalForce(robot, link, force_plus, point_plus, frame, physicsClientId=c)
+            p.applyExternalForce(piece, -1, (-1.0 * force_plus[0], -1.0 * force_plus[1], -1.0 * force_plus[2]),
+                                 point_plus, frame, physicsClientId=c)
+            p.applyExternalForce(robot, link, force_minus, point_minus, frame, physicsClientId=c)
+            p.applyExternalForce(piece, -1, (-1.0 * force_minus[0], -1.0 * force_minus[1], -1.0 * force_minus[2]),
+                                 point_minus, frame, physicsClientId=c)
+        else:
+            p.applyExternalForce(robot, link, force_plus, point_plus, frame, physicsClientId=c)
+            p.applyExternalForce(robot, link, force_minus, point_minus, frame, physicsClientId=c)
