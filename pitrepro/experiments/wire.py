@@ -39,8 +39,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pybullet as _pb
 
 from pitrepro import quaternion as Q
+from pitrepro._jit import kernel
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.data import Demo, RingDemoParameters, ring_on_wire_demo
 from pitrepro.execution import ExecutorParams
@@ -294,6 +296,75 @@ def build_world(scenario: WireScenario, seed: int = 0):
     return world, rod
 
 
+@kernel
+def _qmul(a, b):
+    """Hamilton product of two ``(w, x, y, z)`` tuples (the operations of ``pitrepro.quaternion.qmul``)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@kernel
+def _qrot(q, v):
+    """``v`` rotated by the unit ``(w, x, y, z)`` tuple ``q`` (the operations of ``pitrepro.quaternion.qrot``)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+@kernel
+def _nearest(curve, point, lo, hi):
+    """Index in ``[lo, hi)`` of the row of ``curve (N, 3)`` nearest to ``point``: ``np.argmin`` of the squared
+    distances as ``np.einsum("ij,ij->i", d, d)`` gives them (it sums the products as ``(x^2 + z^2) + y^2``), the
+    first of equal ones, the first NaN if any."""
+    best, best_d2 = lo, math.inf
+    for i in range(lo, hi):
+        dx, dy, dz = curve[i, 0] - point[0], curve[i, 1] - point[1], curve[i, 2] - point[2]
+        d2 = (dx * dx + dz * dz) + dy * dy
+        if d2 != d2:
+            return i
+        if d2 < best_d2 or i == lo:
+            best, best_d2 = i, d2
+    return best
+
+
+@kernel
+def _ring_on_rod(ring_p, ring_q, pos, orn, inertial, curve, frames_q, index, window):
+    """:meth:`RingOnRod.__call__`'s arithmetic: the curve sample nearest to the ring and the ring's twist about
+    the rod (rad) and tilt of its axis (deg) there. ``ring_q`` ``(w, x, y, z)``; ``pos, orn`` the rod's base as
+    PyBullet reports it (``orn`` ``(x, y, z, w)``), ``inertial`` ``(has one, position, quaternion)`` of its
+    centre-of-mass frame in the body frame; ``curve`` and ``frames_q`` the rod's samples in its body frame."""
+    # the rod's body frame (what RingOnRod.rod_pose computes)
+    rod_q = (orn[3], orn[0], orn[1], orn[2])
+    rod_p = pos
+    has_inertial, ip, iq = inertial
+    if has_inertial:
+        rod_q = _qmul(rod_q, (iq[0], -iq[1], -iq[2], -iq[3]))
+        d = _qrot(rod_q, ip)
+        rod_p = (pos[0] - d[0], pos[1] - d[1], pos[2] - d[2])
+    # the ring's centre in the rod's body frame
+    inverse = (rod_q[0], -rod_q[1], -rod_q[2], -rod_q[3])
+    local_p = _qrot(inverse, (ring_p[0] - rod_p[0], ring_p[1] - rod_p[1], ring_p[2] - rod_p[2]))
+    # the nearest sample, searched near the last one (all samples when found at the window's edge)
+    n = curve.shape[0]
+    lo, hi = max(index - window, 0), min(index + window + 1, n)
+    i = _nearest(curve, local_p, lo, hi)
+    if (i == lo and lo > 0) or (i == hi - 1 and hi < n):
+        i = _nearest(curve, local_p, 0, n)
+    # the ring relative to the rod's frame at the nearest point: twist about x (turns) and tilt of its axis
+    frame_q = (frames_q[i, 0], -frames_q[i, 1], -frames_q[i, 2], -frames_q[i, 3])
+    w, x, y, z = _qmul(frame_q, _qmul(inverse, ring_q))
+    twist = 2.0 * math.atan2(x, w)
+    tilt = math.degrees(math.acos(min(max(1.0 - 2.0 * (y * y + z * z), -1.0), 1.0)))
+    return i, twist, tilt
+
+
 class RingOnRod:
     """Where the actual ring is on the (moving) rod: arc length, misalignment, turns about the rod and the thread.
 
@@ -314,6 +385,12 @@ class RingOnRod:
         # the rod's base is reported at its centre of mass: the body frame is that frame times the inverse offset
         self._inertial = None if not inertials else (tuple(map(float, inertials[0][0])),
                                                      tuple(map(float, inertials[0][1])))
+        # the kernel's inputs: the samples as contiguous float arrays, the arc lengths as Python floats
+        self._curve = np.ascontiguousarray(self.curve, dtype=float)
+        self._frames = np.ascontiguousarray(frames_q, dtype=float)
+        self._sigma = self.sigma.tolist()
+        self._inertial_k = (False, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if self._inertial is None \
+            else (True,) + self._inertial
 
     def rod_pose(self):
         """The rod's body frame in the world as tuples ``(p, q)`` (scalar code: what ``Rod.pose`` computes)."""
@@ -331,33 +408,29 @@ class RingOnRod:
         return (pos[0] - d[0], pos[1] - d[1], pos[2] - d[2]), q
 
     def __call__(self, world, t) -> dict:
-        from pitrepro.execution import qconj, qmul, qrot
-
-        ring_p, ring_q = world.tool_pose()
-        rod_p, rod_q = self.rod_pose()
-        inverse = qconj(rod_q)
-        rx, ry, rz = ring_p.tolist()
-        local_p = np.array(qrot(inverse, (rx - rod_p[0], ry - rod_p[1], rz - rod_p[2])))
-        lo, hi = max(self.index - self.window, 0), min(self.index + self.window + 1, len(self.sigma))
-        d = self.curve[lo:hi] - local_p
-        i = lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
-        if (i == lo and lo > 0) or (i == hi - 1 and hi < len(self.sigma)):  # at the window's edge: search all
-            d = self.curve - local_p
-            i = int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        if world.tool_link is None:
+            ring_p, ring_q = world.tool_pose()
+            ring_p, ring_q = tuple(ring_p.tolist()), tuple(ring_q.tolist())
+        else:  # what world.tool_pose() reads, as tuples
+            ls = _pb.getLinkState(world.robot_id, world.tool_link, computeForwardKinematics=1,
+                                  physicsClientId=world.client)
+            ring_p, (x, y, z, w) = ls[4], ls[5]
+            if not math.isfinite(x + y + z + w):
+                raise ValueError("q_xyzw contains NaN or inf")
+            ring_q = (w, x, y, z)
+        pos, orn = _pb.getBasePositionAndOrientation(self.rod.ids[0], physicsClientId=self.rod.client)
+        i, twist, tilt = _ring_on_rod(ring_p, ring_q, pos, orn, self._inertial_k, self._curve, self._frames,
+                                      self.index, self.window)
         self.index = i
-        # the ring relative to the rod's frame at the nearest point: twist about x (turns) and tilt of its axis
-        rel = qmul(qconj(self.frames_q[i]), qmul(inverse, tuple(ring_q.tolist())))
-        w, x, y, z = rel
-        twist = 2.0 * math.atan2(x, w)
-        tilt = math.degrees(math.acos(min(max(1.0 - 2.0 * (y * y + z * z), -1.0), 1.0)))
-        out = {"arc_length": float(self.sigma[i]), "misalignment_deg": tilt, "twist": twist}
+        arc_length = self._sigma[i]
+        out = {"arc_length": arc_length, "misalignment_deg": tilt, "twist": twist}
         if self.has_thread:
             thread = world.thread_state(self.rod)
             out.update(engaged=bool(thread.engaged), advance=float(thread.advance), turns=float(thread.turns),
                        seated=bool(thread.seated), thread_force=float(thread.axial_force))
         else:
             out.update(engaged=False, advance=0.0, turns=0.0, thread_force=0.0,
-                       seated=bool(self.sigma[i] >= self.length - self.end_tolerance))
+                       seated=bool(arc_length >= self.length - self.end_tolerance))
         return out
 
     end_tolerance = 2e-3
