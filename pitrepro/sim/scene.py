@@ -26,19 +26,62 @@ import numpy as np
 import pybullet as p
 
 from pitrepro import quaternion as Q
+from pitrepro._jit import kernel
 from pitrepro.wire import Arc, Line, Wire
 
 #: Largest distance (m) between an arc and the chord of the capsule that replaces it.
 DEFAULT_MAX_SAG = 2e-4
 
 
-def _qexp(vx, vy, vz) -> tuple:
+@kernel
+def _qexp(vx, vy, vz):
     """Unit quaternion (w, x, y, z) of the rotation vector ``(vx, vy, vz)`` (rad); scalar code (hot path)."""
     angle = math.sqrt(vx * vx + vy * vy + vz * vz)
     if angle < 1e-8:  # second order: the norm differs from 1 by O(angle^4)
         return (1.0 - angle * angle / 8.0, 0.5 * vx, 0.5 * vy, 0.5 * vz)
     s = math.sin(0.5 * angle) / angle
     return (math.cos(0.5 * angle), vx * s, vy * s, vz * s)
+
+
+@kernel
+def _qmul(a, b):
+    """Hamilton product of two ``(w, x, y, z)`` tuples (the operations of ``pitrepro.quaternion.qmul``)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@kernel
+def _rotated(rx, ry, rz, q):
+    """``q`` rotated on the left by the rotation vector ``(rx, ry, rz)``: ``exp(r / 2) q`` (Eq. 12)."""
+    return _qmul(_qexp(rx, ry, rz), q)
+
+
+@kernel
+def _com_points(position, q, inertials, out):
+    """Rows of ``out (n, 3)``: the world points of the pieces' centres of mass ``inertials (n, 3)`` (body frame)
+    with the body frame at ``position``, ``q`` (w, x, y, z)."""
+    w, x, y, z = q
+    for k in range(inertials.shape[0]):
+        vx, vy, vz = inertials[k, 0], inertials[k, 1], inertials[k, 2]
+        tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+        out[k, 0] = position[0] + vx + w * tx + y * tz - z * ty
+        out[k, 1] = position[1] + vy + w * ty + z * tx - x * tz
+        out[k, 2] = position[2] + vz + w * tz + x * ty - y * tx
+
+
+@kernel
+def _drive_targets(position, q, v, w, lead, inertials, com_out):
+    """One step of :meth:`Body._drive`: the centres of mass at the commanded pose ``position``, ``q`` into
+    ``com_out``, and the constraints' target ``lead`` s ahead along the velocity ``v``, ``w`` (see :class:`Body`):
+    ``(target position, target quaternion (x, y, z, w))``."""
+    _com_points(position, q, inertials, com_out)
+    target_q = _qmul(_qexp(w[0] * lead, w[1] * lead, w[2] * lead), q)
+    target_p = (position[0] + v[0] * lead, position[1] + v[1] * lead, position[2] + v[2] * lead)
+    return target_p, (target_q[1], target_q[2], target_q[3], target_q[0])
 
 
 def _finite3(value, name) -> tuple:
@@ -101,7 +144,8 @@ class Body:
     _placed: tuple = field(default=None, init=False, repr=False)
     _last: tuple = field(default=None, init=False, repr=False)
     _placed_tuples: tuple = field(default=None, init=False, repr=False)
-    _inertial_tuples: list = field(default=None, init=False, repr=False)
+    _inertial_array: np.ndarray = field(default=None, init=False, repr=False, compare=False)
+    _com_array: np.ndarray = field(default=None, init=False, repr=False, compare=False)
     #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight)
     com_points: list = field(default=None, init=False, repr=False)
 
@@ -113,14 +157,21 @@ class Body:
             self._update_com_points(tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
 
     def _update_com_points(self, position, quaternion) -> None:
-        w, x, y, z = quaternion
-        if self._inertial_tuples is None:  # the pieces' centres of mass as Python floats (hot path: per step)
-            self._inertial_tuples = [tuple(float(v) for v in ip) for ip, _ in self.inertials]
-        for point, (vx, vy, vz) in zip(self.com_points, self._inertial_tuples):
-            tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-            point[0] = position[0] + vx + w * tx + y * tz - z * ty
-            point[1] = position[1] + vy + w * ty + z * tx - x * tz
-            point[2] = position[2] + vz + w * tz + x * ty - y * tx
+        _com_points(position, quaternion, *self._com_arrays())
+        self._copy_com_points()
+
+    def _com_arrays(self) -> tuple:
+        """The kernels' arrays: the pieces' centres of mass in the body frame ``(n, 3)`` and the world points
+        computed from them ``(n, 3)`` (built once)."""
+        if self._inertial_array is None:
+            self._inertial_array = np.array([[float(v) for v in ip] for ip, _ in self.inertials], dtype=float)
+            self._com_array = np.zeros((len(self.inertials), 3))
+        return self._inertial_array, self._com_array
+
+    def _copy_com_points(self) -> None:
+        """:attr:`com_points` (lists held by the world) from the kernels' ``_com_array``."""
+        for point, row in zip(self.com_points, self._com_array.tolist()):
+            point[:] = row
 
     @property
     def driven(self) -> bool:
@@ -180,10 +231,12 @@ class Body:
             self._update_com_points(tuple(position.tolist()), tuple(quaternion.tolist()))
 
     def _set_targets(self, position, quaternion) -> None:
-        xyzw = [quaternion[1], quaternion[2], quaternion[3], quaternion[0]]
-        for constraint in self.constraints:
-            p.changeConstraint(constraint, jointChildPivot=list(position), jointChildFrameOrientation=xyzw,
-                               maxForce=self.max_force, physicsClientId=self.client)
+        self._set_targets_xyzw(position, (quaternion[1], quaternion[2], quaternion[3], quaternion[0]))
+
+    def _set_targets_xyzw(self, position, xyzw) -> None:
+        max_force, client = self.max_force, self.client
+        for constraint in self.constraints:  # positional: jointChildPivot, jointChildFrameOrientation, maxForce
+            p.changeConstraint(constraint, position, xyzw, max_force, physicsClientId=client)
 
     def drive_pose(self, position, quaternion, linear_velocity=None, angular_velocity=None) -> None:
         """Drive the body frame to a world pose through the dynamics; call once per step, before stepping.
@@ -217,8 +270,8 @@ class Body:
     def _drive(self, position, q, v, w) -> None:
         """:meth:`drive_pose` on checked Python floats: ``position``, ``q`` (unit), ``v``, ``w`` tuples, or None for a
         velocity from the previous call's pose."""
-        px, py, pz = position
         if v is None or w is None:
+            px, py, pz = position
             if self._last is None:
                 v_fd, w_fd = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
             else:
@@ -229,13 +282,11 @@ class Body:
                 s = math.sqrt(d[1] * d[1] + d[2] * d[2] + d[3] * d[3])
                 scale = 0.0 if s < 1e-15 else sign * 2.0 * math.atan2(s, abs(d[0])) / s / self.dt
                 w_fd = (d[1] * scale, d[2] * scale, d[3] * scale)
-        vx, vy, vz = v_fd if v is None else v
-        wx, wy, wz = w_fd if w is None else w
         self._last = (position, q)
-        self._update_com_points(position, q)
-        lead = self.lead
-        target_q = Q.qmul(_qexp(wx * lead, wy * lead, wz * lead), q)
-        self._set_targets((px + vx * lead, py + vy * lead, pz + vz * lead), target_q)
+        target_p, target_xyzw = _drive_targets(position, q, v_fd if v is None else v, w_fd if w is None else w,
+                                               self.lead, *self._com_arrays())
+        self._copy_com_points()
+        self._set_targets_xyzw(target_p, target_xyzw)
 
 
 @dataclass
@@ -287,7 +338,7 @@ class Rod(Body):
         """
         place_p, place_q = self._placed_tuples
         rx, ry, rz = _finite3(rotation_vector, "rotation_vector")
-        q = Q.qmul(_qexp(rx, ry, rz), place_q)
+        q = _rotated(rx, ry, rz, place_q)
         if translation is None:
             position = place_p
         else:
