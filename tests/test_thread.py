@@ -234,3 +234,133 @@ def test_thread_spec_rejects_bad_input():
             world.thread_state(rod)
     finally:
         world.close()
+
+
+# ------------------------------------------------------------------------------------------ compiled kernels
+def _unit(rng, n):
+    v = rng.normal(size=n)
+    return tuple((v / np.linalg.norm(v)).tolist())
+
+
+def _same(a, b):
+    """Bit for bit equal as doubles, nested tuples of numbers and bools (NaN equal to NaN)."""
+    if isinstance(a, tuple):
+        return isinstance(b, tuple) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return np.float64(a).tobytes() == np.float64(b).tobytes()
+
+
+def test_remainder_kernel_is_math_remainder():
+    import math
+
+    from pitrepro.sim.thread import _remainder
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=20000) * 10.0 ** rng.integers(-3, 4, size=20000)
+    ties = [k * math.pi for k in range(-9, 10)] + [0.5, -0.5, 1.5, 2.5, -2.5, 0.0, -0.0]
+    for x in values.tolist() + ties:
+        for y in (2.0 * math.pi, 1.0, 2.0 * math.pi if x else 3.0):
+            assert np.float64(_remainder(x, y)).tobytes() == np.float64(math.remainder(x, y)).tobytes()
+
+
+def test_thread_kernels_match_their_python():
+    """``_locate`` and ``_thread_forces`` compiled and as Python (``py_func``) agree bit for bit on seeded random
+    rings near and far, engaged, free and held at the flank, on driven and static rods."""
+    from pitrepro.sim import thread as TH
+    rng = np.random.default_rng(4)
+    seen = set()
+    for trial in range(3000):
+        spec = [0.0125, 0.003, np.cos(0.35), (0.0, 1e-3)[trial % 2], 0.0125 if trial % 3 else 2e-3, float(trial % 2),
+                0.005, 5e4, 20.0, 2e5, 5e-4, 0.01]
+        params = tuple(float(v) for v in spec)
+        moving = bool(trial % 4)
+        frame = ((0.0, 0.0, 0.1375), _unit(rng, 3), _unit(rng, 3), _unit(rng, 3), moving,
+                 tuple((1e-3 * rng.normal(size=3)).tolist()),
+                 tuple((np.array([1.0, 0, 0, 0]) + 1e-3 * rng.normal(size=4)).tolist()))
+        pos, orn = tuple(rng.normal(size=3).tolist()), _unit(rng, 4)
+        # the ring near the thread's start or end most of the time, anywhere sometimes
+        o = TH._rotate_xyzw(orn, frame[0])
+        t = TH._rotate_xyzw(orn, frame[1])
+        along = rng.uniform(-0.025, 0.04)
+        ring_p = tuple((np.add(pos, o) + along * np.array(t) + rng.normal(size=3) * 10.0 ** rng.uniform(-4, -2))
+                       .tolist())
+        ring_q = _unit(rng, 4)
+        memory = np.array([float(rng.integers(0, 2)), float(rng.integers(0, 2)), *rng.normal(size=3)])
+        work = np.zeros(11)
+        m1, w1, m2, w2 = memory.copy(), work.copy(), memory.copy(), work.copy()
+        r1 = TH._locate(pos, orn, ring_p, ring_q, frame, params, m1, w1)
+        r2 = TH._locate.py_func(pos, orn, ring_p, ring_q, frame, params, m2, w2)
+        assert r1[0] == r2[0] and _same(r1[1:], r2[1:]) and m1.tobytes() == m2.tobytes() and w1.tobytes() == w2.tobytes()
+        seen.add(r1[0])
+        if r1[0] in (TH._ENGAGED_RING, TH._BLOCKED_RING):
+            vectors = [tuple(rng.normal(size=3).tolist()) for _ in range(5)]
+            args = (ring_p, vectors[0], vectors[1], vectors[2], pos, vectors[3], vectors[4], moving,
+                    r1[0] == TH._BLOCKED_RING, params)
+            f1 = TH._thread_forces(*args, m1, w1)
+            f2 = TH._thread_forces.py_func(*args, m2, w2)
+            assert _same(f1, f2)
+    assert seen == {TH._FAR, TH._FREE, TH._ENGAGED_RING, TH._BLOCKED_RING}
+
+
+def test_ring_on_rod_kernels_match_their_python_and_einsum():
+    """The nearest-sample search finds what ``argmin(einsum)`` finds (its sums, the first of equal ones, the first
+    NaN); the whole measurement kernel agrees with its Python bit for bit."""
+    from pitrepro.experiments import wire as WI
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n = int(rng.integers(1, 400))
+        curve = np.ascontiguousarray(rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-4, 0))
+        if trial % 10 == 0:
+            curve[rng.integers(0, n)] = curve[rng.integers(0, n)]  # a repeated sample: equal distances
+        point = tuple(rng.normal(size=3).tolist())
+        lo = int(rng.integers(0, n))
+        hi = int(rng.integers(lo + 1, n + 1))
+        d = curve[lo:hi] - np.array(point)
+        assert WI._nearest(curve, point, lo, hi) == lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        if trial % 7 == 0:
+            curve[(lo + hi) // 2, 1] = np.nan
+            d = curve[lo:hi] - np.array(point)
+            assert WI._nearest(curve, point, lo, hi) == lo + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+    s = np.linspace(0.0, 1.0, 500)
+    curve = np.ascontiguousarray(np.stack([s, np.sin(3 * s), 0.2 * s * s], axis=1))
+    frames = np.ascontiguousarray(rng.normal(size=(500, 4)))
+    frames /= np.linalg.norm(frames, axis=1, keepdims=True)
+    for trial in range(500):
+        inertial = (bool(trial % 2), tuple(rng.normal(size=3).tolist()), _unit(rng, 4))
+        args = (tuple(rng.normal(size=3).tolist()), _unit(rng, 4), tuple(rng.normal(size=3).tolist()), _unit(rng, 4),
+                inertial, curve, frames, int(rng.integers(0, 500)), 20)
+        assert _same(tuple(WI._ring_on_rod(*args)), tuple(WI._ring_on_rod.py_func(*args)))
+
+
+def test_drive_kernels_match_their_python_and_bad_input_still_raises():
+    from pitrepro.sim import scene as S
+    rng = np.random.default_rng(6)
+    for trial in range(2000):
+        r = (rng.normal(size=3) * 10.0 ** rng.uniform(-10, 0)).tolist()
+        assert _same(S._qexp(*r), S._qexp.py_func(*r))
+        inertials = np.ascontiguousarray(rng.normal(size=(int(rng.integers(1, 4)), 3)))
+        q, position = _unit(rng, 4), tuple(rng.normal(size=3).tolist())
+        v, w = tuple(rng.normal(size=3).tolist()), tuple(rng.normal(size=3).tolist())
+        out1, out2 = np.zeros_like(inertials), np.zeros_like(inertials)
+        assert _same(S._drive_targets(position, q, v, w, 0.004, inertials, out1),
+                     S._drive_targets.py_func(position, q, v, w, 0.004, inertials, out2))
+        assert out1.tobytes() == out2.tobytes()
+        assert _same(S._rod_drive_targets(*r, q, position, v, w, 0.004, inertials, out1),
+                     S._rod_drive_targets.py_func(*r, q, position, v, w, 0.004, inertials, out2))
+        assert out1.tobytes() == out2.tobytes()
+    world, rod = _world()
+    try:
+        points = [list(point) for point in rod.com_points]
+        for bad in ([0.0, float("nan"), 0.0], [0.0, 0.0], "abc"):
+            with pytest.raises(ValueError, match="rotation_vector"):
+                rod.drive(bad, [0.0, 0.0, 0.0])
+            with pytest.raises(ValueError, match="angular_velocity"):
+                rod.drive([0.0, 0.0, 0.0], bad)
+        with pytest.raises(ValueError, match="quaternion"):
+            rod.drive_pose(WIRE.position, [1.0, 0.1, 0.0, 0.0])
+        assert [list(point) for point in rod.com_points] == points  # nothing moved by a rejected call
+        rod.drive([0.0, 0.0, 0.01], [0.0, 0.0, 0.0])
+        assert [list(point) for point in rod.com_points] != points
+        static = world.add_rod(Wire([Line(0.1)], (0.3, 0.3, 0.3)), driven=False)
+        with pytest.raises(ValueError, match="static"):
+            static.drive([0.0, 0.0, 0.01], [0.0, 0.0, 0.0])
+    finally:
+        world.close()

@@ -84,6 +84,15 @@ def _drive_targets(position, q, v, w, lead, inertials, com_out):
     return target_p, (target_q[1], target_q[2], target_q[3], target_q[0])
 
 
+@kernel
+def _rod_drive_targets(rx, ry, rz, placed_q, position, v, w, lead, inertials, com_out):
+    """:func:`_drive_targets` for the pose ``position``, ``q = exp(r / 2) placed_q`` (:func:`_rotated`); returns
+    ``(q, target position, target quaternion (x, y, z, w))``."""
+    q = _rotated(rx, ry, rz, placed_q)
+    target_p, target_xyzw = _drive_targets(position, q, v, w, lead, inertials, com_out)
+    return q, target_p, target_xyzw
+
+
 def _finite3(value, name) -> tuple:
     """Three floats from a sequence of 3 numbers; ValueError for a wrong length, NaN or inf (hot path)."""
     try:
@@ -338,7 +347,6 @@ class Rod(Body):
         """
         place_p, place_q = self._placed_tuples
         rx, ry, rz = _finite3(rotation_vector, "rotation_vector")
-        q = _rotated(rx, ry, rz, place_q)
         if translation is None:
             position = place_p
         else:
@@ -347,11 +355,17 @@ class Rod(Body):
         if not self.driven:
             raise ValueError(f"{self.name} is static (created with driven=False): place it with set_pose")
         if angular_velocity is None or (translation is not None and velocity is None):
-            linear, angular = None, None  # both from the previous call
-        else:
-            angular = _finite3(angular_velocity, "angular_velocity")
-            linear = (0.0, 0.0, 0.0) if velocity is None else _finite3(velocity, "velocity")
-        self._drive(position, q, linear, angular)  # q is unit: a product of unit quaternions
+            # both velocities from the previous call; q is unit: a product of unit quaternions
+            self._drive(position, _rotated(rx, ry, rz, place_q), None, None)
+            return
+        angular = _finite3(angular_velocity, "angular_velocity")
+        linear = (0.0, 0.0, 0.0) if velocity is None else _finite3(velocity, "velocity")
+        # what _drive does, with the rotated pose in the same kernel (the operator's drive: once per period)
+        q, target_p, target_xyzw = _rod_drive_targets(rx, ry, rz, place_q, position, linear, angular, self.lead,
+                                                      *self._com_arrays())
+        self._last = (position, q)
+        self._copy_com_points()
+        self._set_targets_xyzw(target_p, target_xyzw)
 
 
 def rod_pieces(wire: Wire, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
