@@ -8,12 +8,49 @@ functions on that path are written as plain Python on floats and small arrays an
   unless asked to), so a kernel returns bit for bit what the same function returns uninterpreted;
 - ``NUMBA_DISABLE_JIT=1`` in the environment runs every kernel as the plain Python it is (slow, but steppable
   in a debugger and the same numbers);
+- one exception: compiled, ``x ** 2`` is ``x * x``, while the interpreter calls the C library's ``pow``; the two
+  differ in the last bit for some arguments, so a kernel squares with :func:`power` where the interpreted code
+  had ``** 2``;
 - compiled code is cached beside the module (``__pycache__``), so only the first process pays the compile time.
 """
 
 import numba
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic, overload
 
 
 def kernel(function):
     """``function`` compiled with ``numba.njit(cache=True)`` (module docstring)."""
     return numba.njit(cache=True)(function)
+
+
+def power(x, y):
+    """``x ** y`` as the interpreter computes it, also inside a kernel: the C library's ``pow``.
+
+    Compiled, ``x ** 2`` would become ``x * x``, which differs from ``pow(x, 2.0)`` in the last bit for some
+    arguments; this calls ``pow`` itself (:func:`_libm_pow`), so a kernel keeps the interpreter's bits.
+    """
+    return float(x) ** float(y)  # floats: numpy's own scalar ** 2 is x * x
+
+
+@intrinsic
+def _libm_pow(typingctx, x, y):
+    """A call of the C library's ``pow(x, y)`` that the compiler does not replace (``nobuiltin``: no ``x * x``)."""
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType(), ir.DoubleType()])
+        fn = builder.module.globals.get("pow")
+        if fn is None:
+            fn = ir.Function(builder.module, fnty, "pow")
+        fn.attributes.add("nobuiltin")
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.float64), codegen
+
+
+@overload(power)
+def _power_compiled(x, y):
+    def implementation(x, y):
+        return _libm_pow(float(x), float(y))
+
+    return implementation

@@ -91,12 +91,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic, overload
 
 from pitrepro import quaternion as Q
-from pitrepro._jit import kernel
+from pitrepro._jit import kernel, power
 from pitrepro.quaternion import qconj, qmul, qrot  # noqa: F401  (scalar kernels, also importable from here)
 from pitrepro.representation import DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, encode, rbf_basis
 
@@ -202,42 +199,35 @@ def rotation_vector(q):
 
 
 # ------------------------------------------------------------------ the same functions compiled, for the kernel
-def power(x, y):
-    """``x ** y`` as the interpreter computes it, also inside a kernel: the C library's ``pow``.
-
-    Compiled, ``x ** 2`` would become ``x * x``, which differs from ``pow(x, 2.0)`` in the last bit for some
-    arguments; this calls ``pow`` itself (:func:`_libm_pow`), so a kernel keeps the interpreter's bits.
-    """
-    return float(x) ** float(y)  # floats: numpy's own scalar ** 2 is x * x
-
-
-@intrinsic
-def _libm_pow(typingctx, x, y):
-    """A call of the C library's ``pow(x, y)`` that the compiler does not replace (``nobuiltin``: no ``x * x``)."""
-    def codegen(context, builder, signature, args):
-        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType(), ir.DoubleType()])
-        fn = builder.module.globals.get("pow")
-        if fn is None:
-            fn = ir.Function(builder.module, fnty, "pow")
-        fn.attributes.add("nobuiltin")
-        return builder.call(fn, args)
-
-    return types.float64(types.float64, types.float64), codegen
-
-
-@overload(power)
-def _power_compiled(x, y):
-    def implementation(x, y):
-        return _libm_pow(float(x), float(y))
-
-    return implementation
-
-
 _x_axis = kernel(x_axis)
-_qmul = kernel(qmul)
-_qconj = kernel(qconj)
-_qrot = kernel(qrot)
+_qmul, _qconj, _qrot = Q.compiled_qmul, Q.compiled_qconj, Q.compiled_qrot
 _rotation_vector = kernel(rotation_vector)
+
+_qexp = kernel(qexp)
+
+
+@kernel
+def _compose_cells(advance, half):
+    """Eqs. 1, 4, 9 cell by cell from the identity: ``advance (n,)`` along the x axis of the previous pose and the
+    body-frame rotation ``exp(half[i])`` (``half (n, 3)``) per cell; returns the poses ``P (n+1, 3)``,
+    ``Qs (n+1, 4)`` of the nodes (the quaternion renormalised after each cell)."""
+    n = advance.shape[0]
+    P = np.zeros((n + 1, 3))
+    Qs = np.zeros((n + 1, 4))
+    q = (1.0, 0.0, 0.0, 0.0)
+    Qs[0, 0] = 1.0
+    for i in range(n):
+        ax, ay, az = _x_axis(q)  # along x of the previous pose
+        a = advance[i]
+        P[i + 1, 0] = P[i, 0] + a * ax
+        P[i + 1, 1] = P[i, 1] + a * ay
+        P[i + 1, 2] = P[i, 2] + a * az
+        q = _qmul(q, _qexp(half[i, 0], half[i, 1], half[i, 2]))  # body-frame rotation
+        norm = math.sqrt(power(q[0], 2) + power(q[1], 2) + power(q[2], 2) + power(q[3], 2))
+        q = (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
+        Qs[i + 1, 0], Qs[i + 1, 1], Qs[i + 1, 2], Qs[i + 1, 3] = q
+    return P, Qs
+
 
 # the tabulated path (PolicyExecutor._table): one row per grid node, columns
 _TP = 0  #: [0:3] position of the policy's path in its start frame, m
@@ -517,16 +507,7 @@ class PolicyExecutor:
         rate = values[:, 0] + self.gamma * np.linalg.norm(values[:, 1:], axis=1)
         dt = np.where(rate > RATE_FLOOR, self._ds / np.maximum(rate, RATE_FLOOR), 0.0)
         half = 0.5 * dt[:, None] * values[:, 1:]
-        P = np.zeros((n + 1, 3))
-        Qs = np.zeros((n + 1, 4))
-        q = (1.0, 0.0, 0.0, 0.0)
-        Qs[0] = q
-        for i in range(n):
-            P[i + 1] = P[i] + (values[i, 0] * dt[i]) * np.array(x_axis(q))  # along x of the previous pose
-            q = qmul(q, qexp(half[i, 0], half[i, 1], half[i, 2]))  # body-frame rotation
-            norm = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-            q = (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
-            Qs[i + 1] = q
+        P, Qs = _compose_cells(np.ascontiguousarray(values[:, 0] * dt), np.ascontiguousarray(half))
         self.path_positions, self.path_quaternions = P, Qs
         # the invariances on the nodes of the same grid, interpolated linearly by invariances()
         nodes = rbf_basis(np.arange(n + 1) * self._ds, self.policy.centers, self.policy.widths) @ self.policy.weights

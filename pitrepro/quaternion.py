@@ -18,6 +18,7 @@ Conventions (decided for the whole package)
 
 import numpy as np
 
+from pitrepro._jit import kernel
 from pitrepro.checks import finite_rows
 
 #: Largest deviation of ``|q|`` from 1 accepted (and then normalised) by :func:`check_unit`.
@@ -310,3 +311,9 @@ def qrot(q, v):
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
     return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+# the same three compiled, for use inside kernels (pitrepro._jit: the same bits as the functions above)
+compiled_qmul = kernel(qmul)
+compiled_qconj = kernel(qconj)
+compiled_qrot = kernel(qrot)

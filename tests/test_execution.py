@@ -452,7 +452,7 @@ def test_compiled_power_is_the_interpreters():
     in the last bit for some arguments: the reason for it)."""
     import numba
 
-    from pitrepro.execution import power
+    from pitrepro._jit import power
 
     @numba.njit
     def squares(values):
@@ -465,3 +465,18 @@ def test_compiled_power_is_the_interpreters():
     interpreted = np.array([v ** 2 for v in x.tolist()])
     assert np.array_equal(squares(x), interpreted)
     assert np.any(x * x != interpreted)
+
+
+def test_compiled_path_composition_is_the_interpreted_one():
+    """The tabulated path (Eqs. 1, 4, 9 composed cell by cell) compiled gives the interpreted function's bits."""
+    from pitrepro.execution import _compose_cells
+
+    rng = np.random.default_rng(4)
+    advance = rng.uniform(0.0, 2e-4, 3000)
+    half = rng.normal(scale=2e-3, size=(3000, 3))
+    half[::7] = 0.0  # pauses: cells that do not turn
+    compiled = _compose_cells(advance, half)
+    interpreted = _compose_cells.py_func(advance, half)
+    for a, b in zip(compiled, interpreted):
+        assert np.array_equal(a, b)
+    assert np.allclose(np.linalg.norm(compiled[1], axis=1), 1.0, atol=1e-12)

@@ -23,6 +23,7 @@ The per-period arithmetic outside the simulator and the controller is scalar Pyt
 numpy calls on 3-vectors costs more than the physics.
 """
 
+import gc
 import math
 import time
 from dataclasses import dataclass, field
@@ -308,73 +309,81 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     clock = time.perf_counter
     zero_k = (0.0,) * 6
     started = clock()
-    for k in range(n_max):
-        tick = clock()
-        t = world.t
-        if disturbance is not None:
-            disturbance.apply(t + dt)
-        state = robot.read()
-        p_d, q_d, nu, omega, phase, done = source(state)
-        # the wrist sensor without the tool's weight: f = m Rᵀ g, m = c × f (scalar: hot path)
-        w, x, y, z = state.quaternion.tolist()
-        fx = (1 - 2 * (y * y + z * z)) * gx + 2 * (x * y + w * z) * gy + 2 * (x * z - w * y) * gz
-        fy = 2 * (x * y - w * z) * gx + (1 - 2 * (x * x + z * z)) * gy + 2 * (y * z + w * x) * gz
-        fz = 2 * (x * z + w * y) * gx + 2 * (y * z - w * x) * gy + (1 - 2 * (x * x + y * y)) * gz
-        s0, s1, s2, s3, s4, s5 = state.wrench.tolist()
-        wrench = np.array((s0 - fx, s1 - fy, s2 - fz, s3 - (cy * fz - cz * fy), s4 - (cz * fx - cx * fz),
-                           s5 - (cx * fy - cy * fx)))
-        state.wrench = wrench
-        tau = controller.torques(state, p_d, q_d, nu, omega)
-        robot.command(tau)
-        if on_frame is not None and k % frame_every == 0:
-            frames.append(on_frame(world, t))
-        try:
-            robot.step()
-        except SimulationDiverged as error:
-            ended = f"simulation diverged: {error}"
-            break
-        # contact force of the environment on the tool (normal plus both friction directions), scalar sums
-        ax = ay = az = 0.0
-        for body_id in body_ids:
-            for pt in get_contacts(bodyA=robot_id, bodyB=body_id, linkIndexA=tool_link, physicsClientId=client):
-                n, f1, f2 = pt[9], pt[10], pt[12]
-                a, b, c = pt[7], pt[11], pt[13]
-                ax += n * a[0] + f1 * b[0] + f2 * c[0]
-                ay += n * a[1] + f1 * b[1] + f2 * c[1]
-                az += n * a[2] + f1 * b[2] + f2 * c[2]
-        force = math.sqrt(ax * ax + ay * ay + az * az)
-        t = world.t
-        log_t.append(t)
-        log_phase.append(phase)
-        log_force.append(force)
-        log_nu.append(nu)
-        log_pos.append(state.position)
-        log_quat.append(state.quaternion)
-        log_des.append(p_d)
-        log_wrench.append(wrench)
-        log_tau.append(tau)
-        log_q.append(state.q)
-        log_omega.append(omega)
-        last = getattr(controller, "last", None)
-        if last is not None:
-            log_k.append(last.stiffness)
-            log_sat.append(last.saturated)
-        else:
-            log_k.append(zero_k)
-            log_sat.append(False)
-        if done and done_at is None:
-            done_at = t
-        measurement = None
-        if measure is not None and (k % measure_every == 0):
-            measurement = measure(world, t)
-            measured.append((t, measurement))
-        if stop is not None:
-            reason = stop(Step(k, t, bool(done), done_at, force, measurement))
-            if reason:
-                ended = reason
-                log_wall.append(clock() - tick)
+    # the loop makes no reference cycles: the cyclic garbage collector waits until it ends (as in a real-time
+    # loop), instead of a full collection of every object the process holds landing in some period
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        for k in range(n_max):
+            tick = clock()
+            t = world.t
+            if disturbance is not None:
+                disturbance.apply(t + dt)
+            state = robot.read()
+            p_d, q_d, nu, omega, phase, done = source(state)
+            # the wrist sensor without the tool's weight: f = m Rᵀ g, m = c × f (scalar: hot path)
+            w, x, y, z = state.quaternion.tolist()
+            fx = (1 - 2 * (y * y + z * z)) * gx + 2 * (x * y + w * z) * gy + 2 * (x * z - w * y) * gz
+            fy = 2 * (x * y - w * z) * gx + (1 - 2 * (x * x + z * z)) * gy + 2 * (y * z + w * x) * gz
+            fz = 2 * (x * z + w * y) * gx + 2 * (y * z - w * x) * gy + (1 - 2 * (x * x + y * y)) * gz
+            s0, s1, s2, s3, s4, s5 = state.wrench.tolist()
+            wrench = np.array((s0 - fx, s1 - fy, s2 - fz, s3 - (cy * fz - cz * fy), s4 - (cz * fx - cx * fz),
+                               s5 - (cx * fy - cy * fx)))
+            state.wrench = wrench
+            tau = controller.torques(state, p_d, q_d, nu, omega)
+            robot.command(tau)
+            if on_frame is not None and k % frame_every == 0:
+                frames.append(on_frame(world, t))
+            try:
+                robot.step()
+            except SimulationDiverged as error:
+                ended = f"simulation diverged: {error}"
                 break
-        log_wall.append(clock() - tick)
+            # contact force of the environment on the tool (normal plus both friction directions), scalar sums
+            ax = ay = az = 0.0
+            for body_id in body_ids:
+                for pt in get_contacts(bodyA=robot_id, bodyB=body_id, linkIndexA=tool_link, physicsClientId=client):
+                    n, f1, f2 = pt[9], pt[10], pt[12]
+                    a, b, c = pt[7], pt[11], pt[13]
+                    ax += n * a[0] + f1 * b[0] + f2 * c[0]
+                    ay += n * a[1] + f1 * b[1] + f2 * c[1]
+                    az += n * a[2] + f1 * b[2] + f2 * c[2]
+            force = math.sqrt(ax * ax + ay * ay + az * az)
+            t = world.t
+            log_t.append(t)
+            log_phase.append(phase)
+            log_force.append(force)
+            log_nu.append(nu)
+            log_pos.append(state.position)
+            log_quat.append(state.quaternion)
+            log_des.append(p_d)
+            log_wrench.append(wrench)
+            log_tau.append(tau)
+            log_q.append(state.q)
+            log_omega.append(omega)
+            last = getattr(controller, "last", None)
+            if last is not None:
+                log_k.append(last.stiffness)
+                log_sat.append(last.saturated)
+            else:
+                log_k.append(zero_k)
+                log_sat.append(False)
+            if done and done_at is None:
+                done_at = t
+            measurement = None
+            if measure is not None and (k % measure_every == 0):
+                measurement = measure(world, t)
+                measured.append((t, measurement))
+            if stop is not None:
+                reason = stop(Step(k, t, bool(done), done_at, force, measurement))
+                if reason:
+                    ended = reason
+                    log_wall.append(clock() - tick)
+                    break
+            log_wall.append(clock() - tick)
+    finally:
+        if collecting:
+            gc.enable()
     wall = clock() - started
     n = len(log_t)
     if measure is not None and n > 0 and (not measured or measured[-1][0] != log_t[n - 1]):

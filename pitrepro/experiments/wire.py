@@ -299,26 +299,7 @@ def build_world(scenario: WireScenario, seed: int = 0, visual_shapes: bool = Tru
     return world, rod
 
 
-@kernel
-def _qmul(a, b):
-    """Hamilton product of two ``(w, x, y, z)`` tuples (the operations of ``pitrepro.quaternion.qmul``)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-@kernel
-def _qrot(q, v):
-    """``v`` rotated by the unit ``(w, x, y, z)`` tuple ``q`` (the operations of ``pitrepro.quaternion.qrot``)."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+_qmul, _qrot = Q.compiled_qmul, Q.compiled_qrot
 
 
 @kernel

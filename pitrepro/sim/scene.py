@@ -43,15 +43,7 @@ def _qexp(vx, vy, vz):
     return (math.cos(0.5 * angle), vx * s, vy * s, vz * s)
 
 
-@kernel
-def _qmul(a, b):
-    """Hamilton product of two ``(w, x, y, z)`` tuples (the operations of ``pitrepro.quaternion.qmul``)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
+_qmul = Q.compiled_qmul
 
 
 @kernel
