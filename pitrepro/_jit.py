@@ -9,10 +9,18 @@ functions on that path are written as plain Python on floats and small arrays an
 - ``NUMBA_DISABLE_JIT=1`` in the environment runs every kernel as the plain Python it is (slow, but steppable
   in a debugger and the same numbers);
 - one exception: compiled, ``x ** 2`` is ``x * x``, while the interpreter calls the C library's ``pow``; the two
-  differ in the last bit for some arguments, so a kernel squares with :func:`power` where the interpreted code
+  differ in the last bit for some arguments, so a kernel squares with :func:`square` where the interpreted code
   had ``** 2``;
-- compiled code is cached beside the module (``__pycache__``), so only the first process pays the compile time.
+- compiled code is cached on disk, so only the first process pays the compile time. numba checks only the
+  time stamp of the file a kernel is defined in, not of the kernels it calls from other modules; so the cache
+  lives in a folder named by a hash of all of pitrepro's sources (under ``$XDG_CACHE_HOME`` or ``~/.cache``,
+  ``pitrepro/numba/<hash>``): any edit to the package compiles afresh. ``NUMBA_CACHE_DIR`` set in the
+  environment takes precedence (and then the cache is the user's to clear).
 """
+
+import hashlib
+import os
+from pathlib import Path
 
 import numba
 from llvmlite import ir
@@ -20,18 +28,34 @@ from numba import types
 from numba.extending import intrinsic, overload
 
 
+def _cache_dir() -> Path:
+    """``<cache home>/pitrepro/numba/<hash of the package's sources>`` (module docstring)."""
+    package = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode())
+        digest.update(path.read_bytes())
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return home / "pitrepro" / "numba" / digest.hexdigest()[:16]
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = str(_cache_dir())
+
+
 def kernel(function):
     """``function`` compiled with ``numba.njit(cache=True)`` (module docstring)."""
     return numba.njit(cache=True)(function)
 
 
-def power(x, y):
-    """``x ** y`` as the interpreter computes it, also inside a kernel: the C library's ``pow``.
+def square(x):
+    """``x ** 2`` as the interpreter computes it, also inside a kernel: the C library's ``pow(x, 2)``.
 
     Compiled, ``x ** 2`` would become ``x * x``, which differs from ``pow(x, 2.0)`` in the last bit for some
-    arguments; this calls ``pow`` itself (:func:`_libm_pow`), so a kernel keeps the interpreter's bits.
+    arguments; this calls ``pow`` itself (:func:`_libm_pow`), so a kernel keeps the interpreter's bits. For finite
+    ``|x| < 1e154`` (beyond, the interpreter raises ``OverflowError`` where the kernel returns inf).
     """
-    return float(x) ** float(y)  # floats: numpy's own scalar ** 2 is x * x
+    return float(x) ** 2.0  # floats: numpy's own scalar ** 2 is x * x
 
 
 @intrinsic
@@ -48,9 +72,9 @@ def _libm_pow(typingctx, x, y):
     return types.float64(types.float64, types.float64), codegen
 
 
-@overload(power)
-def _power_compiled(x, y):
-    def implementation(x, y):
-        return _libm_pow(float(x), float(y))
+@overload(square)
+def _square_compiled(x):
+    def implementation(x):
+        return _libm_pow(float(x), 2.0)
 
     return implementation

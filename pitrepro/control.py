@@ -313,6 +313,22 @@ def _task_inertia_diagonal(rotation, task_inertia, lr_p, lr_o, out):
 
 
 @kernel
+def _stiffness(nu, ox, oy, oz, gains, k):
+    """Eqs. 31-33 into ``k (6,)``: the diagonal object-frame stiffness for the commanded ``ν`` and ``ω_o``, bounded
+    by ``k_max``; in the constant mode ``k_max`` itself."""
+    if gains[_P_VARIABLE_STIFFNESS] != 0.0:
+        k_ps, k_os = gains[_P_K_PS], gains[_P_K_OS]
+        k[0] = _min(k_ps * abs(nu), gains[_P_K_MAX])  # Eq. 31: stiff only along the commanded tangent, ∝ speed
+        k[1] = 0.0  # Eq. 31: compliant laterally
+        k[2] = 0.0
+        k[3] = _min(k_os * abs(ox), gains[_P_K_MAX + 3])  # Eq. 33: stiff only about the commanded axes (Eq. 32)
+        k[4] = _min(k_os * abs(oy), gains[_P_K_MAX + 4])
+        k[5] = _min(k_os * abs(oz), gains[_P_K_MAX + 5])
+    else:
+        k[:] = gains[_P_K_MAX:_P_K_MAX + 6]
+
+
+@kernel
 def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity, wrench, p_d, q_d, nu, omega,
                          omega_world, s, inertia, gains, step, record, wrench_s):
     """Eqs. 29-36 of step ``step``: object-frame quantities into ``record`` (``_REC_*``), the wrench to ``wrench_s``.
@@ -361,16 +377,7 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
         ox, oy, oz = (r00 * ox + r10 * oy + r20 * oz, r01 * ox + r11 * oy + r21 * oz,
                       r02 * ox + r12 * oy + r22 * oz)
     k = record[_REC_STIFFNESS:_REC_STIFFNESS + 6]
-    if gains[_P_VARIABLE_STIFFNESS] != 0.0:
-        k_ps, k_os = gains[_P_K_PS], gains[_P_K_OS]
-        k[0] = _min(k_ps * abs(nu), gains[_P_K_MAX])  # Eq. 31: stiff only along the commanded tangent, ∝ speed
-        k[1] = 0.0  # Eq. 31: compliant laterally
-        k[2] = 0.0
-        k[3] = _min(k_os * abs(ox), gains[_P_K_MAX + 3])  # Eq. 33: stiff only about the commanded axes (Eq. 32)
-        k[4] = _min(k_os * abs(oy), gains[_P_K_MAX + 4])
-        k[5] = _min(k_os * abs(oz), gains[_P_K_MAX + 5])
-    else:
-        k[:] = gains[_P_K_MAX:_P_K_MAX + 6]
+    _stiffness(nu, ox, oy, oz, gains, k)
     if gains[_P_VELOCITY_FEEDFORWARD] != 0.0:  # damp the error to the commanded twist (ν e_x, ω_o)
         t0, t3, t4, t5 = t0 - nu, t3 - ox, t4 - oy, t5 - oz
 
@@ -474,6 +481,11 @@ def _limited_torque(jt_wrench, gravity, y_n, q, mass_matrix_sum, limits, max_ste
     record[_REC_RATE_LIMITED] = 1.0 if rate_limited else 0.0
     return True
 
+
+#: the RobotState fields :meth:`AdaptiveImpedanceController.torques` hands to its kernels, in the order of its
+#: shape check
+_STATE_FIELDS = ("jacobian", "q", "dq", "gravity", "position", "quaternion", "linear_velocity", "angular_velocity",
+                 "wrench")
 
 class AICLog:
     """What the controller computed in its last step (for logging and plots).
@@ -604,6 +616,9 @@ class AdaptiveImpedanceController:
     dt : float
         Control period, s.
 
+    The parameters are read once, when the controller is built: changing ``params`` afterwards has no effect
+    (build a new controller, e.g. from ``params.replace(...)``).
+
     Attributes
     ----------
     last : AICLog or None
@@ -629,10 +644,12 @@ class AdaptiveImpedanceController:
         self.params = params
         self.torque_limits = limits
         self.dt = dt
-        self.n = limits.size
+        self.n = n = limits.size
+        self._state_shapes = ((6, n), (n,), (n,), (n,), (3,), (4,), (3,), (3,), (6,))  # as _STATE_FIELDS
         self._max_step = params.torque_rate_limit * dt
+        self._k_n = params.k_n
+        self._inertia_period = params.inertia_update_period
         self._k_max = np.concatenate([params.k_p_max, params.k_o_max])
-        self._k_max_list = self._k_max.tolist()  # the same bounds as Python floats for the scalar Eqs. 31-33
         self._lambda2_eye = params.jacobian_damping ** 2 * np.eye(6)
         # the constant gains of the kernels, one array (offsets _P_*)
         gains = np.zeros(_P_SIZE)
@@ -703,22 +720,10 @@ class AdaptiveImpedanceController:
         ndarray, shape (6,)
             ``min(k_ps |ν|, k_p,max,x), 0, 0, min(k_os |ω_o,i|, k_o,max,i)``; in the constant mode ``k_max``.
         """
-        if not self.params.variable_stiffness:
-            return self._k_max.copy()
-        return self._variable_stiffness(nu, np.asarray(omega_o, dtype=float))
-
-    def _variable_stiffness(self, nu, omega_o: np.ndarray) -> np.ndarray:
-        """Eqs. 31-33 on Python scalars (a handful of numbers: cheaper than numpy calls)."""
-        P = self.params
-        kp_max_x, _, _, ko_max_x, ko_max_y, ko_max_z = self._k_max_list
-        wx, wy, wz = omega_o.tolist()
-        return np.array([
-            min(P.k_ps * abs(nu), kp_max_x),  # Eq. 31: stiff only along the commanded tangent, ∝ commanded speed
-            0.0, 0.0,  # Eq. 31: compliant laterally
-            min(P.k_os * abs(wx), ko_max_x),  # Eq. 33: stiff only about the commanded rotation axes (Eq. 32)
-            min(P.k_os * abs(wy), ko_max_y),
-            min(P.k_os * abs(wz), ko_max_z),
-        ])
+        wx, wy, wz = np.asarray(omega_o, dtype=float).reshape(3).tolist()
+        k = np.empty(6)
+        _stiffness(float(nu), wx, wy, wz, self._gains, k)
+        return k
 
     # ------------------------------------------------------------------ one step
     def torques(self, state: RobotState, p_d, q_d, nu: float = 0.0, omega=_ZERO3,
@@ -750,7 +755,6 @@ class AdaptiveImpedanceController:
         ValueError
             On NaN/inf in the state or the command (naming the field), or on wrong shapes.
         """
-        P = self.params
         p_d = _as3(p_d, 3)
         q_d = _as3(q_d, 4)
         omega = _as3(omega, 3)
@@ -761,13 +765,17 @@ class AdaptiveImpedanceController:
         if omega_frame not in ("body", "world"):
             raise ValueError(f"omega_frame must be 'body' or 'world', got {omega_frame!r}")
         J = state.jacobian
-        if J.shape != (6, self.n):
-            raise ValueError(f"state.jacobian has shape {J.shape}, expected (6, {self.n})")
+        shapes = (J.shape, state.q.shape, state.dq.shape, state.gravity.shape, state.position.shape,
+                  state.quaternion.shape, state.linear_velocity.shape, state.angular_velocity.shape, state.wrench.shape)
+        if shapes != self._state_shapes:  # the kernels index these arrays without bounds checks
+            wrong = [f"{name} has shape {got}, expected {want}" for name, got, want
+                     in zip(_STATE_FIELDS, shapes, self._state_shapes) if got != want]
+            raise ValueError("state." + "; state.".join(wrong))
 
         # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia; refreshed every
         # inertia_update_period steps, the only steps that read state.mass_matrix (a simulator may compute it
         # on demand)
-        refresh = self._k % P.inertia_update_period == 0
+        refresh = self._k % self._inertia_period == 0
         mass_matrix_sum = 0.0
         if self._inertia is None or refresh:
             M = state.mass_matrix
@@ -790,7 +798,7 @@ class AdaptiveImpedanceController:
                 mass_matrix_sum = M.ravel().dot(self._ones_nn)  # the M read in this step (a finiteness test)
 
         # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
-        y_n = P.k_n * state.dq
+        y_n = self._k_n * state.dq
         # s = (J Jᵀ + λ² I)⁻¹ J y_n, so that Jᵀ s = J⁺J y_n; the 6x6 inverse (one LU, LAPACK dgesv) is refreshed
         # with the task inertia, every inertia_update_period steps
         if self._a_inv is None or refresh:

@@ -93,7 +93,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pitrepro import quaternion as Q
-from pitrepro._jit import kernel, power
+from pitrepro._jit import kernel, square
 from pitrepro.quaternion import qconj, qmul, qrot  # noqa: F401  (scalar kernels, also importable from here)
 from pitrepro.representation import DEFAULT_PHASE_SMOOTHING, MIN_SAMPLES, encode, rbf_basis
 
@@ -223,7 +223,7 @@ def _compose_cells(advance, half):
         P[i + 1, 1] = P[i, 1] + a * ay
         P[i + 1, 2] = P[i, 2] + a * az
         q = _qmul(q, _qexp(half[i, 0], half[i, 1], half[i, 2]))  # body-frame rotation
-        norm = math.sqrt(power(q[0], 2) + power(q[1], 2) + power(q[2], 2) + power(q[3], 2))
+        norm = math.sqrt(square(q[0]) + square(q[1]) + square(q[2]) + square(q[3]))
         q = (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
         Qs[i + 1, 0], Qs[i + 1, 1], Qs[i + 1, 2], Qs[i + 1, 3] = q
     return P, Qs
@@ -280,7 +280,7 @@ def _path_pose(table, length, ds, s):
     p = (a[t] + f * (b[t] - a[t]), a[t + 1] + f * (b[t + 1] - a[t + 1]), a[t + 2] + f * (b[t + 2] - a[t + 2]))
     q = (a[u] + f * (b[u] - a[u]), a[u + 1] + f * (b[u + 1] - a[u + 1]), a[u + 2] + f * (b[u + 2] - a[u + 2]),
          a[u + 3] + f * (b[u + 3] - a[u + 3]))
-    n = math.sqrt(power(q[0], 2) + power(q[1], 2) + power(q[2], 2) + power(q[3], 2))
+    n = math.sqrt(square(q[0]) + square(q[1]) + square(q[2]) + square(q[3]))
     return p, (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 

@@ -698,3 +698,28 @@ def test_last_log_of_a_step_is_not_changed_by_later_steps_and_tau_is_new():
     assert log.step == 3 and np.array_equal(log.rotation, np.eye(3)) and log.dither_force == 0.5
     assert np.array_equal(log.wrench_feedback, np.arange(6.0) + 5) and np.array_equal(log.contact_wrench, np.ones(6))
     assert log.saturated and not log.rate_limited and np.array_equal(log.tau, np.ones(7))
+
+
+@pytest.mark.parametrize("field,size", [("quaternion", 3), ("position", 2), ("gravity", 6), ("angular_velocity", 1),
+                                        ("linear_velocity", 4), ("wrench", 5), ("q", 8), ("dq", 6)])
+def test_a_state_field_of_the_wrong_shape_raises_naming_it(field, size):
+    """The kernels index the state's arrays without bounds checks: a field of the wrong length is refused first."""
+    rng = np.random.default_rng(8)
+    controller = AdaptiveImpedanceController(AICParameters(), np.full(7, 87.0), DT)
+    state = random_state(rng)
+    setattr(state, field, np.resize(getattr(state, field), size))
+    with pytest.raises(ValueError, match=f"state.{field} has shape"):
+        controller.torques(state, state.position[:3] if field != "position" else np.zeros(3), TILTED, 0.01)
+
+
+def test_parameters_are_read_when_the_controller_is_built():
+    """Changing the parameters after construction changes nothing (the gains are copied once)."""
+    rng = np.random.default_rng(9)
+    state = random_state(rng)
+    params = AICParameters()
+    a = AdaptiveImpedanceController(params, np.full(7, 87.0), DT)
+    b = AdaptiveImpedanceController(AICParameters(), np.full(7, 87.0), DT)
+    params.k_ps, params.k_n = 10 * params.k_ps, 2.0
+    p_d = state.position + 0.01
+    assert np.array_equal(a.torques(state, p_d, state.quaternion, 0.02), b.torques(state, p_d, state.quaternion, 0.02))
+    assert np.array_equal(a.stiffness(0.02, [0.1, 0.0, 0.0]), b.stiffness(0.02, [0.1, 0.0, 0.0]))

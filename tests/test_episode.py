@@ -120,3 +120,29 @@ def test_rod_drive_tabulates_the_operators_motion_exactly():
         np.testing.assert_allclose(tabulated.last[0], direct.last[0], atol=1e-15)
         np.testing.assert_allclose(tabulated.last[1], direct.last[1], atol=1e-15)
     assert np.linalg.norm(direct.last[1]) > 0
+
+
+def test_the_garbage_collector_is_paused_in_the_loop_and_restored_even_when_it_raises(world):
+    """The loop pauses the cyclic collector (a full collection would land in some period) and switches it back
+    on afterwards, also when a callback raises; a collector the caller had switched off stays off."""
+    import gc
+
+    world.reset(world.config.q0)
+    seen = []
+
+    def stop(step):
+        seen.append(gc.isenabled())
+        if step.k == 5:
+            raise RuntimeError("a failing stop rule")
+        return None
+
+    assert gc.isenabled()
+    with pytest.raises(RuntimeError, match="failing stop rule"):
+        run_episode(world, LineSource(nu=0.01, travel=0.01), _controller(world), stop=stop, t_max=0.1)
+    assert seen == [False] * 6 and gc.isenabled()
+    gc.disable()
+    try:
+        run_episode(world, LineSource(nu=0.01, travel=0.01), _controller(world), t_max=0.01)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()

@@ -447,18 +447,18 @@ def test_interpolation_kernels_are_bit_for_bit_their_python(policy):
             method(float("nan"))
 
 
-def test_compiled_power_is_the_interpreters():
-    """``power(x, 2)`` compiled calls the C library's ``pow`` as ``x ** 2`` does, not ``x * x`` (which differs
+def test_compiled_square_is_the_interpreters():
+    """``square(x)`` compiled calls the C library's ``pow`` as ``x ** 2`` does, not ``x * x`` (which differs
     in the last bit for some arguments: the reason for it)."""
     import numba
 
-    from pitrepro._jit import power
+    from pitrepro._jit import square
 
     @numba.njit
     def squares(values):
         out = np.empty_like(values)
         for i in range(values.size):
-            out[i] = power(values[i], 2)
+            out[i] = square(values[i])
         return out
 
     x = np.random.default_rng(2).standard_normal(100_000)

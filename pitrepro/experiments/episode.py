@@ -309,8 +309,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     clock = time.perf_counter
     zero_k = (0.0,) * 6
     started = clock()
-    # the loop makes no reference cycles: the cyclic garbage collector waits until it ends (as in a real-time
-    # loop), instead of a full collection of every object the process holds landing in some period
+    # the cyclic garbage collector waits until the loop ends (as in a real-time loop): a full collection of every
+    # object the process holds would otherwise land in some period; cycles made meanwhile (the library's sources
+    # and controllers make none) are collected after it. Restored also when the loop raises
     collecting = gc.isenabled()
     gc.disable()
     try:

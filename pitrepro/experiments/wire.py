@@ -304,9 +304,9 @@ _qmul, _qrot = Q.compiled_qmul, Q.compiled_qrot
 
 @kernel
 def _nearest(curve, point, lo, hi):
-    """Index in ``[lo, hi)`` of the row of ``curve (N, 3)`` nearest to ``point``: ``np.argmin`` of the squared
-    distances as ``np.einsum("ij,ij->i", d, d)`` gives them (it sums the products as ``(x^2 + z^2) + y^2``), the
-    first of equal ones, the first NaN if any."""
+    """Index in ``[lo, hi)`` of the row of ``curve (N, 3)`` nearest to ``point`` (the first of equal distances,
+    the first NaN if any). The squared distance is summed as ``(dx² + dz²) + dy²``: the order in which the
+    interpreted version (an einsum) summed it, so that the committed results did not move."""
     best, best_d2 = lo, math.inf
     for i in range(lo, hi):
         dx, dy, dz = curve[i, 0] - point[0], curve[i, 1] - point[1], curve[i, 2] - point[2]

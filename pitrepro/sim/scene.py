@@ -165,7 +165,8 @@ class Body:
         """The kernels' arrays: the pieces' centres of mass in the body frame ``(n, 3)`` and the world points
         computed from them ``(n, 3)`` (built once)."""
         if self._inertial_array is None:
-            self._inertial_array = np.array([[float(v) for v in ip] for ip, _ in self.inertials], dtype=float)
+            self._inertial_array = np.array([[float(v) for v in ip] for ip, _ in self.inertials],
+                                            dtype=float).reshape(-1, 3)
             self._com_array = np.zeros((len(self.inertials), 3))
         return self._inertial_array, self._com_array
 

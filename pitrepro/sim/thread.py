@@ -156,14 +156,8 @@ MAX_APPROACH_SPEED = 5.0
 
 @kernel
 def _rotate_xyzw(q, v):
-    """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)`` (the operations
-    of ``Q.qrot``)."""
-    x, y, z, w = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+    """Rotate the 3-tuple ``v`` by the unit quaternion ``q`` given as PyBullet's ``(x, y, z, w)``."""
+    return Q.compiled_qrot((q[3], q[0], q[1], q[2]), v)
 
 
 @kernel
@@ -191,6 +185,11 @@ def _remainder(x, y):
 _ENGAGED, _HAS_PSI, _PSI, _PSI_RAW, _PSI0 = 0, 1, 2, 3, 4
 #: Indices into its work array (from :func:`_locate` to :func:`_thread_forces` in the same evaluation).
 _T, _Y, _Z, _ADVANCE, _BLOCKED = 0, 3, 6, 9, 10
+
+#: A thread's params tuple (``Thread._params``): length, capture radius, cos(capture angle), first full flank,
+#: end of the catch window, flank stop (0/1), then from ``_PITCH`` on: pitch, stiffness, damping, stop stiffness,
+#: seat tolerance, couple arm (the kernels unpack them in this order).
+_PITCH = 6
 
 #: What :func:`_locate` found: far from the thread, near it but free, on it (engaged) or held at the first flank.
 _FAR, _FREE, _ENGAGED_RING, _BLOCKED_RING = 0, 1, 2, 3
@@ -244,7 +243,7 @@ def _locate(pos, orn, ring_p, ring_q, frame, params, memory, work):
             engaged = False
     elif first <= a <= catch_end and radial < capture_radius and aligned:
         engaged = True
-        memory[_PSI0] = psi - 2.0 * math.pi * a / params[6]
+        memory[_PSI0] = psi - 2.0 * math.pi * a / params[_PITCH]
     memory[_ENGAGED] = 1.0 if engaged else 0.0
     blocked = (not engaged and flank_stop != 0.0 and first < a <= first + FLANK_DEPTH
                and radial < 2.0 * capture_radius)
