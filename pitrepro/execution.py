@@ -431,6 +431,11 @@ def _check_quaternion(q, tolerance=Q.UNIT_TOLERANCE):
     return (w / n, x / n, y / n, z / n)
 
 
+def _state_entry(index: int, kind, doc: str) -> property:
+    """A read-only attribute of :class:`PolicyExecutor`: entry ``index`` of its running state, as ``kind``."""
+    return property(lambda self: kind(self._state[index]), doc=doc)
+
+
 class PolicyExecutor:
     """Execute an invariant policy online from measured poses (Sec. II-B).
 
@@ -531,30 +536,12 @@ class PolicyExecutor:
         return _invariances(self._table, self.length, self._ds, float(s))
 
     # the running state, read from the kernel's array
-    @property
-    def s(self) -> float:
-        """The measured phase (Eq. 23), m."""
-        return float(self._state[_S])
-
-    @property
-    def lag(self) -> float:
-        """The integral of the phase error (Eq. 25), phase units."""
-        return float(self._state[_LAG])
-
-    @property
-    def push(self) -> float:
-        """The press past the end of the policy or at a guard (``end_push``, ``guard_push``), m."""
-        return float(self._state[_PUSH])
-
-    @property
-    def overrun(self) -> float:
-        """How far the measured pose moved on along x while pressing, m."""
-        return float(self._state[_OVERRUN])
-
-    @property
-    def guarding(self) -> bool:
-        """Pressing at a guard."""
-        return bool(self._state[_GUARDING])
+    s = _state_entry(_S, float, "The measured phase (Eq. 23), m.")
+    lag = _state_entry(_LAG, float, "The integral of the phase error (Eq. 25), phase units.")
+    push = _state_entry(_PUSH, float, "The press past the end of the policy or at a guard (``end_push``, "
+                                      "``guard_push``), m.")
+    overrun = _state_entry(_OVERRUN, float, "How far the measured pose moved on along x while pressing, m.")
+    guarding = _state_entry(_GUARDING, bool, "Pressing at a guard.")
 
     def reset(self, p, q, s: float = 0.0) -> None:
         """Start (or restart) the execution at the measured pose ``(p (3,), q (4,))`` and phase ``s``."""
