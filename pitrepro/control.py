@@ -1,5 +1,5 @@
 """Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36: numba kernels (:mod:`pitrepro._jit`) for the per-step
-arithmetic, numpy (BLAS) for the products with the Jacobian, LAPACK through scipy for the task inertia.
+arithmetic (BLAS through numba for the products with the Jacobian), LAPACK through scipy for the task inertia.
 
 The controller sees the robot only through :class:`pitrepro.robot.RobotState` and returns joint torques; it never
 imports pybullet, so the same code runs on the PyBullet FR3, on the small analytic plants of the tests and, in
@@ -228,8 +228,10 @@ class AICParameters:
 
 # ---------------------------------------------------------------------------------------------------- kernels
 # The per-step arithmetic of AdaptiveImpedanceController.torques, compiled (pitrepro._jit).  Every operation is
-# the one of the scalar Python it replaces, in the same order, so the results are the same bits; the products
-# with the Jacobian and the task inertia stay numpy (BLAS) calls between the two kernels.
+# the one of the scalar Python it replaces, in the same order, so the results are the same bits.  A plain step is
+# one call of _torque_step; its products with the Jacobian and the 6x6 inverse are numba's np.dot, which calls
+# BLAS (dgemv, through scipy) like numpy's dot does (tests/test_control.py checks the two agree bit for bit).  The
+# refresh of the task inertia and of that inverse (LAPACK, every inertia_update_period steps) stays numpy/scipy.
 
 # the record of one step (one float64 array, the storage of AICLog): offsets of its parts
 _REC_ROTATION = 0  # R_o, 9, row-major
@@ -265,6 +267,10 @@ _P_FEEDBACK = 37  # Eqs. 34-35 (a non-zero k_f or k_m)
 _P_DITHER = 38  # Eq. 36 (dither on and κ > 0)
 _P_DITHER_TANGENTIAL = 39  # dither amplitude from |a · e_p| (else |e_p|)
 _P_SIZE = 40
+# the controller's working array: the constants above, then the object-frame task inertia (6), the torque limits (n)
+# and the previous command (n, the rate limit's reference)
+_W_INERTIA = _P_SIZE
+_W_LIMITS = _P_SIZE + 6
 
 
 @kernel
@@ -482,6 +488,33 @@ def _limited_torque(jt_wrench, gravity, y_n, q, mass_matrix_sum, limits, max_ste
     return True
 
 
+@kernel
+def _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench, p_d, q_d,
+                 nu, omega, omega_world, k_n, a_inv, work, step, mass_matrix_sum, max_step, have_prev, record):
+    """One step of Eq. 28 with Eqs. 29-36: the torque into ``record`` (``_REC_*``) and the previous command.
+
+    ``k_n`` is the null-space gain (a float or an array of n), ``a_inv = (J Jᵀ + λ² I)⁻¹`` (refreshed by the
+    caller), ``work`` the controller's working array (``_P_*``, ``_W_*``: the constants, the task inertia, the
+    torque limits and the previous command, which is updated).  Returns what :func:`_limited_torque` returns: False
+    if the torque, ``q``, the contact wrench or ``mass_matrix_sum`` is not finite.
+    """
+    n = dq.size
+    inertia = work[_W_INERTIA:_W_INERTIA + 6]
+    limits = work[_W_LIMITS:_W_LIMITS + n]
+    tau_prev = work[_W_LIMITS + n:_W_LIMITS + 2 * n]
+    # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺);
+    # s = (J Jᵀ + λ² I)⁻¹ J y_n, so that Jᵀ s = J⁺J y_n
+    y_n = k_n * dq
+    s = np.dot(a_inv, np.dot(jacobian, y_n))
+    # Eqs. 29-36 in the object frame: the wrench F = T wrench_o rotated to the world frame, plus s
+    wrench_s = np.empty(6)
+    _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity, wrench, p_d, q_d, nu, omega,
+                         omega_world, s, inertia, work, step, record, wrench_s)
+    # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇; tested finite, rate-limited and saturated
+    return _limited_torque(np.dot(jacobian.T, wrench_s), gravity, y_n, q, mass_matrix_sum, limits, max_step,
+                           tau_prev, have_prev, record)
+
+
 #: the RobotState fields :meth:`AdaptiveImpedanceController.torques` hands to its kernels, in the order of its
 #: shape check
 _STATE_FIELDS = ("jacobian", "q", "dq", "gravity", "position", "quaternion", "linear_velocity", "angular_velocity",
@@ -670,12 +703,13 @@ class AdaptiveImpedanceController:
         gains[_P_DITHER_TANGENTIAL] = params.dither_error == "tangential"
         self._gains = gains
         self._nominal = params.nominal_inertia.copy()
-        self._task_inertia = np.empty(6)  # diag(Tᵀ Λ T), refreshed in place
+        # the kernel's working array: the constants, the task inertia, the limits, the previous command (_W_*)
+        self._work = np.concatenate([gains, np.zeros(6), limits, np.zeros(self.n)])
+        self._task_inertia = self._work[_W_INERTIA:_W_INERTIA + 6]  # diag(Tᵀ Λ T) or the nominal one, in place
         self._eye6 = np.eye(6)
         self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
         self._rotation = np.empty(9)  # R_o of the steps that refresh the task inertia
-        self._wrench_s = np.empty(6)  # the world-frame wrench (plus the null-space term) handed to Jᵀ
-        self._tau_prev = np.empty(self.n)  # the previous command (the rate limit's reference)
+        self._tau_prev = self._work[_W_LIMITS + self.n:]  # the previous command (the rate limit's reference)
         self.reset()
 
     def reset(self, tau_prev=None) -> None:
@@ -780,7 +814,8 @@ class AdaptiveImpedanceController:
         if self._inertia is None or refresh:
             M = state.mass_matrix
             if M is None:
-                self._inertia = self._nominal
+                self._task_inertia[:] = self._nominal
+                self._inertia = self._task_inertia
             else:
                 _object_frame(state.quaternion, self._rotation)
                 Rm = self._rotation.reshape(3, 3)
@@ -797,9 +832,7 @@ class AdaptiveImpedanceController:
                 self._inertia = self._task_inertia
                 mass_matrix_sum = M.ravel().dot(self._ones_nn)  # the M read in this step (a finiteness test)
 
-        # Eq. 28 (rigid-joint form): u = Jᵀ F + g + N θ̇_0 with θ̇_0 = -K_n θ̇, N = I - J⁺J (damped J⁺)
-        y_n = self._k_n * state.dq
-        # s = (J Jᵀ + λ² I)⁻¹ J y_n, so that Jᵀ s = J⁺J y_n; the 6x6 inverse (one LU, LAPACK dgesv) is refreshed
+        # Eq. 28's null space: the 6x6 inverse (J Jᵀ + λ² I)⁻¹ of the damped J⁺ (one LU, LAPACK dgesv) is refreshed
         # with the task inertia, every inertia_update_period steps
         if self._a_inv is None or refresh:
             _, _, self._a_inv, info = dgesv(J.dot(J.T) + self._lambda2_eye, self._eye6)
@@ -807,18 +840,14 @@ class AdaptiveImpedanceController:
                 self._a_inv = None
                 state.check_finite()
                 raise ValueError("state.jacobian gives a singular damped least-squares system")
-        s = self._a_inv.dot(J.dot(y_n))
 
-        # Eqs. 29-36 in the object frame (kernel): errors, stiffness, damping, force feedback, dither, and the
-        # wrench F = T wrench_o rotated to the world frame plus s, into this step's record
+        # Eqs. 28-36 (kernel): errors, stiffness, damping, force feedback, dither, the torque tested finite,
+        # rate-limited and saturated, into this step's record
         record = np.empty(_REC_SIZE + 2 * self.n)
-        wrench_s = self._wrench_s
-        _object_frame_wrench(state.quaternion, state.position, state.linear_velocity, state.angular_velocity,
-                             state.wrench, p_d, q_d, nu, omega, omega_frame == "world", s, self._inertia,
-                             self._gains, self._k, record, wrench_s)
-        # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇; tested finite, rate-limited and saturated (kernel)
-        if not _limited_torque(J.T.dot(wrench_s), state.gravity, y_n, state.q, mass_matrix_sum, self.torque_limits,
-                               self._max_step, self._tau_prev, self._have_prev, record):
+        if not _torque_step(J, state.q, state.dq, state.gravity, state.position, state.quaternion,
+                            state.linear_velocity, state.angular_velocity, state.wrench, p_d, q_d, nu, omega,
+                            omega_frame == "world", self._k_n, self._a_inv, self._work, self._k, mass_matrix_sum,
+                            self._max_step, self._have_prev, record):
             state.check_finite()
             for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):
                 if not np.all(np.isfinite(value)):

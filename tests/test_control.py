@@ -723,3 +723,39 @@ def test_parameters_are_read_when_the_controller_is_built():
     p_d = state.position + 0.01
     assert np.array_equal(a.torques(state, p_d, state.quaternion, 0.02), b.torques(state, p_d, state.quaternion, 0.02))
     assert np.array_equal(a.stiffness(0.02, [0.1, 0.0, 0.0]), b.stiffness(0.02, [0.1, 0.0, 0.0]))
+
+
+def test_kernel_torque_step_compiled_equals_python_bit_for_bit():
+    """A plain step is one kernel: numba's np.dot (BLAS) gives numpy's bits, for a scalar and a vector K_n and the
+    Fortran-ordered inverse dgesv returns; a non-finite input is reported (False)."""
+    from scipy.linalg.lapack import dgesv
+    from pitrepro import control as C
+
+    rng = np.random.default_rng(15)
+    n = 7
+    for i in range(300):
+        J = rng.normal(size=(6, n)) * 10.0 ** rng.uniform(-2, 1)
+        _, _, a_inv, _ = dgesv(J.dot(J.T) + 1e-4 * np.eye(6), np.eye(6))  # Fortran order, as in torques()
+        if i % 5 == 0:
+            a_inv = np.ascontiguousarray(a_inv)
+        q, dq, gravity = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n) * 20
+        vectors = [rng.normal(size=3), Q.random(rng), rng.normal(size=3), rng.normal(size=3), rng.normal(size=6) * 10,
+                   rng.normal(size=3), Q.random(rng)]
+        nu, omega = rng.normal() * 0.05, rng.normal(size=3)
+        k_n = rng.uniform(0, 5) if i % 2 else rng.uniform(0, 5, n)
+        limits = rng.uniform(5, 90, n)
+        work = np.concatenate([_random_gains(rng), rng.uniform(0, 5, 6), limits,
+                               np.clip(gravity + rng.normal(size=n), -limits, limits)])
+        bad = i % 9 == 0
+        if bad:
+            dq[rng.integers(n)] = np.nan
+        outputs = []
+        for function in (C._torque_step, C._torque_step.py_func):
+            record, w = np.full(C._REC_SIZE + 2 * n, -1.0), work.copy()
+            ok = function(J, q, dq, gravity, *vectors, nu, omega, bool(i % 3 == 0), k_n, a_inv, w, i, 0.0, 1.0,
+                          bool(i % 4), record)
+            outputs.append((ok, record.tobytes(), w.tobytes()))
+        assert outputs[0] == outputs[1]
+        assert outputs[0][0] == (not bad)
+        if not bad:  # the previous command is this step's torque
+            assert np.array_equal(np.frombuffer(outputs[0][2])[C._W_LIMITS + n:], np.frombuffer(outputs[0][1])[-n:])
