@@ -649,8 +649,8 @@ class AdaptiveImpedanceController:
     dt : float
         Control period, s.
 
-    The parameters are read once, when the controller is built: changing ``params`` afterwards has no effect
-    (build a new controller, e.g. from ``params.replace(...)``).
+    The parameters and torque limits are read once, when the controller is built: changing ``params`` or
+    ``torque_limits`` afterwards has no effect (build a new controller, e.g. from ``params.replace(...)``).
 
     Attributes
     ----------
