@@ -343,9 +343,7 @@ def test_drive_kernels_match_their_python_and_bad_input_still_raises():
         assert _same(S._drive_targets(position, q, v, w, 0.004, inertials, out1),
                      S._drive_targets.py_func(position, q, v, w, 0.004, inertials, out2))
         assert out1.tobytes() == out2.tobytes()
-        assert _same(S._rod_drive_targets(*r, q, position, v, w, 0.004, inertials, out1),
-                     S._rod_drive_targets.py_func(*r, q, position, v, w, 0.004, inertials, out2))
-        assert out1.tobytes() == out2.tobytes()
+        assert _same(S._rotated(*r, q), S._rotated.py_func(*r, q))
     world, rod = _world()
     try:
         points = [list(point) for point in rod.com_points]

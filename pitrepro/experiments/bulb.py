@@ -66,7 +66,7 @@ from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.data import Demo
 from pitrepro.execution import ExecutorParams, PolicyExecutor, qmul
 from pitrepro.experiments.bulb_search import METHODS, SEARCH_DT, SearchPath, SearchSpace
-from pitrepro.experiments.episode import Run, run_episode
+from pitrepro.experiments.episode import BlockTable, Run, run_episode, tuple_rows
 from pitrepro.representation import InvariantPolicy
 from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing, casing_frame, pose_matrix
 
@@ -391,34 +391,24 @@ class HousingDrive:
     """
 
     def __init__(self, body, motion, dt: float, block: int = 1000):
-        self.body, self.motion, self.dt, self.block = body, motion, dt, int(block)
+        self.body, self.motion, self.dt = body, motion, dt
         self.place_p, self.place_q = body.placed_pose()
-        self._start, self._n = 0, 0
+        self._table = BlockTable(self._rows, dt, block)
 
-    def _load(self, k):
-        """Evaluate the motion on the next ``block`` periods at once (the quaternions as one batch, the same numbers
-        as row by row) and keep the rows as tuples of Python floats (what :meth:`apply` hands on per period)."""
-        times = (k + np.arange(self.block)) * self.dt
+    def _rows(self, times):
+        """The motion on a block of periods at once (the quaternions as one batch: the same numbers as row by
+        row), as tuples of Python floats (what :meth:`apply` hands on per period)."""
         m = self.motion
         positions = self.place_p + np.asarray(m.translation(times))
         quaternions = Q.multiply(Q.from_rotation_vector(np.asarray(m.rotation_vector(times))), self.place_q)
-        self._rows = list(zip(map(tuple, positions.tolist()), map(tuple, quaternions.tolist()),
-                              map(tuple, np.asarray(m.velocity(times)).tolist()),
-                              map(tuple, np.asarray(m.angular_velocity(times)).tolist())))
-        self._start, self._n = k, self.block
-
-    def _row(self, t):
-        k = int(round(t / self.dt))
-        if not (self._start <= k < self._start + self._n):
-            self._load(k)
-        return self._rows[k - self._start]
+        return tuple_rows(positions, quaternions, m.velocity(times), m.angular_velocity(times))
 
     def pose(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(position, quaternion, velocity, angular velocity)`` of the housing frame at time ``t``."""
-        return tuple(np.array(v) for v in self._row(t))
+        return tuple(np.array(v) for v in self._table.row(t))
 
     def apply(self, t) -> None:
-        self.body.drive_pose(*self._row(t))
+        self.body.drive_pose(*self._table.row(t))
 
 
 # ------------------------------------------------------------------------------------------ a trial

@@ -130,33 +130,50 @@ class LineSource:
 
 
 # ------------------------------------------------------------------------------------------------ disturbances
+class BlockTable:
+    """Rows of a time function on the control grid ``k dt``, evaluated ``block`` periods at a time.
+
+    ``rows(times)`` takes an array of times ``(block,)`` and returns one row per time (e.g. tuples of Python
+    floats, which a per-period caller unpacks far cheaper than numpy rows); :meth:`row` returns the row of the
+    period that ``t`` falls on, evaluating the next block when ``t`` leaves the current one.
+    """
+
+    def __init__(self, rows, dt: float, block: int = 1000):
+        self.rows, self.dt, self.block = rows, float(dt), int(block)
+        self._start, self._rows = 0, []
+
+    def row(self, t: float):
+        k = int(round(t / self.dt))
+        if not (self._start <= k < self._start + len(self._rows)):
+            self._start = k
+            self._rows = self.rows((k + np.arange(self.block)) * self.dt)
+        return self._rows[k - self._start]
+
+
+def tuple_rows(*arrays) -> list:
+    """``[(row of each array as a tuple of floats), ...]`` for arrays of equal length."""
+    return list(zip(*(map(tuple, np.asarray(a, dtype=float).tolist()) for a in arrays)))
+
+
 class RodDrive:
     """An operator moving a rod about its clamp: ``rod.drive(r(t), ω(t))`` once per period.
 
     ``motion`` has ``rotation_vector(t)`` rad and ``angular_velocity(t)`` rad/s (world axes, relative to the rod's
     placed pose), e.g. :class:`pitrepro.experiments.disturbances.OperatorMotion`. With ``dt`` given, the motion
     is evaluated on the time grid ``k dt`` a block of ``block`` periods at a time (one vectorised call per block,
-    for motions that accept an array of times) and read back per period.
+    for motions that accept an array of times, :class:`BlockTable`) and read back per period.
     """
 
     def __init__(self, rod, motion, dt: float | None = None, block: int = 1000):
         self.rod, self.motion = rod, motion
-        self.dt, self.block = dt, int(block)
-        self._start, self._r, self._w = 0, [], []
+        self._table = None if dt is None else BlockTable(
+            lambda times: tuple_rows(motion.rotation_vector(times), motion.angular_velocity(times)), dt, block)
 
     def apply(self, t: float) -> None:
-        if self.dt is None:
+        if self._table is None:
             self.rod.drive(self.motion.rotation_vector(t), self.motion.angular_velocity(t))
             return
-        k = int(round(t / self.dt))
-        if not (self._start <= k < self._start + len(self._r)):
-            self._start = k
-            times = (k + np.arange(self.block)) * self.dt
-            # rows as lists of Python floats: the drive unpacks them per period, far cheaper than numpy rows
-            self._r = np.asarray(self.motion.rotation_vector(times), dtype=float).tolist()
-            self._w = np.asarray(self.motion.angular_velocity(times), dtype=float).tolist()
-        i = k - self._start
-        self.rod.drive(self._r[i], self._w[i])
+        self.rod.drive(*self._table.row(t))
 
 
 # ------------------------------------------------------------------------------------------------ the run

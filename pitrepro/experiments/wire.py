@@ -392,16 +392,8 @@ class RingOnRod:
         return (pos[0] - d[0], pos[1] - d[1], pos[2] - d[2]), q
 
     def __call__(self, world, t) -> dict:
-        if world.tool_link is None:
-            ring_p, ring_q = world.tool_pose()
-            ring_p, ring_q = tuple(ring_p.tolist()), tuple(ring_q.tolist())
-        else:  # what world.tool_pose() reads, as tuples
-            ls = _pb.getLinkState(world.robot_id, world.tool_link, computeForwardKinematics=1,
-                                  physicsClientId=world.client)
-            ring_p, (x, y, z, w) = ls[4], ls[5]
-            if not math.isfinite(x + y + z + w):
-                raise ValueError("q_xyzw contains NaN or inf")
-            ring_q = (w, x, y, z)
+        ring_p, ring_q = world.tool_pose()
+        ring_p, ring_q = tuple(ring_p.tolist()), tuple(ring_q.tolist())
         pos, orn = _pb.getBasePositionAndOrientation(self.rod.ids[0], physicsClientId=self.rod.client)
         i, twist, tilt = _ring_on_rod(ring_p, ring_q, pos, orn, self._inertial_k, self._curve, self._frames,
                                       self.index, self.window)

@@ -76,15 +76,6 @@ def _drive_targets(position, q, v, w, lead, inertials, com_out):
     return target_p, (target_q[1], target_q[2], target_q[3], target_q[0])
 
 
-@kernel
-def _rod_drive_targets(rx, ry, rz, placed_q, position, v, w, lead, inertials, com_out):
-    """:func:`_drive_targets` for the pose ``position``, ``q = exp(r / 2) placed_q`` (:func:`_rotated`); returns
-    ``(q, target position, target quaternion (x, y, z, w))``."""
-    q = _rotated(rx, ry, rz, placed_q)
-    target_p, target_xyzw = _drive_targets(position, q, v, w, lead, inertials, com_out)
-    return q, target_p, target_xyzw
-
-
 def _finite3(value, name) -> tuple:
     """Three floats from a sequence of 3 numbers; ValueError for a wrong length, NaN or inf (hot path)."""
     try:
@@ -147,33 +138,23 @@ class Body:
     _placed_tuples: tuple = field(default=None, init=False, repr=False)
     _inertial_array: np.ndarray = field(default=None, init=False, repr=False, compare=False)
     _com_array: np.ndarray = field(default=None, init=False, repr=False, compare=False)
-    #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight)
-    com_points: list = field(default=None, init=False, repr=False)
+    #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight): rows (3,) of
+    #: the array the drive kernels write, so the world, which holds them, reads every update
+    com_points: list = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         self._placed = self.pose()
         self._placed_tuples = (tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
-        self.com_points = [[0.0, 0.0, 0.0] for _ in self.ids]
+        # the kernels' arrays: the pieces' centres of mass in the body frame (n, 3) and their world points
+        self._inertial_array = np.array([[float(v) for v in ip] for ip, _ in self.inertials],
+                                        dtype=float).reshape(-1, 3)
+        self._com_array = np.zeros((len(self.ids), 3))
+        self.com_points = list(self._com_array)
         if self.driven:
             self._update_com_points(tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
 
     def _update_com_points(self, position, quaternion) -> None:
-        _com_points(position, quaternion, *self._com_arrays())
-        self._copy_com_points()
-
-    def _com_arrays(self) -> tuple:
-        """The kernels' arrays: the pieces' centres of mass in the body frame ``(n, 3)`` and the world points
-        computed from them ``(n, 3)`` (built once)."""
-        if self._inertial_array is None:
-            self._inertial_array = np.array([[float(v) for v in ip] for ip, _ in self.inertials],
-                                            dtype=float).reshape(-1, 3)
-            self._com_array = np.zeros((len(self.inertials), 3))
-        return self._inertial_array, self._com_array
-
-    def _copy_com_points(self) -> None:
-        """:attr:`com_points` (lists held by the world) from the kernels' ``_com_array``."""
-        for point, row in zip(self.com_points, self._com_array.tolist()):
-            point[:] = row
+        _com_points(position, quaternion, self._inertial_array, self._com_array)
 
     @property
     def driven(self) -> bool:
@@ -286,8 +267,7 @@ class Body:
                 w_fd = (d[1] * scale, d[2] * scale, d[3] * scale)
         self._last = (position, q)
         target_p, target_xyzw = _drive_targets(position, q, v_fd if v is None else v, w_fd if w is None else w,
-                                               self.lead, *self._com_arrays())
-        self._copy_com_points()
+                                               self.lead, self._inertial_array, self._com_array)
         self._set_targets_xyzw(target_p, target_xyzw)
 
 
@@ -348,17 +328,11 @@ class Rod(Body):
         if not self.driven:
             raise ValueError(f"{self.name} is static (created with driven=False): place it with set_pose")
         if angular_velocity is None or (translation is not None and velocity is None):
-            # both velocities from the previous call; q is unit: a product of unit quaternions
-            self._drive(position, _rotated(rx, ry, rz, place_q), None, None)
-            return
-        angular = _finite3(angular_velocity, "angular_velocity")
-        linear = (0.0, 0.0, 0.0) if velocity is None else _finite3(velocity, "velocity")
-        # what _drive does, with the rotated pose in the same kernel (the operator's drive: once per period)
-        q, target_p, target_xyzw = _rod_drive_targets(rx, ry, rz, place_q, position, linear, angular, self.lead,
-                                                      *self._com_arrays())
-        self._last = (position, q)
-        self._copy_com_points()
-        self._set_targets_xyzw(target_p, target_xyzw)
+            linear, angular = None, None  # both from the previous call
+        else:
+            angular = _finite3(angular_velocity, "angular_velocity")
+            linear = (0.0, 0.0, 0.0) if velocity is None else _finite3(velocity, "velocity")
+        self._drive(position, _rotated(rx, ry, rz, place_q), linear, angular)  # q is unit: a product of unit ones
 
 
 def rod_pieces(wire: Wire, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):
