@@ -360,8 +360,10 @@ class RingOnRod:
         local = rod.wire.placed((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
         self.length = float(local.length)
         self.sigma = np.linspace(0.0, self.length, samples)
-        self.curve, frames_q = local.frame(self.sigma)
-        self.frames_q = [tuple(q) for q in frames_q.tolist()]
+        curve, frames_q = local.frame(self.sigma)
+        # the rod's samples in its body frame, contiguous float arrays (the kernel's inputs)
+        self.curve = np.ascontiguousarray(curve, dtype=float)
+        self.frames_q = np.ascontiguousarray(frames_q, dtype=float)
         self.index = 0
         self.window = max(20, samples // 50)
         self.has_thread = getattr(rod, "thread", None) is not None
@@ -369,10 +371,6 @@ class RingOnRod:
         # the rod's base is reported at its centre of mass: the body frame is that frame times the inverse offset
         self._inertial = None if not inertials else (tuple(map(float, inertials[0][0])),
                                                      tuple(map(float, inertials[0][1])))
-        # the kernel's inputs: the samples as contiguous float arrays, the arc lengths as Python floats
-        self._curve = np.ascontiguousarray(self.curve, dtype=float)
-        self._frames = np.ascontiguousarray(frames_q, dtype=float)
-        self._sigma = self.sigma.tolist()
         self._inertial_k = (False, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if self._inertial is None \
             else (True,) + self._inertial
 
@@ -395,10 +393,10 @@ class RingOnRod:
         ring_p, ring_q = world.tool_pose()
         ring_p, ring_q = tuple(ring_p.tolist()), tuple(ring_q.tolist())
         pos, orn = _pb.getBasePositionAndOrientation(self.rod.ids[0], physicsClientId=self.rod.client)
-        i, twist, tilt = _ring_on_rod(ring_p, ring_q, pos, orn, self._inertial_k, self._curve, self._frames,
+        i, twist, tilt = _ring_on_rod(ring_p, ring_q, pos, orn, self._inertial_k, self.curve, self.frames_q,
                                       self.index, self.window)
         self.index = i
-        arc_length = self._sigma[i]
+        arc_length = float(self.sigma[i])
         out = {"arc_length": arc_length, "misalignment_deg": tilt, "twist": twist}
         if self.has_thread:
             thread = world.thread_state(self.rod)
