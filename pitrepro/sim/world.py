@@ -97,7 +97,6 @@ initialises :attr:`World.rng` (for disturbances drawn by the caller).
 
 import math
 from dataclasses import dataclass, field
-from itertools import chain
 
 import numpy as np
 import pybullet as p
@@ -105,6 +104,7 @@ import pybullet as p
 from pitrepro import quaternion as Q
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene, tools
+from pitrepro.sim.kinematics import ChainModel, state_kernel
 
 
 class SimulationDiverged(RuntimeError):
@@ -239,20 +239,17 @@ def tool_urdf(config: WorldConfig) -> str:
 # ------------------------------------------------------------------------------------------------------ robot
 class SimState(RobotState):
     """A :class:`pitrepro.robot.RobotState` of the simulated FR3 whose ``mass_matrix`` is computed when it is first
-    read (``calculateMassMatrix`` at the state's joint positions, the same numbers as computing it at once): the
-    AIC reads it only every ``inertia_update_period`` periods. Assigning ``mass_matrix`` replaces it; read it
-    before the world is closed."""
+    read (the robot's model, :mod:`pitrepro.sim.kinematics`, at the state's joint positions: the same numbers as
+    computing it at once): the AIC reads it only every ``inertia_update_period`` periods. Assigning
+    ``mass_matrix`` replaces it."""
 
-    _mass_of = None  #: ``(body, q, client)`` of the pending mass matrix, None once computed or assigned
+    _mass_of = None  #: the model whose mass matrix at ``q`` is pending, None once computed or assigned
 
     @property
     def mass_matrix(self):
-        pending = self._mass_of
-        if pending is not None:
-            body, q, client = pending
-            n = len(q)
-            self._mass = np.fromiter(chain(*p.calculateMassMatrix(body, q, physicsClientId=client)), float,
-                                     n * n).reshape(n, n)
+        model = self._mass_of
+        if model is not None:
+            self._mass = model.mass_matrix(self.q)
             self._mass_of = None
         return self._mass
 
@@ -407,8 +404,8 @@ class World:
         tcp_p, tcp_q = tool_nominal_pose(config)
         hand_p, hand_q = fr3.HAND_IN_LINK
         self._tcp_p, self._tcp_q = hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q)
-        self._tcp_p_tuple = tuple(float(v) for v in self._tcp_p)
-        self._tcp_q_tuple = tuple(float(v) for v in self._tcp_q)
+        with open(self.urdf) as urdf:  # the robot's own model of the same bodies (kinematics, gravity, inertia)
+            self.model = ChainModel(urdf.read(), (self._tcp_p, self._tcp_q), config.gravity)
         self._zeros = [0.0] * fr3.N_JOINTS
         # calculateJacobian (pybullet 3.2.7, measured) takes the point as an offset from the *link origin*
         # expressed in the link's *inertial-frame axes* (the hand's principal axes are rotated by its Iyz)
@@ -471,9 +468,11 @@ class World:
         return fr3.link_to_hand(ls[4], Q.from_xyzw(ls[5]))
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z)."""
-        ls = p.getLinkState(self.robot_id, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=self.client)
-        return self._tcp_from_hand(ls[4], ls[5])
+        """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z), from the robot's
+        model at the current joint positions."""
+        q, dq, _ = self._joint_lists()
+        position, quaternion, _, _, _ = self.model.state(q, dq)
+        return position, quaternion
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Actual object frame (the tool link, including the grasp error) in the world."""
@@ -483,37 +482,20 @@ class World:
         return np.array(ls[4]), Q.from_xyzw(ls[5])
 
     def _compute_state(self) -> RobotState:
-        # hot path (once per control period): PyBullet's tuples are combined with scalar arithmetic and turned
-        # into numpy arrays once; ``self._joints`` holds the joint lists read right after the last step
-        c, r = self.client, self.robot_id
+        # hot path (once per control period): the joint lists read right after the last step (``self._joints``)
+        # and the robot's own model (pitrepro.sim.kinematics: TCP pose, Jacobian, twist and hold torques in one
+        # compiled call, double precision)
         ql, dql, reaction = self._joints if self._joints is not None else self._joint_lists()
-        zeros = self._zeros
-        ls = p.getLinkState(r, fr3.HAND_LINK, computeForwardKinematics=1, physicsClientId=c)
-        position, quaternion = self._tcp_from_hand(ls[4], ls[5])
-        jl, ja = p.calculateJacobian(r, fr3.HAND_LINK, self._jac_point, ql, dql, zeros, physicsClientId=c)
-        n = fr3.N_JOINTS
-        jacobian = np.fromiter(chain(*jl, *ja), float, 6 * n).reshape(6, n)  # faster than np.array of tuples
-        dq = np.array(dql)
-        twist = jacobian.dot(dq)  # the same product as ``@``, half its call overhead
-        gravity = np.array(p.calculateInverseDynamics(r, ql, zeros, zeros, physicsClientId=c))
-        state = SimState(t=self.t, q=np.array(ql), dq=dq, position=position, quaternion=quaternion,
+        q, dq = np.array(ql), np.array(dql)
+        m = self.model
+        position, quaternion, jacobian, twist, gravity = state_kernel(q, dq, m.joint_R, m.joint_t, m.tcp_p, m.tcp_q,
+                                                                      m.masses, m.coms, m.gravity)
+        state = SimState(t=self.t, q=q, dq=dq, position=position, quaternion=quaternion,
                          linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
                          wrench=self.sensor_wrench(reaction))
         if self.config.mass_matrix:
-            state._mass_of = (r, ql, c)
+            state._mass_of = m
         return state
-
-    def _tcp_from_hand(self, hand_position, hand_xyzw) -> tuple[np.ndarray, np.ndarray]:
-        """Nominal object frame from the link frame of ``HAND_LINK`` (PyBullet tuples); scalar code (hot path)."""
-        x, y, z, w = hand_xyzw
-        px, py, pz = hand_position
-        vx, vy, vz = self._tcp_p_tuple
-        tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-        bw, bx, by, bz = self._tcp_q_tuple
-        return (np.array((px + (vx + w * tx + y * tz - z * ty), py + (vy + w * ty + z * tx - x * tz),
-                          pz + (vz + w * tz + x * ty - y * tx))),
-                np.array((w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by,
-                          w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw)))
 
     def sensor_wrench(self, reaction=None) -> np.ndarray:
         """Wrist sensor reading ``(6,)``: wrench of environment + tool gravity on the tool, about the TCP, tool frame.

@@ -1,0 +1,319 @@
+"""The FR3's own model: forward kinematics, TCP Jacobian, gravity torques and mass matrix, in double precision.
+
+A torque-controlled FR3 computes these from its model (libfranka's ``franka::Model``), not from a simulator;
+here they come from the URDF the simulator loads (:mod:`pitrepro.sim.fr3` plus the tool's link), so the model
+and the simulated robot are the same rigid bodies. :class:`ChainModel` reads a serial chain of revolute joints
+(axis z of the joint frame) and fixed joints from URDF text: every link fixed to the last moving link (the tool)
+is merged into it (one mass, centre of mass and inertia, :func:`pitrepro.sim.fr3.combine_inertials`).
+
+For joint positions ``q`` (link ``i`` moves with joints ``1..i``), with ``T_i = T_{i-1} O_i R_z(q_i)`` the link
+frames (``O_i`` the joint's URDF origin), ``z_i, o_i`` the axis and origin of joint ``i`` in the world, ``c_b``
+the world centre of mass of body ``b`` of mass ``m_b`` and world inertia ``I_b``:
+
+.. math::
+
+    J_i = [z_i \\times (p - o_i);\\ z_i], \\qquad
+    \\tau_{g,i} = -\\sum_{b \\ge i} (z_i \\times (c_b - o_i)) \\cdot m_b g, \\qquad
+    M = \\sum_b m_b J_{v,b}^T J_{v,b} + J_{\\omega,b}^T I_b J_{\\omega,b}
+
+(``g = (0, 0, -g)``: the torques that hold the arm, as PyBullet's ``calculateInverseDynamics`` at rest).
+
+The per-period evaluation (:func:`state_kernel`) is compiled (:mod:`pitrepro._jit`). Its TCP orientation is the
+quaternion of the last link's rotation matrix by Bullet's conversion (``btMatrix3x3::getRotation``: the same
+sign choice as the poses PyBullet reports), times the TCP's constant rotation in that link. PyBullet itself
+reports link poses in single precision; this model's are double.
+"""
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from pitrepro._jit import kernel
+from pitrepro.sim import fr3
+
+
+def _matrix_from_rpy(rpy) -> np.ndarray:
+    """URDF roll-pitch-yaw -> rotation matrix ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def _numbers(text, n) -> tuple:
+    values = tuple(float(v) for v in (text or " ".join(["0"] * n)).split())
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"expected {n} finite numbers, got {text!r}")
+    return values
+
+
+def _origin(element):
+    origin = element.find("origin")
+    if origin is None:
+        return np.eye(3), np.zeros(3)
+    return _matrix_from_rpy(_numbers(origin.get("rpy"), 3)), np.array(_numbers(origin.get("xyz"), 3))
+
+
+def _inertial(link):
+    """``(mass, com (3,), inertia (Ixx, Iyy, Izz, Ixy, Ixz, Iyz), R (3, 3))`` of a URDF link, in its link frame."""
+    inertial = link.find("inertial")
+    if inertial is None:
+        return 0.0, np.zeros(3), (0.0,) * 6, np.eye(3)
+    R, com = _origin(inertial)
+    mass = float(inertial.find("mass").get("value"))
+    i = inertial.find("inertia")
+    inertia = tuple(float(i.get(k)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"))
+    return mass, com, inertia, R
+
+
+class ChainModel:
+    """Kinematics and rigid-body model of a fixed-base serial chain, read from URDF text.
+
+    Parameters
+    ----------
+    urdf : str
+        URDF text: one root link, revolute joints about their frame's z axis (limits ignored here) and fixed joints,
+        each link the parent of at most one joint.
+    tcp : (position (3,), quaternion (4,) (w, x, y, z))
+        The frame whose pose and Jacobian are evaluated, in the frame of the last moving link.
+    gravity : float
+        ``g``, m/s², along ``-z`` of the world (the base frame).
+
+    Attributes
+    ----------
+    n : int
+        Number of revolute joints.
+    joint_R, joint_t : ndarray, shapes (n, 3, 3), (n, 3)
+        Joint origins in the parent link's frame.
+    masses : ndarray, shape (n,)
+    coms : ndarray, shape (n, 3)
+        Centres of mass of the moving links (fixed children merged), link frames.
+    inertias : ndarray, shape (n, 3, 3)
+        Inertia tensors about the centres of mass, link-frame axes.
+    """
+
+    def __init__(self, urdf: str, tcp, gravity: float = 9.81):
+        root = ET.fromstring(urdf)
+        links = {link.get("name"): link for link in root.findall("link")}
+        joints = {}
+        for joint in root.findall("joint"):
+            parent = joint.find("parent").get("link")
+            if parent in joints:
+                raise ValueError(f"link {parent!r} has more than one child joint: not a serial chain")
+            joints[parent] = joint
+        children = {joint.find("child").get("link") for joint in joints.values()}
+        roots = [name for name in links if name not in children]
+        if len(roots) != 1:
+            raise ValueError(f"expected one root link, got {roots}")
+        # walk the chain; the bodies of each moving link (the link and every link fixed to it) in its frame
+        R_fixed, t_fixed = np.eye(3), np.zeros(3)  # pose of the current link in the last moving link's frame
+        joint_R, joint_t, bodies = [], [], []
+        name = roots[0]
+        while True:
+            if bodies:
+                mass, com, inertia, R_in = _inertial(links[name])
+                if mass > 0:
+                    bodies[-1].append((mass, com, inertia, R_fixed @ R_in, t_fixed))
+            joint = joints.get(name)
+            if joint is None:
+                break
+            R_o, t_o = _origin(joint)
+            kind = joint.get("type")
+            if kind == "revolute":
+                axis = joint.find("axis")
+                if axis is not None and _numbers(axis.get("xyz"), 3) != (0.0, 0.0, 1.0):
+                    raise ValueError(f"joint {joint.get('name')!r}: only revolute joints about z are supported")
+                joint_R.append(R_fixed @ R_o)
+                joint_t.append(R_fixed @ t_o + t_fixed)
+                R_fixed, t_fixed = np.eye(3), np.zeros(3)
+                bodies.append([])
+            elif kind == "fixed":
+                R_fixed, t_fixed = R_fixed @ R_o, R_fixed @ t_o + t_fixed
+            else:
+                raise ValueError(f"joint {joint.get('name')!r} of type {kind!r} is not supported")
+            name = joint.find("child").get("link")
+        if not joint_R:
+            raise ValueError("the chain has no revolute joint")
+        self.n = len(joint_R)
+        self.joint_R, self.joint_t = np.array(joint_R), np.array(joint_t)
+        masses, coms, inertias = [], [], []
+        for parts in bodies:
+            if not parts:
+                masses.append(0.0), coms.append(np.zeros(3)), inertias.append(np.zeros((3, 3)))
+                continue
+            mass, com, inertia = fr3.combine_inertials([(m, c, i, R, t) for m, c, i, R, t in parts])
+            masses.append(mass), coms.append(com), inertias.append(fr3._inertia_matrix(inertia))
+        self.masses, self.coms, self.inertias = np.array(masses), np.array(coms), np.array(inertias)
+        tcp_p, tcp_q = tcp
+        self.tcp_p = np.asarray(tcp_p, dtype=float).copy()
+        self.tcp_q = np.asarray(tcp_q, dtype=float).copy()
+        if self.tcp_p.shape != (3,) or self.tcp_q.shape != (4,) or abs(np.linalg.norm(self.tcp_q) - 1.0) > 1e-9:
+            raise ValueError(f"tcp must be a position (3,) and a unit quaternion (4,), got {tcp!r}")
+        if not (math.isfinite(gravity) and gravity >= 0):
+            raise ValueError(f"gravity must be finite and >= 0, got {gravity!r}")
+        self.gravity = float(gravity)
+
+    def _check_q(self, q) -> np.ndarray:
+        q = np.ascontiguousarray(q, dtype=float)
+        if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be {self.n} finite joint positions, got {q}")
+        return q
+
+    def state(self, q, dq):
+        """TCP ``position (3,)``, ``quaternion (4,)`` (w, x, y, z), ``jacobian (6, n)`` (world frame, rows linear;
+        angular), ``twist (6,) = J dq`` and ``gravity (n,)`` hold torques at ``q`` (see :func:`state_kernel`)."""
+        q, dq = self._check_q(q), self._check_q(dq)
+        return state_kernel(q, dq, self.joint_R, self.joint_t, self.tcp_p, self.tcp_q, self.masses, self.coms,
+                            self.gravity)
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """Joint-space inertia ``M(q)`` ``(n, n)``."""
+        return mass_matrix_kernel(self._check_q(q), self.joint_R, self.joint_t, self.masses, self.coms,
+                                  self.inertias)
+
+
+@kernel
+def _frames(q, joint_R, joint_t, R, t):
+    """World rotations ``R[i]`` and origins ``t[i]`` of the moving links (= joint ``i``'s frame turned by
+    ``q[i]`` about z; the base at the world origin)."""
+    n = q.shape[0]
+    for i in range(n):
+        c, s = math.cos(q[i]), math.sin(q[i])
+        for r in range(3):
+            if i == 0:
+                p0, p1, p2 = joint_R[0, r, 0], joint_R[0, r, 1], joint_R[0, r, 2]
+                t[0, r] = joint_t[0, r]
+            else:
+                p0 = R[i - 1, r, 0] * joint_R[i, 0, 0] + R[i - 1, r, 1] * joint_R[i, 1, 0] + R[i - 1, r, 2] * joint_R[i, 2, 0]
+                p1 = R[i - 1, r, 0] * joint_R[i, 0, 1] + R[i - 1, r, 1] * joint_R[i, 1, 1] + R[i - 1, r, 2] * joint_R[i, 2, 1]
+                p2 = R[i - 1, r, 0] * joint_R[i, 0, 2] + R[i - 1, r, 1] * joint_R[i, 1, 2] + R[i - 1, r, 2] * joint_R[i, 2, 2]
+                t[i, r] = (t[i - 1, r] + R[i - 1, r, 0] * joint_t[i, 0] + R[i - 1, r, 1] * joint_t[i, 1]
+                           + R[i - 1, r, 2] * joint_t[i, 2])
+            # the joint's rotation about its z axis
+            R[i, r, 0] = c * p0 + s * p1
+            R[i, r, 1] = -s * p0 + c * p1
+            R[i, r, 2] = p2
+
+
+@kernel
+def _world_coms(R, t, coms, out):
+    for i in range(R.shape[0]):
+        for r in range(3):
+            out[i, r] = t[i, r] + R[i, r, 0] * coms[i, 0] + R[i, r, 1] * coms[i, 1] + R[i, r, 2] * coms[i, 2]
+
+
+@kernel
+def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity):
+    """:meth:`ChainModel.state` (module docstring): ``(position, quaternion, jacobian, twist, gravity)``."""
+    n = q.shape[0]
+    R = np.empty((n, 3, 3))
+    t = np.empty((n, 3))
+    _frames(q, joint_R, joint_t, R, t)
+    last = n - 1
+    # TCP position; the last link's quaternion (Bullet's matrix -> quaternion), times the TCP's rotation
+    position = np.empty(3)
+    for r in range(3):
+        position[r] = t[last, r] + R[last, r, 0] * tcp_p[0] + R[last, r, 1] * tcp_p[1] + R[last, r, 2] * tcp_p[2]
+    m = R[last]
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    v = np.empty(4)  # x, y, z, w
+    if trace > 0.0:
+        s = math.sqrt(trace + 1.0)
+        v[3] = s * 0.5
+        s = 0.5 / s
+        v[0] = (m[2, 1] - m[1, 2]) * s
+        v[1] = (m[0, 2] - m[2, 0]) * s
+        v[2] = (m[1, 0] - m[0, 1]) * s
+    else:
+        if m[0, 0] < m[1, 1]:
+            i = 2 if m[1, 1] < m[2, 2] else 1
+        else:
+            i = 2 if m[0, 0] < m[2, 2] else 0
+        j = (i + 1) % 3
+        k = (i + 2) % 3
+        s = math.sqrt(m[i, i] - m[j, j] - m[k, k] + 1.0)
+        v[i] = s * 0.5
+        s = 0.5 / s
+        v[3] = (m[k, j] - m[j, k]) * s
+        v[j] = (m[j, i] + m[i, j]) * s
+        v[k] = (m[k, i] + m[i, k]) * s
+    x, y, z, w = v[0], v[1], v[2], v[3]
+    bw, bx, by, bz = tcp_q[0], tcp_q[1], tcp_q[2], tcp_q[3]
+    quaternion = np.empty(4)
+    quaternion[0] = w * bw - x * bx - y * by - z * bz
+    quaternion[1] = w * bx + x * bw + y * bz - z * by
+    quaternion[2] = w * by - x * bz + y * bw + z * bx
+    quaternion[3] = w * bz + x * by - y * bx + z * bw
+    # Jacobian columns [z_i x (p - o_i); z_i] and the twist J dq
+    jacobian = np.empty((6, n))
+    for i in range(n):
+        zx, zy, zz = R[i, 0, 2], R[i, 1, 2], R[i, 2, 2]
+        dx, dy, dz = position[0] - t[i, 0], position[1] - t[i, 1], position[2] - t[i, 2]
+        jacobian[0, i] = zy * dz - zz * dy
+        jacobian[1, i] = zz * dx - zx * dz
+        jacobian[2, i] = zx * dy - zy * dx
+        jacobian[3, i] = zx
+        jacobian[4, i] = zy
+        jacobian[5, i] = zz
+    twist = np.zeros(6)
+    for r in range(6):
+        acc = 0.0
+        for i in range(n):
+            acc += jacobian[r, i] * dq[i]
+        twist[r] = acc
+    # hold torques: tau_i = g (z_i x (sum_b m_b (c_b - o_i)))_z over the links b >= i
+    c = np.empty((n, 3))
+    _world_coms(R, t, coms, c)
+    hold = np.empty(n)
+    mx = my = mz = 0.0  # sum of m_b c_b over b >= i
+    total = 0.0
+    for i in range(n - 1, -1, -1):
+        mx += masses[i] * c[i, 0]
+        my += masses[i] * c[i, 1]
+        mz += masses[i] * c[i, 2]
+        total += masses[i]
+        ax, ay = mx - total * t[i, 0], my - total * t[i, 1]
+        hold[i] = gravity * (R[i, 0, 2] * ay - R[i, 1, 2] * ax)
+    return position, quaternion, jacobian, twist, hold
+
+
+@kernel
+def mass_matrix_kernel(q, joint_R, joint_t, masses, coms, inertias):
+    """:meth:`ChainModel.mass_matrix`: ``M = sum_b m_b Jv_bᵀ Jv_b + Jw_bᵀ I_b Jw_b`` (module docstring)."""
+    n = q.shape[0]
+    R = np.empty((n, 3, 3))
+    t = np.empty((n, 3))
+    _frames(q, joint_R, joint_t, R, t)
+    c = np.empty((n, 3))
+    _world_coms(R, t, coms, c)
+    M = np.zeros((n, n))
+    jv = np.empty((n, 3))
+    Iw = np.empty((3, 3))
+    for b in range(n):
+        # the body's world inertia R I Rᵀ
+        for r in range(3):
+            for s in range(3):
+                acc = 0.0
+                for u in range(3):
+                    for w in range(3):
+                        acc += R[b, r, u] * inertias[b, u, w] * R[b, s, w]
+                Iw[r, s] = acc
+        for i in range(b + 1):
+            zx, zy, zz = R[i, 0, 2], R[i, 1, 2], R[i, 2, 2]
+            dx, dy, dz = c[b, 0] - t[i, 0], c[b, 1] - t[i, 1], c[b, 2] - t[i, 2]
+            jv[i, 0] = zy * dz - zz * dy
+            jv[i, 1] = zz * dx - zx * dz
+            jv[i, 2] = zx * dy - zy * dx
+        for i in range(b + 1):
+            for j in range(i, b + 1):
+                lin = jv[i, 0] * jv[j, 0] + jv[i, 1] * jv[j, 1] + jv[i, 2] * jv[j, 2]
+                ang = 0.0
+                for r in range(3):
+                    ang += R[i, r, 2] * (Iw[r, 0] * R[j, 0, 2] + Iw[r, 1] * R[j, 1, 2] + Iw[r, 2] * R[j, 2, 2])
+                M[i, j] += masses[b] * lin + ang
+    for i in range(n):
+        for j in range(i):
+            M[i, j] = M[j, i]
+    return M
