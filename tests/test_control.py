@@ -501,8 +501,10 @@ def test_control_fr3_step_along_stiff_axis_settles(fr3_world, variable):
     assert np.all(np.abs(np.diff(taus, axis=0)) <= 1000.0 * 1e-3 + 1e-9)
     lateral = np.abs((positions - start.position) @ R[:, 1:]).max()
     # the compliant lateral axes are pure dampers and their drift is sensitive to round-off: two controllers
-    # whose torques agree to 4e-15 N·m every step gave 0.1 and 2.1 mm (variable stiffness)
-    assert lateral < (3e-3 if variable else 1e-3)
+    # whose torques agree to 4e-15 N·m every step gave 0.1 and 2.1 mm (variable stiffness), and the same run
+    # with the state from the robot's double-precision model instead of PyBullet's single-precision link poses
+    # 4.0 mm: the bound is on the order of magnitude (mm, where a stiff lateral axis would be needed for less)
+    assert lateral < (6e-3 if variable else 1e-3)
 
 
 def test_control_fr3_zero_stiffness_axis_yields_to_push(fr3_world):

@@ -103,23 +103,37 @@ def test_episode_rejects_bad_arguments(world):
 
 
 def test_rod_drive_tabulates_the_operators_motion_exactly():
-    """Evaluated a block at a time on the time grid or once per period: the same rod motion."""
+    """Tabulated a block at a time (RodDrive with dt: Rod.drive_rows) or driven once per period (Rod.drive) with
+    the same motion values: the same constraint targets and weight points, bit for bit."""
+    import pybullet as p
+
     from pitrepro.experiments.disturbances import OperatorMotion
     from pitrepro.experiments.episode import RodDrive
-
-    class Recorder:
-        def drive(self, rotation_vector, angular_velocity):
-            self.last = (np.array(rotation_vector), np.array(angular_velocity))
+    from pitrepro.sim import scene
+    from pitrepro.sim.world import World, WorldConfig
 
     motion = OperatorMotion(6.0, rng=3)
-    tabulated, direct = Recorder(), Recorder()
-    a, b = RodDrive(tabulated, motion, 1e-3, block=300), RodDrive(direct, motion)
-    for k in range(1, 1000):
-        a.apply(k * 1e-3)
-        b.apply(k * 1e-3)
-        np.testing.assert_allclose(tabulated.last[0], direct.last[0], atol=1e-15)
-        np.testing.assert_allclose(tabulated.last[1], direct.last[1], atol=1e-15)
-    assert np.linalg.norm(direct.last[1]) > 0
+    worlds = [World(WorldConfig(tool="ring", visual_shapes=False)) for _ in range(2)]
+    try:
+        rods = [w.add_rod(scene.demo_wire(), radius=0.005) for w in worlds]
+        a = RodDrive(rods[0], motion, 1e-3, block=999)
+        times = (1 + np.arange(999)) * 1e-3  # the block that a evaluates
+        r, w = motion.rotation_vector(times), motion.angular_velocity(times)
+        for k in range(1, 1000):
+            a.apply(k * 1e-3)
+            rods[1].drive(r[k - 1], w[k - 1])
+            np.testing.assert_allclose(r[k - 1], motion.rotation_vector(k * 1e-3), atol=1e-15)  # = per period
+            info = [p.getConstraintInfo(r.constraints[0], physicsClientId=w.client) for r, w in zip(rods, worlds)]
+            assert info[0][7:9] == info[1][7:9]  # child pivot and child frame orientation
+            np.testing.assert_array_equal(rods[0].com_points[0], rods[1].com_points[0])
+        assert np.linalg.norm(motion.angular_velocity(0.999)) > 0
+        with pytest.raises(ValueError, match="NaN or inf"):
+            rods[0].drive_rows(np.full((2, 3), np.nan), np.zeros((2, 3)))
+        with pytest.raises(ValueError, match="shape"):
+            rods[0].drive_rows(np.zeros((2, 3)), np.zeros((3, 3)))
+    finally:
+        for w in worlds:
+            w.close()
 
 
 def test_the_garbage_collector_is_paused_in_the_loop_and_restored_even_when_it_raises(world):

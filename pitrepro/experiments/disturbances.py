@@ -247,8 +247,10 @@ class BandLimitedSignal:
         norms = np.linalg.norm(vector_of(grid), axis=1)
         h = grid[1] - grid[0]
         best = float(norms.max())
-        # refine every grid maximum close to the best (the true peak is near one of them)
-        for i in np.flatnonzero(norms >= 0.99 * best):
+        # refine every local grid maximum close to the best (the true peak is within a grid step of one of them)
+        padded = np.concatenate([[-np.inf], norms, [-np.inf]])
+        local = (norms >= padded[:-2]) & (norms >= padded[2:])
+        for i in np.flatnonzero(local & (norms >= 0.99 * best)):
             lo, hi = max(grid[i] - h, 0.0), min(grid[i] + h, horizon)
             res = minimize_scalar(lambda tau: -np.linalg.norm(vector_of(np.array([tau]))[0]), bounds=(lo, hi),
                                   method="bounded", options={"xatol": 1e-12})

@@ -167,13 +167,13 @@ class RodDrive:
     def __init__(self, rod, motion, dt: float | None = None, block: int = 1000):
         self.rod, self.motion = rod, motion
         self._table = None if dt is None else BlockTable(
-            lambda times: tuple_rows(motion.rotation_vector(times), motion.angular_velocity(times)), dt, block)
+            lambda times: rod.drive_rows(motion.rotation_vector(times), motion.angular_velocity(times)), dt, block)
 
     def apply(self, t: float) -> None:
         if self._table is None:
             self.rod.drive(self.motion.rotation_vector(t), self.motion.angular_velocity(t))
             return
-        self.rod.drive(*self._table.row(t))
+        self.rod.drive_row(self._table.row(t))
 
 
 # ------------------------------------------------------------------------------------------------ the run

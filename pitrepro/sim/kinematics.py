@@ -136,6 +136,10 @@ class ChainModel:
             name = joint.find("child").get("link")
         if not joint_R:
             raise ValueError("the chain has no revolute joint")
+        from pitrepro import quaternion as Q
+
+        #: pose of the chain's last link (e.g. the tool) in the last moving link's frame: position, quaternion
+        self.end_p, self.end_q = t_fixed.copy(), Q.quaternion_from_matrix(R_fixed)
         self.n = len(joint_R)
         self.joint_R, self.joint_t = np.array(joint_R), np.array(joint_t)
         masses, coms, inertias = [], [], []
@@ -161,12 +165,17 @@ class ChainModel:
             raise ValueError(f"q must be {self.n} finite joint positions, got {q}")
         return q
 
-    def state(self, q, dq):
+    def state(self, q, dq, end: bool = False):
         """TCP ``position (3,)``, ``quaternion (4,)`` (w, x, y, z), ``jacobian (6, n)`` (world frame, rows linear;
-        angular), ``twist (6,) = J dq`` and ``gravity (n,)`` hold torques at ``q`` (see :func:`state_kernel`)."""
+        angular), ``twist (6,) = J dq`` and ``gravity (n,)`` hold torques at ``q`` (see :func:`state_kernel`);
+        ``end=True``: of the chain's last link's frame instead of the TCP (its quaternion converted from its own
+        rotation matrix, as PyBullet reports a link's)."""
         q, dq = self._check_q(q), self._check_q(dq)
+        if end:
+            return state_kernel(q, dq, self.joint_R, self.joint_t, self.end_p, self.end_q, self.masses, self.coms,
+                                self.gravity, True)
         return state_kernel(q, dq, self.joint_R, self.joint_t, self.tcp_p, self.tcp_q, self.masses, self.coms,
-                            self.gravity)
+                            self.gravity, False)
 
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space inertia ``M(q)`` ``(n, n)``."""
@@ -205,8 +214,9 @@ def _world_coms(R, t, coms, out):
 
 
 @kernel
-def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity):
-    """:meth:`ChainModel.state` (module docstring): ``(position, quaternion, jacobian, twist, gravity)``."""
+def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, whole):
+    """:meth:`ChainModel.state` (module docstring): ``(position, quaternion, jacobian, twist, gravity)``;
+    ``whole``: the quaternion of the frame's own rotation matrix, else the last link's times ``tcp_q``."""
     n = q.shape[0]
     R = np.empty((n, 3, 3))
     t = np.empty((n, 3))
@@ -216,7 +226,19 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity):
     position = np.empty(3)
     for r in range(3):
         position[r] = t[last, r] + R[last, r, 0] * tcp_p[0] + R[last, r, 1] * tcp_p[1] + R[last, r, 2] * tcp_p[2]
-    m = R[last]
+    bw, bx, by, bz = tcp_q[0], tcp_q[1], tcp_q[2], tcp_q[3]
+    if whole:  # the frame's rotation R_last R(tcp_q)
+        B = np.empty((3, 3))
+        B[0, 0], B[0, 1], B[0, 2] = 1 - 2 * (by * by + bz * bz), 2 * (bx * by - bw * bz), 2 * (bx * bz + bw * by)
+        B[1, 0], B[1, 1], B[1, 2] = 2 * (bx * by + bw * bz), 1 - 2 * (bx * bx + bz * bz), 2 * (by * bz - bw * bx)
+        B[2, 0], B[2, 1], B[2, 2] = 2 * (bx * bz - bw * by), 2 * (by * bz + bw * bx), 1 - 2 * (bx * bx + by * by)
+        m = np.empty((3, 3))
+        for r in range(3):
+            for col in range(3):
+                m[r, col] = R[last, r, 0] * B[0, col] + R[last, r, 1] * B[1, col] + R[last, r, 2] * B[2, col]
+        bw, bx, by, bz = 1.0, 0.0, 0.0, 0.0
+    else:
+        m = R[last]
     trace = m[0, 0] + m[1, 1] + m[2, 2]
     v = np.empty(4)  # x, y, z, w
     if trace > 0.0:
@@ -240,7 +262,6 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity):
         v[j] = (m[j, i] + m[i, j]) * s
         v[k] = (m[k, i] + m[i, k]) * s
     x, y, z, w = v[0], v[1], v[2], v[3]
-    bw, bx, by, bz = tcp_q[0], tcp_q[1], tcp_q[2], tcp_q[3]
     quaternion = np.empty(4)
     quaternion[0] = w * bw - x * bx - y * by - z * bz
     quaternion[1] = w * bx + x * bw + y * bz - z * by

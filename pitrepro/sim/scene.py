@@ -76,6 +76,23 @@ def _drive_targets(position, q, v, w, lead, inertials, com_out):
     return target_p, (target_q[1], target_q[2], target_q[3], target_q[0])
 
 
+@kernel
+def _drive_block(place_p, place_q, rotation_vectors, angular_velocities, lead, inertials, targets, coms, poses):
+    """:meth:`Rod.drive` (no translation) for rows of rotation vectors and angular velocities at once: row ``k`` of
+    ``targets (B, 7)`` the constraints' target (position, quaternion x, y, z, w), of ``coms (B, n, 3)`` the pieces'
+    centres of mass and of ``poses (B, 4)`` the commanded body quaternion (w, x, y, z); the arithmetic of
+    :func:`_rotated` and :func:`_drive_targets` row by row."""
+    for k in range(rotation_vectors.shape[0]):
+        q = _rotated(rotation_vectors[k, 0], rotation_vectors[k, 1], rotation_vectors[k, 2], place_q)
+        target_p, target_xyzw = _drive_targets(place_p, q, (0.0, 0.0, 0.0), (
+            angular_velocities[k, 0], angular_velocities[k, 1], angular_velocities[k, 2]), lead, inertials, coms[k])
+        for i in range(3):
+            targets[k, i] = target_p[i]
+        for i in range(4):
+            targets[k, 3 + i] = target_xyzw[i]
+            poses[k, i] = q[i]
+
+
 def _finite3(value, name) -> tuple:
     """Three floats from a sequence of 3 numbers; ValueError for a wrong length, NaN or inf (hot path)."""
     try:
@@ -333,6 +350,33 @@ class Rod(Body):
             angular = _finite3(angular_velocity, "angular_velocity")
             linear = (0.0, 0.0, 0.0) if velocity is None else _finite3(velocity, "velocity")
         self._drive(position, _rotated(rx, ry, rz, place_q), linear, angular)  # q is unit: a product of unit ones
+
+
+    def drive_rows(self, rotation_vectors, angular_velocities) -> list:
+        """:meth:`drive` precomputed for a block of periods: rotation vectors and angular velocities ``(B, 3)``
+        (no translation) -> one row per period for :meth:`drive_row` (the same numbers as calling :meth:`drive`
+        with each pair)."""
+        if not self.driven:
+            raise ValueError(f"{self.name} is static (created with driven=False): place it with set_pose")
+        r = np.ascontiguousarray(rotation_vectors, dtype=float)
+        w = np.ascontiguousarray(angular_velocities, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 3 or w.shape != r.shape:
+            raise ValueError(f"rotation_vectors and angular_velocities must both have shape (B, 3), got "
+                             f"{r.shape}, {w.shape}")
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(w))):
+            raise ValueError("rotation_vectors or angular_velocities contain NaN or inf")
+        n = len(self.ids)
+        targets, coms, poses = np.empty((len(r), 7)), np.empty((len(r), n, 3)), np.empty((len(r), 4))
+        place_p, place_q = self._placed_tuples
+        _drive_block(place_p, place_q, r, w, self.lead, self._inertial_array, targets, coms, poses)
+        return [(tuple(t[:3]), tuple(t[3:]), c, tuple(q)) for t, c, q in zip(targets.tolist(), coms, poses.tolist())]
+
+    def drive_row(self, row) -> None:
+        """Apply one row of :meth:`drive_rows` for the coming step (as :meth:`drive` would)."""
+        target_p, target_xyzw, coms, q = row
+        self._last = (self._placed_tuples[0], q)
+        self._com_array[:] = coms
+        self._set_targets_xyzw(target_p, target_xyzw)
 
 
 def rod_pieces(wire: Wire, max_sag: float = DEFAULT_MAX_SAG, max_length: float = 0.1):

@@ -399,18 +399,13 @@ class World:
                              spinningFriction=0.0, rollingFriction=0.0, restitution=0.0, physicsClientId=c)
             if self.tool.sensor:
                 p.enableJointForceTorqueSensor(self.robot_id, self.tool_link, True, physicsClientId=c)
-        # nominal TCP in the link frame of HAND_LINK (the hand frame is HAND_IN_LINK in it) and the Jacobian point
-        # in that link's inertial frame
+        # nominal TCP in the link frame of HAND_LINK (the hand frame is HAND_IN_LINK in it)
         tcp_p, tcp_q = tool_nominal_pose(config)
         hand_p, hand_q = fr3.HAND_IN_LINK
         self._tcp_p, self._tcp_q = hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q)
         with open(self.urdf) as urdf:  # the robot's own model of the same bodies (kinematics, gravity, inertia)
             self.model = ChainModel(urdf.read(), (self._tcp_p, self._tcp_q), config.gravity)
         self._zeros = [0.0] * fr3.N_JOINTS
-        # calculateJacobian (pybullet 3.2.7, measured) takes the point as an offset from the *link origin*
-        # expressed in the link's *inertial-frame axes* (the hand's principal axes are rotated by its Iyz)
-        com_q = Q.from_xyzw(p.getDynamicsInfo(self.robot_id, fr3.HAND_LINK, physicsClientId=c)[4])
-        self._jac_point = Q.rotate(Q.conjugate(com_q), self._tcp_p).tolist()
         self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
         self._divergence_factor = float(config.divergence_factor)  # read once, like every other config entry
         self._speed_bound = self._divergence_factor * float(np.min(fr3.VELOCITY_LIMITS))
@@ -470,16 +465,18 @@ class World:
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z), from the robot's
         model at the current joint positions."""
-        q, dq, _ = self._joint_lists()
-        position, quaternion, _, _, _ = self.model.state(q, dq)
+        ql, dql, _ = self._joints if self._joints is not None else self._joint_lists()
+        position, quaternion, _, _, _ = self.model.state(ql, dql)
         return position, quaternion
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Actual object frame (the tool link, including the grasp error) in the world."""
+        """Actual object frame (the tool link, including the grasp error) in the world, from the model (the tool's
+        link frame, :attr:`pitrepro.sim.kinematics.ChainModel.end_p`)."""
         if self.tool_link is None:
             return self.tcp_pose()
-        ls = p.getLinkState(self.robot_id, self.tool_link, computeForwardKinematics=1, physicsClientId=self.client)
-        return np.array(ls[4]), Q.from_xyzw(ls[5])
+        ql, dql, _ = self._joints if self._joints is not None else self._joint_lists()
+        position, quaternion, _, _, _ = self.model.state(ql, dql, end=True)
+        return position, quaternion
 
     def _compute_state(self) -> RobotState:
         # hot path (once per control period): the joint lists read right after the last step (``self._joints``)
@@ -489,7 +486,7 @@ class World:
         q, dq = np.array(ql), np.array(dql)
         m = self.model
         position, quaternion, jacobian, twist, gravity = state_kernel(q, dq, m.joint_R, m.joint_t, m.tcp_p, m.tcp_q,
-                                                                      m.masses, m.coms, m.gravity)
+                                                                      m.masses, m.coms, m.gravity, False)
         state = SimState(t=self.t, q=q, dq=dq, position=position, quaternion=quaternion,
                          linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
                          wrench=self.sensor_wrench(reaction))
@@ -687,24 +684,17 @@ class World:
         q_pref = np.array(fr3.HOME_Q if q_start is None else q_start, dtype=float)
         lower, upper = fr3.JOINT_LIMITS_LOWER + 1e-3, fr3.JOINT_LIMITS_UPPER - 1e-3
         q = np.clip(q_pref, lower, upper)
-        c, r = self.client, self.robot_id
-        zeros = [0.0] * fr3.N_JOINTS
+        # the robot's model gives the pose and the Jacobian (double precision: the iteration reaches the tolerance)
+        end = bool(actual and self.tool_link is not None)
+        zeros = np.zeros(fr3.N_JOINTS)
         for iteration in range(max_iterations):
-            self.reset(q)
-            if actual and self.tool_link is not None:
-                cp, cq = self.tool_pose()
-                link, point = self.tool_link, [0.0, 0.0, 0.0]  # calculateJacobian: point in the link frame
-            else:
-                cp, cq = self.tcp_pose()
-                link, point = fr3.HAND_LINK, self._jac_point
+            cp, cq, J, _, _ = self.model.state(q, zeros, end=end)
             error = np.concatenate([target_p - cp, Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(cq)))])
-            if np.linalg.norm(error[:3]) < tolerance and np.linalg.norm(error[3:]) < 10 * tolerance:
-                break
-            jl, ja = p.calculateJacobian(r, link, point, q.tolist(), zeros, zeros, physicsClientId=c)
-            J = np.vstack([np.array(jl), np.array(ja)])
             # damped least squares with a pull towards q_pref in the null space for the first half,
             # then plain Gauss-Newton steps (no pull) to converge to the tolerance
             late = iteration > max_iterations // 2
+            if late and np.linalg.norm(error[:3]) < tolerance and np.linalg.norm(error[3:]) < 10 * tolerance:
+                break
             JJt = J @ J.T + (1e-8 if late else 1e-4) * np.eye(6)
             dq = J.T @ np.linalg.solve(JJt, error)
             if not late:
