@@ -47,8 +47,8 @@ Frames and sign conventions of :class:`pitrepro.robot.RobotState`
   hand accelerates it also contains minus the tool's inertial force ``-m a`` (as a real wrist sensor does). At
   rest in free space it reads the tool weight ``m g`` pointing down (gravity is *not* removed; subtract
   :meth:`World.tool_gravity_wrench` for the contact part). A tool with ``sensor=False`` reads zero.
-- ``gravity``: joint torques that hold arm + tool against gravity (``calculateInverseDynamics`` at zero
-  velocity and acceleration). ``mass_matrix`` (7, 7) from ``calculateMassMatrix`` (computed when first read, :class:`SimState`)
+- ``gravity``: joint torques that hold arm + tool against gravity (what ``calculateInverseDynamics`` gives at
+  zero velocity and acceleration). ``mass_matrix`` (7, 7) (computed when first read, :class:`SimState`)
   unless ``WorldConfig.mass_matrix=False``.
 
 Contact parameters (:class:`WorldConfig`; see also :mod:`pitrepro.sim.scene` on collision margins)
@@ -88,7 +88,12 @@ Bullet's cheapest convex pair (closed-form closest points), hence a ring of caps
   collision work for the hand's meshes near the rod. Set ``arm_collisions=True`` when the arm itself may hit
   something. The robot has no self-collision either way (no ``URDF_USE_SELF_COLLISION``).
 
-PyBullet returns link poses in single precision, which bounds the accuracy of the TCP pose.
+The state's pose, Jacobian, twist, hold torques and mass matrix (and :meth:`World.tcp_pose`,
+:meth:`World.tool_pose`, the IK of :meth:`World.reset_tcp`) come from the robot's own model of the loaded URDF
+(:class:`pitrepro.sim.kinematics.ChainModel`, as a real FR3's controller uses its model), in double precision and
+in one compiled call per period; PyBullet itself reports link poses in single precision (1e-7 m apart from the
+model's, ``tests/test_kinematics.py``). The joint positions and velocities and the sensor's reaction are
+PyBullet's.
 
 Determinism: one DIRECT client per world, ``deterministicOverlappingPairs=1``; nothing random happens inside
 the physics, so the same configuration and command sequence give bitwise identical trajectories. ``seed``
