@@ -116,21 +116,31 @@ def test_rod_drive_tabulates_the_operators_motion_exactly():
     worlds = [World(WorldConfig(tool="ring", visual_shapes=False)) for _ in range(2)]
     try:
         rods = [w.add_rod(scene.demo_wire(), radius=0.005) for w in worlds]
-        a = RodDrive(rods[0], motion, 1e-3, block=999)
-        times = (1 + np.arange(999)) * 1e-3  # the block that a evaluates
-        r, w = motion.rotation_vector(times), motion.angular_velocity(times)
+        block = 300
+        a = RodDrive(rods[0], motion, 1e-3, block=block)
         for k in range(1, 1000):
+            if (k - 1) % block == 0:  # the block that a evaluates now
+                times = (k + np.arange(block)) * 1e-3
+                rotations, rates = motion.rotation_vector(times), motion.angular_velocity(times)
             a.apply(k * 1e-3)
-            rods[1].drive(r[k - 1], w[k - 1])
-            np.testing.assert_allclose(r[k - 1], motion.rotation_vector(k * 1e-3), atol=1e-15)  # = per period
-            info = [p.getConstraintInfo(r.constraints[0], physicsClientId=w.client) for r, w in zip(rods, worlds)]
-            assert info[0][7:9] == info[1][7:9]  # child pivot and child frame orientation
-            np.testing.assert_array_equal(rods[0].com_points[0], rods[1].com_points[0])
+            rods[1].drive(rotations[(k - 1) % block], rates[(k - 1) % block])
+            np.testing.assert_allclose(rotations[(k - 1) % block], motion.rotation_vector(k * 1e-3), atol=1e-15)
+            np.testing.assert_allclose(rates[(k - 1) % block], motion.angular_velocity(k * 1e-3), atol=1e-15)
+            for c0, c1 in zip(rods[0].constraints, rods[1].constraints):
+                assert (p.getConstraintInfo(c0, physicsClientId=worlds[0].client)
+                        == p.getConstraintInfo(c1, physicsClientId=worlds[1].client))
+            for x, y in zip(rods[0].com_points, rods[1].com_points):
+                np.testing.assert_array_equal(x, y)
+            assert rods[0]._last == rods[1]._last
         assert np.linalg.norm(motion.angular_velocity(0.999)) > 0
         with pytest.raises(ValueError, match="NaN or inf"):
             rods[0].drive_rows(np.full((2, 3), np.nan), np.zeros((2, 3)))
         with pytest.raises(ValueError, match="shape"):
             rods[0].drive_rows(np.zeros((2, 3)), np.zeros((3, 3)))
+        rows = rods[0].drive_rows(np.zeros((2, 3)), np.zeros((2, 3)))
+        rods[0].rotate_about_clamp([0.0, 0.0, 0.01])
+        with pytest.raises(ValueError, match="placed anew"):
+            rods[0].drive_row(rows[0])
     finally:
         for w in worlds:
             w.close()

@@ -18,6 +18,11 @@ def world():
     w.close()
 
 
+def _text(path):
+    with open(path) as f:
+        return f.read()
+
+
 def _random_q(rng):
     return rng.uniform(fr3.JOINT_LIMITS_LOWER, fr3.JOINT_LIMITS_UPPER)
 
@@ -90,7 +95,11 @@ def test_bad_input_raises(world):
     with pytest.raises(ValueError, match="q must be 7 finite"):
         model.mass_matrix(np.zeros((7, 1)))
     with pytest.raises(ValueError, match="unit quaternion"):
-        ChainModel(open(world.urdf).read(), (np.zeros(3), np.array([1.0, 1.0, 0.0, 0.0])))
+        ChainModel(_text(world.urdf), (np.zeros(3), np.array([1.0, 1.0, 0.0, 0.0])))
+    with pytest.raises(ValueError, match="unit quaternion"):
+        ChainModel(_text(world.urdf), (np.array([0.0, np.nan, 0.0]), np.array([1.0, 0.0, 0.0, 0.0])))
+    with pytest.raises(ValueError, match="dq must be 7 finite"):
+        model.state(np.zeros(7), np.full(7, np.inf))
     branched = ('<robot name="r"><link name="a"/><link name="b"/><link name="c"/>'
                 '<joint name="j1" type="revolute"><parent link="a"/><child link="b"/></joint>'
                 '<joint name="j2" type="revolute"><parent link="a"/><child link="c"/></joint></robot>')
@@ -100,3 +109,68 @@ def test_bad_input_raises(world):
                  '<joint name="j" type="prismatic"><parent link="a"/><child link="b"/></joint></robot>')
     with pytest.raises(ValueError, match="not supported"):
         ChainModel(prismatic, (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+
+
+def test_tool_frame_matches_pybullet(world):
+    """The chain's last link (the tool with its grasp error): pose with PyBullet's quaternion sign, Jacobian."""
+    rng = np.random.default_rng(6)
+    c, r, link = world.client, world.robot_id, world.tool_link
+    zeros = [0.0] * 7
+    for _ in range(50):
+        q = _random_q(rng)
+        position, quaternion, jacobian, _, _ = world.model.state(q, np.zeros(7), end=True)
+        world.reset(q)
+        ls = p.getLinkState(r, link, computeForwardKinematics=1, physicsClientId=c)
+        np.testing.assert_allclose(position, ls[4], atol=1e-6)
+        np.testing.assert_allclose(quaternion, Q.from_xyzw(ls[5]), atol=1e-6)  # the same sign as PyBullet's
+        tool_p, tool_q = world.tool_pose()
+        np.testing.assert_array_equal(tool_p, position)
+        jl, ja = p.calculateJacobian(r, link, [0.0, 0.0, 0.0], q.tolist(), zeros, zeros, physicsClientId=c)
+        np.testing.assert_allclose(jacobian, np.vstack([jl, ja]), atol=1e-12)
+
+
+def test_the_robots_state_is_the_models_and_a_world_without_tool_works():
+    w = World(WorldConfig(tool=None))
+    try:
+        rng = np.random.default_rng(7)
+        q, dq = _random_q(rng), rng.normal(size=7)
+        for j in range(7):
+            p.resetJointState(w.robot_id, j, q[j], dq[j], physicsClientId=w.client)
+        w._joints = None
+        state = w.robot.read()
+        position, quaternion, jacobian, twist, gravity = w.model.state(*w.joint_state())
+        for got, want in ((state.position, position), (state.quaternion, quaternion), (state.jacobian, jacobian),
+                          (state.linear_velocity, twist[:3]), (state.angular_velocity, twist[3:]),
+                          (state.gravity, gravity), (state.mass_matrix, w.model.mass_matrix(state.q))):
+            np.testing.assert_array_equal(got, want)
+        g = np.array(p.calculateInverseDynamics(w.robot_id, q.tolist(), [0.0] * 7, [0.0] * 7,
+                                                physicsClientId=w.client))
+        np.testing.assert_allclose(state.gravity, g, rtol=1e-12, atol=1e-12 * np.abs(g).max())
+    finally:
+        w.close()
+
+
+_ONE = ('<robot name="r"><link name="a"/><link name="b">{inertial}</link>'
+        '<joint name="j" type="revolute"><parent link="a"/><child link="b"/>{axis}</joint></robot>')
+_AXIS = '<axis xyz="0 0 1"/>'
+
+
+def test_a_rotated_inertial_frame_keeps_its_centre_of_mass():
+    inertial = ('<inertial><origin xyz="0.1 0 0" rpy="0 0 1.5707963267948966"/><mass value="2"/>'
+                '<inertia ixx="1" iyy="2" izz="3" ixy="0" ixz="0" iyz="0"/></inertial>')
+    model = ChainModel(_ONE.format(inertial=inertial, axis=_AXIS), (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+    np.testing.assert_allclose(model.coms[0], [0.1, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(np.diag(model.inertias[0]), [2.0, 1.0, 3.0], atol=1e-12)  # axes turned by 90 deg
+
+
+def test_the_parser_refuses_what_it_would_model_differently_from_pybullet():
+    tcp = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    inertial = '<inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>'
+    with pytest.raises(ValueError, match="axis"):  # URDF's default axis is x
+        ChainModel(_ONE.format(inertial=inertial, axis=""), tcp)
+    with pytest.raises(ValueError, match="no <inertial>"):  # PyBullet would give it 1 kg
+        ChainModel(_ONE.format(inertial="", axis=_AXIS), tcp)
+    with pytest.raises(ValueError, match="negative mass"):
+        ChainModel(_ONE.format(inertial=inertial.replace('value="1"', 'value="-1"'), axis=_AXIS), tcp)
+    with pytest.raises(ValueError, match="finite numbers"):
+        ChainModel(_ONE.format(inertial=inertial.replace('ixx="1"', 'ixx="nan"'), axis=_AXIS), tcp)

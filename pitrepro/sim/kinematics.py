@@ -29,6 +29,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
 from pitrepro.sim import fr3
 
@@ -57,15 +58,20 @@ def _origin(element):
 
 
 def _inertial(link):
-    """``(mass, com (3,), inertia (Ixx, Iyy, Izz, Ixy, Ixz, Iyz), R (3, 3))`` of a URDF link, in its link frame."""
+    """``(mass, inertia (Ixx, Iyy, Izz, Ixy, Ixz, Iyz), R (3, 3), com (3,))`` of a URDF link: the inertia about the
+    centre of mass in the inertial frame's axes, and that frame's pose ``(R, com)`` in the link frame."""
     inertial = link.find("inertial")
-    if inertial is None:
-        return 0.0, np.zeros(3), (0.0,) * 6, np.eye(3)
+    name = link.get("name")
+    if inertial is None or inertial.find("mass") is None or inertial.find("inertia") is None:
+        # PyBullet would give such a link a mass of 1 kg and a unit inertia: refuse rather than model another body
+        raise ValueError(f"link {name!r} moves with the chain but has no <inertial> with <mass> and <inertia>")
     R, com = _origin(inertial)
-    mass = float(inertial.find("mass").get("value"))
+    (mass,) = _numbers(inertial.find("mass").get("value"), 1)
     i = inertial.find("inertia")
-    inertia = tuple(float(i.get(k)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"))
-    return mass, com, inertia, R
+    inertia = _numbers(" ".join(str(i.get(k)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")), 6)
+    if mass < 0:
+        raise ValueError(f"link {name!r} has a negative mass {mass}")
+    return mass, inertia, R, com
 
 
 class ChainModel:
@@ -112,19 +118,20 @@ class ChainModel:
         joint_R, joint_t, bodies = [], [], []
         name = roots[0]
         while True:
-            if bodies:
-                mass, com, inertia, R_in = _inertial(links[name])
+            if bodies:  # a link that moves: its inertial frame's pose in the last moving link's frame
+                mass, inertia, R_in, com = _inertial(links[name])
                 if mass > 0:
-                    bodies[-1].append((mass, com, inertia, R_fixed @ R_in, t_fixed))
+                    bodies[-1].append((mass, np.zeros(3), inertia, R_fixed @ R_in, R_fixed @ com + t_fixed))
             joint = joints.get(name)
             if joint is None:
                 break
             R_o, t_o = _origin(joint)
             kind = joint.get("type")
             if kind == "revolute":
-                axis = joint.find("axis")
-                if axis is not None and _numbers(axis.get("xyz"), 3) != (0.0, 0.0, 1.0):
-                    raise ValueError(f"joint {joint.get('name')!r}: only revolute joints about z are supported")
+                axis = joint.find("axis")  # (URDF's default axis is x)
+                if axis is None or _numbers(axis.get("xyz"), 3) != (0.0, 0.0, 1.0):
+                    raise ValueError(f"joint {joint.get('name')!r}: only revolute joints with <axis xyz=\"0 0 1\"/> "
+                                     f"are supported")
                 joint_R.append(R_fixed @ R_o)
                 joint_t.append(R_fixed @ t_o + t_fixed)
                 R_fixed, t_fixed = np.eye(3), np.zeros(3)
@@ -136,8 +143,6 @@ class ChainModel:
             name = joint.find("child").get("link")
         if not joint_R:
             raise ValueError("the chain has no revolute joint")
-        from pitrepro import quaternion as Q
-
         #: pose of the chain's last link (e.g. the tool) in the last moving link's frame: position, quaternion
         self.end_p, self.end_q = t_fixed.copy(), Q.quaternion_from_matrix(R_fixed)
         self.n = len(joint_R)
@@ -153,16 +158,17 @@ class ChainModel:
         tcp_p, tcp_q = tcp
         self.tcp_p = np.asarray(tcp_p, dtype=float).copy()
         self.tcp_q = np.asarray(tcp_q, dtype=float).copy()
-        if self.tcp_p.shape != (3,) or self.tcp_q.shape != (4,) or abs(np.linalg.norm(self.tcp_q) - 1.0) > 1e-9:
+        if (self.tcp_p.shape != (3,) or self.tcp_q.shape != (4,) or not np.all(np.isfinite(self.tcp_p))
+                or not abs(np.linalg.norm(self.tcp_q) - 1.0) <= 1e-9):
             raise ValueError(f"tcp must be a position (3,) and a unit quaternion (4,), got {tcp!r}")
         if not (math.isfinite(gravity) and gravity >= 0):
             raise ValueError(f"gravity must be finite and >= 0, got {gravity!r}")
         self.gravity = float(gravity)
 
-    def _check_q(self, q) -> np.ndarray:
+    def _check_q(self, q, name: str = "q") -> np.ndarray:
         q = np.ascontiguousarray(q, dtype=float)
         if q.shape != (self.n,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"q must be {self.n} finite joint positions, got {q}")
+            raise ValueError(f"{name} must be {self.n} finite joint values, got {q}")
         return q
 
     def state(self, q, dq, end: bool = False):
@@ -170,7 +176,7 @@ class ChainModel:
         angular), ``twist (6,) = J dq`` and ``gravity (n,)`` hold torques at ``q`` (see :func:`state_kernel`);
         ``end=True``: of the chain's last link's frame instead of the TCP (its quaternion converted from its own
         rotation matrix, as PyBullet reports a link's)."""
-        q, dq = self._check_q(q), self._check_q(dq)
+        q, dq = self._check_q(q), self._check_q(dq, "dq")
         if end:
             return state_kernel(q, dq, self.joint_R, self.joint_t, self.end_p, self.end_q, self.masses, self.coms,
                                 self.gravity, True)

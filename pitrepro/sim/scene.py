@@ -369,12 +369,22 @@ class Rod(Body):
         targets, coms, poses = np.empty((len(r), 7)), np.empty((len(r), n, 3)), np.empty((len(r), 4))
         place_p, place_q = self._placed_tuples
         _drive_block(place_p, place_q, r, w, self.lead, self._inertial_array, targets, coms, poses)
-        return [(tuple(t[:3]), tuple(t[3:]), c, tuple(q)) for t, c, q in zip(targets.tolist(), coms, poses.tolist())]
+        placed = self._placed_tuples
+        return [(tuple(t[:3]), tuple(t[3:]), c, tuple(q), placed)
+                for t, c, q in zip(targets.tolist(), coms, poses.tolist())]
 
     def drive_row(self, row) -> None:
-        """Apply one row of :meth:`drive_rows` for the coming step (as :meth:`drive` would)."""
-        target_p, target_xyzw, coms, q = row
-        self._last = (self._placed_tuples[0], q)
+        """Apply one row of :meth:`drive_rows` for the coming step (as :meth:`drive` would).
+
+        Raises
+        ------
+        ValueError
+            If the rod was placed anew (:meth:`set_pose`) after the row was computed.
+        """
+        target_p, target_xyzw, coms, q, placed = row
+        if placed is not self._placed_tuples:
+            raise ValueError(f"{self.name} was placed anew after its drive rows were computed: compute them again")
+        self._last = (placed[0], q)
         self._com_array[:] = coms
         self._set_targets_xyzw(target_p, target_xyzw)
 

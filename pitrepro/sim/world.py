@@ -92,7 +92,7 @@ The state's pose, Jacobian, twist, hold torques and mass matrix (and :meth:`Worl
 :meth:`World.tool_pose`, the IK of :meth:`World.reset_tcp`) come from the robot's own model of the loaded URDF
 (:class:`pitrepro.sim.kinematics.ChainModel`, as a real FR3's controller uses its model), in double precision and
 in one compiled call per period; PyBullet itself reports link poses in single precision (1e-7 m apart from the
-model's, ``tests/test_kinematics.py``). The joint positions and velocities and the sensor's reaction are
+model's, within 1e-6 m in ``tests/test_kinematics.py``). The joint positions and velocities and the sensor's reaction are
 PyBullet's.
 
 Determinism: one DIRECT client per world, ``deterministicOverlappingPairs=1``; nothing random happens inside
@@ -410,7 +410,6 @@ class World:
         self._tcp_p, self._tcp_q = hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q)
         with open(self.urdf) as urdf:  # the robot's own model of the same bodies (kinematics, gravity, inertia)
             self.model = ChainModel(urdf.read(), (self._tcp_p, self._tcp_q), config.gravity)
-        self._zeros = [0.0] * fr3.N_JOINTS
         self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
         self._divergence_factor = float(config.divergence_factor)  # read once, like every other config entry
         self._speed_bound = self._divergence_factor * float(np.min(fr3.VELOCITY_LIMITS))
@@ -677,6 +676,9 @@ class World:
         q_start : array-like, shape (7,), optional
             Initial guess and null-space preference (default :data:`fr3.HOME_Q`).
 
+        The first half of the ``max_iterations`` always pulls towards ``q_start`` in the null space (the posture);
+        the second half converges to ``tolerance`` and stops there. Pose and Jacobian are the robot's model's.
+
         Raises
         ------
         ValueError
@@ -685,6 +687,8 @@ class World:
         target_p = np.asarray(position, dtype=float).reshape(3)
         if not np.all(np.isfinite(target_p)):
             raise ValueError("target position contains NaN or inf")
+        if int(max_iterations) != max_iterations or max_iterations < 2:
+            raise ValueError(f"max_iterations must be an integer >= 2, got {max_iterations!r}")
         target_q = Q.check_unit(quaternion, "target quaternion")
         q_pref = np.array(fr3.HOME_Q if q_start is None else q_start, dtype=float)
         lower, upper = fr3.JOINT_LIMITS_LOWER + 1e-3, fr3.JOINT_LIMITS_UPPER - 1e-3
@@ -706,6 +710,9 @@ class World:
                 null = np.eye(fr3.N_JOINTS) - J.T @ np.linalg.solve(JJt, J)
                 dq += 0.1 * null @ (q_pref - q)
             q = np.clip(q + dq, lower, upper)
+        else:  # no break: the residual at the q returned
+            cp, cq, _, _, _ = self.model.state(q, zeros, end=end)
+            error = np.concatenate([target_p - cp, Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(cq)))])
         self.reset(q)
         if np.linalg.norm(error[:3]) > 1e-4 or np.linalg.norm(error[3:]) > 1e-3:
             raise ValueError(f"pose not reachable within the FR3 joint limits: residual "
