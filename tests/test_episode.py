@@ -170,3 +170,19 @@ def test_the_garbage_collector_is_paused_in_the_loop_and_restored_even_when_it_r
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+def test_the_weight_removal_kernel_is_its_python():
+    """The compiled removal of the tool's weight from the wrist sensor returns the interpreted function's bits."""
+    from pitrepro import quaternion as Q
+    from pitrepro.experiments.episode import _without_weight
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        q, wrench = Q.random(rng), rng.normal(size=6) * 10
+        g, c = rng.normal(size=3), rng.normal(size=3) * 0.05
+        np.testing.assert_array_equal(_without_weight(q, wrench, *g, *c), _without_weight.py_func(q, wrench, *g, *c))
+    # at rest with the tool hanging straight down, the reading of its weight is removed exactly
+    np.testing.assert_array_equal(_without_weight(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, -2.0, 0.0,
+                                                                                            0.0, 0.0]),
+                                                  0.0, 0.0, -2.0, 0.0, 0.0, 0.0), np.zeros(6))

@@ -242,6 +242,14 @@ def test_command_saturates_and_rejects_bad_input(world):
     with pytest.raises(ValueError, match="shape"):
         world.robot.command(np.zeros(6))
     assert np.allclose(world.robot.tau, -fr3.TORQUE_LIMITS)  # a rejected command changes nothing
+    with pytest.raises(ValueError, match="NaN or inf"):
+        world.robot.command([0.0, np.inf, 0.0, 0.0, 0.0, 0.0, 0.0])  # a list, converted
+    # the compiled saturation is Python's min(max(v, -limit), limit), value for value
+    rng = np.random.default_rng(12)
+    for _ in range(100):
+        tau = rng.normal(size=7) * 60.0
+        world.robot.command(tau)
+        assert world.robot.tau.tolist() == [min(max(v, -lim), lim) for v, lim in zip(tau.tolist(), fr3.TORQUE_LIMITS)]
 
 
 def test_divergence_stops_with_a_clear_error():

@@ -19,8 +19,8 @@ Each period ``k`` (simulated time ``t`` before the step):
    the robot does not see: the ring's arc length along the rod, the thread state); then ``stop(step)`` may end
    the episode with a reason.
 
-The per-period arithmetic outside the simulator and the controller is scalar Python: at 1 kHz the overhead of
-numpy calls on 3-vectors costs more than the physics.
+The per-period arithmetic outside the simulator and the controller is scalar Python or a compiled kernel
+(:mod:`pitrepro._jit`): at 1 kHz the overhead of numpy calls on 3-vectors costs more than the physics.
 """
 
 import gc
@@ -33,6 +33,7 @@ import numpy as np
 import pybullet as p
 
 from pitrepro import quaternion as Q
+from pitrepro._jit import kernel
 from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay
 from pitrepro.sim.world import SimulationDiverged
 
@@ -266,6 +267,22 @@ def _tool_weight(world):
     return (0.0, 0.0, -weight), (cx, cy, cz)
 
 
+@kernel
+def _without_weight(q, wrench, gx, gy, gz, cx, cy, cz):
+    """The sensor's ``wrench (6,)`` minus the tool's weight ``g`` (world) acting at ``c`` (TCP frame), the TCP at
+    orientation ``q`` (w, x, y, z): ``f = Rᵀ g``, ``m = c × f``; a new array."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    fx = (1 - 2 * (y * y + z * z)) * gx + 2 * (x * y + w * z) * gy + 2 * (x * z - w * y) * gz
+    fy = 2 * (x * y - w * z) * gx + (1 - 2 * (x * x + z * z)) * gy + 2 * (y * z + w * x) * gz
+    fz = 2 * (x * z + w * y) * gx + 2 * (y * z - w * x) * gy + (1 - 2 * (x * x + y * y)) * gz
+    out = np.empty(6)
+    out[0], out[1], out[2] = wrench[0] - fx, wrench[1] - fy, wrench[2] - fz
+    out[3] = wrench[3] - (cy * fz - cz * fy)
+    out[4] = wrench[4] - (cz * fx - cx * fz)
+    out[5] = wrench[5] - (cx * fy - cy * fx)
+    return out
+
+
 def run_episode(world, source, controller, disturbance=None, stop: Callable | None = None, t_max: float = 10.0,
                 measure: Callable | None = None, measure_every: int = 10, contact_bodies=None,
                 on_frame: Callable | None = None, frame_every: int = 40) -> Run:
@@ -339,14 +356,8 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                 disturbance.apply(t + dt)
             state = robot.read()
             p_d, q_d, nu, omega, phase, done = source(state)
-            # the wrist sensor without the tool's weight: f = m Rᵀ g, m = c × f (scalar: hot path)
-            w, x, y, z = state.quaternion.tolist()
-            fx = (1 - 2 * (y * y + z * z)) * gx + 2 * (x * y + w * z) * gy + 2 * (x * z - w * y) * gz
-            fy = 2 * (x * y - w * z) * gx + (1 - 2 * (x * x + z * z)) * gy + 2 * (y * z + w * x) * gz
-            fz = 2 * (x * z + w * y) * gx + 2 * (y * z - w * x) * gy + (1 - 2 * (x * x + y * y)) * gz
-            s0, s1, s2, s3, s4, s5 = state.wrench.tolist()
-            wrench = np.array((s0 - fx, s1 - fy, s2 - fz, s3 - (cy * fz - cz * fy), s4 - (cz * fx - cx * fz),
-                               s5 - (cx * fy - cy * fx)))
+            # the wrist sensor without the tool's weight (a calibrated offset)
+            wrench = _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz)
             state.wrench = wrench
             tau = controller.torques(state, p_d, q_d, nu, omega)
             robot.command(tau)

@@ -107,6 +107,7 @@ import numpy as np
 import pybullet as p
 
 from pitrepro import quaternion as Q
+from pitrepro._jit import kernel
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene, tools
 from pitrepro.sim.kinematics import ChainModel, state_kernel
@@ -264,6 +265,20 @@ class SimState(RobotState):
         self._mass_of = None
 
 
+@kernel
+def _saturate(tau, limits, out) -> bool:
+    """``out = clip(tau, -limits, limits)`` (as Python's ``min(max(v, -l), l)``); False when ``tau`` holds NaN or
+    inf (a non-finite sum)."""
+    total = 0.0
+    for i in range(tau.shape[0]):
+        total += tau[i]
+    if not math.isfinite(total):
+        return False
+    for i in range(tau.shape[0]):
+        out[i] = min(max(tau[i], -limits[i]), limits[i])
+    return True
+
+
 class SimRobot:
     """The simulated FR3 as a :class:`pitrepro.robot.Robot` (created by :class:`World`; do not build directly).
 
@@ -279,6 +294,8 @@ class SimRobot:
         self._world = world
         self.dt = world.config.dt
         self._limits = fr3.TORQUE_LIMITS.tolist()
+        self._limit_array = fr3.TORQUE_LIMITS.copy()
+        self._saturated = np.empty(fr3.N_JOINTS)  # command's work array
         self._velocity_limits = fr3.VELOCITY_LIMITS.copy()
         self._tau = [0.0] * fr3.N_JOINTS  # the held torque as Python floats
         self._state = None
@@ -306,13 +323,14 @@ class SimRobot:
         ValueError
             If ``tau`` has the wrong shape or contains NaN or inf.
         """
-        tau = np.asarray(tau, dtype=float)
+        if type(tau) is not np.ndarray or tau.dtype != np.float64:
+            tau = np.asarray(tau, dtype=float)
         if tau.shape != (fr3.N_JOINTS,):
             raise ValueError(f"tau must have shape ({fr3.N_JOINTS},), got {tau.shape}")
-        values = tau.tolist()  # scalar code (hot path): NaN or inf anywhere makes the sum non-finite
-        if not math.isfinite(sum(values)):
+        saturated = self._saturated
+        if not _saturate(tau, self._limit_array, saturated):
             raise ValueError(f"tau contains NaN or inf: {tau}")
-        self._tau = [min(max(v, -limit), limit) for v, limit in zip(values, self._limits)]
+        self._tau = saturated.tolist()
 
     def step(self) -> None:
         """Apply the held torque for one period and advance the physics.
