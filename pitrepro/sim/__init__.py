@@ -5,6 +5,8 @@
 - :mod:`pitrepro.sim.world`: ``World(WorldConfig(...))``, a DIRECT-mode world at 1 kHz with the arm under torque
   control holding a tool on a wrist force/torque sensor; ``world.robot`` implements :class:`pitrepro.robot.Robot`;
   ``SimulationDiverged`` is raised when the simulation blows up.
+- :mod:`pitrepro.sim.kinematics`: ``ChainModel``, the robot's own model of the loaded URDF (TCP pose, Jacobian,
+  hold torques, mass matrix in double precision; the world's state and IK come from it).
 - :mod:`pitrepro.sim.scene`: environment bodies, static or driven through the dynamics (rods along a
   :class:`pitrepro.wire.Wire` with ``Rod.drive``, boxes) and ``demo_wire()``.
 - :mod:`pitrepro.sim.thread`: ``ThreadSpec``, the thread at a rod's free end (a helical force law on the tool),
