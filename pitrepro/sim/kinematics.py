@@ -176,7 +176,11 @@ class ChainModel:
         angular), ``twist (6,) = J dq`` and ``gravity (n,)`` hold torques at ``q`` (see :func:`state_kernel`);
         ``end=True``: of the chain's last link's frame instead of the TCP (its quaternion converted from its own
         rotation matrix, as PyBullet reports a link's)."""
-        q, dq = self._check_q(q), self._check_q(dq, "dq")
+        return self.evaluate(self._check_q(q), self._check_q(dq, "dq"), end)
+
+    def evaluate(self, q, dq, end: bool = False):
+        """:meth:`state` without its input checks, for ``q, dq`` already float64 arrays of shape ``(n,)`` that are
+        finite (the world's per-period call)."""
         if end:
             return state_kernel(q, dq, self.joint_R, self.joint_t, self.end_p, self.end_q, self.masses, self.coms,
                                 self.gravity, True)

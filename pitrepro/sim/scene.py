@@ -367,9 +367,8 @@ class Rod(Body):
             raise ValueError("rotation_vectors or angular_velocities contain NaN or inf")
         n = len(self.ids)
         targets, coms, poses = np.empty((len(r), 7)), np.empty((len(r), n, 3)), np.empty((len(r), 4))
-        place_p, place_q = self._placed_tuples
-        _drive_block(place_p, place_q, r, w, self.lead, self._inertial_array, targets, coms, poses)
         placed = self._placed_tuples
+        _drive_block(placed[0], placed[1], r, w, self.lead, self._inertial_array, targets, coms, poses)
         return [(tuple(t[:3]), tuple(t[3:]), c, tuple(q), placed)
                 for t, c, q in zip(targets.tolist(), coms, poses.tolist())]
 

@@ -110,7 +110,7 @@ from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene, tools
-from pitrepro.sim.kinematics import ChainModel, state_kernel
+from pitrepro.sim.kinematics import ChainModel
 
 
 class SimulationDiverged(RuntimeError):
@@ -293,8 +293,7 @@ class SimRobot:
     def __init__(self, world: "World"):
         self._world = world
         self.dt = world.config.dt
-        self._limits = fr3.TORQUE_LIMITS.tolist()
-        self._limit_array = fr3.TORQUE_LIMITS.copy()
+        self._limits = fr3.TORQUE_LIMITS.copy()
         self._saturated = np.empty(fr3.N_JOINTS)  # command's work array
         self._velocity_limits = fr3.VELOCITY_LIMITS.copy()
         self._tau = [0.0] * fr3.N_JOINTS  # the held torque as Python floats
@@ -303,7 +302,7 @@ class SimRobot:
     @property
     def torque_limits(self) -> np.ndarray:
         """FR3 joint torque limits, Nm, shape (7,) (a copy)."""
-        return np.array(self._limits)
+        return self._limits.copy()
 
     @property
     def velocity_limits(self) -> np.ndarray:
@@ -328,7 +327,7 @@ class SimRobot:
         if tau.shape != (fr3.N_JOINTS,):
             raise ValueError(f"tau must have shape ({fr3.N_JOINTS},), got {tau.shape}")
         saturated = self._saturated
-        if not _saturate(tau, self._limit_array, saturated):
+        if not _saturate(tau, self._limits, saturated):
             raise ValueError(f"tau contains NaN or inf: {tau}")
         self._tau = saturated.tolist()
 
@@ -425,9 +424,9 @@ class World:
         # nominal TCP in the link frame of HAND_LINK (the hand frame is HAND_IN_LINK in it)
         tcp_p, tcp_q = tool_nominal_pose(config)
         hand_p, hand_q = fr3.HAND_IN_LINK
-        self._tcp_p, self._tcp_q = hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q)
+        tcp_in_link = (hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q))
         with open(self.urdf) as urdf:  # the robot's own model of the same bodies (kinematics, gravity, inertia)
-            self.model = ChainModel(urdf.read(), (self._tcp_p, self._tcp_q), config.gravity)
+            self.model = ChainModel(urdf.read(), tcp_in_link, config.gravity)
         self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
         self._divergence_factor = float(config.divergence_factor)  # read once, like every other config entry
         self._speed_bound = self._divergence_factor * float(np.min(fr3.VELOCITY_LIMITS))
@@ -506,14 +505,12 @@ class World:
         # compiled call, double precision)
         ql, dql, reaction = self._joints if self._joints is not None else self._joint_lists()
         q, dq = np.array(ql), np.array(dql)
-        m = self.model
-        position, quaternion, jacobian, twist, gravity = state_kernel(q, dq, m.joint_R, m.joint_t, m.tcp_p, m.tcp_q,
-                                                                      m.masses, m.coms, m.gravity, False)
+        position, quaternion, jacobian, twist, gravity = self.model.evaluate(q, dq)
         state = SimState(t=self.t, q=q, dq=dq, position=position, quaternion=quaternion,
                          linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
                          wrench=self.sensor_wrench(reaction))
         if self.config.mass_matrix:
-            state._mass_of = m
+            state._mass_of = self.model
         return state
 
     def sensor_wrench(self, reaction=None) -> np.ndarray:
