@@ -181,8 +181,12 @@ def test_the_weight_removal_kernel_is_its_python():
     for _ in range(200):
         q, wrench = Q.random(rng), rng.normal(size=6) * 10
         g, c = rng.normal(size=3), rng.normal(size=3) * 0.05
-        np.testing.assert_array_equal(_without_weight(q, wrench, *g, *c), _without_weight.py_func(q, wrench, *g, *c))
+        compiled, interpreted = np.full(6, np.nan), np.full(6, np.nan)
+        _without_weight(q, wrench, *g, *c, compiled)
+        _without_weight.py_func(q, wrench, *g, *c, interpreted)
+        np.testing.assert_array_equal(compiled, interpreted)
     # at rest with the tool hanging straight down, the reading of its weight is removed exactly
-    np.testing.assert_array_equal(_without_weight(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, -2.0, 0.0,
-                                                                                            0.0, 0.0]),
-                                                  0.0, 0.0, -2.0, 0.0, 0.0, 0.0), np.zeros(6))
+    out = np.full(6, np.nan)
+    _without_weight(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, -2.0, 0.0, 0.0, 0.0]),
+                    0.0, 0.0, -2.0, 0.0, 0.0, 0.0, out)
+    np.testing.assert_array_equal(out, np.zeros(6))

@@ -174,3 +174,15 @@ def test_the_parser_refuses_what_it_would_model_differently_from_pybullet():
         ChainModel(_ONE.format(inertial=inertial.replace('value="1"', 'value="-1"'), axis=_AXIS), tcp)
     with pytest.raises(ValueError, match="finite numbers"):
         ChainModel(_ONE.format(inertial=inertial.replace('ixx="1"', 'ixx="nan"'), axis=_AXIS), tcp)
+
+
+def test_state_kernel_refuses_a_wrong_output_buffer():
+    """The compiled evaluation writes into its buffer without bounds checks, so it checks the buffer's size."""
+    from pitrepro.sim.kinematics import state_kernel
+
+    with World(WorldConfig(tool="ring", visual_shapes=False)) as world:
+        m = world.model
+        q = np.array(fr3.HOME_Q)
+        with pytest.raises(ValueError, match="13 \\+ 7 n"):
+            state_kernel(q, np.zeros(7), m.joint_R, m.joint_t, m.tcp_p, m.tcp_q, m.masses, m.coms, m.gravity, False,
+                         np.empty(10))

@@ -268,19 +268,18 @@ def _tool_weight(world):
 
 
 @kernel
-def _without_weight(q, wrench, gx, gy, gz, cx, cy, cz):
+def _without_weight(q, wrench, gx, gy, gz, cx, cy, cz, out):
     """The sensor's ``wrench (6,)`` minus the tool's weight ``g`` (world) acting at ``c`` (TCP frame), the TCP at
-    orientation ``q`` (w, x, y, z): ``f = Rᵀ g``, ``m = c × f``; a new array."""
+    orientation ``q`` (w, x, y, z): ``f = Rᵀ g``, ``m = c × f``; written into ``out (6,)`` (a compiled function's
+    returned array costs more than this arithmetic)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     fx = (1 - 2 * (y * y + z * z)) * gx + 2 * (x * y + w * z) * gy + 2 * (x * z - w * y) * gz
     fy = 2 * (x * y - w * z) * gx + (1 - 2 * (x * x + z * z)) * gy + 2 * (y * z + w * x) * gz
     fz = 2 * (x * z + w * y) * gx + 2 * (y * z - w * x) * gy + (1 - 2 * (x * x + y * y)) * gz
-    out = np.empty(6)
     out[0], out[1], out[2] = wrench[0] - fx, wrench[1] - fy, wrench[2] - fz
     out[3] = wrench[3] - (cy * fz - cz * fy)
     out[4] = wrench[4] - (cz * fx - cx * fz)
     out[5] = wrench[5] - (cx * fy - cy * fx)
-    return out
 
 
 def run_episode(world, source, controller, disturbance=None, stop: Callable | None = None, t_max: float = 10.0,
@@ -340,6 +339,7 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     state = robot.read()
     source.start(robot, state)
     get_contacts = p.getContactPoints
+    new_array = np.empty
     clock = time.perf_counter
     zero_k = (0.0,) * 6
     started = clock()
@@ -357,7 +357,8 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             state = robot.read()
             p_d, q_d, nu, omega, phase, done = source(state)
             # the wrist sensor without the tool's weight (a calibrated offset)
-            wrench = _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz)
+            wrench = new_array(6)
+            _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz, wrench)
             state.wrench = wrench
             tau = controller.torques(state, p_d, q_d, nu, omega)
             robot.command(tau)
@@ -373,10 +374,10 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             for body_id in body_ids:
                 for pt in get_contacts(bodyA=robot_id, bodyB=body_id, linkIndexA=tool_link, physicsClientId=client):
                     n, f1, f2 = pt[9], pt[10], pt[12]
-                    a, b, c = pt[7], pt[11], pt[13]
-                    ax += n * a[0] + f1 * b[0] + f2 * c[0]
-                    ay += n * a[1] + f1 * b[1] + f2 * c[1]
-                    az += n * a[2] + f1 * b[2] + f2 * c[2]
+                    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = pt[7], pt[11], pt[13]
+                    ax += n * a0 + f1 * b0 + f2 * c0
+                    ay += n * a1 + f1 * b1 + f2 * c1
+                    az += n * a2 + f1 * b2 + f2 * c2
             force = math.sqrt(ax * ax + ay * ay + az * az)
             t = world.t
             log_t.append(t)

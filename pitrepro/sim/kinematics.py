@@ -180,12 +180,19 @@ class ChainModel:
 
     def evaluate(self, q, dq, end: bool = False):
         """:meth:`state` without its input checks, for ``q, dq`` already float64 arrays of shape ``(n,)`` that are
-        finite (the world's per-period call)."""
+        finite (the world's per-period call). The five arrays are views of one new buffer that the kernel fills
+        (a compiled function's every returned array costs more than the whole evaluation)."""
+        n = self.n
+        out = np.empty(13 + 7 * n)
         if end:
-            return state_kernel(q, dq, self.joint_R, self.joint_t, self.end_p, self.end_q, self.masses, self.coms,
-                                self.gravity, True)
-        return state_kernel(q, dq, self.joint_R, self.joint_t, self.tcp_p, self.tcp_q, self.masses, self.coms,
-                            self.gravity, False)
+            state_kernel(q, dq, self.joint_R, self.joint_t, self.end_p, self.end_q, self.masses, self.coms,
+                         self.gravity, True, out)
+        else:
+            state_kernel(q, dq, self.joint_R, self.joint_t, self.tcp_p, self.tcp_q, self.masses, self.coms,
+                         self.gravity, False, out)
+        jacobian_end = 7 + 6 * n
+        return (out[0:3], out[3:7], out[7:jacobian_end].reshape(6, n), out[jacobian_end:jacobian_end + 6],
+                out[jacobian_end + 6:])
 
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space inertia ``M(q)`` ``(n, n)``."""
@@ -224,16 +231,23 @@ def _world_coms(R, t, coms, out):
 
 
 @kernel
-def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, whole):
-    """:meth:`ChainModel.state` (module docstring): ``(position, quaternion, jacobian, twist, gravity)``;
-    ``whole``: the quaternion of the frame's own rotation matrix, else the last link's times ``tcp_q``."""
+def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, whole, out):
+    """:meth:`ChainModel.state` (module docstring) written into ``out (13 + 7 n,)``: position (3), quaternion (4),
+    the jacobian (6, n) row by row, the twist (6) and the hold torques (n); ``whole``: the quaternion of the
+    frame's own rotation matrix, else the last link's times ``tcp_q``."""
     n = q.shape[0]
+    if out.shape[0] != 13 + 7 * n:
+        raise ValueError("state_kernel: out must have 13 + 7 n entries")
     R = np.empty((n, 3, 3))
     t = np.empty((n, 3))
     _frames(q, joint_R, joint_t, R, t)
     last = n - 1
+    position = out[0:3]
+    quaternion = out[3:7]
+    jacobian = out[7:7 + 6 * n].reshape(6, n)
+    twist = out[7 + 6 * n:13 + 6 * n]
+    hold = out[13 + 6 * n:13 + 7 * n]
     # TCP position; the last link's quaternion (Bullet's matrix -> quaternion), times the TCP's rotation
-    position = np.empty(3)
     for r in range(3):
         position[r] = t[last, r] + R[last, r, 0] * tcp_p[0] + R[last, r, 1] * tcp_p[1] + R[last, r, 2] * tcp_p[2]
     bw, bx, by, bz = tcp_q[0], tcp_q[1], tcp_q[2], tcp_q[3]
@@ -272,13 +286,11 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, w
         v[j] = (m[j, i] + m[i, j]) * s
         v[k] = (m[k, i] + m[i, k]) * s
     x, y, z, w = v[0], v[1], v[2], v[3]
-    quaternion = np.empty(4)
     quaternion[0] = w * bw - x * bx - y * by - z * bz
     quaternion[1] = w * bx + x * bw + y * bz - z * by
     quaternion[2] = w * by - x * bz + y * bw + z * bx
     quaternion[3] = w * bz + x * by - y * bx + z * bw
     # Jacobian columns [z_i x (p - o_i); z_i] and the twist J dq
-    jacobian = np.empty((6, n))
     for i in range(n):
         zx, zy, zz = R[i, 0, 2], R[i, 1, 2], R[i, 2, 2]
         dx, dy, dz = position[0] - t[i, 0], position[1] - t[i, 1], position[2] - t[i, 2]
@@ -288,7 +300,6 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, w
         jacobian[3, i] = zx
         jacobian[4, i] = zy
         jacobian[5, i] = zz
-    twist = np.zeros(6)
     for r in range(6):
         acc = 0.0
         for i in range(n):
@@ -297,7 +308,6 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, w
     # hold torques: tau_i = g (z_i x (sum_b m_b (c_b - o_i)))_z over the links b >= i
     c = np.empty((n, 3))
     _world_coms(R, t, coms, c)
-    hold = np.empty(n)
     mx = my = mz = 0.0  # sum of m_b c_b over b >= i
     total = 0.0
     for i in range(n - 1, -1, -1):
@@ -307,7 +317,6 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, w
         total += masses[i]
         ax, ay = mx - total * t[i, 0], my - total * t[i, 1]
         hold[i] = gravity * (R[i, 0, 2] * ay - R[i, 1, 2] * ax)
-    return position, quaternion, jacobian, twist, hold
 
 
 @kernel

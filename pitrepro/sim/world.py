@@ -486,8 +486,7 @@ class World:
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Nominal object frame in the world: ``position (3,)``, ``quaternion (4,)`` (w, x, y, z), from the robot's
         model at the current joint positions."""
-        ql, dql, _ = self._joints if self._joints is not None else self._joint_lists()
-        position, quaternion, _, _, _ = self.model.state(ql, dql)
+        position, quaternion, _, _, _ = self._model_state(False)
         return position, quaternion
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -495,9 +494,15 @@ class World:
         link frame, :attr:`pitrepro.sim.kinematics.ChainModel.end_p`)."""
         if self.tool_link is None:
             return self.tcp_pose()
-        ql, dql, _ = self._joints if self._joints is not None else self._joint_lists()
-        position, quaternion, _, _, _ = self.model.state(ql, dql, end=True)
+        position, quaternion, _, _, _ = self._model_state(True)
         return position, quaternion
+
+    def _model_state(self, end: bool):
+        """The model at the current joint state (:meth:`pitrepro.sim.kinematics.ChainModel.evaluate`)."""
+        ql, dql, _ = self._joints if self._joints is not None else self._joint_lists()
+        if not math.isfinite(sum(ql) + sum(dql)):
+            raise ValueError(f"the joint state is not finite: q={ql}, dq={dql}")
+        return self.model.evaluate(np.array(ql), np.array(dql), end)
 
     def _compute_state(self) -> RobotState:
         # hot path (once per control period): the joint lists read right after the last step (``self._joints``)
