@@ -186,3 +186,35 @@ def test_state_kernel_refuses_a_wrong_output_buffer():
         with pytest.raises(ValueError, match="13 \\+ 7 n"):
             state_kernel(q, np.zeros(7), m.joint_R, m.joint_t, m.tcp_p, m.tcp_q, m.masses, m.coms, m.gravity, False,
                          np.empty(10))
+
+
+def test_state_read_is_the_model_and_the_sensor_at_the_reported_joints():
+    """The state's arrays (one compiled call into one buffer) are the joint state PyBullet reports, the model's
+    evaluation there and :meth:`World.sensor_wrench` of the sensor joint's reaction, bit for bit; the kernels
+    are their Python."""
+    from pitrepro.sim.world import _sensor_reading
+
+    rng = np.random.default_rng(5)
+    with World(WorldConfig(tool="ring", visual_shapes=False)) as world:
+        for _ in range(5):
+            world.robot.command(rng.normal(size=7) * 5)
+            world.step()
+            state = world.robot.read()
+            q, dq = world.joint_state()
+            np.testing.assert_array_equal(state.q, q)
+            np.testing.assert_array_equal(state.dq, dq)
+            position, quaternion, jacobian, twist, gravity = world.model.state(q, dq)
+            for got, want in ((state.position, position), (state.quaternion, quaternion),
+                              (state.jacobian, jacobian), (state.linear_velocity, twist[:3]),
+                              (state.angular_velocity, twist[3:]), (state.gravity, gravity)):
+                np.testing.assert_array_equal(got, want)
+            reaction = p.getJointState(world.robot_id, world.tool_link, physicsClientId=world.client)[2]
+            np.testing.assert_array_equal(state.wrench, world.sensor_wrench(reaction))
+        for _ in range(50):
+            reaction, R, offset = tuple(rng.normal(size=6)), Q.matrix_from_quaternion(Q.random(rng)), rng.normal(size=3)
+            compiled, interpreted = np.full(6, np.nan), np.full(6, np.nan)
+            _sensor_reading(reaction, R, offset, compiled)
+            _sensor_reading.py_func(reaction, R, offset, interpreted)
+            np.testing.assert_array_equal(compiled, interpreted)
+        with pytest.raises(ValueError, match="6 numbers"):
+            world.sensor_wrench((1.0, 2.0))

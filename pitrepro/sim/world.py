@@ -110,7 +110,7 @@ from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene, tools
-from pitrepro.sim.kinematics import ChainModel
+from pitrepro.sim.kinematics import ChainModel, state_kernel
 
 
 class SimulationDiverged(RuntimeError):
@@ -243,6 +243,9 @@ def tool_urdf(config: WorldConfig) -> str:
 
 
 # ------------------------------------------------------------------------------------------------------ robot
+_NO_REACTION = (0.0,) * 6  #: the reaction passed to _state_kernel without a sensor
+
+
 class SimState(RobotState):
     """A :class:`pitrepro.robot.RobotState` of the simulated FR3 whose ``mass_matrix`` is computed when it is first
     read (the robot's model, :mod:`pitrepro.sim.kinematics`, at the state's joint positions: the same numbers as
@@ -277,6 +280,45 @@ def _saturate(tau, limits, out) -> bool:
     for i in range(tau.shape[0]):
         out[i] = min(max(tau[i], -limits[i]), limits[i])
     return True
+
+
+@kernel
+def _state_kernel(ql, dql, reaction, sensor, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, sensor_R, sensor_p,
+                  out):
+    """The per-period state into ``out (19 + 9 n,)``: ``q``, ``dq`` (from the tuples ``ql, dql`` PyBullet reported),
+    then the model's evaluation (:func:`pitrepro.sim.kinematics.state_kernel`: position, quaternion, jacobian,
+    twist, hold torques) and the wrist reading of :meth:`World.sensor_wrench` from the sensor joint's
+    ``reaction`` (zeros without a ``sensor``), in the same arithmetic."""
+    n = len(ql)
+    if out.shape[0] != 19 + 9 * n:
+        raise ValueError("_state_kernel: out must have 19 + 9 n entries")
+    q, dq = out[0:n], out[n:2 * n]
+    for i in range(n):
+        q[i], dq[i] = ql[i], dql[i]
+    state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, False, out[2 * n:13 + 9 * n])
+    w = out[13 + 9 * n:19 + 9 * n]
+    if sensor:
+        _sensor_reading(reaction, sensor_R, sensor_p, w)
+    else:
+        for i in range(6):
+            w[i] = 0.0
+
+
+@kernel
+def _sensor_reading(reaction, R, p, w):
+    """The wrist reading :meth:`World.sensor_wrench` into ``w (6,)``: minus the sensor joint's ``reaction`` (the
+    hand on the tool, about the tool's centre of mass, its inertial frame), rotated by ``R`` into the TCP frame
+    and moved to the TCP (the centre of mass at ``p`` in the TCP frame)."""
+    rx, ry, rz, rmx, rmy, rmz = reaction
+    a, b, c = R[0, 0], R[0, 1], R[0, 2]
+    d, e, f = R[1, 0], R[1, 1], R[1, 2]
+    g, h, i = R[2, 0], R[2, 1], R[2, 2]
+    fx, fy, fz = -(a * rx + b * ry + c * rz), -(d * rx + e * ry + f * rz), -(g * rx + h * ry + i * rz)
+    px, py, pz = p[0], p[1], p[2]
+    w[0], w[1], w[2] = fx, fy, fz
+    w[3] = -(a * rmx + b * rmy + c * rmz) + py * fz - pz * fy
+    w[4] = -(d * rmx + e * rmy + f * rmz) + pz * fx - px * fz
+    w[5] = -(g * rmx + h * rmy + i * rmz) + px * fy - py * fx
 
 
 class SimRobot:
@@ -449,9 +491,7 @@ class World:
         cp, cq = self.tcp_pose()
         self._sensor_in_tcp_q = Q.multiply(Q.conjugate(cq), tq)
         self._sensor_in_tcp_p = Q.rotate(Q.conjugate(cq), tp - cp)
-        self._sensor_R = Q.matrix_from_quaternion(self._sensor_in_tcp_q)
-        self._sensor_R_rows = tuple(tuple(float(v) for v in row) for row in self._sensor_R)
-        self._sensor_in_tcp_p_tuple = tuple(float(v) for v in self._sensor_in_tcp_p)
+        self._sensor_R = np.ascontiguousarray(Q.matrix_from_quaternion(self._sensor_in_tcp_q))
 
     # ------------------------------------------------------------------------------------------- state
     def reset(self, q) -> None:
@@ -506,14 +546,19 @@ class World:
 
     def _compute_state(self) -> RobotState:
         # hot path (once per control period): the joint lists read right after the last step (``self._joints``)
-        # and the robot's own model (pitrepro.sim.kinematics: TCP pose, Jacobian, twist and hold torques in one
-        # compiled call, double precision)
+        # and the robot's own model (pitrepro.sim.kinematics: TCP pose, Jacobian, twist and hold torques) with the
+        # wrist reading in one compiled call, double precision, into one buffer that the state's arrays view
         ql, dql, reaction = self._joints if self._joints is not None else self._joint_lists()
-        q, dq = np.array(ql), np.array(dql)
-        position, quaternion, jacobian, twist, gravity = self.model.evaluate(q, dq)
-        state = SimState(t=self.t, q=q, dq=dq, position=position, quaternion=quaternion,
-                         linear_velocity=twist[:3], angular_velocity=twist[3:], jacobian=jacobian, gravity=gravity,
-                         wrench=self.sensor_wrench(reaction))
+        n, m = fr3.N_JOINTS, self.model
+        out = np.empty(19 + 9 * n)
+        _state_kernel(tuple(ql), tuple(dql), _NO_REACTION if reaction is None else reaction,
+                      self._sensor_link is not None, m.joint_R, m.joint_t, m.tcp_p, m.tcp_q, m.masses, m.coms,
+                      m.gravity, self._sensor_R, self._sensor_in_tcp_p, out)
+        j = 2 * n + 7  # the jacobian's first entry
+        state = SimState(t=self.t, q=out[0:n], dq=out[n:2 * n], position=out[2 * n:j - 4],
+                         quaternion=out[j - 4:j], linear_velocity=out[j + 6 * n:j + 6 * n + 3],
+                         angular_velocity=out[j + 6 * n + 3:j + 6 * n + 6], jacobian=out[j:j + 6 * n].reshape(6, n),
+                         gravity=out[j + 6 * n + 6:j + 7 * n + 6], wrench=out[j + 7 * n + 6:])
         if self.config.mass_matrix:
             state._mass_of = self.model
         return state
@@ -525,18 +570,14 @@ class World:
         """
         if self._sensor_link is None:
             return np.zeros(6)
-        # reaction = wrench the hand exerts on the tool, about the tool's centre of mass, in its inertial frame;
-        # the reading is minus it, rotated into the TCP frame and moved to the TCP (scalar code: hot path)
         if reaction is None:
             reaction = p.getJointState(self.robot_id, self.tool_link, physicsClientId=self.client)[2]
-        rx, ry, rz, rmx, rmy, rmz = reaction
-        (a, b, c), (d, e, f), (g, h, i) = self._sensor_R_rows
-        fx, fy, fz = -(a * rx + b * ry + c * rz), -(d * rx + e * ry + f * rz), -(g * rx + h * ry + i * rz)
-        px, py, pz = self._sensor_in_tcp_p_tuple
-        return np.array((fx, fy, fz,
-                         -(a * rmx + b * rmy + c * rmz) + py * fz - pz * fy,
-                         -(d * rmx + e * rmy + f * rmz) + pz * fx - px * fz,
-                         -(g * rmx + h * rmy + i * rmz) + px * fy - py * fx))
+        reaction = tuple(float(v) for v in reaction)
+        if len(reaction) != 6:
+            raise ValueError(f"reaction must be 6 numbers (force, moment), got {len(reaction)}")
+        w = np.empty(6)
+        _sensor_reading(reaction, self._sensor_R, self._sensor_in_tcp_p, w)
+        return w
 
     def tool_gravity_wrench(self, quaternion=None) -> np.ndarray:
         """Wrench ``(6,)`` of the tool's gravity about the TCP in the tool frame (at the current pose by default)."""
