@@ -216,5 +216,47 @@ def test_state_read_is_the_model_and_the_sensor_at_the_reported_joints():
             _sensor_reading(reaction, R, offset, compiled)
             _sensor_reading.py_func(reaction, R, offset, interpreted)
             np.testing.assert_array_equal(compiled, interpreted)
+            # the reading is minus the reaction, rotated into the TCP frame and moved to the TCP: f = -R r_f,
+            # m = -R r_m + p x f
+            f = -R @ np.array(reaction[:3])
+            np.testing.assert_allclose(compiled, np.concatenate([f, -R @ np.array(reaction[3:]) + np.cross(offset, f)]),
+                                       rtol=1e-12, atol=1e-12)
         with pytest.raises(ValueError, match="6 numbers"):
             world.sensor_wrench((1.0, 2.0))
+
+
+def test_state_kernels_are_their_python_and_check_their_buffer():
+    """The compiled evaluation and the compiled state read return the interpreted functions' bits into every
+    entry of their buffers (NaN-filled beforehand), and refuse a buffer of the wrong size."""
+    from pitrepro.sim.kinematics import state_kernel
+    from pitrepro.sim.world import _state_kernel
+
+    rng = np.random.default_rng(8)
+    with World(WorldConfig(tool="ring", visual_shapes=False)) as world:
+        m = world.model
+        common = (m.joint_R, m.joint_t, m.tcp_p, m.tcp_q, m.masses, m.coms, m.gravity)
+        for _ in range(20):
+            q, dq, reaction = rng.uniform(-2, 2, 7), rng.normal(size=7), tuple(rng.normal(size=6))
+            for whole in (False, True):
+                compiled, interpreted = np.full(62, np.nan), np.full(62, np.nan)
+                state_kernel(q, dq, *common, whole, compiled)
+                state_kernel.py_func(q, dq, *common, whole, interpreted)
+                np.testing.assert_array_equal(compiled, interpreted)
+            for sensor in (False, True):
+                compiled, interpreted = np.full(82, np.nan), np.full(82, np.nan)
+                args = (tuple(q), tuple(dq), reaction, sensor, *common, world._sensor_R, world._sensor_in_tcp_p)
+                _state_kernel(*args, compiled)
+                _state_kernel.py_func(*args, interpreted)
+                np.testing.assert_array_equal(compiled, interpreted)
+                assert np.all(np.isfinite(compiled)) and (sensor or not np.any(compiled[76:]))
+        with pytest.raises(ValueError, match="19 \\+ 9 n"):
+            _state_kernel(*args, np.empty(81))
+
+
+def test_poses_of_a_diverged_joint_state_raise():
+    """A joint state that is not finite (after a diverged step) gives no pose: ValueError, never a NaN pose."""
+    with World(WorldConfig(tool="ring", visual_shapes=False)) as world:
+        world._joints = ([float("nan")] + [0.0] * 6, [0.0] * 7, None)
+        for pose in (world.tcp_pose, world.tool_pose):
+            with pytest.raises(ValueError, match="not finite"):
+                pose()

@@ -289,7 +289,8 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
 
     The arrays that the robot's state, the source and the controller return each period are logged without a
     copy, so they must be new objects each period (as :class:`pitrepro.sim.world.World`'s states, the sources
-    here and :class:`pitrepro.control.AdaptiveImpedanceController` return).
+    here and :class:`pitrepro.control.AdaptiveImpedanceController` return); a logged view keeps its whole buffer
+    (a World state's: 82 floats) until the logs are stacked at the end of the episode.
 
     Parameters
     ----------

@@ -181,7 +181,7 @@ class ChainModel:
     def evaluate(self, q, dq, end: bool = False):
         """:meth:`state` without its input checks, for ``q, dq`` already float64 arrays of shape ``(n,)`` that are
         finite (the world's per-period call). The five arrays are views of one new buffer that the kernel fills
-        (a compiled function's every returned array costs more than the whole evaluation)."""
+        (the arrays a compiled function returns, boxed one by one, together cost more than the evaluation)."""
         n = self.n
         out = np.empty(13 + 7 * n)
         if end:
@@ -232,9 +232,9 @@ def _world_coms(R, t, coms, out):
 
 @kernel
 def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, whole, out):
-    """:meth:`ChainModel.state` (module docstring) written into ``out (13 + 7 n,)``: position (3), quaternion (4),
-    the jacobian (6, n) row by row, the twist (6) and the hold torques (n); ``whole``: the quaternion of the
-    frame's own rotation matrix, else the last link's times ``tcp_q``."""
+    """:meth:`ChainModel.state` (module docstring) written into ``out``, a contiguous float64 array of ``13 + 7 n``:
+    position (3), quaternion (4), the jacobian (6, n) row by row, the twist (6) and the hold torques (n);
+    ``whole``: the quaternion of the frame's own rotation matrix, else the last link's times ``tcp_q``."""
     n = q.shape[0]
     if out.shape[0] != 13 + 7 * n:
         raise ValueError("state_kernel: out must have 13 + 7 n entries")
