@@ -373,7 +373,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             # contact force of the environment on the tool (normal plus both friction directions), scalar sums
             ax = ay = az = 0.0
             for body_id in body_ids:
-                for pt in get_contacts(bodyA=robot_id, bodyB=body_id, linkIndexA=tool_link, physicsClientId=client):
+                # positional (bodyA, bodyB, linkIndexA, linkIndexB = -2: any link, client): keywords cost PyBullet
+                # 0.1-0.4 µs of parsing per call, here and in the world's other per-period calls
+                for pt in get_contacts(robot_id, body_id, tool_link, -2, client):
                     n, f1, f2 = pt[9], pt[10], pt[12]
                     (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = pt[7], pt[11], pt[13]
                     ax += n * a0 + f1 * b0 + f2 * c0

@@ -390,9 +390,10 @@ class Thread:
         self._forces = None
         if world.tool_link is None:
             return
-        pos, orn = p.getBasePositionAndOrientation(self._piece, physicsClientId=c)
-        ls = p.getLinkState(world.robot_id, world.tool_link, computeLinkVelocity=1, computeForwardKinematics=1,
-                            physicsClientId=c)
+        # positional arguments (PyBullet parses keywords at a cost, and these calls are per period): the link's
+        # state with its velocity (computeLinkVelocity=1) and forward kinematics (computeForwardKinematics=1)
+        pos, orn = p.getBasePositionAndOrientation(self._piece, c)
+        ls = p.getLinkState(world.robot_id, world.tool_link, 1, 1, c)
         what, a, distance = _locate(pos, orn, ls[4], ls[5], self._frame, self._params, self._memory, self._work)
         self._state = None
         if what == _FAR:
@@ -403,7 +404,7 @@ class Thread:
             self._values = (False, a, 0.0, False, 0.0, 0.0)
             return
         if self._moving:
-            v_rod, w_rod = p.getBaseVelocity(self._piece, physicsClientId=c)
+            v_rod, w_rod = p.getBaseVelocity(self._piece, c)
         else:
             v_rod = w_rod = (0.0, 0.0, 0.0)
         self._values, self._forces = _thread_forces(ls[4], ls[0], ls[6], ls[7], pos, v_rod, w_rod, self._moving,
@@ -421,12 +422,12 @@ class Thread:
         # the tool takes the forces, a driven rod their opposites, point by point
         if self.rod.driven:
             piece = self._piece
-            p.applyExternalForce(robot, link, force_plus, point_plus, frame, physicsClientId=c)
+            p.applyExternalForce(robot, link, force_plus, point_plus, frame, c)
             p.applyExternalForce(piece, -1, (-1.0 * force_plus[0], -1.0 * force_plus[1], -1.0 * force_plus[2]),
-                                 point_plus, frame, physicsClientId=c)
-            p.applyExternalForce(robot, link, force_minus, point_minus, frame, physicsClientId=c)
+                                 point_plus, frame, c)
+            p.applyExternalForce(robot, link, force_minus, point_minus, frame, c)
             p.applyExternalForce(piece, -1, (-1.0 * force_minus[0], -1.0 * force_minus[1], -1.0 * force_minus[2]),
-                                 point_minus, frame, physicsClientId=c)
+                                 point_minus, frame, c)
         else:
-            p.applyExternalForce(robot, link, force_plus, point_plus, frame, physicsClientId=c)
-            p.applyExternalForce(robot, link, force_minus, point_minus, frame, physicsClientId=c)
+            p.applyExternalForce(robot, link, force_plus, point_plus, frame, c)
+            p.applyExternalForce(robot, link, force_minus, point_minus, frame, c)

@@ -515,7 +515,7 @@ class World:
     def _joint_lists(self) -> tuple[list, list, tuple | None]:
         """Joint positions, velocities (Python lists) and the sensor joint's reaction (PyBullet's 6-tuple, or None
         without a tool), from one ``getJointStates`` call (each call copies the whole body state: hot path)."""
-        states = p.getJointStates(self.robot_id, self._read_joints, physicsClientId=self.client)
+        states = p.getJointStates(self.robot_id, self._read_joints, self.client)  # positional: hot path
         n = fr3.N_JOINTS
         return [s[0] for s in states[:n]], [s[1] for s in states[:n]], states[n][2] if len(states) > n else None
 
@@ -784,7 +784,7 @@ class World:
         p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau,
                                     physicsClientId=self.client)
         for body, point, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
-            p.applyExternalForce(body, -1, force, point, p.WORLD_FRAME, physicsClientId=self.client)
+            p.applyExternalForce(body, -1, force, point, p.WORLD_FRAME, self.client)
         for thread in self._threads:
             thread.apply()
         p.stepSimulation(physicsClientId=self.client)
