@@ -164,6 +164,7 @@ class ChainModel:
         if not (math.isfinite(gravity) and gravity >= 0):
             raise ValueError(f"gravity must be finite and >= 0, got {gravity!r}")
         self.gravity = float(gravity)
+        self._slices = state_slices(self.n)
 
     def _check_q(self, q, name: str = "q") -> np.ndarray:
         q = np.ascontiguousarray(q, dtype=float)
@@ -184,15 +185,14 @@ class ChainModel:
         (the arrays a compiled function returns, boxed one by one, together cost more than the evaluation)."""
         n = self.n
         out = np.empty(13 + 7 * n)
+        position, quaternion, jacobian, twist, hold = self._slices
         if end:
             state_kernel(q, dq, self.joint_R, self.joint_t, self.end_p, self.end_q, self.masses, self.coms,
                          self.gravity, True, out)
         else:
             state_kernel(q, dq, self.joint_R, self.joint_t, self.tcp_p, self.tcp_q, self.masses, self.coms,
                          self.gravity, False, out)
-        jacobian_end = 7 + 6 * n
-        return (out[0:3], out[3:7], out[7:jacobian_end].reshape(6, n), out[jacobian_end:jacobian_end + 6],
-                out[jacobian_end + 6:])
+        return out[position], out[quaternion], out[jacobian].reshape(6, n), out[twist], out[hold]
 
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space inertia ``M(q)`` ``(n, n)``."""
@@ -228,6 +228,14 @@ def _world_coms(R, t, coms, out):
     for i in range(R.shape[0]):
         for r in range(3):
             out[i, r] = t[i, r] + R[i, r, 0] * coms[i, 0] + R[i, r, 1] * coms[i, 1] + R[i, r, 2] * coms[i, 2]
+
+
+def state_slices(n: int, start: int = 0) -> tuple:
+    """Where :func:`state_kernel` writes its results in its buffer, placed at ``start`` of a larger one: slices of
+    the position (3), quaternion (4), jacobian (6 n, row by row), twist (6) and hold torques (n)."""
+    j = start + 7 + 6 * n  # the twist's first entry
+    return slice(start, start + 3), slice(start + 3, start + 7), slice(start + 7, j), slice(j, j + 6), \
+        slice(j + 6, j + 6 + n)
 
 
 @kernel

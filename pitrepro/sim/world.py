@@ -110,7 +110,7 @@ from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene, tools
-from pitrepro.sim.kinematics import ChainModel, state_kernel
+from pitrepro.sim.kinematics import ChainModel, state_kernel, state_slices
 
 
 class SimulationDiverged(RuntimeError):
@@ -469,6 +469,13 @@ class World:
         tcp_in_link = (hand_p + Q.rotate(hand_q, tcp_p), Q.multiply(hand_q, tcp_q))
         with open(self.urdf) as urdf:  # the robot's own model of the same bodies (kinematics, gravity, inertia)
             self.model = ChainModel(urdf.read(), tcp_in_link, config.gravity)
+        # the state's arrays in _state_kernel's buffer: q, dq, the model's evaluation (the twist split into its
+        # linear and angular parts), the wrench
+        n = fr3.N_JOINTS
+        position, quaternion, jacobian, twist, hold = state_slices(n, 2 * n)
+        self._state_slices = (slice(0, n), slice(n, 2 * n), position, quaternion, jacobian,
+                              slice(twist.start, twist.start + 3), slice(twist.start + 3, twist.stop), hold,
+                              slice(hold.stop, hold.stop + 6))
         self._inverse_velocity_limits = (1.0 / fr3.VELOCITY_LIMITS).tolist()
         self._divergence_factor = float(config.divergence_factor)  # read once, like every other config entry
         self._speed_bound = self._divergence_factor * float(np.min(fr3.VELOCITY_LIMITS))
@@ -554,13 +561,12 @@ class World:
         _state_kernel(tuple(ql), tuple(dql), _NO_REACTION if reaction is None else reaction,
                       self._sensor_link is not None, m.joint_R, m.joint_t, m.tcp_p, m.tcp_q, m.masses, m.coms,
                       m.gravity, self._sensor_R, self._sensor_in_tcp_p, out)
-        j = 2 * n + 7  # the jacobian's first entry
-        state = SimState(t=self.t, q=out[0:n], dq=out[n:2 * n], position=out[2 * n:j - 4],
-                         quaternion=out[j - 4:j], linear_velocity=out[j + 6 * n:j + 6 * n + 3],
-                         angular_velocity=out[j + 6 * n + 3:j + 6 * n + 6], jacobian=out[j:j + 6 * n].reshape(6, n),
-                         gravity=out[j + 6 * n + 6:j + 7 * n + 6], wrench=out[j + 7 * n + 6:])
+        q, dq, position, quaternion, jacobian, linear, angular, hold, wrench = self._state_slices
+        state = SimState(t=self.t, q=out[q], dq=out[dq], position=out[position], quaternion=out[quaternion],
+                         linear_velocity=out[linear], angular_velocity=out[angular],
+                         jacobian=out[jacobian].reshape(6, n), gravity=out[hold], wrench=out[wrench])
         if self.config.mass_matrix:
-            state._mass_of = self.model
+            state._mass_of = m
         return state
 
     def sensor_wrench(self, reaction=None) -> np.ndarray:
