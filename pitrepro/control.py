@@ -709,6 +709,7 @@ class AdaptiveImpedanceController:
         self._eye6 = np.eye(6)
         self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
         self._rotation = np.empty(9)  # R_o of the steps that refresh the task inertia
+        self._record_size = _REC_SIZE + 2 * self.n  # one step's record (_REC_*)
         self._tau_prev = self._work[_W_LIMITS + self.n:]  # the previous command (the rate limit's reference)
         self.reset()
 
@@ -798,6 +799,22 @@ class AdaptiveImpedanceController:
                              f"{p_d.shape}, {q_d.shape}, {omega.shape}")
         if omega_frame not in ("body", "world"):
             raise ValueError(f"omega_frame must be 'body' or 'world', got {omega_frame!r}")
+        mass_matrix_sum = self._prepare(state)
+        # Eqs. 28-36 (kernel): errors, stiffness, damping, force feedback, dither, the torque tested finite,
+        # rate-limited and saturated, into this step's record
+        record = np.empty(self._record_size)
+        if not _torque_step(state.jacobian, state.q, state.dq, state.gravity, state.position, state.quaternion,
+                            state.linear_velocity, state.angular_velocity, state.wrench, p_d, q_d, nu, omega,
+                            omega_frame == "world", self._k_n, self._a_inv, self._work, self._k, mass_matrix_sum,
+                            self._max_step, self._have_prev, record):
+            self._raise_not_finite(state, p_d, q_d, nu, omega)
+        return self._finish(record)
+
+    def _prepare(self, state: RobotState) -> float:
+        """The shape check of ``state`` and, every ``inertia_update_period`` steps, the task inertia and the
+        null-space inverse; returns the sum of the entries of the mass matrix read in this step (0 if none was),
+        which the kernel tests for finiteness. The first part of :meth:`torques` (and of the episode runner's one
+        compiled call per period, :mod:`pitrepro.experiments.episode`)."""
         J = state.jacobian
         shapes = (J.shape, state.q.shape, state.dq.shape, state.gravity.shape, state.position.shape,
                   state.quaternion.shape, state.linear_velocity.shape, state.angular_velocity.shape, state.wrench.shape)
@@ -805,7 +822,6 @@ class AdaptiveImpedanceController:
             wrong = [f"{name} has shape {got}, expected {want}" for name, got, want
                      in zip(_STATE_FIELDS, shapes, self._state_shapes) if got != want]
             raise ValueError("state." + "; state.".join(wrong))
-
         # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia; refreshed every
         # inertia_update_period steps, the only steps that read state.mass_matrix (a simulator may compute it
         # on demand)
@@ -841,18 +857,19 @@ class AdaptiveImpedanceController:
                 state.check_finite()
                 raise ValueError("state.jacobian gives a singular damped least-squares system")
 
-        # Eqs. 28-36 (kernel): errors, stiffness, damping, force feedback, dither, the torque tested finite,
-        # rate-limited and saturated, into this step's record
-        record = np.empty(_REC_SIZE + 2 * self.n)
-        if not _torque_step(J, state.q, state.dq, state.gravity, state.position, state.quaternion,
-                            state.linear_velocity, state.angular_velocity, state.wrench, p_d, q_d, nu, omega,
-                            omega_frame == "world", self._k_n, self._a_inv, self._work, self._k, mass_matrix_sum,
-                            self._max_step, self._have_prev, record):
-            state.check_finite()
-            for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):
-                if not np.all(np.isfinite(value)):
-                    raise ValueError(f"command {name} contains NaN or inf")
-            raise ValueError("the controller produced a non-finite torque from a finite state")
+        return mass_matrix_sum
+
+    def _raise_not_finite(self, state, p_d, q_d, nu, omega):
+        """The ValueError for a step whose kernel found a non-finite number (naming the field if it can)."""
+        state.check_finite()
+        for name, value in (("p_d", p_d), ("q_d", q_d), ("omega", omega), ("nu", nu)):
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"command {name} contains NaN or inf")
+        raise ValueError("the controller produced a non-finite torque from a finite state")
+
+    def _finish(self, record) -> np.ndarray:
+        """The last part of :meth:`torques` after the kernel filled ``record``: the log, the step counter and the
+        commanded torque (a new array)."""
         self._have_prev = True
         self.last = AICLog._of_record(self._k, record)
         self._k += 1

@@ -190,3 +190,56 @@ def test_the_weight_removal_kernel_is_its_python():
     _without_weight(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, -2.0, 0.0, 0.0, 0.0]),
                     0.0, 0.0, -2.0, 0.0, 0.0, 0.0, out)
     np.testing.assert_array_equal(out, np.zeros(6))
+
+
+def test_the_one_call_policy_period_logs_the_same_bits_as_the_three_calls(monkeypatch):
+    """With an invariant policy and the AIC the runner makes one compiled call per period (executor, weight
+    removal, controller); a subclass of the source takes the general path of three calls: on a moving rod, through
+    the contact and a few inertia refreshes, every logged number is the same."""
+    from pitrepro.experiments import episode, wire
+
+    class ThreeCalls(episode.PolicySource):
+        pass
+
+    _, policy = wire._default_demo(7)
+    runs = []
+    for source_class in (episode.PolicySource, ThreeCalls):
+        monkeypatch.setattr(wire, "PolicySource", source_class)
+        scenario = wire.trial_scenario("policy_aic_moving", 12.0, 3, wire.TrialSettings())
+        scenario.t_max = 1.5
+        runs.append(wire.run_policy_on_rod(policy, scenario, seed=3))
+    fused, general = runs
+    assert len(fused.t) == 1500 and fused.contact_force.max() > 1.0  # in contact with the rod
+    for name in ("t", "phase", "position", "quaternion", "desired", "wrench", "contact_force", "tau", "q",
+                 "stiffness", "saturated", "nu", "omega"):
+        np.testing.assert_array_equal(getattr(fused, name), getattr(general, name), err_msg=name)
+
+
+def test_the_one_call_policy_period_raises_the_executors_and_the_controllers_errors(world):
+    """Bad input to the one-call period gives the same ValueErrors as the separate calls, naming the problem:
+    a NaN or non-unit measured pose (the executor's checks), a NaN joint velocity (the controller's)."""
+    from pitrepro.experiments.episode import PolicySource, _PolicyAICPeriod
+    from pitrepro.representation import InvariantPolicy
+
+    world.reset(world.config.q0)
+    state = world.robot.read()
+    t = np.linspace(0.0, 1.0, 101)
+    positions = state.position + np.outer(t, [0.05, 0.0, 0.0])
+    policy = InvariantPolicy.fit(positions, np.tile(state.quaternion, (101, 1)), 0.01)
+
+    def period():
+        source = PolicySource(policy)
+        source.start(world.robot, world.robot.read())
+        return _PolicyAICPeriod(source, _controller(world), (0.0,) * 6)
+
+    ok = period()(world.robot.read())
+    assert np.all(np.isfinite(ok[-1])) and ok[-1].shape == (7,)
+    cases = [("position", lambda s: s.position.__setitem__(1, np.nan), "measured position contains NaN"),
+             ("quaternion", lambda s: s.quaternion.__setitem__(0, 0.9), "not a unit quaternion"),
+             ("dq", lambda s: s.dq.__setitem__(2, np.nan), "dq")]
+    for name, spoil, message in cases:
+        world.reset(world.config.q0)  # a new state (reading again without a step returns the same one)
+        bad = world.robot.read()
+        spoil(bad)
+        with pytest.raises(ValueError, match=message):
+            period()(bad)

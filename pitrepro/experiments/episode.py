@@ -34,7 +34,9 @@ import pybullet as p
 
 from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
+from pitrepro.control import AdaptiveImpedanceController, _torque_step
 from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay
+from pitrepro.execution import _step as _executor_step
 from pitrepro.sim.world import SimulationDiverged
 
 
@@ -282,6 +284,62 @@ def _without_weight(q, wrench, gx, gy, gz, cx, cy, cz, out):
     out[5] = wrench[5] - (cx * fy - cy * fx)
 
 
+@kernel
+def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gravity, position, quaternion,
+                       linear_velocity, angular_velocity, sensor, weight, wrench, k_n, a_inv, work, step,
+                       mass_matrix_sum, max_step, have_prev, record):
+    """One period of :class:`PolicySource` (the executor's step), :func:`_without_weight` and the controller's
+    kernel in one compiled call: the same kernels on the same numbers as the three calls they replace.
+
+    ``command (10,)`` gets ``p_d, q_d, ω̂`` and ``wrench (6,)`` the sensor minus the weight ``weight = (g, c)``;
+    returns ``(status, ν, s, done)``: status 1 if the measured pose fails the executor's checks (nothing was
+    computed), 2 if the controller's kernel found a non-finite number, else 0.
+    """
+    # the executor's input checks (PolicyExecutor.step): a finite position, a finite unit quaternion, normalised
+    px, py, pz = position[0], position[1], position[2]
+    w, x, y, z = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz) and math.isfinite(n)
+            and abs(n - 1.0) <= Q.UNIT_TOLERANCE):
+        return 1, 0.0, 0.0, False
+    nu, s, _, _, _, _, done = _executor_step(table, cfg, executor_state, command, px, py, pz, w / n, x / n, y / n,
+                                            z / n)
+    _without_weight(quaternion, sensor, weight[0], weight[1], weight[2], weight[3], weight[4], weight[5], wrench)
+    ok = _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench,
+                      command[0:3], command[3:7], nu, command[7:10], False, k_n, a_inv, work, step,
+                      mass_matrix_sum, max_step, have_prev, record)
+    return (0 if ok else 2), nu, s, done
+
+
+class _PolicyAICPeriod:
+    """:class:`PolicySource`, the weight removal and :class:`~pitrepro.control.AdaptiveImpedanceController` of
+    one period in one compiled call (:func:`_policy_aic_kernel`); :func:`run_episode` uses it when the source and
+    the controller are exactly these classes (the same numbers as calling them one by one, which is what it falls
+    back to for the error messages of bad input)."""
+
+    def __init__(self, source, controller, weight):
+        self.source, self.controller = source, controller
+        self.weight = np.array(weight, dtype=float)
+
+    def __call__(self, state):
+        """``(p_d, q_d, ν, ω, s, done, wrench, τ)`` of one period; ``state.wrench`` becomes the weightless one."""
+        executor, controller = self.source.executor, self.controller
+        mass_matrix_sum = controller._prepare(state)
+        command, wrench, record = np.empty(10), np.empty(6), np.empty(controller._record_size)
+        status, nu, s, done = _policy_aic_kernel(
+            executor._table, executor._cfg, executor._state, command, state.jacobian, state.q, state.dq,
+            state.gravity, state.position, state.quaternion, state.linear_velocity, state.angular_velocity,
+            state.wrench, self.weight, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
+            mass_matrix_sum, controller._max_step, controller._have_prev, record)
+        state.wrench = wrench
+        p_d, q_d, omega = command[0:3], command[3:7], command[7:10]
+        if status == 1:
+            executor.step(state.position, state.quaternion)  # raises the executor's ValueError
+        if status:
+            controller._raise_not_finite(state, p_d, q_d, nu, omega)
+        return p_d, q_d, nu, omega, s, done, wrench, controller._finish(record)
+
+
 def run_episode(world, source, controller, disturbance=None, stop: Callable | None = None, t_max: float = 10.0,
                 measure: Callable | None = None, measure_every: int = 10, contact_bodies=None,
                 on_frame: Callable | None = None, frame_every: int = 40) -> Run:
@@ -339,6 +397,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     done_at, ended = None, "t_max"
     state = robot.read()
     source.start(robot, state)
+    # the invariant policy with the AIC: source, weight and controller in one compiled call per period
+    fused = (_PolicyAICPeriod(source, controller, (gx, gy, gz, cx, cy, cz))
+             if type(source) is PolicySource and type(controller) is AdaptiveImpedanceController else None)
     get_contacts = p.getContactPoints
     new_array = np.empty
     clock = time.perf_counter
@@ -356,12 +417,15 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             if disturbance is not None:
                 disturbance.apply(t + dt)
             state = robot.read()
-            p_d, q_d, nu, omega, phase, done = source(state)
-            # the wrist sensor without the tool's weight (a calibrated offset)
-            wrench = new_array(6)
-            _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz, wrench)
-            state.wrench = wrench
-            tau = controller.torques(state, p_d, q_d, nu, omega)
+            if fused is not None:
+                p_d, q_d, nu, omega, phase, done, wrench, tau = fused(state)
+            else:
+                p_d, q_d, nu, omega, phase, done = source(state)
+                # the wrist sensor without the tool's weight (a calibrated offset)
+                wrench = new_array(6)
+                _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz, wrench)
+                state.wrench = wrench
+                tau = controller.torques(state, p_d, q_d, nu, omega)
             robot.command(tau)
             if on_frame is not None and k % frame_every == 0:
                 frames.append(on_frame(world, t))
