@@ -243,3 +243,49 @@ def test_the_one_call_policy_period_raises_the_executors_and_the_controllers_err
         spoil(bad)
         with pytest.raises(ValueError, match=message):
             period()(bad)
+
+
+def test_the_one_call_controller_period_of_any_source_logs_the_same_bits(monkeypatch):
+    """Any source with the AIC: the weight removal and the controller are one compiled call; a subclass of the
+    controller takes the general path. A replay with the AIC on a moving rod logs the same numbers either way."""
+    from pitrepro.control import AdaptiveImpedanceController as AIC
+    from pitrepro.experiments import wire
+
+    class Separate(AIC):
+        pass
+
+    runs = []
+    for controller_class in (AIC, Separate):
+        monkeypatch.setattr(wire, "AdaptiveImpedanceController", controller_class)
+        runs.append(wire.run_condition("replay_aic_moving", 9.0, 4))
+    one, separate = runs
+    assert len(one.t) > 1000 and one.contact_force.max() > 1.0
+    for name in ("t", "phase", "position", "wrench", "contact_force", "tau", "q", "stiffness", "saturated", "nu",
+                 "omega"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(separate, name), err_msg=name)
+
+
+def test_a_source_commanding_lists_takes_the_controllers_conversion(world):
+    """A source may return lists or tuples: the one-call period hands them to ``controller.torques``, which
+    converts them, so the run is the same as with arrays; a wrong shape is named."""
+
+    class Lists(LineSource):
+        def __call__(self, state):
+            p_d, q_d, nu, omega, phase, done = super().__call__(state)
+            return p_d.tolist(), tuple(q_d), nu, list(omega), phase, done
+
+    logs = []
+    for source in (LineSource(nu=0.02, travel=0.01), Lists(nu=0.02, travel=0.01)):
+        world.reset(world.config.q0)
+        logs.append(run_episode(world, source, _controller(world), t_max=0.3))
+    np.testing.assert_array_equal(logs[0].tau, logs[1].tau)
+    np.testing.assert_array_equal(logs[0].desired, logs[1].desired)
+
+    class Short(LineSource):
+        def __call__(self, state):
+            p_d, q_d, nu, omega, phase, done = super().__call__(state)
+            return p_d[:2], q_d, nu, omega, phase, done
+
+    world.reset(world.config.q0)
+    with pytest.raises(ValueError, match="p_d, q_d, omega must have shapes"):
+        run_episode(world, Short(nu=0.02, travel=0.01), _controller(world), t_max=0.1)

@@ -340,6 +340,53 @@ class _PolicyAICPeriod:
         return p_d, q_d, nu, omega, s, done, wrench, controller._finish(record)
 
 
+@kernel
+def _aic_kernel(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, sensor, weight,
+                wrench, p_d, q_d, nu, omega, k_n, a_inv, work, step, mass_matrix_sum, max_step, have_prev, record):
+    """:func:`_without_weight` and the controller's kernel in one compiled call, for any source's command
+    (``p_d (3,)``, ``q_d (4,)``, ``ω (3,)`` float64 arrays); returns False if the kernel found a non-finite
+    number."""
+    _without_weight(quaternion, sensor, weight[0], weight[1], weight[2], weight[3], weight[4], weight[5], wrench)
+    return _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench,
+                        p_d, q_d, nu, omega, False, k_n, a_inv, work, step, mass_matrix_sum, max_step, have_prev,
+                        record)
+
+
+def _is_vector(value, n) -> bool:
+    return type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
+
+
+class _AICPeriod:
+    """Any source, then the weight removal and :class:`~pitrepro.control.AdaptiveImpedanceController` in one
+    compiled call (:func:`_aic_kernel`): the same numbers as the separate calls. A command that is not float64
+    arrays of the right shapes goes through ``controller.torques`` (which converts it or says what is wrong)."""
+
+    def __init__(self, source, controller, weight):
+        self.source, self.controller = source, controller
+        self.weight = np.array(weight, dtype=float)
+
+    def __call__(self, state):
+        """``(p_d, q_d, ν, ω, phase, done, wrench, τ)`` of one period; ``state.wrench`` becomes the weightless one."""
+        controller = self.controller
+        p_d, q_d, nu, omega, phase, done = self.source(state)
+        wrench = np.empty(6)
+        if not (_is_vector(p_d, 3) and _is_vector(q_d, 4) and _is_vector(omega, 3)):
+            _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
+            state.wrench = wrench
+            return p_d, q_d, nu, omega, phase, done, wrench, controller.torques(state, p_d, q_d, nu, omega)
+        nu = float(nu)
+        mass_matrix_sum = controller._prepare(state)
+        record = np.empty(controller._record_size)
+        ok = _aic_kernel(state.jacobian, state.q, state.dq, state.gravity, state.position, state.quaternion,
+                         state.linear_velocity, state.angular_velocity, state.wrench, self.weight, wrench, p_d, q_d,
+                         nu, omega, controller._k_n, controller._a_inv, controller._work, controller._k,
+                         mass_matrix_sum, controller._max_step, controller._have_prev, record)
+        state.wrench = wrench
+        if not ok:
+            controller._raise_not_finite(state, p_d, q_d, nu, omega)
+        return p_d, q_d, nu, omega, phase, done, wrench, controller._finish(record)
+
+
 def run_episode(world, source, controller, disturbance=None, stop: Callable | None = None, t_max: float = 10.0,
                 measure: Callable | None = None, measure_every: int = 10, contact_bodies=None,
                 on_frame: Callable | None = None, frame_every: int = 40) -> Run:
@@ -397,9 +444,12 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     done_at, ended = None, "t_max"
     state = robot.read()
     source.start(robot, state)
-    # the invariant policy with the AIC: source, weight and controller in one compiled call per period
-    fused = (_PolicyAICPeriod(source, controller, (gx, gy, gz, cx, cy, cz))
-             if type(source) is PolicySource and type(controller) is AdaptiveImpedanceController else None)
+    # with the AIC, the weight removal and the controller are one compiled call per period, with the invariant
+    # policy's executor too
+    fused = None
+    if type(controller) is AdaptiveImpedanceController:
+        fused = (_PolicyAICPeriod if type(source) is PolicySource else _AICPeriod)(source, controller,
+                                                                                    (gx, gy, gz, cx, cy, cz))
     get_contacts = p.getContactPoints
     new_array = np.empty
     clock = time.perf_counter
