@@ -808,7 +808,8 @@ class AdaptiveImpedanceController:
                             omega_frame == "world", self._k_n, self._a_inv, self._work, self._k, mass_matrix_sum,
                             self._max_step, self._have_prev, record):
             self._raise_not_finite(state, p_d, q_d, nu, omega)
-        return self._finish(record)
+        self._finish(record)
+        return record[_REC_TAU_DESIRED + self.n:].copy()
 
     def _prepare(self, state: RobotState) -> float:
         """The shape check of ``state`` and, every ``inertia_update_period`` steps, the task inertia and the
@@ -867,13 +868,12 @@ class AdaptiveImpedanceController:
                 raise ValueError(f"command {name} contains NaN or inf")
         raise ValueError("the controller produced a non-finite torque from a finite state")
 
-    def _finish(self, record) -> np.ndarray:
-        """The last part of :meth:`torques` after the kernel filled ``record``: the log, the step counter and the
-        commanded torque (a new array)."""
+    def _finish(self, record) -> None:
+        """The last part of :meth:`torques` after the kernel filled ``record`` (whose last ``n`` entries are the
+        commanded torque): the log and the step counter."""
         self._have_prev = True
         self.last = AICLog._of_record(self._k, record)
         self._k += 1
-        return record[_REC_TAU_DESIRED + self.n:].copy()
 
 
 def _as3(value, n):

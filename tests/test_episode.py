@@ -233,7 +233,7 @@ def test_the_one_call_policy_period_raises_the_executors_and_the_controllers_err
         return _PolicyAICPeriod(source, _controller(world), (0.0,) * 6)
 
     ok = period()(world.robot.read())
-    assert np.all(np.isfinite(ok[-1])) and ok[-1].shape == (7,)
+    assert np.all(np.isfinite(ok[7])) and ok[7].shape == (7,)  # the torque
     cases = [("position", lambda s: s.position.__setitem__(1, np.nan), "measured position contains NaN"),
              ("quaternion", lambda s: s.quaternion.__setitem__(0, 0.9), "not a unit quaternion"),
              ("dq", lambda s: s.dq.__setitem__(2, np.nan), "dq")]
@@ -288,4 +288,64 @@ def test_a_source_commanding_lists_takes_the_controllers_conversion(world):
 
     world.reset(world.config.q0)
     with pytest.raises(ValueError, match="p_d, q_d, omega must have shapes"):
+        run_episode(world, Short(nu=0.02, travel=0.01), _controller(world), t_max=0.1)
+
+
+def test_the_log_copies_each_period_so_sources_may_reuse_their_arrays(world):
+    """Each period's numbers are copied into the log: a source that writes its command into the same arrays
+    every period is logged period by period, on the one-call path and the general one alike; the log's row
+    kernel is its Python; a command of the wrong shape is named."""
+    from pitrepro.experiments.episode import _log_columns, _log_row
+
+    class Reusing(LineSource):
+        def start(self, robot, state):
+            super().start(robot, state)
+            self.p_buffer, self.q_buffer = np.empty(3), np.empty(4)
+
+        def __call__(self, state):
+            p_d, q_d, nu, omega, phase, done = super().__call__(state)
+            self.p_buffer[:], self.q_buffer[:] = p_d, q_d
+            return self.p_buffer, self.q_buffer, nu, omega, phase, done
+
+    class General(AdaptiveImpedanceController):  # not exactly the AIC: the runner's general path
+        pass
+
+    runs = []
+    for source, controller_class in ((LineSource, AdaptiveImpedanceController), (Reusing, AdaptiveImpedanceController),
+                                     (Reusing, General)):
+        world.reset(world.config.q0)
+        controller = controller_class(AICParameters(), world.robot.torque_limits, world.robot.dt)
+        runs.append(run_episode(world, source(nu=0.02, travel=0.01), controller, t_max=0.2))
+    expected = runs[0]
+    travel = np.linalg.norm(expected.desired[-1] - expected.desired[0])
+    assert travel == pytest.approx(0.02 * (0.2 - 0.001), rel=1e-6)
+    for run in runs[1:]:
+        for name in ("desired", "tau", "stiffness", "saturated", "position", "q", "nu", "phase"):
+            np.testing.assert_array_equal(getattr(run, name), getattr(expected, name), err_msg=name)
+        # the first reading after world.reset is the sensor's reaction of the step before the reset (PyBullet
+        # computes it in a step), so the wrench is compared from the second period on
+        np.testing.assert_array_equal(run.wrench[1:], expected.wrench[1:])
+
+    rng = np.random.default_rng(3)
+    n = 7
+    width = 30 + 2 * n
+    for k_at in (-1, 9):
+        args = [rng.normal(size=s) for s in (3, 4, 3, 6, n, n, 3)]
+        record = rng.normal(size=70)
+        compiled, interpreted = np.full((2, width), np.nan), np.full((2, width), np.nan)
+        _log_row(compiled, 1, 0.5, 2.0, 3.0, 0.1, *args, record, k_at, 52 if k_at >= 0 else -1)
+        _log_row.py_func(interpreted, 1, 0.5, 2.0, 3.0, 0.1, *args, record, k_at, 52 if k_at >= 0 else -1)
+        np.testing.assert_array_equal(compiled, interpreted)
+        assert np.all(np.isfinite(compiled[1]))  # every column written
+        columns = _log_columns(n)
+        np.testing.assert_array_equal(compiled[1, columns["tau"]], args[4])
+        np.testing.assert_array_equal(compiled[1, columns["stiffness"]], record[9:15] if k_at >= 0 else 0.0)
+
+    class Short(LineSource):
+        def __call__(self, state):
+            p_d, q_d, nu, omega, phase, done = super().__call__(state)
+            return p_d, q_d, nu, omega[:2], phase, done
+
+    world.reset(world.config.q0)
+    with pytest.raises(ValueError, match="omega must have shape"):
         run_episode(world, Short(nu=0.02, travel=0.01), _controller(world), t_max=0.1)

@@ -34,7 +34,7 @@ import pybullet as p
 
 from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
-from pitrepro.control import AdaptiveImpedanceController, _torque_step
+from pitrepro.control import _REC_SATURATED, _REC_STIFFNESS, AdaptiveImpedanceController, AICLog, _torque_step
 from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay
 from pitrepro.execution import _step as _executor_step
 from pitrepro.sim.world import SimulationDiverged
@@ -48,9 +48,8 @@ class CommandSource(Protocol):
         """Called once with the robot and its first state before the loop."""
 
     def __call__(self, state) -> tuple:
-        """``(p_d (3,), q_d (4,), nu, omega (3,), phase, done)`` for the measured ``state``.
-
-        The arrays must be new objects each call: :func:`run_episode` logs them without copying."""
+        """``(p_d (3,), q_d (4,), nu, omega (3,), phase, done)`` for the measured ``state`` (arrays or sequences;
+        :func:`run_episode` copies what it logs)."""
 
 
 class PolicySource:
@@ -320,9 +319,11 @@ class _PolicyAICPeriod:
     def __init__(self, source, controller, weight):
         self.source, self.controller = source, controller
         self.weight = np.array(weight, dtype=float)
+        self._tau = slice(controller._record_size - controller.n, controller._record_size)  # in the record
 
     def __call__(self, state):
-        """``(p_d, q_d, ν, ω, s, done, wrench, τ)`` of one period; ``state.wrench`` becomes the weightless one."""
+        """``(p_d, q_d, ν, ω, s, done, wrench, τ, record)`` of one period (``τ`` a view of the controller's
+        ``record``); ``state.wrench`` becomes the weightless one."""
         executor, controller = self.source.executor, self.controller
         mass_matrix_sum = controller._prepare(state)
         command, wrench, record = np.empty(10), np.empty(6), np.empty(controller._record_size)
@@ -337,7 +338,8 @@ class _PolicyAICPeriod:
             executor.step(state.position, state.quaternion)  # raises the executor's ValueError
         if status:
             controller._raise_not_finite(state, p_d, q_d, nu, omega)
-        return p_d, q_d, nu, omega, s, done, wrench, controller._finish(record)
+        controller._finish(record)
+        return p_d, q_d, nu, omega, s, done, wrench, record[self._tau], record
 
 
 @kernel
@@ -364,16 +366,18 @@ class _AICPeriod:
     def __init__(self, source, controller, weight):
         self.source, self.controller = source, controller
         self.weight = np.array(weight, dtype=float)
+        self._tau = slice(controller._record_size - controller.n, controller._record_size)  # in the record
 
     def __call__(self, state):
-        """``(p_d, q_d, ν, ω, phase, done, wrench, τ)`` of one period; ``state.wrench`` becomes the weightless one."""
+        """``(p_d, q_d, ν, ω, phase, done, wrench, τ, record)`` of one period (``record``: the controller's, None
+        when the command went through ``controller.torques``); ``state.wrench`` becomes the weightless one."""
         controller = self.controller
         p_d, q_d, nu, omega, phase, done = self.source(state)
         wrench = np.empty(6)
         if not (_is_vector(p_d, 3) and _is_vector(q_d, 4) and _is_vector(omega, 3)):
             _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
             state.wrench = wrench
-            return p_d, q_d, nu, omega, phase, done, wrench, controller.torques(state, p_d, q_d, nu, omega)
+            return p_d, q_d, nu, omega, phase, done, wrench, controller.torques(state, p_d, q_d, nu, omega), None
         nu = float(nu)
         mass_matrix_sum = controller._prepare(state)
         record = np.empty(controller._record_size)
@@ -384,7 +388,63 @@ class _AICPeriod:
         state.wrench = wrench
         if not ok:
             controller._raise_not_finite(state, p_d, q_d, nu, omega)
-        return p_d, q_d, nu, omega, phase, done, wrench, controller._finish(record)
+        controller._finish(record)
+        return p_d, q_d, nu, omega, phase, done, wrench, record[self._tau], record
+
+
+@kernel
+def _log_row(log, k, t, phase, force, nu, position, quaternion, p_d, wrench, tau, q, omega, record, k_at, sat_at):
+    """Row ``k`` of the episode's log (columns :func:`_log_columns`): the period's numbers copied in one compiled
+    call; the stiffness and the saturation flag from ``record[k_at:k_at + 6]`` and ``record[sat_at]`` (zeros and
+    False for ``k_at < 0``). The arrays must have their logged shapes (``q``, ``tau``: the same ``n``)."""
+    n = q.shape[0]
+    row = log[k]
+    row[0], row[1], row[2], row[3] = t, phase, force, nu
+    for i in range(3):
+        row[4 + i] = position[i]
+        row[11 + i] = p_d[i]
+        row[27 + 2 * n + i] = omega[i]
+    for i in range(4):
+        row[7 + i] = quaternion[i]
+    for i in range(6):
+        row[14 + i] = wrench[i]
+        row[20 + 2 * n + i] = record[k_at + i] if k_at >= 0 else 0.0
+    for i in range(n):
+        row[20 + i] = tau[i]
+        row[20 + n + i] = q[i]
+    row[26 + 2 * n] = (1.0 if record[sat_at] != 0.0 else 0.0) if sat_at >= 0 else 0.0
+
+
+def _log_columns(n: int) -> dict:
+    """Name -> column slice of the log rows of :func:`_log_row` for ``n`` joints (width ``30 + 2 n``)."""
+    return {"t": 0, "phase": 1, "contact_force": 2, "nu": 3, "position": slice(4, 7), "quaternion": slice(7, 11),
+            "desired": slice(11, 14), "wrench": slice(14, 20), "tau": slice(20, 20 + n), "q": slice(20 + n, 20 + 2 * n),
+            "stiffness": slice(20 + 2 * n, 26 + 2 * n), "saturated": 26 + 2 * n, "omega": slice(27 + 2 * n, 30 + 2 * n)}
+
+
+def _logged_vector(value, n: int, name: str) -> np.ndarray:
+    """``value`` as a float64 array of shape ``(n,)`` for :func:`_log_row` (a ValueError naming it otherwise)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
+        return value
+    array = np.asarray(value, dtype=float)
+    if array.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {array.shape}")
+    return array
+
+
+def _record_of(last) -> tuple:
+    """``(record, k_at, sat_at)`` for :func:`_log_row` from a controller's ``last``: an
+    :class:`~pitrepro.control.AICLog`'s own record, any other object's ``stiffness`` (6,) and ``saturated``, or
+    nothing (zeros, False)."""
+    if type(last) is AICLog:
+        return last._record, _REC_STIFFNESS, _REC_SATURATED
+    if last is None:
+        return _NO_RECORD, -1, -1
+    record = np.append(_logged_vector(last.stiffness, 6, "controller.last.stiffness"), float(bool(last.saturated)))
+    return record, 0, 6
+
+
+_NO_RECORD = np.zeros(7)
 
 
 def run_episode(world, source, controller, disturbance=None, stop: Callable | None = None, t_max: float = 10.0,
@@ -392,10 +452,8 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                 on_frame: Callable | None = None, frame_every: int = 40) -> Run:
     """Run one closed-loop episode on ``world`` and log it.
 
-    The arrays that the robot's state, the source and the controller return each period are logged without a
-    copy, so they must be new objects each period (as :class:`pitrepro.sim.world.World`'s states, the sources
-    here and :class:`pitrepro.control.AdaptiveImpedanceController` return); a logged view keeps its whole buffer
-    (a World state's: 82 floats) until the logs are stacked at the end of the episode.
+    Each period's numbers are copied into one preallocated log (one compiled call, :func:`_log_row`), so the
+    robot, the source and the controller may reuse their arrays from period to period.
 
     Parameters
     ----------
@@ -435,14 +493,13 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     body_ids = [i for body in bodies for i in body.ids]
     client, robot_id, tool_link = world.client, world.robot_id, world.tool_link
     (gx, gy, gz), (cx, cy, cz) = _tool_weight(world)
-    # the per-period rows are appended to lists and stacked once at the end (a list append costs a tenth of a
-    # row assignment into a preallocated array): the arrays the robot, the source and the controller return are
-    # kept, not copied, so they must be new objects each period (as World's states and the sources' commands are)
-    log_t, log_phase, log_force, log_nu, log_sat, log_wall = [], [], [], [], [], []
-    log_pos, log_quat, log_des, log_wrench, log_tau, log_q, log_k, log_omega = [], [], [], [], [], [], [], []
-    measured, frames = [], []
+    measured, frames, log_wall = [], [], []
     done_at, ended = None, "t_max"
     state = robot.read()
+    n_joints = len(state.q)
+    # one row per period, copied in by one compiled call (columns _log_columns): appending each period's arrays
+    # to lists would keep them all alive, scattered over the heap, and stacking them at the end costs as much
+    log = np.empty((n_max, 30 + 2 * n_joints))
     source.start(robot, state)
     # with the AIC, the weight removal and the controller are one compiled call per period, with the invariant
     # policy's executor too
@@ -453,7 +510,6 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     get_contacts = p.getContactPoints
     new_array = np.empty
     clock = time.perf_counter
-    zero_k = (0.0,) * 6
     started = clock()
     # the cyclic garbage collector waits until the loop ends (as in a real-time loop): a full collection of every
     # object the process holds would otherwise land in some period; cycles made meanwhile (the library's sources
@@ -468,8 +524,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                 disturbance.apply(t + dt)
             state = robot.read()
             if fused is not None:
-                p_d, q_d, nu, omega, phase, done, wrench, tau = fused(state)
+                p_d, q_d, nu, omega, phase, done, wrench, tau, record = fused(state)
             else:
+                record = None
                 p_d, q_d, nu, omega, phase, done = source(state)
                 # the wrist sensor without the tool's weight (a calibrated offset)
                 wrench = new_array(6)
@@ -497,24 +554,16 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                     az += n * a2 + f1 * b2 + f2 * c2
             force = math.sqrt(ax * ax + ay * ay + az * az)
             t = world.t
-            log_t.append(t)
-            log_phase.append(phase)
-            log_force.append(force)
-            log_nu.append(nu)
-            log_pos.append(state.position)
-            log_quat.append(state.quaternion)
-            log_des.append(p_d)
-            log_wrench.append(wrench)
-            log_tau.append(tau)
-            log_q.append(state.q)
-            log_omega.append(omega)
-            last = getattr(controller, "last", None)
-            if last is not None:
-                log_k.append(last.stiffness)
-                log_sat.append(last.saturated)
+            if record is None:  # any source and controller: their outputs checked for the log's shapes
+                record, k_at, sat_at = _record_of(getattr(controller, "last", None))
+                p_d, omega = _logged_vector(p_d, 3, "the source's p_d"), _logged_vector(omega, 3, "the source's omega")
+                tau = _logged_vector(tau, n_joints, "the controller's tau")
+                _log_row(log, k, t, float(phase), force, float(nu), _logged_vector(state.position, 3, "state.position"),
+                         _logged_vector(state.quaternion, 4, "state.quaternion"), p_d, wrench, tau,
+                         _logged_vector(state.q, n_joints, "state.q"), omega, record, k_at, sat_at)
             else:
-                log_k.append(zero_k)
-                log_sat.append(False)
+                _log_row(log, k, t, float(phase), force, nu, state.position, state.quaternion, p_d, wrench, tau,
+                         state.q, omega, record, _REC_STIFFNESS, _REC_SATURATED)
             if done and done_at is None:
                 done_at = t
             measurement = None
@@ -532,20 +581,15 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
         if collecting:
             gc.enable()
     wall = clock() - started
-    n = len(log_t)
-    if measure is not None and n > 0 and (not measured or measured[-1][0] != log_t[n - 1]):
-        measured.append((log_t[n - 1], measure(world, log_t[n - 1])))
-
-    def rows(values, width):
-        return np.array(values, dtype=float).reshape(n, width)
-
-    return Run(t=np.array(log_t, dtype=float), phase=np.array(log_phase, dtype=float), position=rows(log_pos, 3),
-               quaternion=rows(log_quat, 4), desired=rows(log_des, 3), wrench=rows(log_wrench, 6),
-               contact_force=np.array(log_force, dtype=float), tau=rows(log_tau, 7), q=rows(log_q, 7),
-               stiffness=rows(log_k, 6), saturated=np.array(log_sat, dtype=bool).reshape(n),
-               nu=np.array(log_nu, dtype=float), omega=rows(log_omega, 3), measurements=_stack(measured),
-               ended=ended, done_at=done_at, wall_time=wall, step_wall=np.array(log_wall, dtype=float),
-               frames=frames)
+    n = len(log_wall)
+    rows = log[:n]
+    if measure is not None and n > 0 and (not measured or measured[-1][0] != rows[n - 1, 0]):
+        last_t = float(rows[n - 1, 0])
+        measured.append((last_t, measure(world, last_t)))
+    logged = {name: rows[:, column].copy() for name, column in _log_columns(n_joints).items()}
+    logged["saturated"] = logged["saturated"] != 0.0
+    return Run(**logged, measurements=_stack(measured), ended=ended, done_at=done_at, wall_time=wall,
+               step_wall=np.array(log_wall, dtype=float), frames=frames)
 
 
 def _stack(measured) -> dict:
