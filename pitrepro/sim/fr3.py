@@ -171,13 +171,14 @@ def _mesh_xml(kind, name, mesh, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> str
             f'</{tag}>')
 
 
-def _link_xml(name, inertial, mesh, meshes=()) -> str:
-    """A link with an inertial and the Panda meshes ``meshes = [(mesh name, xyz, rpy), ...]`` in its frame."""
+def _link_xml(name, inertial, mesh, meshes=(), collisions: bool = True) -> str:
+    """A link with an inertial and the Panda meshes ``meshes = [(mesh name, xyz, rpy), ...]`` in its frame (as
+    visual shapes, and as collision shapes with ``collisions``)."""
     parts = [f'<link name="{name}">', inertial]
     for mesh_name, xyz, rpy in meshes:
         visual = "visual" if (mesh / "visual" / f"{mesh_name}.obj").exists() else "collision"
         parts.append(_mesh_xml(visual, mesh_name, mesh, xyz, rpy))
-    for mesh_name, xyz, rpy in meshes:
+    for mesh_name, xyz, rpy in meshes if collisions else ():
         parts.append(_mesh_xml("collision", mesh_name, mesh, xyz, rpy))
     parts.append("</link>")
     return "".join(parts)
@@ -193,7 +194,7 @@ def _joint_xml(name, kind, parent, child, xyz, rpy, limits=None) -> str:
     return text + "</joint>"
 
 
-def urdf_text(extra_links: str = "") -> str:
+def urdf_text(extra_links: str = "", collisions: bool = True) -> str:
     """The FR3 (arm; flange, hand and fixed fingers merged into ``fr3_link7``) as URDF text.
 
     Parameters
@@ -202,13 +203,17 @@ def urdf_text(extra_links: str = "") -> str:
         URDF ``<link>``/``<joint>`` elements appended inside ``<robot>`` (e.g. a tool fixed to ``fr3_link7``; the
         hand frame is :data:`HAND_IN_LINK` in that link's frame).
         Joint damping and friction are written as zero; the world adds them explicitly.
+    collisions : bool
+        The arm's own collision shapes (the Panda meshes). Without them the arm touches nothing and the URDF
+        loads in a third of the time (PyBullet builds a convex hull of every collision mesh at each load).
     """
     mesh = mesh_dir()
     parts = ['<?xml version="1.0"?>', '<robot name="fr3">']
     zero = (0.0, 0.0, 0.0)
     for i in range(7):
         mass, com, inertia = LINK_INERTIALS[i]
-        parts.append(_link_xml(f"fr3_link{i}", inertial_xml(mass, com, inertia), mesh, [(f"link{i}", zero, zero)]))
+        parts.append(_link_xml(f"fr3_link{i}", inertial_xml(mass, com, inertia), mesh, [(f"link{i}", zero, zero)],
+                               collisions))
     # arm link 7 + flange (a frame, no mass) + hand + the two fixed fingers as one link in the link-7 frame
     eye, flange = np.eye(3), np.array(FLANGE_ORIGIN[0])
     hand_R = _rz(HAND_YAW)
@@ -222,7 +227,7 @@ def urdf_text(extra_links: str = "") -> str:
                        "finger"))
     mass, com, inertia = combine_inertials([b[:5] for b in bodies])
     meshes = [(name, t, _rpy_from_matrix(R)) for _, _, _, R, t, name in bodies]
-    parts.append(_link_xml("fr3_link7", inertial_xml(mass, com, inertia), mesh, meshes))
+    parts.append(_link_xml("fr3_link7", inertial_xml(mass, com, inertia), mesh, meshes, collisions))
     for i, (xyz, rpy) in enumerate(JOINT_ORIGINS):
         limits = (JOINT_LIMITS_LOWER[i], JOINT_LIMITS_UPPER[i], VELOCITY_LIMITS[i], TORQUE_LIMITS[i])
         parts.append(_joint_xml(f"fr3_joint{i + 1}", "revolute", f"fr3_link{i}", f"fr3_link{i + 1}", xyz, rpy, limits))
@@ -249,9 +254,9 @@ def write_cached(text: str, stem: str) -> Path:
     return path
 
 
-def urdf_path(extra_links: str = "") -> str:
-    """Path of the generated FR3 URDF (optionally with ``extra_links``), written once into the cache."""
-    return str(write_cached(urdf_text(extra_links), "fr3"))
+def urdf_path(extra_links: str = "", collisions: bool = True) -> str:
+    """Path of the generated FR3 URDF (:func:`urdf_text`), written once into the cache."""
+    return str(write_cached(urdf_text(extra_links, collisions), "fr3"))
 
 
 def link_to_hand(position, quaternion) -> tuple[np.ndarray, np.ndarray]:

@@ -81,7 +81,8 @@ Bullet's cheapest convex pair (closed-form closest points), hence a ring of caps
   that stop a ring thrown across its clearance (``test_ring_slammed_across_its_clearance_stays_tight``). **The
   value is process-global in PyBullet** (Bullet's ``gContactBreakingThreshold``, not per client): every
   :class:`World` sets it when created, and worlds alive at the same time share the value of the last one created.
-- Arm collisions (``arm_collisions=False``, the default): the arm links, flange, hand and fingers get collision
+- Arm collisions (``arm_collisions=False``, the default): the arm is loaded without its collision meshes (a
+  third of the URDF's load time: PyBullet builds a convex hull of each at every load) and its links get collision
   group/mask 0, so only the tool touches the environment. This is a deliberate modelling choice: in these
   experiments the held tool is what touches the rods and boxes (the ring/rod trajectories are bitwise identical
   with and without arm collisions, ``test_arm_collisions_do_not_change_the_ring_on_rod_run``), and it saves the
@@ -433,7 +434,7 @@ class World:
             contactBreakingThreshold=config.contact_breaking_threshold,
             physicsClientId=c)
         self.tool = tools.from_config(config)
-        self.urdf = fr3.urdf_path(tool_urdf(config))
+        self.urdf = fr3.urdf_path(tool_urdf(config), collisions=config.arm_collisions)
         self.robot_id = p.loadURDF(self.urdf, useFixedBase=True,
                                    flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
                                    | (0 if config.visual_shapes else p.URDF_IGNORE_VISUAL_SHAPES),
