@@ -68,9 +68,10 @@ from dataclasses import dataclass, field, fields
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dgesv, dposv
 
 from pitrepro._jit import kernel
+from pitrepro._linalg import cholesky as _cholesky
+from pitrepro._linalg import cholesky_solve as _cholesky_solve
 from pitrepro.robot import RobotState
 
 
@@ -301,21 +302,68 @@ def _object_frame(quaternion, rotation):
 
 
 @kernel
-def _task_inertia_diagonal(rotation, task_inertia, lr_p, lr_o, out):
-    """``max(diag(Tᵀ Λ T), 0)`` into ``out`` (6), given ``lr_p = Λ_pp R_o`` and ``lr_o = Λ_oo R_o`` (numpy).
+def _refresh(M, J, quaternion, lambda2, inertia_out, a_inv_out) -> int:
+    """The steps that refresh every ``inertia_update_period`` periods, in one compiled call (Cholesky
+    factorisations of small symmetric positive definite matrices, written out: no LAPACK call):
 
-    ``rotation`` is ``R_o`` (9, row-major).  Returns False, writing nothing, if ``Λ`` (``task_inertia``) is not
-    finite.
+    1. ``X = M⁻¹ Jᵀ``, the task-space inertia ``Λ = (J X)⁻¹`` (Sec. III's critical damping) and its object-frame
+       diagonal ``max(diag(R_oᵀ Λ_pp R_o), 0)``, ``max(diag(R_oᵀ Λ_oo R_o), 0)`` into ``inertia_out (6,)``, with
+       ``R_o`` the TCP ``quaternion``'s rotation (skipped without ``M``: an empty array);
+    2. the damped least-squares inverse ``(J Jᵀ + λ² I)⁻¹`` of Eq. 28's null space into ``a_inv_out (6, 6)``.
+
+    Returns 0, or 1 if ``M`` or ``J M⁻¹ Jᵀ`` is not positive definite (or not finite), 2 if ``J Jᵀ + λ² I`` is
+    not; ``inertia_out`` is written only on success.
     """
+    m = J.shape[1]
+    inertia = np.empty(6)
+    A = np.empty((6, 6))
+    L6 = np.empty((6, 6))
+    I6 = np.zeros((6, 6))
+    for i in range(6):
+        I6[i, i] = 1.0
+    if M.shape[0] > 0:
+        for i in range(m):
+            for j in range(m):
+                if not math.isfinite(M[i, j]):
+                    return 1
+        Lm = np.empty((m, m))
+        if not _cholesky(M, Lm):
+            return 1
+        X = np.empty((m, 6))
+        _cholesky_solve(Lm, J.T.copy(), X)  # X = M⁻¹ Jᵀ
+        for i in range(6):
+            for j in range(6):
+                v = 0.0
+                for k in range(m):
+                    v += J[i, k] * X[k, j]
+                A[i, j] = v
+        if not _cholesky(A, L6):
+            return 1
+        Lam = np.empty((6, 6))
+        _cholesky_solve(L6, I6, Lam)  # Λ = (J M⁻¹ Jᵀ)⁻¹
+        R = np.empty(9)
+        _object_frame(quaternion, R)
+        for j in range(3):  # (R_oᵀ Λ_pp R_o)_jj and (R_oᵀ Λ_oo R_o)_jj
+            vp = 0.0
+            vo = 0.0
+            for a in range(3):
+                for b in range(3):
+                    vp += R[3 * a + j] * Lam[a, b] * R[3 * b + j]
+                    vo += R[3 * a + j] * Lam[3 + a, 3 + b] * R[3 * b + j]
+            inertia[j] = _max(vp, 0.0)
+            inertia[3 + j] = _max(vo, 0.0)
     for i in range(6):
         for j in range(6):
-            if not math.isfinite(task_inertia[i, j]):
-                return False
-    for j in range(3):  # column j of R_o · (Λ R_o), summed over the rows: (R_oᵀ Λ R_o)_jj
-        out[j] = _max(rotation[j] * lr_p[0, j] + rotation[3 + j] * lr_p[1, j] + rotation[6 + j] * lr_p[2, j], 0.0)
-        out[3 + j] = _max(rotation[j] * lr_o[0, j] + rotation[3 + j] * lr_o[1, j] + rotation[6 + j] * lr_o[2, j],
-                          0.0)
-    return True
+            v = lambda2 if i == j else 0.0
+            for k in range(m):
+                v += J[i, k] * J[j, k]
+            A[i, j] = v
+    if not _cholesky(A, L6):
+        return 2
+    _cholesky_solve(L6, I6, a_inv_out)
+    if M.shape[0] > 0:
+        inertia_out[:] = inertia
+    return 0
 
 
 @kernel
@@ -450,18 +498,17 @@ def _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity
 
 
 @kernel
-def _limited_torque(jt_wrench, gravity, y_n, q, mass_matrix_sum, limits, max_step, tau_prev, have_prev, record):
+def _limited_torque(jt_wrench, gravity, y_n, q, limits, max_step, tau_prev, have_prev, record):
     """Eq. 28's torque ``Jᵀ (F + s) + g - y_n``, tested finite, then rate-limited and saturated.
 
     ``jt_wrench = Jᵀ (F + s)`` (numpy), ``y_n = K_n θ̇``.  The torque before and after the limits and the two
     flags go to ``record`` (``_REC_*``), the limited torque to ``tau_prev`` too (the next step's reference; with
     ``have_prev`` False it starts from the saturated gravity torque).  Returns False, writing only
-    ``record``'s ``tau_desired``, if the torque, ``q``, the contact wrench in ``record`` or ``mass_matrix_sum`` is
-    not finite.
+    ``record``'s ``tau_desired``, if the torque, ``q`` or the contact wrench in ``record`` is not finite.
     """
     n = limits.size
     tau_desired = record[_REC_TAU_DESIRED:_REC_TAU_DESIRED + n]
-    finite = math.isfinite(mass_matrix_sum)
+    finite = True
     for i in range(n):
         tau_desired[i] = jt_wrench[i] + gravity[i] - y_n[i]
         finite = finite and math.isfinite(tau_desired[i]) and math.isfinite(q[i])
@@ -490,13 +537,13 @@ def _limited_torque(jt_wrench, gravity, y_n, q, mass_matrix_sum, limits, max_ste
 
 @kernel
 def _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench, p_d, q_d,
-                 nu, omega, omega_world, k_n, a_inv, work, step, mass_matrix_sum, max_step, have_prev, record):
+                 nu, omega, omega_world, k_n, a_inv, work, step, max_step, have_prev, record):
     """One step of Eq. 28 with Eqs. 29-36: the torque into ``record`` (``_REC_*``) and the previous command.
 
     ``k_n`` is the null-space gain (a float or an array of n), ``a_inv = (J Jᵀ + λ² I)⁻¹`` (refreshed by the
     caller), ``work`` the controller's working array (``_P_*``, ``_W_*``: the constants, the task inertia, the
     torque limits and the previous command, which is updated).  Returns what :func:`_limited_torque` returns: False
-    if the torque, ``q``, the contact wrench or ``mass_matrix_sum`` is not finite.
+    if the torque, ``q`` or the contact wrench is not finite.
     """
     n = dq.size
     inertia = work[_W_INERTIA:_W_INERTIA + 6]
@@ -511,7 +558,7 @@ def _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity
     _object_frame_wrench(quaternion, position, linear_velocity, angular_velocity, wrench, p_d, q_d, nu, omega,
                          omega_world, s, inertia, work, step, record, wrench_s)
     # Jᵀ (F + s) + g - K_n θ̇ = Jᵀ F + g - (I - J⁺J) K_n θ̇; tested finite, rate-limited and saturated
-    return _limited_torque(np.dot(jacobian.T, wrench_s), gravity, y_n, q, mass_matrix_sum, limits, max_step,
+    return _limited_torque(np.dot(jacobian.T, wrench_s), gravity, y_n, q, limits, max_step,
                            tau_prev, have_prev, record)
 
 
@@ -636,6 +683,7 @@ for _name, _offset in (("stiffness", _REC_STIFFNESS), ("damping", _REC_DAMPING),
 
 
 _ZERO3 = np.zeros(3)
+_NO_MASS_MATRIX = np.zeros((0, 0))  # _refresh without a mass matrix (the nominal inertia)
 
 
 class AdaptiveImpedanceController:
@@ -683,7 +731,7 @@ class AdaptiveImpedanceController:
         self._k_n = params.k_n
         self._inertia_period = params.inertia_update_period
         self._k_max = np.concatenate([params.k_p_max, params.k_o_max])
-        self._lambda2_eye = params.jacobian_damping ** 2 * np.eye(6)
+        self._lambda2 = params.jacobian_damping ** 2
         # the constant gains of the kernels, one array (offsets _P_*)
         gains = np.zeros(_P_SIZE)
         gains[_P_K_PS], gains[_P_K_OS] = params.k_ps, params.k_os
@@ -706,9 +754,6 @@ class AdaptiveImpedanceController:
         # the kernel's working array: the constants, the task inertia, the limits, the previous command (_W_*)
         self._work = np.concatenate([gains, np.zeros(6), limits, np.zeros(self.n)])
         self._task_inertia = self._work[_W_INERTIA:_W_INERTIA + 6]  # diag(Tᵀ Λ T) or the nominal one, in place
-        self._eye6 = np.eye(6)
-        self._ones_nn = np.ones(self.n * self.n)  # sum of a mass matrix's entries as one dot (a finiteness test)
-        self._rotation = np.empty(9)  # R_o of the steps that refresh the task inertia
         self._record_size = _REC_SIZE + 2 * self.n  # one step's record (_REC_*)
         self._tau_prev = self._work[_W_LIMITS + self.n:]  # the previous command (the rate limit's reference)
         self.reset()
@@ -734,8 +779,6 @@ class AdaptiveImpedanceController:
             self._tau_prev[:] = tau_prev
         self._have_prev = tau_prev is not None
         self._k = 0
-        self._lambda = None
-        self._inertia = None
         self._a_inv = None
         self.last = None
 
@@ -799,22 +842,21 @@ class AdaptiveImpedanceController:
                              f"{p_d.shape}, {q_d.shape}, {omega.shape}")
         if omega_frame not in ("body", "world"):
             raise ValueError(f"omega_frame must be 'body' or 'world', got {omega_frame!r}")
-        mass_matrix_sum = self._prepare(state)
+        self._prepare(state)
         # Eqs. 28-36 (kernel): errors, stiffness, damping, force feedback, dither, the torque tested finite,
         # rate-limited and saturated, into this step's record
         record = np.empty(self._record_size)
         if not _torque_step(state.jacobian, state.q, state.dq, state.gravity, state.position, state.quaternion,
                             state.linear_velocity, state.angular_velocity, state.wrench, p_d, q_d, nu, omega,
-                            omega_frame == "world", self._k_n, self._a_inv, self._work, self._k, mass_matrix_sum,
-                            self._max_step, self._have_prev, record):
+                            omega_frame == "world", self._k_n, self._a_inv, self._work, self._k, self._max_step,
+                            self._have_prev, record):
             self._raise_not_finite(state, p_d, q_d, nu, omega)
         self._finish(record)
         return record[_REC_TAU_DESIRED + self.n:].copy()
 
-    def _prepare(self, state: RobotState) -> float:
+    def _prepare(self, state: RobotState) -> None:
         """The shape check of ``state`` and, every ``inertia_update_period`` steps, the task inertia and the
-        null-space inverse; returns the sum of the entries of the mass matrix read in this step (0 if none was),
-        which the kernel tests for finiteness. The first part of :meth:`torques` (and of the episode runner's one
+        null-space inverse (:func:`_refresh`). The first part of :meth:`torques` (and of the episode runner's one
         compiled call per period, :mod:`pitrepro.experiments.episode`)."""
         J = state.jacobian
         shapes = (J.shape, state.q.shape, state.dq.shape, state.gravity.shape, state.position.shape,
@@ -823,42 +865,25 @@ class AdaptiveImpedanceController:
             wrong = [f"{name} has shape {got}, expected {want}" for name, got, want
                      in zip(_STATE_FIELDS, shapes, self._state_shapes) if got != want]
             raise ValueError("state." + "; state.".join(wrong))
-        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia; refreshed every
-        # inertia_update_period steps, the only steps that read state.mass_matrix (a simulator may compute it
-        # on demand)
-        refresh = self._k % self._inertia_period == 0
-        mass_matrix_sum = 0.0
-        if self._inertia is None or refresh:
+        # task inertia per object-frame axis: diag(Tᵀ Λ T), else the nominal inertia, and the null space's 6x6
+        # inverse (J Jᵀ + λ² I)⁻¹, refreshed every inertia_update_period steps in one compiled call (_refresh), the
+        # only steps that read state.mass_matrix (a simulator may compute it on demand)
+        if self._a_inv is None or self._k % self._inertia_period == 0:
             M = state.mass_matrix
             if M is None:
                 self._task_inertia[:] = self._nominal
-                self._inertia = self._task_inertia
-            else:
-                _object_frame(state.quaternion, self._rotation)
-                Rm = self._rotation.reshape(3, 3)
-                # task-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹, world frame (Cholesky solve, then one LU inverse), and its
-                # object-frame diagonal diag(Tᵀ Λ T), both kept for inertia_update_period steps
-                _, x_sol, info = dposv(M, J.T)
-                if info == 0:
-                    _, _, self._lambda, info = dgesv(J.dot(x_sol), self._eye6)
-                L = self._lambda
-                if info != 0 or not _task_inertia_diagonal(self._rotation, L, L[:3, :3].dot(Rm), L[3:, 3:].dot(Rm),
-                                                           self._task_inertia):
-                    state.check_finite()
-                    raise ValueError("state.mass_matrix or state.jacobian is singular")
-                self._inertia = self._task_inertia
-                mass_matrix_sum = M.ravel().dot(self._ones_nn)  # the M read in this step (a finiteness test)
-
-        # Eq. 28's null space: the 6x6 inverse (J Jᵀ + λ² I)⁻¹ of the damped J⁺ (one LU, LAPACK dgesv) is refreshed
-        # with the task inertia, every inertia_update_period steps
-        if self._a_inv is None or refresh:
-            _, _, self._a_inv, info = dgesv(J.dot(J.T) + self._lambda2_eye, self._eye6)
-            if info != 0:
-                self._a_inv = None
+                M = _NO_MASS_MATRIX
+            elif type(M) is not np.ndarray or M.dtype != np.float64 or M.shape != (self.n, self.n):
+                M = np.asarray(M, dtype=float)
+                if M.shape != (self.n, self.n):
+                    raise ValueError(f"state.mass_matrix has shape {M.shape}, expected {(self.n, self.n)}")
+            a_inv = np.empty((6, 6))
+            status = _refresh(M, J, state.quaternion, self._lambda2, self._task_inertia, a_inv)
+            if status:
                 state.check_finite()
-                raise ValueError("state.jacobian gives a singular damped least-squares system")
-
-        return mass_matrix_sum
+                raise ValueError("state.mass_matrix or state.jacobian is singular" if status == 1 else
+                                 "state.jacobian gives a singular damped least-squares system")
+            self._a_inv = a_inv
 
     def _raise_not_finite(self, state, p_d, q_d, nu, omega):
         """The ValueError for a step whose kernel found a non-finite number (naming the field if it can)."""

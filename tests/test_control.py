@@ -624,7 +624,7 @@ def test_kernel_limited_torque_compiled_equals_python_bit_for_bit():
             record = np.zeros(C._REC_SIZE + 2 * n)
             record[C._REC_CONTACT:C._REC_CONTACT + 6] = contact
             tau_prev = prev.copy()
-            ok = function(jt, gravity, y_n, q, 0.0, limits, 1.0, tau_prev, have_prev, record)
+            ok = function(jt, gravity, y_n, q, limits, 1.0, tau_prev, have_prev, record)
             outputs.append((ok, record.tobytes(), tau_prev.tobytes()))
         assert outputs[0] == outputs[1]
         ok, written = outputs[0][0], np.frombuffer(outputs[0][1])
@@ -634,28 +634,50 @@ def test_kernel_limited_torque_compiled_equals_python_bit_for_bit():
             assert np.all(np.abs(tau) <= limits)
             start = prev if have_prev else np.clip(gravity, -limits, limits)
             assert np.all(np.abs(tau - start) <= 1.0 + 1e-12)
-    assert not C._limited_torque(jt, gravity, y_n, q, np.nan, limits, 1.0, tau_prev, True, record)  # M not finite
 
 
-def test_kernel_task_inertia_diagonal_equals_numpy_and_python():
+def test_the_compiled_refresh_equals_numpy_and_reports_singular_matrices():
+    """The refresh of the task inertia and of the null space's inverse (written-out Cholesky factorisations)
+    against numpy's inverses on random positive definite M and full-rank J: diag(R_oᵀ Λ R_o) per block, clipped
+    at 0, and (J Jᵀ + λ² I)⁻¹; without M only the inverse; a singular or NaN M, or a NaN J, is reported (1 / 2)
+    without touching the task inertia; and the Cholesky helpers are their Python."""
+    from pitrepro import _linalg
     from pitrepro import control as C
 
     rng = np.random.default_rng(13)
     for i in range(300):
-        A = rng.normal(size=(6, 6))
-        L = A @ A.T if i % 3 else A  # an indefinite one has negative diagonal entries (clipped to 0)
-        rotation = np.empty(9)
-        C._object_frame(Q.random(rng), rotation)
-        Rm = rotation.reshape(3, 3)
-        lr_p, lr_o = L[:3, :3].dot(Rm), L[3:, 3:].dot(Rm)
-        expected = [max(v, 0.0) for v in np.concatenate([(Rm * lr_p).sum(axis=0), (Rm * lr_o).sum(axis=0)])]
-        for function in (C._task_inertia_diagonal, C._task_inertia_diagonal.py_func):
-            out = np.empty(6)
-            assert function(rotation, L, lr_p, lr_o, out)
-            assert out.tobytes() == np.array(expected).tobytes()
-    L[2, 4] = np.inf
-    out = np.full(6, 7.0)
-    assert not C._task_inertia_diagonal(rotation, L, lr_p, lr_o, out) and np.all(out == 7.0)
+        J = rng.normal(size=(6, 7)) * 10.0 ** rng.uniform(-1, 1)
+        B = rng.normal(size=(7, 7))
+        M = B @ B.T + 0.05 * np.eye(7)
+        q = Q.random(rng)
+        inertia, a_inv = np.full(6, -1.0), np.empty((6, 6))
+        assert C._refresh(M, J, q, 1e-4, inertia, a_inv) == 0
+        Lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        R = Q.matrix_from_quaternion(q)
+        expected = np.maximum(np.concatenate([np.diag(R.T @ Lam[:3, :3] @ R), np.diag(R.T @ Lam[3:, 3:] @ R)]), 0.0)
+        np.testing.assert_allclose(inertia, expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
+        expected_inv = np.linalg.inv(J @ J.T + 1e-4 * np.eye(6))
+        np.testing.assert_allclose(a_inv, expected_inv, rtol=1e-7, atol=1e-9 * np.abs(expected_inv).max())
+    kept = np.full(6, 7.0)
+    assert C._refresh(np.zeros((0, 0)), J, q, 1e-4, kept, a_inv) == 0 and np.all(kept == 7.0)  # no M: inverse only
+    np.testing.assert_allclose(a_inv, np.linalg.inv(J @ J.T + 1e-4 * np.eye(6)), rtol=1e-7)
+    singular = M.copy()
+    singular[:, 3] = singular[3, :] = 0.0
+    for bad_M, bad_J, status in ((singular, J, 1), (np.where(np.eye(7) > 0, np.nan, M), J, 1),
+                                 (M, np.where(J > 1e9, 0.0, np.nan), 1), (np.zeros((0, 0)), J * np.nan, 2)):
+        assert C._refresh(bad_M, bad_J, q, 1e-4, kept, np.empty((6, 6))) == status and np.all(kept == 7.0)
+    for _ in range(50):
+        B = rng.normal(size=(6, 6))
+        A = B @ B.T + 0.1 * np.eye(6)
+        L, L_py = np.full((6, 6), np.nan), np.full((6, 6), np.nan)
+        assert _linalg.cholesky(A, L) and _linalg.cholesky.py_func(A, L_py)
+        np.testing.assert_array_equal(L, L_py)
+        np.testing.assert_allclose(L, np.linalg.cholesky(A), rtol=1e-10, atol=1e-12)
+        rhs = rng.normal(size=(6, 3))
+        X = np.empty((6, 3))
+        _linalg.cholesky_solve(L, rhs, X)
+        np.testing.assert_allclose(A @ X, rhs, atol=1e-9)
+    assert not _linalg.cholesky(-A, L)
 
 
 def test_kernel_object_frame_and_min_max_are_pythons():
@@ -754,7 +776,7 @@ def test_kernel_torque_step_compiled_equals_python_bit_for_bit():
         outputs = []
         for function in (C._torque_step, C._torque_step.py_func):
             record, w = np.full(C._REC_SIZE + 2 * n, -1.0), work.copy()
-            ok = function(J, q, dq, gravity, *vectors, nu, omega, bool(i % 3 == 0), k_n, a_inv, w, i, 0.0, 1.0,
+            ok = function(J, q, dq, gravity, *vectors, nu, omega, bool(i % 3 == 0), k_n, a_inv, w, i, 1.0,
                           bool(i % 4), record)
             outputs.append((ok, record.tobytes(), w.tobytes()))
         assert outputs[0] == outputs[1]

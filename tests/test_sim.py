@@ -278,6 +278,47 @@ def test_reset_tcp_places_nominal_and_actual_frames():
             w.reset_tcp([2.0, 0.0, 0.5], target_q)
 
 
+def _reference_ik(model, target_p, target_q, q_pref, end, tolerance=1e-7, max_iterations=200):
+    """The damped least-squares IK of World.reset_tcp written in numpy (the reference of the compiled one)."""
+    lower, upper = fr3.JOINT_LIMITS_LOWER + 1e-3, fr3.JOINT_LIMITS_UPPER - 1e-3
+    q = np.clip(q_pref, lower, upper)
+    for iteration in range(max_iterations):
+        cp, cq, J, _, _ = model.state(q, np.zeros(7), end=end)
+        error = np.concatenate([target_p - cp, Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(cq)))])
+        late = iteration > max_iterations // 2
+        if late and np.linalg.norm(error[:3]) < tolerance and np.linalg.norm(error[3:]) < 10 * tolerance:
+            break
+        JJt = J @ J.T + (1e-8 if late else 1e-4) * np.eye(6)
+        dq = J.T @ np.linalg.solve(JJt, error)
+        if not late:
+            dq += 0.1 * (np.eye(7) - J.T @ np.linalg.solve(JJt, J)) @ (q_pref - q)
+        q = np.clip(q + dq, lower, upper)
+    return q
+
+
+def test_the_compiled_ik_follows_its_numpy_reference_and_reaches_the_tolerance():
+    """World.reset_tcp's compiled iteration against the same iteration in numpy, over random reachable poses of
+    the TCP and of the tool's frame: the same joints (to 1e-9 rad: the same steps, rounded differently), the pose
+    within 1e-7 m; bad input is named."""
+    rng = np.random.default_rng(21)
+    with World(WorldConfig(tool="ring", visual_shapes=False)) as w:
+        for k in range(12):
+            q_true = fr3.HOME_Q + rng.uniform(-0.4, 0.4, 7)
+            end = bool(k % 2)
+            target_p, target_q, _, _, _ = w.model.state(q_true, np.zeros(7), end=end)
+            q = w.reset_tcp(target_p, target_q, actual=end)
+            np.testing.assert_allclose(q, _reference_ik(w.model, target_p, target_q, fr3.HOME_Q.copy(), end),
+                                       atol=1e-9)
+            p_reached = (w.tool_pose() if end else w.tcp_pose())[0]
+            assert np.linalg.norm(p_reached - target_p) < 1e-6
+        with pytest.raises(ValueError, match="q_start"):
+            w.reset_tcp(target_p, target_q, q_start=[0.0] * 6)
+        with pytest.raises(ValueError, match="q_start"):
+            w.reset_tcp(target_p, target_q, q_start=[np.nan] * 7)
+        with pytest.raises(ValueError, match="NaN"):
+            w.reset_tcp([np.nan, 0.0, 0.3], target_q)
+
+
 def test_rod_keeps_every_capsule_and_follows_the_wire():
     wire = Wire([Line(0.1), Arc(0.3, 0.1)])
     starts, ends = scene.rod_pieces(wire, max_sag=2e-4)

@@ -285,8 +285,8 @@ def _without_weight(q, wrench, gx, gy, gz, cx, cy, cz, out):
 
 @kernel
 def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gravity, position, quaternion,
-                       linear_velocity, angular_velocity, sensor, weight, wrench, k_n, a_inv, work, step,
-                       mass_matrix_sum, max_step, have_prev, record):
+                       linear_velocity, angular_velocity, sensor, weight, wrench, k_n, a_inv, work, step, max_step,
+                       have_prev, record):
     """One period of :class:`PolicySource` (the executor's step), :func:`_without_weight` and the controller's
     kernel in one compiled call: the same kernels on the same numbers as the three calls they replace.
 
@@ -305,8 +305,8 @@ def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gra
                                             z / n)
     _without_weight(quaternion, sensor, weight[0], weight[1], weight[2], weight[3], weight[4], weight[5], wrench)
     ok = _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench,
-                      command[0:3], command[3:7], nu, command[7:10], False, k_n, a_inv, work, step,
-                      mass_matrix_sum, max_step, have_prev, record)
+                      command[0:3], command[3:7], nu, command[7:10], False, k_n, a_inv, work, step, max_step,
+                      have_prev, record)
     return (0 if ok else 2), nu, s, done
 
 
@@ -325,13 +325,13 @@ class _PolicyAICPeriod:
         """``(p_d, q_d, ν, ω, s, done, wrench, τ, record)`` of one period (``τ`` a view of the controller's
         ``record``); ``state.wrench`` becomes the weightless one."""
         executor, controller = self.source.executor, self.controller
-        mass_matrix_sum = controller._prepare(state)
+        controller._prepare(state)
         command, wrench, record = np.empty(10), np.empty(6), np.empty(controller._record_size)
         status, nu, s, done = _policy_aic_kernel(
             executor._table, executor._cfg, executor._state, command, state.jacobian, state.q, state.dq,
             state.gravity, state.position, state.quaternion, state.linear_velocity, state.angular_velocity,
             state.wrench, self.weight, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
-            mass_matrix_sum, controller._max_step, controller._have_prev, record)
+            controller._max_step, controller._have_prev, record)
         state.wrench = wrench
         p_d, q_d, omega = command[0:3], command[3:7], command[7:10]
         if status == 1:
@@ -344,14 +344,13 @@ class _PolicyAICPeriod:
 
 @kernel
 def _aic_kernel(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, sensor, weight,
-                wrench, p_d, q_d, nu, omega, k_n, a_inv, work, step, mass_matrix_sum, max_step, have_prev, record):
+                wrench, p_d, q_d, nu, omega, k_n, a_inv, work, step, max_step, have_prev, record):
     """:func:`_without_weight` and the controller's kernel in one compiled call, for any source's command
     (``p_d (3,)``, ``q_d (4,)``, ``ω (3,)`` float64 arrays); returns False if the kernel found a non-finite
     number."""
     _without_weight(quaternion, sensor, weight[0], weight[1], weight[2], weight[3], weight[4], weight[5], wrench)
     return _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench,
-                        p_d, q_d, nu, omega, False, k_n, a_inv, work, step, mass_matrix_sum, max_step, have_prev,
-                        record)
+                        p_d, q_d, nu, omega, False, k_n, a_inv, work, step, max_step, have_prev, record)
 
 
 def _is_vector(value, n) -> bool:
@@ -379,12 +378,12 @@ class _AICPeriod:
             state.wrench = wrench
             return p_d, q_d, nu, omega, phase, done, wrench, controller.torques(state, p_d, q_d, nu, omega), None
         nu = float(nu)
-        mass_matrix_sum = controller._prepare(state)
+        controller._prepare(state)
         record = np.empty(controller._record_size)
         ok = _aic_kernel(state.jacobian, state.q, state.dq, state.gravity, state.position, state.quaternion,
                          state.linear_velocity, state.angular_velocity, state.wrench, self.weight, wrench, p_d, q_d,
                          nu, omega, controller._k_n, controller._a_inv, controller._work, controller._k,
-                         mass_matrix_sum, controller._max_step, controller._have_prev, record)
+                         controller._max_step, controller._have_prev, record)
         state.wrench = wrench
         if not ok:
             controller._raise_not_finite(state, p_d, q_d, nu, omega)

@@ -31,6 +31,7 @@ import numpy as np
 
 from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
+from pitrepro._linalg import cholesky, cholesky_solve
 from pitrepro.sim import fr3
 
 
@@ -365,3 +366,100 @@ def mass_matrix_kernel(q, joint_R, joint_t, masses, coms, inertias):
         for j in range(i):
             M[i, j] = M[j, i]
     return M
+
+
+@kernel
+def _pose_error(target_p, target_q, out, error):
+    """``error (6,) = [p* - p, rotation vector of q* q̄]`` for the pose in the state buffer ``out`` (position
+    ``out[0:3]``, quaternion ``out[3:7]``, :func:`state_slices`), the rotation vector in the hemisphere ``w >= 0``."""
+    for i in range(3):
+        error[i] = target_p[i] - out[i]
+    aw, ax, ay, az = target_q[0], target_q[1], target_q[2], target_q[3]
+    bw, bx, by, bz = out[3], -out[4], -out[5], -out[6]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    u = math.sqrt(x * x + y * y + z * z)
+    c = 2.0 / max(w, 1e-300) if u == 0.0 else 2.0 * math.atan2(u, w) / u
+    error[3], error[4], error[5] = c * x, c * y, c * z
+
+
+@kernel
+def damped_ik(target_p, target_q, q_pref, lower, upper, joint_R, joint_t, frame_p, frame_q, masses, coms, whole,
+              tolerance, max_iterations, q_out, error_out) -> int:
+    """Damped least-squares IK of the chain's frame (``frame_p, frame_q`` on the last link, ``whole`` as in
+    :func:`state_kernel`) to the pose ``target_p, target_q``, from ``q_pref`` clipped to ``[lower, upper]``.
+
+    Each iteration ``Δq = Jᵀ (J Jᵀ + μ I)⁻¹ e`` for the pose error ``e`` (:func:`_pose_error`); the first half of
+    the ``max_iterations`` also pulls towards ``q_pref`` in the null space, ``+ 0.1 (I - Jᵀ (J Jᵀ + μ I)⁻¹ J)
+    (q_pref - q)`` with ``μ = 1e-4``; the second half takes plain steps (``μ = 1e-8``) and stops once
+    ``|e_p| < tolerance`` and ``|e_r| < 10 tolerance``. Writes the joints into ``q_out`` and their pose error into
+    ``error_out (6,)``; returns the number of iterations taken.
+    """
+    n = q_pref.shape[0]
+    q = np.empty(n)
+    for i in range(n):
+        q[i] = min(max(q_pref[i], lower[i]), upper[i])
+    zeros = np.zeros(n)
+    out = np.empty(13 + 7 * n)
+    A, L = np.empty((6, 6)), np.empty((6, 6))
+    rhs, y = np.empty((6, 1)), np.empty((6, 1))
+    Z = np.empty((6, n))
+    pull = np.empty(n)
+    J = np.empty((6, n))
+    iterations = max_iterations
+    stopped = False
+    for iteration in range(max_iterations):
+        state_kernel(q, zeros, joint_R, joint_t, frame_p, frame_q, masses, coms, 0.0, whole, out)
+        _pose_error(target_p, target_q, out, error_out)
+        for i in range(6):
+            for k in range(n):
+                J[i, k] = out[7 + i * n + k]
+        late = iteration > max_iterations // 2
+        e_p = math.sqrt(error_out[0] ** 2 + error_out[1] ** 2 + error_out[2] ** 2)
+        e_r = math.sqrt(error_out[3] ** 2 + error_out[4] ** 2 + error_out[5] ** 2)
+        if late and e_p < tolerance and e_r < 10.0 * tolerance:
+            iterations, stopped = iteration, True
+            break
+        damping = 1e-8 if late else 1e-4
+        for i in range(6):
+            for j in range(6):
+                v = damping if i == j else 0.0
+                for k in range(n):
+                    v += J[i, k] * J[j, k]
+                A[i, j] = v
+        if not cholesky(A, L):
+            iterations, stopped = -1, True  # J Jᵀ + μ I is positive definite for a finite J: a non-finite state
+            break
+        for i in range(6):
+            rhs[i, 0] = error_out[i]
+        cholesky_solve(L, rhs, y)
+        if not late:
+            cholesky_solve(L, J, Z)  # (J Jᵀ + μ I)⁻¹ J
+            for k in range(n):
+                pull[k] = q_pref[k] - q[k]
+        for k in range(n):
+            step = 0.0
+            for i in range(6):
+                step += J[i, k] * y[i, 0]
+            if not late:  # + 0.1 (I - Jᵀ Z) (q_pref - q)
+                projected = pull[k]
+                for j in range(n):
+                    jz = 0.0
+                    for i in range(6):
+                        jz += J[i, k] * Z[i, j]
+                    projected -= jz * pull[j]
+                step += 0.1 * projected
+            q_out[k] = min(max(q[k] + step, lower[k]), upper[k])
+        for k in range(n):
+            q[k] = q_out[k]
+    if not stopped:  # the error at the q returned
+        state_kernel(q, zeros, joint_R, joint_t, frame_p, frame_q, masses, coms, 0.0, whole, out)
+        _pose_error(target_p, target_q, out, error_out)
+    for k in range(n):
+        q_out[k] = q[k]
+    return iterations
+

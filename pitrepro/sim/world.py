@@ -111,7 +111,7 @@ from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
 from pitrepro.robot import RobotState
 from pitrepro.sim import fr3, scene, tools
-from pitrepro.sim.kinematics import ChainModel, state_kernel, state_slices
+from pitrepro.sim.kinematics import ChainModel, damped_ik, state_kernel, state_slices
 
 
 class SimulationDiverged(RuntimeError):
@@ -757,30 +757,23 @@ class World:
             raise ValueError("target position contains NaN or inf")
         if int(max_iterations) != max_iterations or max_iterations < 2:
             raise ValueError(f"max_iterations must be an integer >= 2, got {max_iterations!r}")
+        if not (math.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance must be positive and finite, got {tolerance!r}")
         target_q = Q.check_unit(quaternion, "target quaternion")
-        q_pref = np.array(fr3.HOME_Q if q_start is None else q_start, dtype=float)
+        q_pref = np.array(fr3.HOME_Q if q_start is None else q_start, dtype=float).reshape(-1)
+        if q_pref.shape != (fr3.N_JOINTS,) or not np.all(np.isfinite(q_pref)):
+            raise ValueError(f"q_start must be {fr3.N_JOINTS} finite joint positions, got {q_start!r}")
         lower, upper = fr3.JOINT_LIMITS_LOWER + 1e-3, fr3.JOINT_LIMITS_UPPER - 1e-3
-        q = np.clip(q_pref, lower, upper)
-        # the robot's model gives the pose and the Jacobian (double precision: the iteration reaches the tolerance)
+        # the robot's model gives the pose and the Jacobian (double precision: the iteration reaches the tolerance),
+        # the whole iteration in one compiled call (pitrepro.sim.kinematics.damped_ik)
+        m = self.model
         end = bool(actual and self.tool_link is not None)
-        zeros = np.zeros(fr3.N_JOINTS)
-        for iteration in range(max_iterations):
-            cp, cq, J, _, _ = self.model.state(q, zeros, end=end)
-            error = np.concatenate([target_p - cp, Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(cq)))])
-            # damped least squares with a pull towards q_pref in the null space for the first half,
-            # then plain Gauss-Newton steps (no pull) to converge to the tolerance
-            late = iteration > max_iterations // 2
-            if late and np.linalg.norm(error[:3]) < tolerance and np.linalg.norm(error[3:]) < 10 * tolerance:
-                break
-            JJt = J @ J.T + (1e-8 if late else 1e-4) * np.eye(6)
-            dq = J.T @ np.linalg.solve(JJt, error)
-            if not late:
-                null = np.eye(fr3.N_JOINTS) - J.T @ np.linalg.solve(JJt, J)
-                dq += 0.1 * null @ (q_pref - q)
-            q = np.clip(q + dq, lower, upper)
-        else:  # no break: the residual at the q returned
-            cp, cq, _, _, _ = self.model.state(q, zeros, end=end)
-            error = np.concatenate([target_p - cp, Q.to_rotation_vector(Q.multiply(target_q, Q.conjugate(cq)))])
+        frame_p, frame_q = (m.end_p, m.end_q) if end else (m.tcp_p, m.tcp_q)
+        q, error = np.empty(fr3.N_JOINTS), np.empty(6)
+        taken = damped_ik(target_p, target_q, q_pref, lower, upper, m.joint_R, m.joint_t, frame_p, frame_q, m.masses,
+                          m.coms, end, float(tolerance), int(max_iterations), q, error)
+        if taken < 0 or not (np.all(np.isfinite(q)) and np.all(np.isfinite(error))):
+            raise ValueError("the IK produced a non-finite joint state (a non-finite model or target)")
         self.reset(q)
         if np.linalg.norm(error[:3]) > 1e-4 or np.linalg.norm(error[3:]) > 1e-3:
             raise ValueError(f"pose not reachable within the FR3 joint limits: residual "
