@@ -260,3 +260,17 @@ def test_poses_of_a_diverged_joint_state_raise():
         for pose in (world.tcp_pose, world.tool_pose):
             with pytest.raises(ValueError, match="not finite"):
                 pose()
+
+
+def test_the_mass_matrix_of_a_state_checks_its_joints_in_the_kernel():
+    """``ChainModel.mass_matrix_of`` (a state's lazily computed mass matrix) skips the Python checks: the kernel
+    itself refuses a NaN joint or a wrong length, and otherwise gives mass_matrix's bits."""
+    from pitrepro.sim.world import World, WorldConfig
+
+    with World(WorldConfig(visual_shapes=False)) as w:
+        q = np.array(w.joint_state()[0])
+        np.testing.assert_array_equal(w.model.mass_matrix_of(q), w.model.mass_matrix(q))
+        with pytest.raises(ValueError, match="finite"):
+            w.model.mass_matrix_of(np.where(np.arange(7) == 3, np.nan, q))
+        with pytest.raises(ValueError, match="one entry per joint"):
+            w.model.mass_matrix_of(q[:6])

@@ -200,6 +200,11 @@ class ChainModel:
         return mass_matrix_kernel(self._check_q(q), self.joint_R, self.joint_t, self.masses, self.coms,
                                   self.inertias)
 
+    def mass_matrix_of(self, q) -> np.ndarray:
+        """:meth:`mass_matrix` for ``q`` already a float64 array (a robot state's): the kernel checks its length
+        and finiteness itself (ValueError)."""
+        return mass_matrix_kernel(q, self.joint_R, self.joint_t, self.masses, self.coms, self.inertias)
+
 
 @kernel
 def _frames(q, joint_R, joint_t, R, t):
@@ -330,8 +335,14 @@ def state_kernel(q, dq, joint_R, joint_t, tcp_p, tcp_q, masses, coms, gravity, w
 
 @kernel
 def mass_matrix_kernel(q, joint_R, joint_t, masses, coms, inertias):
-    """:meth:`ChainModel.mass_matrix`: ``M = sum_b m_b Jv_bᵀ Jv_b + Jw_bᵀ I_b Jw_b`` (module docstring)."""
+    """:meth:`ChainModel.mass_matrix`: ``M = sum_b m_b Jv_bᵀ Jv_b + Jw_bᵀ I_b Jw_b`` (module docstring); raises
+    ValueError for a ``q`` of the wrong length or not finite."""
     n = q.shape[0]
+    if n != joint_R.shape[0]:
+        raise ValueError("mass_matrix_kernel: q must have one entry per joint")
+    for i in range(n):
+        if not math.isfinite(q[i]):
+            raise ValueError("mass_matrix_kernel: q must be finite")
     R = np.empty((n, 3, 3))
     t = np.empty((n, 3))
     _frames(q, joint_R, joint_t, R, t)

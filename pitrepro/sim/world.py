@@ -259,7 +259,7 @@ class SimState(RobotState):
     def mass_matrix(self):
         model = self._mass_of
         if model is not None:
-            self._mass = model.mass_matrix(self.q)
+            self._mass = model.mass_matrix_of(self.q)
             self._mass_of = None
         return self._mass
 
