@@ -81,9 +81,10 @@ Bullet's cheapest convex pair (closed-form closest points), hence a ring of caps
   that stop a ring thrown across its clearance (``test_ring_slammed_across_its_clearance_stays_tight``). **The
   value is process-global in PyBullet** (Bullet's ``gContactBreakingThreshold``, not per client): every
   :class:`World` sets it when created, and worlds alive at the same time share the value of the last one created.
-- Arm collisions (``arm_collisions=False``, the default): the arm is loaded without its collision meshes (a
-  third of the URDF's load time: PyBullet builds a convex hull of each at every load) and its links get collision
-  group/mask 0, so only the tool touches the environment. This is a deliberate modelling choice: in these
+- Arm collisions (``arm_collisions=False``, the default): the arm's links get collision group/mask 0, so only the
+  tool touches the environment; a world without visual shapes (``visual_shapes=False``, a run that is not drawn)
+  loads the arm without its collision meshes at all (a third of the URDF's load time: PyBullet builds a convex
+  hull of each mesh at every load). This is a deliberate modelling choice: in these
   experiments the held tool is what touches the rods and boxes (the ring/rod trajectories are bitwise identical
   with and without arm collisions, ``test_arm_collisions_do_not_change_the_ring_on_rod_run``), and it saves the
   collision work for the hand's meshes near the rod. Set ``arm_collisions=True`` when the arm itself may hit
@@ -434,7 +435,9 @@ class World:
             contactBreakingThreshold=config.contact_breaking_threshold,
             physicsClientId=c)
         self.tool = tools.from_config(config)
-        self.urdf = fr3.urdf_path(tool_urdf(config), collisions=config.arm_collisions)
+        # the arm's collision meshes only where they are used: arm collisions, or a world that is drawn (the
+        # Meshcat scene draws them in place of the large visual meshes, and the renders frame the arm by them)
+        self.urdf = fr3.urdf_path(tool_urdf(config), collisions=config.arm_collisions or config.visual_shapes)
         self.robot_id = p.loadURDF(self.urdf, useFixedBase=True,
                                    flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
                                    | (0 if config.visual_shapes else p.URDF_IGNORE_VISUAL_SHAPES),
