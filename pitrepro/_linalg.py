@@ -49,3 +49,16 @@ def cholesky_solve(L, B, X):
             for k in range(i + 1, n):
                 v -= L[k, i] * X[k, c]
             X[i, c] = v / L[i, i]
+
+
+@kernel
+def damped_gram(J, damping, out):
+    """``out (r, r) = J Jᵀ + damping I`` for ``J (r, n)``: the matrix of a damped least-squares step."""
+    r, n = J.shape
+    for i in range(r):
+        for j in range(r):
+            v = damping if i == j else 0.0
+            for k in range(n):
+                v += J[i, k] * J[j, k]
+            out[i, j] = v
+

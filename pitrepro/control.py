@@ -72,6 +72,7 @@ import numpy as np
 from pitrepro._jit import kernel
 from pitrepro._linalg import cholesky as _cholesky
 from pitrepro._linalg import cholesky_solve as _cholesky_solve
+from pitrepro._linalg import damped_gram
 from pitrepro.robot import RobotState
 
 
@@ -352,12 +353,7 @@ def _refresh(M, J, quaternion, lambda2, inertia_out, a_inv_out) -> int:
                     vo += R[3 * a + j] * Lam[3 + a, 3 + b] * R[3 * b + j]
             inertia[j] = _max(vp, 0.0)
             inertia[3 + j] = _max(vo, 0.0)
-    for i in range(6):
-        for j in range(6):
-            v = lambda2 if i == j else 0.0
-            for k in range(m):
-                v += J[i, k] * J[j, k]
-            A[i, j] = v
+    damped_gram(J, lambda2, A)
     if not _cholesky(A, L6):
         return 2
     _cholesky_solve(L6, I6, a_inv_out)

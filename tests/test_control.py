@@ -678,6 +678,9 @@ def test_the_compiled_refresh_equals_numpy_and_reports_singular_matrices():
         _linalg.cholesky_solve(L, rhs, X)
         np.testing.assert_allclose(A @ X, rhs, atol=1e-9)
     assert not _linalg.cholesky(-A, L)
+    gram = np.empty((6, 6))
+    _linalg.damped_gram(J, 0.25, gram)
+    np.testing.assert_allclose(gram, J @ J.T + 0.25 * np.eye(6), rtol=1e-12, atol=1e-12)
 
 
 def test_kernel_object_frame_and_min_max_are_pythons():

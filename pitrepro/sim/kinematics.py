@@ -31,7 +31,7 @@ import numpy as np
 
 from pitrepro import quaternion as Q
 from pitrepro._jit import kernel
-from pitrepro._linalg import cholesky, cholesky_solve
+from pitrepro._linalg import cholesky, cholesky_solve, damped_gram
 from pitrepro.sim import fr3
 
 
@@ -435,13 +435,7 @@ def damped_ik(target_p, target_q, q_pref, lower, upper, joint_R, joint_t, frame_
         if late and e_p < tolerance and e_r < 10.0 * tolerance:
             iterations, stopped = iteration, True
             break
-        damping = 1e-8 if late else 1e-4
-        for i in range(6):
-            for j in range(6):
-                v = damping if i == j else 0.0
-                for k in range(n):
-                    v += J[i, k] * J[j, k]
-                A[i, j] = v
+        damped_gram(J, 1e-8 if late else 1e-4, A)
         if not cholesky(A, L):
             iterations, stopped = -1, True  # J Jᵀ + μ I is positive definite for a finite J: a non-finite state
             break
