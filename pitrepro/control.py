@@ -1,5 +1,6 @@
 """Adaptive impedance controller (AIC) of Sec. III, Eqs. 28-36: numba kernels (:mod:`pitrepro._jit`) for the per-step
-arithmetic (BLAS through numba for the products with the Jacobian), LAPACK through scipy for the task inertia.
+arithmetic (BLAS through numba for the products with the Jacobian) and for the refresh of the task inertia
+(written-out Cholesky factorisations, :mod:`pitrepro._linalg`).
 
 The controller sees the robot only through :class:`pitrepro.robot.RobotState` and returns joint torques; it never
 imports pybullet, so the same code runs on the PyBullet FR3, on the small analytic plants of the tests and, in
@@ -233,7 +234,7 @@ class AICParameters:
 # the one of the scalar Python it replaces, in the same order, so the results are the same bits.  A plain step is
 # one call of _torque_step; its products with the Jacobian and the 6x6 inverse are numba's np.dot, which calls
 # BLAS (dgemv, through scipy) like numpy's dot does (tests/test_control.py checks the two agree bit for bit).  The
-# refresh of the task inertia and of that inverse (LAPACK, every inertia_update_period steps) stays numpy/scipy.
+# refresh of the task inertia and of that inverse (every inertia_update_period steps) is one call of _refresh.
 
 # the record of one step (one float64 array, the storage of AICLog): offsets of its parts
 _REC_ROTATION = 0  # R_o, 9, row-major
