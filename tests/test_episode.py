@@ -131,6 +131,8 @@ def test_rod_drive_tabulates_the_operators_motion_exactly():
                         == p.getConstraintInfo(c1, physicsClientId=worlds[1].client))
             for x, y in zip(rods[0].com_points, rods[1].com_points):
                 np.testing.assert_array_equal(x, y)
+            for rod in rods:  # the tuples the world hands PyBullet are the same points, on both paths
+                assert rod.com_tuples == [tuple(point.tolist()) for point in rod.com_points]
             assert rods[0]._last == rods[1]._last
         assert np.linalg.norm(motion.angular_velocity(0.999)) > 0
         with pytest.raises(ValueError, match="NaN or inf"):

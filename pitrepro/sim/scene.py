@@ -158,6 +158,8 @@ class Body:
     #: per piece, the world centre of mass at the commanded pose (where the hold carries the weight): rows (3,) of
     #: the array the drive kernels write, so the world, which holds them, reads every update
     com_points: list = field(default=None, init=False, repr=False, compare=False)
+    #: the same points as tuples of floats (what the world hands PyBullet each step: a tuple converts faster)
+    com_tuples: list = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         self._placed = self.pose()
@@ -167,11 +169,13 @@ class Body:
                                         dtype=float).reshape(-1, 3)
         self._com_array = np.zeros((len(self.ids), 3))
         self.com_points = list(self._com_array)
+        self.com_tuples = [tuple(row) for row in self._com_array.tolist()]
         if self.driven:
             self._update_com_points(tuple(self._placed[0].tolist()), tuple(self._placed[1].tolist()))
 
     def _update_com_points(self, position, quaternion) -> None:
         _com_points(position, quaternion, self._inertial_array, self._com_array)
+        self.com_tuples = [tuple(row) for row in self._com_array.tolist()]
 
     @property
     def driven(self) -> bool:
@@ -285,6 +289,7 @@ class Body:
         self._last = (position, q)
         target_p, target_xyzw = _drive_targets(position, q, v_fd if v is None else v, w_fd if w is None else w,
                                                self.lead, self._inertial_array, self._com_array)
+        self.com_tuples = [tuple(row) for row in self._com_array.tolist()]
         self._set_targets_xyzw(target_p, target_xyzw)
 
 
@@ -369,8 +374,8 @@ class Rod(Body):
         targets, coms, poses = np.empty((len(r), 7)), np.empty((len(r), n, 3)), np.empty((len(r), 4))
         placed = self._placed_tuples
         _drive_block(placed[0], placed[1], r, w, self.lead, self._inertial_array, targets, coms, poses)
-        return [(tuple(t[:3]), tuple(t[3:]), c, tuple(q), placed)
-                for t, c, q in zip(targets.tolist(), coms, poses.tolist())]
+        return [(tuple(t[:3]), tuple(t[3:]), c, [tuple(point) for point in ct], tuple(q), placed)
+                for t, c, ct, q in zip(targets.tolist(), coms, coms.tolist(), poses.tolist())]
 
     def drive_row(self, row) -> None:
         """Apply one row of :meth:`drive_rows` for the coming step (as :meth:`drive` would).
@@ -380,11 +385,12 @@ class Rod(Body):
         ValueError
             If the rod was placed anew (:meth:`set_pose`) after the row was computed.
         """
-        target_p, target_xyzw, coms, q, placed = row
+        target_p, target_xyzw, coms, com_tuples, q, placed = row
         if placed is not self._placed_tuples:
             raise ValueError(f"{self.name} was placed anew after its drive rows were computed: compute them again")
         self._last = (placed[0], q)
         self._com_array[:] = coms
+        self.com_tuples = com_tuples
         self._set_targets_xyzw(target_p, target_xyzw)
 
 

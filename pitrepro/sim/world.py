@@ -690,9 +690,9 @@ class World:
         return rod.thread.state()
 
     def _register(self, body: scene.Body) -> None:
-        for piece, point in zip(body.ids, body.com_points) if body.driven else ():
+        for k, piece in enumerate(body.ids) if body.driven else ():
             mass = p.getDynamicsInfo(piece, -1, physicsClientId=self.client)[0]
-            self._weights.append((piece, point, [0.0, 0.0, mass * self.config.gravity]))
+            self._weights.append((piece, body, k, [0.0, 0.0, mass * self.config.gravity]))
         self.bodies.extend(body.ids)
         self.environment.append(body)
         self.robot._state = None
@@ -786,8 +786,8 @@ class World:
     def _step(self, tau) -> None:
         p.setJointMotorControlArray(self.robot_id, self.joints, p.TORQUE_CONTROL, forces=tau,
                                     physicsClientId=self.client)
-        for body, point, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
-            p.applyExternalForce(body, -1, force, point, p.WORLD_FRAME, self.client)
+        for piece, body, k, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
+            p.applyExternalForce(piece, -1, force, body.com_tuples[k], p.WORLD_FRAME, self.client)
         for thread in self._threads:
             thread.apply()
         p.stepSimulation(physicsClientId=self.client)
