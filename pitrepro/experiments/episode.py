@@ -310,38 +310,6 @@ def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gra
     return (0 if ok else 2), nu, s, done
 
 
-class _PolicyAICPeriod:
-    """:class:`PolicySource`, the weight removal and :class:`~pitrepro.control.AdaptiveImpedanceController` of
-    one period in one compiled call (:func:`_policy_aic_kernel`); :func:`run_episode` uses it when the source and
-    the controller are exactly these classes (the same numbers as calling them one by one, which is what it falls
-    back to for the error messages of bad input)."""
-
-    def __init__(self, source, controller, weight):
-        self.source, self.controller = source, controller
-        self.weight = np.array(weight, dtype=float)
-        self._tau = slice(controller._record_size - controller.n, controller._record_size)  # in the record
-
-    def __call__(self, state):
-        """``(p_d, q_d, ν, ω, s, done, wrench, τ, record)`` of one period (``τ`` a view of the controller's
-        ``record``); ``state.wrench`` becomes the weightless one."""
-        executor, controller = self.source.executor, self.controller
-        controller._prepare(state)
-        command, wrench, record = np.empty(10), np.empty(6), np.empty(controller._record_size)
-        status, nu, s, done = _policy_aic_kernel(
-            executor._table, executor._cfg, executor._state, command, state.jacobian, state.q, state.dq,
-            state.gravity, state.position, state.quaternion, state.linear_velocity, state.angular_velocity,
-            state.wrench, self.weight, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
-            controller._max_step, controller._have_prev, record)
-        state.wrench = wrench
-        p_d, q_d, omega = command[0:3], command[3:7], command[7:10]
-        if status == 1:
-            executor.step(state.position, state.quaternion)  # raises the executor's ValueError
-        if status:
-            controller._raise_not_finite(state, p_d, q_d, nu, omega)
-        controller._finish(record)
-        return p_d, q_d, nu, omega, s, done, wrench, record[self._tau], record
-
-
 @kernel
 def _aic_kernel(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, sensor, weight,
                 wrench, p_d, q_d, nu, omega, k_n, a_inv, work, step, max_step, have_prev, record):
@@ -354,6 +322,7 @@ def _aic_kernel(jacobian, q, dq, gravity, position, quaternion, linear_velocity,
 
 
 def _is_vector(value, n) -> bool:
+    """``value`` is already a float64 array of shape ``(n,)`` (what the kernels index without checks)."""
     return type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
 
 
@@ -391,6 +360,33 @@ class _AICPeriod:
         return p_d, q_d, nu, omega, phase, done, wrench, record[self._tau], record
 
 
+class _PolicyAICPeriod(_AICPeriod):
+    """:class:`PolicySource`, the weight removal and :class:`~pitrepro.control.AdaptiveImpedanceController` of
+    one period in one compiled call (:func:`_policy_aic_kernel`); :func:`run_episode` uses it when the source and
+    the controller are exactly these classes (the same numbers as calling them one by one, which is what it falls
+    back to for the error messages of bad input)."""
+
+    def __call__(self, state):
+        """``(p_d, q_d, ν, ω, s, done, wrench, τ, record)`` of one period (``τ`` a view of the controller's
+        ``record``); ``state.wrench`` becomes the weightless one."""
+        executor, controller = self.source.executor, self.controller
+        controller._prepare(state)
+        command, wrench, record = np.empty(10), np.empty(6), np.empty(controller._record_size)
+        status, nu, s, done = _policy_aic_kernel(
+            executor._table, executor._cfg, executor._state, command, state.jacobian, state.q, state.dq,
+            state.gravity, state.position, state.quaternion, state.linear_velocity, state.angular_velocity,
+            state.wrench, self.weight, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
+            controller._max_step, controller._have_prev, record)
+        state.wrench = wrench
+        p_d, q_d, omega = command[0:3], command[3:7], command[7:10]
+        if status == 1:
+            executor.step(state.position, state.quaternion)  # raises the executor's ValueError
+        if status:
+            controller._raise_not_finite(state, p_d, q_d, nu, omega)
+        controller._finish(record)
+        return p_d, q_d, nu, omega, s, done, wrench, record[self._tau], record
+
+
 @kernel
 def _log_row(log, k, t, phase, force, nu, position, quaternion, p_d, wrench, tau, q, omega, record, k_at, sat_at):
     """Row ``k`` of the episode's log (columns :func:`_log_columns`): the period's numbers copied in one compiled
@@ -423,7 +419,7 @@ def _log_columns(n: int) -> dict:
 
 def _logged_vector(value, n: int, name: str) -> np.ndarray:
     """``value`` as a float64 array of shape ``(n,)`` for :func:`_log_row` (a ValueError naming it otherwise)."""
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
+    if _is_vector(value, n):
         return value
     array = np.asarray(value, dtype=float)
     if array.shape != (n,):

@@ -385,12 +385,8 @@ def _pose_error(target_p, target_q, out, error):
     ``out[0:3]``, quaternion ``out[3:7]``, :func:`state_slices`), the rotation vector in the hemisphere ``w >= 0``."""
     for i in range(3):
         error[i] = target_p[i] - out[i]
-    aw, ax, ay, az = target_q[0], target_q[1], target_q[2], target_q[3]
-    bw, bx, by, bz = out[3], -out[4], -out[5], -out[6]
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
+    w, x, y, z = Q.compiled_qmul((target_q[0], target_q[1], target_q[2], target_q[3]),
+                                 (out[3], -out[4], -out[5], -out[6]))
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     u = math.sqrt(x * x + y * y + z * z)
