@@ -67,9 +67,13 @@ Bullet's cheapest convex pair (closed-form closest points), hence a ring of caps
 - ``contactERP = erp = frictionERP = contact_erp``: the fraction of any deeper penetration (and of a driving
   constraint's error, see :class:`scene.Body`) removed per step, a velocity-level correction. Split impulse does
   not act on these multibody contacts, so it is left at PyBullet's defaults.
-- ``numSolverIterations = solver_iterations`` is only a cap: the solver stops at PyBullet's residual threshold,
-  which the ring/rod contacts reach in a few iterations (on static rods, and on driven rods because they are
-  heavy, :data:`scene.DRIVEN_DENSITY`).
+- ``numSolverIterations = solver_iterations`` is only a cap: Bullet's solver (projected Gauss-Seidel, warm
+  started from the previous step's impulses) stops after the first iteration in which the largest velocity
+  change it applied to any row, squared, is at most ``solverResidualThreshold = solver_residual_threshold``
+  ((m/s)^2; PyBullet's default 1e-7). Ours, 1e-5, ends an iteration sweep once no row moved by more than about
+  3 mm/s, i.e. about 3 um per 1 ms step, well below ``contact_slop``; the contacts' iterations are a large part
+  of each step, and this threshold ends them after a few instead of a few tens. A seeded mini-sweep of both
+  experiments gave the same outcomes and contact forces as the default (see the README's speed notes).
 - Restitution 0, spinning/rolling friction 0, cone friction on (``enableConeFriction``). PyBullet multiplies the
   friction coefficients of the two bodies in contact: the tool gets its ``friction`` and environment bodies 1.0
   by default, so the pair coefficient is the tool's.
@@ -147,6 +151,9 @@ class WorldConfig:
     joint_friction: float = 0.0  #: Coulomb joint friction, Nm (Franka's description: 0.2)
     # solver and contacts
     solver_iterations: int = 50
+    #: (m/s)^2, the solver stops when no row's velocity change in an iteration, squared, exceeds it (PyBullet's
+    #: ``solverResidualThreshold``, its default 1e-7)
+    solver_residual_threshold: float = 1e-5
     contact_erp: float = 0.2
     contact_slop: float = 5e-5  #: m
     #: m, PyBullet's ``contactBreakingThreshold`` (its default 0.02); process-global, see the module docstring
@@ -181,6 +188,10 @@ class WorldConfig:
             raise ValueError("joint_damping and joint_friction must be >= 0")
         if not (np.isfinite(self.divergence_factor) and self.divergence_factor > 0):
             raise ValueError(f"divergence_factor must be positive, got {self.divergence_factor}")
+        if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
+            raise ValueError(f"solver_iterations must be an integer >= 1, got {self.solver_iterations!r}")
+        if not (np.isfinite(self.solver_residual_threshold) and self.solver_residual_threshold > 0):
+            raise ValueError(f"solver_residual_threshold must be positive, got {self.solver_residual_threshold}")
         if not (np.isfinite(self.contact_breaking_threshold) and self.contact_breaking_threshold > 0):
             raise ValueError(f"contact_breaking_threshold must be positive, got {self.contact_breaking_threshold}")
 
@@ -433,7 +444,7 @@ class World:
             deterministicOverlappingPairs=1, erp=config.contact_erp, contactERP=config.contact_erp,
             frictionERP=config.contact_erp, contactSlop=config.contact_slop, enableConeFriction=1,
             contactBreakingThreshold=config.contact_breaking_threshold,
-            physicsClientId=c)
+            solverResidualThreshold=config.solver_residual_threshold, physicsClientId=c)
         self.tool = tools.from_config(config)
         # the arm's collision meshes only where they are used: arm collisions, or a world that is drawn (the
         # Meshcat scene draws them in place of the large visual meshes, and the renders frame the arm by them)
