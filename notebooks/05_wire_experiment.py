@@ -435,9 +435,11 @@ print(f"{len(table)} trials ({len(SWEEP_CONDITIONS)} conditions x {len(AMPLITUDE
 numbers.claim("the CSV beside the figure holds the whole table", sweep.read_csv(csv_path) == sweep.read_csv(
     sweep.write_csv(table, csv_path.with_suffix(".check.csv"))) and len(sweep.read_csv(csv_path)) == len(table))
 csv_path.with_suffix(".check.csv").unlink()
+# Reproducible here, but another machine may flip a trial (its numpy rounds differently in the last bits): a rate
+# to within one trial
 for row in summary:
     key = f"sweep.{row['condition']}[{row['amplitude_deg']:g}]"
-    numbers.record(f"{key}.success_rate", row["success_rate"], tol=0.01, quiet=True)
+    numbers.record(f"{key}.success_rate", row["success_rate"], tol=1.0 / row["n"], quiet=True)
     if row["force_median_N"] is not None:
         numbers.record(f"{key}.force_p99_median_N", row["force_median_N"], tol=0.5, rel=0.1, quiet=True)
 

@@ -448,6 +448,19 @@ def test_ring_on_rod_is_deterministic_and_tight():
     assert pen_a < 3e-4
 
 
+def test_solver_threshold_reaches_pybullet_and_keeps_the_contact():
+    """The residual threshold is passed to the solver (PyBullet's default, 1e-7, changes the trajectory's bits),
+    and the ring slides along the rod the same way under both: the same joints to 1e-4 rad, contact force and
+    penetration alike."""
+    a, pen_a, contact_a = _ring_run(WorldConfig(seed=1))
+    b, pen_b, contact_b = _ring_run(WorldConfig(seed=1, solver_residual_threshold=1e-7))
+    assert WorldConfig().solver_residual_threshold != 1e-7
+    assert not np.array_equal(a, b)
+    assert np.abs(a - b).max() < 1e-4
+    assert abs(np.linalg.norm(contact_a[:3]) - np.linalg.norm(contact_b[:3])) < 0.1 * np.linalg.norm(contact_b[:3])
+    assert pen_a < 3e-4 and pen_b < 3e-4
+
+
 def test_ring_on_a_rod_of_several_pieces_reads_contacts_of_every_piece():
     """A rod of 32 capsules (two PyBullet bodies); the ring held at the piece boundary touches both pieces, the
     contact wrench summed over them equals the wrist sensor, and the cached reading equals a fresh one."""
