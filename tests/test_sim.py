@@ -657,10 +657,14 @@ def test_a_driven_rod_pushes_the_ring_without_penetration_spikes():
     assert driven_p99 < 10.0
 
 
-def test_a_driven_rod_at_rest_holds_a_50_newton_push():
+@pytest.mark.parametrize("threshold, bound", [(None, 5e-5), (1e-7, 1e-5)])
+def test_a_driven_rod_at_rest_holds_a_50_newton_push(threshold, bound):
     """The constraints are stiff: the ring pushing the rod sideways with 50 N, 0.3 m from the clamp, moves it by
-    less than 0.01 mm there."""
-    with World(WorldConfig(tool="ring")) as w:
+    less than 0.05 mm there (a thirtieth of the ring's 1.5 mm clearance; a steel rod of this size would bend by
+    millimetres). The solver's residual threshold sets this: PyBullet's default 1e-7 holds it within 0.01 mm."""
+    config = WorldConfig(tool="ring") if threshold is None else WorldConfig(tool="ring",
+                                                                           solver_residual_threshold=threshold)
+    with World(config) as w:
         wire = scene.demo_wire()
         rod = w.add_rod(wire, radius=0.005)
         position, quaternion = wire.frame(0.3)
@@ -673,7 +677,7 @@ def test_a_driven_rod_at_rest_holds_a_50_newton_push():
             w.robot.command(state.gravity + state.jacobian.T @ np.concatenate([f, m]) - 0.2 * state.dq)
             w.robot.step()
         assert np.linalg.norm(w.contact_wrench(rod)[:3]) == pytest.approx(50.0, rel=0.02)
-        assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < 1e-5
+        assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < bound
 
 
 def test_the_pieces_of_a_driven_compound_rod_move_as_one():

@@ -73,7 +73,10 @@ Bullet's cheapest convex pair (closed-form closest points), hence a ring of caps
   ((m/s)^2; PyBullet's default 1e-7). Ours, 1e-5, ends an iteration sweep once no row moved by more than about
   3 mm/s, i.e. about 3 um per 1 ms step, well below ``contact_slop``; the contacts' iterations are a large part
   of each step, and this threshold ends them after a few instead of a few tens. A seeded mini-sweep of both
-  experiments gave the same outcomes and contact forces as the default (see the README's speed notes).
+  experiments gave the same outcomes and contact forces as the default (see the README's speed notes). The
+  threshold ends the driving constraints' rows too, so a driven rod yields a little more under a steady push
+  (``test_a_driven_rod_at_rest_holds_a_50_newton_push``): still a small fraction of the ring's clearance, and far
+  stiffer than a real rod of that size.
 - Restitution 0, spinning/rolling friction 0, cone friction on (``enableConeFriction``). PyBullet multiplies the
   friction coefficients of the two bodies in contact: the tool gets its ``friction`` and environment bodies 1.0
   by default, so the pair coefficient is the tool's.
