@@ -680,13 +680,17 @@ def test_a_driven_rod_at_rest_holds_a_50_newton_push(threshold, bound):
         assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < bound
 
 
-def test_the_pieces_of_a_driven_compound_rod_move_as_one():
+@pytest.mark.parametrize("threshold, angle_bound", [(None, 1e-4), (1e-7, 3e-5)])
+def test_the_pieces_of_a_driven_compound_rod_move_as_one(threshold, angle_bound):
     """A rod of 32 capsules (two PyBullet bodies, each with its own centre of mass and constraint) driven about
-    its clamp: both pieces carry the same body frame (to 0.01 mm at the free end) at every step."""
+    its clamp: both pieces carry the same body frame at every step, to 0.03 mm at the free end (0.01 mm with
+    PyBullet's default solver threshold, whose constraint rows iterate longer)."""
     demo = scene.demo_wire()
     wire = Wire([Line(0.32)], demo.position, demo.quaternion)
     omega = np.array([0.0, 0.3, 0.4])
-    with World(WorldConfig(tool=None)) as w:
+    config = WorldConfig(tool=None) if threshold is None else WorldConfig(tool=None,
+                                                                         solver_residual_threshold=threshold)
+    with World(config) as w:
         rod = w.add_rod(wire, radius=0.005, max_length=0.01)
         assert len(rod.ids) == 2 and len(rod.constraints) == 2
         assert not np.allclose(rod.inertials[0][0], rod.inertials[1][0])
@@ -701,7 +705,7 @@ def test_the_pieces_of_a_driven_compound_rod_move_as_one():
                 body_q = Q.multiply(Q.from_xyzw(piece_q), Q.conjugate(com_q))
                 frames.append((np.array(piece_p) - Q.rotate(body_q, com_p), body_q))
             assert np.linalg.norm(frames[0][0] - frames[1][0]) < 1e-5
-            assert Q.angle_between(frames[0][1], frames[1][1]) < 3e-5  # 0.01 mm at the free end
+            assert Q.angle_between(frames[0][1], frames[1][1]) < angle_bound
         assert Q.angle_between(rod.pose()[1], Q.multiply(Q.from_rotation_vector(omega * 0.15), wire.quaternion)) < 1e-5
 
 
