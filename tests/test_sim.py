@@ -657,14 +657,12 @@ def test_a_driven_rod_pushes_the_ring_without_penetration_spikes():
     assert driven_p99 < 10.0
 
 
-@pytest.mark.parametrize("threshold, bound", [(None, 5e-5), (1e-7, 1e-5)])
+@pytest.mark.parametrize("threshold, bound", [(WorldConfig.solver_residual_threshold, 5e-5), (1e-7, 1e-5)])
 def test_a_driven_rod_at_rest_holds_a_50_newton_push(threshold, bound):
     """The constraints are stiff: the ring pushing the rod sideways with 50 N, 0.3 m from the clamp, moves it by
     less than 0.05 mm there (a thirtieth of the ring's 1.5 mm clearance; a steel rod of this size would bend by
     millimetres). The solver's residual threshold sets this: PyBullet's default 1e-7 holds it within 0.01 mm."""
-    config = WorldConfig(tool="ring") if threshold is None else WorldConfig(tool="ring",
-                                                                           solver_residual_threshold=threshold)
-    with World(config) as w:
+    with World(WorldConfig(tool="ring", solver_residual_threshold=threshold)) as w:
         wire = scene.demo_wire()
         rod = w.add_rod(wire, radius=0.005)
         position, quaternion = wire.frame(0.3)
@@ -680,7 +678,7 @@ def test_a_driven_rod_at_rest_holds_a_50_newton_push(threshold, bound):
         assert np.linalg.norm(rod.current_wire().point(0.3) - wire.point(0.3)) < bound
 
 
-@pytest.mark.parametrize("threshold, angle_bound", [(None, 1e-4), (1e-7, 3e-5)])
+@pytest.mark.parametrize("threshold, angle_bound", [(WorldConfig.solver_residual_threshold, 1e-4), (1e-7, 3e-5)])
 def test_the_pieces_of_a_driven_compound_rod_move_as_one(threshold, angle_bound):
     """A rod of 32 capsules (two PyBullet bodies, each with its own centre of mass and constraint) driven about
     its clamp: both pieces carry the same body frame at every step, to 0.03 mm at the free end (0.01 mm with
@@ -688,9 +686,7 @@ def test_the_pieces_of_a_driven_compound_rod_move_as_one(threshold, angle_bound)
     demo = scene.demo_wire()
     wire = Wire([Line(0.32)], demo.position, demo.quaternion)
     omega = np.array([0.0, 0.3, 0.4])
-    config = WorldConfig(tool=None) if threshold is None else WorldConfig(tool=None,
-                                                                         solver_residual_threshold=threshold)
-    with World(config) as w:
+    with World(WorldConfig(tool=None, solver_residual_threshold=threshold)) as w:
         rod = w.add_rod(wire, radius=0.005, max_length=0.01)
         assert len(rod.ids) == 2 and len(rod.constraints) == 2
         assert not np.allclose(rod.inertials[0][0], rod.inertials[1][0])

@@ -189,14 +189,12 @@ class WorldConfig:
             raise ValueError(f"ring_segments must be >= 6, got {self.ring_segments}")
         if self.joint_damping < 0 or self.joint_friction < 0:
             raise ValueError("joint_damping and joint_friction must be >= 0")
-        if not (np.isfinite(self.divergence_factor) and self.divergence_factor > 0):
-            raise ValueError(f"divergence_factor must be positive, got {self.divergence_factor}")
         if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
             raise ValueError(f"solver_iterations must be an integer >= 1, got {self.solver_iterations!r}")
-        if not (np.isfinite(self.solver_residual_threshold) and self.solver_residual_threshold > 0):
-            raise ValueError(f"solver_residual_threshold must be positive, got {self.solver_residual_threshold}")
-        if not (np.isfinite(self.contact_breaking_threshold) and self.contact_breaking_threshold > 0):
-            raise ValueError(f"contact_breaking_threshold must be positive, got {self.contact_breaking_threshold}")
+        for name in ("divergence_factor", "solver_residual_threshold", "contact_breaking_threshold"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value}")
 
 
 # ----------------------------------------------------------------------------------------------- tool geometry
