@@ -498,7 +498,7 @@ def test_bad_config_is_rejected():
         WorldConfig(grasp_offset_position=(0, 0))
     with pytest.raises(ValueError, match="divergence_factor"):
         WorldConfig(divergence_factor=float("nan"))
-    for bad in (0, 2.5, -3):
+    for bad in (0, 2.5, -3, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="solver_iterations"):
             WorldConfig(solver_iterations=bad)
     for bad in (0.0, -1e-6, float("nan"), float("inf")):

@@ -189,7 +189,7 @@ class WorldConfig:
             raise ValueError(f"ring_segments must be >= 6, got {self.ring_segments}")
         if self.joint_damping < 0 or self.joint_friction < 0:
             raise ValueError("joint_damping and joint_friction must be >= 0")
-        if int(self.solver_iterations) != self.solver_iterations or self.solver_iterations < 1:
+        if not (float(self.solver_iterations).is_integer() and self.solver_iterations >= 1):
             raise ValueError(f"solver_iterations must be an integer >= 1, got {self.solver_iterations!r}")
         for name in ("divergence_factor", "solver_residual_threshold", "contact_breaking_threshold"):
             value = getattr(self, name)
