@@ -41,6 +41,27 @@ def test_same_table_with_one_and_two_workers_and_threads(tmp_path):
     assert read_csv(tmp_path / "sweep.csv") == two  # floats, bools and None survive the CSV exactly
 
 
+def numerical_threads(condition, amplitude_deg, seed):
+    """What a worker's numpy (through its BLAS) and its environment would use for threads."""
+    import os
+
+    from threadpoolctl import threadpool_info
+
+    blas = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+    matrix = np.arange(40000.0).reshape(200, 200)
+    return {"success": True, "blas_threads": max(blas), "n_blas": len(blas), "product": float((matrix @ matrix)[3, 5]),
+            "openblas_env": os.environ.get("OPENBLAS_NUM_THREADS"), "omp_env": os.environ.get("OMP_NUM_THREADS")}
+
+
+def test_the_default_pool_gives_each_worker_one_numerical_thread():
+    # a pool runs one worker per core: a worker's own BLAS threads would only take cores from the other workers
+    rows = run_sweep(numerical_threads, ["a"], [0.0], 3, max_workers=2, progress=False)
+    assert all(row["n_blas"] >= 1 and row["blas_threads"] == 1 for row in rows)
+    assert all(row["openblas_env"] == "1" and row["omp_env"] == "1" for row in rows)  # for libraries loaded later
+    matrix = np.arange(40000.0).reshape(200, 200)
+    assert all(row["product"] == float((matrix @ matrix)[3, 5]) for row in rows)
+
+
 def test_trial_kwargs_reach_the_trial():
     rows = run_sweep(cheap_trial, ["a"], [3.0], [5, 7], executor=concurrent.futures.ThreadPoolExecutor(1),
                      progress=False, scale=2.0)

@@ -14,6 +14,10 @@ Figures (``python -m pitrepro bench experiments``):
   ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
   times themselves).
 
+All of it runs with numpy's and scipy's BLAS and OpenMP limited to one thread (``threadpoolctl``), as in a
+sweep's workers (:func:`pitrepro.experiments.sweep.one_thread_per_worker`): "one core" is then all the process
+uses, and an idle BLAS thread spinning after a set-up's matrix product takes no second core.
+
 An untimed 50 ms run comes first, so that loading (or compiling) the loop's kernels (:mod:`pitrepro._jit`) is not
 timed, as an import would not be.
 
@@ -52,6 +56,13 @@ def _bare_sim_step_us(n_steps: int) -> float:
 
 
 def run() -> dict[str, float]:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _run()
+
+
+def _run() -> dict[str, float]:
     from pitrepro.experiments import wire
 
     t_limit = pick(None, 2.0)

@@ -56,9 +56,31 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: The environment variables that :func:`one_thread_per_worker` sets: the thread counts of the BLAS and OpenMP
+#: runtimes (numpy's and scipy's OpenBLAS, open3d's OpenMP) that a worker loads after it starts.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_thread_per_worker() -> None:
+    """Keep this process to one thread of numerical work: the initializer of :func:`default_executor`'s workers.
+
+    A pool already runs one worker per core. A worker's own BLAS or OpenMP threads then only compete with the other
+    workers for the cores, and OpenBLAS's idle threads spin for a while after each multithreaded call (a large
+    matrix product in a trial's set-up keeps one spinning into the trial's loop). The runtimes already loaded
+    are limited with ``threadpoolctl``; those loaded later read :data:`THREAD_VARIABLES`. A single-threaded
+    product computes each entry as the threaded one does, so the trials' numbers do not change.
+    """
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
 def default_executor(max_workers: int | None = None) -> concurrent.futures.ProcessPoolExecutor:
     """A process pool of ``max_workers`` (default :func:`default_workers`) started by a fork server where the
-    platform has one (a plain fork of a Jupyter kernel copies its threads' locks), else by spawning.
+    platform has one (a plain fork of a Jupyter kernel copies its threads' locks), else by spawning; each worker
+    does its numerical work on one thread (:func:`one_thread_per_worker`).
 
     Trials must then be importable top-level functions (as :func:`pitrepro.experiments.wire.run_trial`), and a
     script that starts a sweep must do so under ``if __name__ == "__main__":`` (the workers import the main
@@ -66,7 +88,8 @@ def default_executor(max_workers: int | None = None) -> concurrent.futures.Proce
     """
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     return concurrent.futures.ProcessPoolExecutor(max_workers=max_workers or default_workers(),
-                                                  mp_context=multiprocessing.get_context(method))
+                                                  mp_context=multiprocessing.get_context(method),
+                                                  initializer=one_thread_per_worker)
 
 
 def cells(conditions, amplitudes, seeds) -> list[tuple]:
