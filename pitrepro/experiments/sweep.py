@@ -4,7 +4,8 @@ A sweep runs ``trial(condition, amplitude_deg, seed, **kwargs) -> dict`` for eve
 amplitude)`` and every seed (e.g. :func:`pitrepro.experiments.wire.run_trial`, the ring-on-wire experiment of
 Sec. V).  The trial must be a picklable top-level function and a deterministic function of its arguments; the
 table is then the same whatever executor runs it and with however many workers: rows are ordered by
-condition, amplitude and seed, never by completion.
+condition, amplitude and seed, never by completion. (A trial's numerical libraries must then also use the same
+number of threads everywhere: the default pool's workers and dask's use one, :func:`one_thread_per_worker`.)
 
 - :func:`run_sweep` maps the trials (default: a :class:`~concurrent.futures.ProcessPoolExecutor` with one
   worker per core; a ``dask.distributed`` ``Client(...).get_executor()`` works unchanged), with a
