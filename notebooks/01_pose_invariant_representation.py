@@ -286,10 +286,12 @@ for error in errors_deg:
         f"{m} ends {1e3 * fig1_median(m, error, 'end_error_m'):5.1f} mm off, "
         f"peak {fig1_median(m, error, 'contact_force_peak_N'):5.1f} N" for m in insertion.METHODS))
     # a contact transient's peak moves by up to a third with last-bit differences (another CPU's numpy, the
-    # solver's stopping threshold): hence its wide tolerance; the end error is well conditioned
+    # solver's stopping threshold): hence its wide tolerance. The invariant policy's end error (one and the same
+    # run at every error and seed) moved by 0.21 mm when only the policy's last bits changed (fitted with a one-
+    # instead of a two-thread BLAS: 0.94 mm against 1.15 mm; the predefined trajectory's did not move): hence 0.5 mm
     for m in insertion.METHODS:
-        numbers.record(f"fig1.{m}[{error:g}].end_error_mm", 1e3 * fig1_median(m, error, "end_error_m"), tol=0.2,
-                       rel=0.1, unit="mm", quiet=True)
+        numbers.record(f"fig1.{m}[{error:g}].end_error_mm", 1e3 * fig1_median(m, error, "end_error_m"),
+                       tol=0.5 if m == "invariant" else 0.2, rel=0.1, unit="mm", quiet=True)
         numbers.record(f"fig1.{m}[{error:g}].peak_force_N", fig1_median(m, error, "contact_force_peak_N"), tol=1.0,
                        rel=0.35, unit="N", quiet=True)
 small, large = errors_deg[0], errors_deg[-1]
