@@ -1,6 +1,9 @@
-"""Shared test helpers: seeded random poses and quaternion comparison up to sign."""
+"""Shared test helpers: seeded random poses, quaternion comparison up to sign, a dask executor."""
+
+import contextlib
 
 import numpy as np
+import pytest
 
 from pitrepro import quaternion as Q
 
@@ -32,3 +35,13 @@ def random_invariances(rng, n, dt):
     omega = np.stack([rng.uniform(-1, 1) * np.sin(2 * np.pi * rng.uniform(0.2, 1.0) * t + rng.uniform(0, 6))
                       for _ in range(3)], axis=1)
     return nu, omega
+
+
+@contextlib.contextmanager
+def dask_executor():
+    """A ``concurrent.futures`` executor of a local dask cluster: 2 worker processes of one thread (skips the test
+    without ``distributed``)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
+            as cluster, distributed.Client(cluster) as client:
+        yield client.get_executor()

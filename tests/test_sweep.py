@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from helpers import dask_executor
 from pitrepro.experiments.sweep import (cells, read_csv, run_sweep, summarize, wilson_interval, write_csv)
 
 CONDITIONS = ["replay", "policy_aic_moving"]
@@ -70,10 +71,8 @@ def test_trial_kwargs_reach_the_trial():
 
 
 def test_dask_executor_gives_the_same_table():
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
-            as cluster, distributed.Client(cluster) as client:
-        rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 3, executor=client.get_executor(), progress=False)
+    with dask_executor() as executor:
+        rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 3, executor=executor, progress=False)
     reference = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 3,
                           executor=concurrent.futures.ThreadPoolExecutor(1), progress=False)
     assert rows == reference

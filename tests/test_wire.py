@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from helpers import dask_executor
 from pitrepro.control import AICParameters
 from pitrepro.experiments import wire
 from pitrepro.experiments.wire import (CONDITIONS, WireScenario, demonstration, demonstration_policy,
@@ -242,22 +243,18 @@ def test_the_policy_seats_the_ring_while_the_operator_moves_the_rod():
     assert summary["thread_force_peak_N"] == forces.max() > 1.0
 
 
-
 def test_real_trials_give_the_same_table_on_the_process_pool_and_on_dask():
     """The sweep's own pool and dask's workers both compute on one BLAS thread (``one_thread_per_worker``; dask's
     nanny sets the thread variables to 1), so a real trial's numbers agree bit for bit between them: with the
     pool's workers on numpy's default of one BLAS thread per core they did not (a threaded matrix product rounds
     differently, and the policy's tables moved in their last bits)."""
-    distributed = pytest.importorskip("distributed")
     from pitrepro.experiments import sweep
 
     def timeless(rows):
         return [{k: v for k, v in row.items() if not k.startswith("real_time_factor")} for row in rows]
 
     pool = sweep.run_sweep(run_trial, ["policy_aic_moving"], [6.0], 2, max_workers=2, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
-            as cluster, distributed.Client(cluster) as client:
-        on_dask = sweep.run_sweep(run_trial, ["policy_aic_moving"], [6.0], 2, executor=client.get_executor(),
-                                  progress=False)
+    with dask_executor() as executor:
+        on_dask = sweep.run_sweep(run_trial, ["policy_aic_moving"], [6.0], 2, executor=executor, progress=False)
     assert all(row["success"] for row in pool)
     assert timeless(pool) == timeless(on_dask)

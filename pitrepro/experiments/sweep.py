@@ -68,8 +68,9 @@ def one_thread_per_worker() -> None:
     A pool already runs one worker per core. A worker's own BLAS or OpenMP threads then only compete with the other
     workers for the cores, and OpenBLAS's idle threads spin for a while after each multithreaded call (a large
     matrix product in a trial's set-up keeps one spinning into the trial's loop). The runtimes already loaded
-    are limited with ``threadpoolctl``; those loaded later read :data:`THREAD_VARIABLES`. A single-threaded
-    product computes each entry as the threaded one does, so the trials' numbers do not change.
+    are limited with ``threadpoolctl``; those loaded later read :data:`THREAD_VARIABLES`. A single-threaded BLAS
+    rounds some products differently from a multithreaded one, so every worker computing on one thread (as dask's
+    workers do too) is also what makes a trial's numbers the same on any executor and machine core count.
     """
     for name in THREAD_VARIABLES:
         os.environ[name] = "1"
