@@ -180,6 +180,11 @@ def rotate(q, v):
 def matrix_from_quaternion(q):
     """Rotation matrix of unit quaternions ``(w, x, y, z)``; shape ``(3, 3)`` or ``(N, 3, 3)``."""
     q = _as_quaternions(q)
+    if q.ndim == 1:  # one quaternion: the same products in Python floats (a few µs instead of tens)
+        w, x, y, z = q.tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     w, x, y, z = np.moveaxis(q, -1, 0)
     R = np.stack(
         [

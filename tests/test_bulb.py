@@ -141,6 +141,25 @@ def test_a_trial_finds_the_slots_inserts_and_locks(trial):
     assert speeds.max() <= trial.scenario.search_speed * (1 + 1e-9)
 
 
+def test_the_bulb_tasks_one_call_period_logs_the_same_bits_as_its_general_path(trial, monkeypatch):
+    """The episode runner calls the task's active AIC (search, then policy) in one compiled call with the weight
+    removal; with AICs of a subclass it takes the general path through ``BulbTask.torques``: the same trial (seed
+    1: search, detection, hand-over, insertion, lock) logs the same numbers either way."""
+
+    class General(AdaptiveImpedanceController):  # not exactly the AIC: the runner's general path
+        pass
+
+    monkeypatch.setattr(experiment, "AdaptiveImpedanceController", General)
+    general = experiment.run_bulb_trial(trial.scenario)
+    assert type(general.run) is type(trial.run) and general.summary()["success"]
+    assert trial.summary()["search_time_s"] == general.summary()["search_time_s"]
+    for name in ("t", "phase", "position", "quaternion", "desired", "wrench", "contact_force", "tau", "q",
+                 "stiffness", "saturated", "nu", "omega"):
+        np.testing.assert_array_equal(getattr(trial.run, name), getattr(general.run, name), err_msg=name)
+    for name, values in trial.run.measurements.items():
+        np.testing.assert_array_equal(values, general.run.measurements[name], err_msg=name)
+
+
 def test_pins_on_the_rim_are_not_detected_and_the_trial_ends_with_a_named_failure():
     """The bulb turned 12 deg in the gripper, no grasp uncertainty in the prior: the search never reaches the slots;
     resting on the rim is not a detection, and the trial ends at the search limit with its reason."""

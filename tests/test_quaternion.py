@@ -110,3 +110,15 @@ def test_scalar_kernels_match_the_vectorised_maps():
         assert np.allclose(Q.qmul(a, b), Q.multiply(a, b), atol=1e-14)
         assert np.allclose(Q.qrot(a, v), Q.rotate(a, v), atol=1e-13)
         assert np.allclose(Q.qmul(a, Q.qconj(a)), [1.0, 0.0, 0.0, 0.0], atol=1e-14)
+
+
+def test_matrix_of_one_quaternion_is_the_batchs_row_bit_for_bit():
+    """One quaternion takes a scalar path; it computes the same products as the batch, so the same bits."""
+    q = np.random.default_rng(11).normal(size=(500, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    batch = Q.matrix_from_quaternion(q)
+    single = np.array([Q.matrix_from_quaternion(row) for row in q])
+    assert single.shape == (500, 3, 3)
+    np.testing.assert_array_equal(single, batch)
+    with pytest.raises(ValueError, match="NaN"):
+        Q.matrix_from_quaternion(np.array([1.0, np.nan, 0.0, 0.0]))

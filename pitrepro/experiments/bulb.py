@@ -284,7 +284,7 @@ class BulbTask:
         self._origin = tuple(float(v) for v in space.reference_position)
         self._q_ref = tuple(float(v) for v in space.reference_quaternion)
         self._lateral_unit = float(space.lateral_unit)
-        self.last = None
+        self._segment_at, self._segment = None, None
         self._zero = np.zeros(3)
 
     # --- source
@@ -296,7 +296,10 @@ class BulbTask:
         j = t / SEARCH_DT
         i = int(j)
         a = min(max(j - i, 0.0), 1.0)
-        x0, x1 = self.path.at(i), self.path.at(i + 1)
+        if i != self._segment_at:  # the path's samples i and i + 1 (the same for SEARCH_DT / dt periods)
+            self._segment = self.path.at(i).tolist(), self.path.at(i + 1).tolist()
+            self._segment_at = i
+        x0, x1 = self._segment
         y, z, theta = ((1 - a) * x0[0] + a * x1[0], (1 - a) * x0[1] + a * x1[1], (1 - a) * x0[2] + a * x1[2])
         axial = min(-s.standoff + s.approach_speed * t, s.press_depth)
         (ax, ay, az), (bx, by, bz), (cx, cy, cz) = self._axes
@@ -365,11 +368,18 @@ class BulbTask:
         return self.axial > floor + s.drop_threshold
 
     # --- controller
+    @property
+    def active_controller(self) -> AdaptiveImpedanceController:
+        """The AIC of the current mode (what :meth:`torques` calls; the episode runner calls it directly)."""
+        return self.search_controller if self.mode == "search" else self.policy_controller
+
+    @property
+    def last(self):
+        """The active controller's log of its last period."""
+        return self.active_controller.last
+
     def torques(self, state, p_d, q_d, nu, omega):
-        controller = self.search_controller if self.mode == "search" else self.policy_controller
-        tau = controller.torques(state, p_d, q_d, nu, omega)
-        self.last = controller.last
-        return tau
+        return self.active_controller.torques(state, p_d, q_d, nu, omega)
 
 
 def _hand_over(outgoing: AdaptiveImpedanceController, incoming: AdaptiveImpedanceController) -> None:
@@ -525,9 +535,12 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
                                     translation_speed_cap=1e-3 * s.housing_speed_cap_deg)
             disturbance = HousingDrive(casing.housing, motion, robot.dt)
 
+        # a static housing does not move: its frame is the one read at the start
+        casing_frame_now = casing.frame if driven else (lambda: truth)
+
         def measure(w, t):
             position, quaternion = w.tool_pose()
-            state = lock_state(pose_matrix(position, quaternion), casing.frame(), geometry)
+            state = lock_state(pose_matrix(position, quaternion), casing_frame_now(), geometry)
             return {"depth": state.depth, "angle": state.angle, "lateral": state.lateral, "tilt_deg": state.tilt_deg,
                     "inserted": state.inserted, "locked": state.locked, "mode": task.mode == "policy",
                     "axial": task.axial, "axial_force": task.axial_force,

@@ -334,18 +334,21 @@ class _AICPeriod:
     def __init__(self, source, controller, weight):
         self.source, self.controller = source, controller
         self.weight = np.array(weight, dtype=float)
-        self._tau = slice(controller._record_size - controller.n, controller._record_size)  # in the record
 
     def __call__(self, state):
         """``(p_d, q_d, ν, ω, phase, done, wrench, τ, record)`` of one period (``record``: the controller's, None
         when the command went through ``controller.torques``); ``state.wrench`` becomes the weightless one."""
-        controller = self.controller
         p_d, q_d, nu, omega, phase, done = self.source(state)
+        return self._fused(state, self.controller, self.controller.torques, p_d, q_d, nu, omega, phase, done)
+
+    def _fused(self, state, controller, torques, p_d, q_d, nu, omega, phase, done):
+        """The period after the source: ``controller`` (an AIC) in one compiled call, or ``torques`` (the general
+        call) for a command that is not float64 arrays of the right shapes."""
         wrench = np.empty(6)
         if not (_is_vector(p_d, 3) and _is_vector(q_d, 4) and _is_vector(omega, 3)):
             _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
             state.wrench = wrench
-            return p_d, q_d, nu, omega, phase, done, wrench, controller.torques(state, p_d, q_d, nu, omega), None
+            return p_d, q_d, nu, omega, phase, done, wrench, torques(state, p_d, q_d, nu, omega), None
         nu = float(nu)
         controller._prepare(state)
         record = np.empty(controller._record_size)
@@ -357,7 +360,30 @@ class _AICPeriod:
         if not ok:
             controller._raise_not_finite(state, p_d, q_d, nu, omega)
         controller._finish(record)
-        return p_d, q_d, nu, omega, phase, done, wrench, record[self._tau], record
+        return p_d, q_d, nu, omega, phase, done, wrench, record[controller._record_size - controller.n:], record
+
+
+class _DelegatedAICPeriod(_AICPeriod):
+    """A controller that hands each period to one of its AICs: ``controller.active_controller``, read after the
+    source's call of the period (e.g. the bulb task switches from its search controller to its policy controller
+    when the source detects the initial pose), in one compiled call as :class:`_AICPeriod`. A period whose
+    active controller is not exactly an :class:`~pitrepro.control.AdaptiveImpedanceController` goes through
+    ``controller.torques``."""
+
+    def __init__(self, source, delegator, weight):
+        super().__init__(source, delegator.active_controller, weight)
+        self.delegator = delegator
+
+    def __call__(self, state):
+        p_d, q_d, nu, omega, phase, done = self.source(state)
+        delegator = self.delegator
+        controller = delegator.active_controller
+        if type(controller) is not AdaptiveImpedanceController:
+            wrench = np.empty(6)
+            _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
+            state.wrench = wrench
+            return p_d, q_d, nu, omega, phase, done, wrench, delegator.torques(state, p_d, q_d, nu, omega), None
+        return self._fused(state, controller, delegator.torques, p_d, q_d, nu, omega, phase, done)
 
 
 class _PolicyAICPeriod(_AICPeriod):
@@ -384,7 +410,7 @@ class _PolicyAICPeriod(_AICPeriod):
         if status:
             controller._raise_not_finite(state, p_d, q_d, nu, omega)
         controller._finish(record)
-        return p_d, q_d, nu, omega, s, done, wrench, record[self._tau], record
+        return p_d, q_d, nu, omega, s, done, wrench, record[controller._record_size - controller.n:], record
 
 
 @kernel
@@ -458,7 +484,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
         E.g. :class:`PolicySource`, :class:`ReplaySource`, :class:`LineSource`.
     controller : object with ``torques(state, p_d, q_d, nu, omega) -> tau``
         E.g. :class:`pitrepro.control.AdaptiveImpedanceController` (its ``last.stiffness`` and ``last.saturated``
-        are logged when present).
+        are logged when present). A controller that hands each period to one of several AICs may say which in an
+        ``active_controller`` attribute (read after the source's call of the period); the runner then calls that
+        AIC in one compiled call with the weight removal, as it does for an AIC itself.
     disturbance : object with ``apply(t)``, optional
         Called once per period before the step with the time at its end (e.g. :class:`RodDrive`).
     stop : callable ``stop(step: Step) -> str | None``, optional
@@ -498,10 +526,13 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     source.start(robot, state)
     # with the AIC, the weight removal and the controller are one compiled call per period, with the invariant
     # policy's executor too
+    # (or with the AIC a controller hands the period to, its active_controller)
     fused = None
     if type(controller) is AdaptiveImpedanceController:
         fused = (_PolicyAICPeriod if type(source) is PolicySource else _AICPeriod)(source, controller,
                                                                                     (gx, gy, gz, cx, cy, cz))
+    elif type(getattr(controller, "active_controller", None)) is AdaptiveImpedanceController:
+        fused = _DelegatedAICPeriod(source, controller, (gx, gy, gz, cx, cy, cz))
     get_contacts = p.getContactPoints
     new_array = np.empty
     clock = time.perf_counter
