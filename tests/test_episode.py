@@ -63,6 +63,33 @@ def test_an_episode_at_rest_logs_every_step_and_reads_no_contact(world):
     assert summary["ended"] == "enough" and summary["success"] is None and summary["contact_force_p99_N"] == 0.0
 
 
+def test_the_source_sees_the_sensor_without_the_tools_weight(world):
+    """The source reads the wrench the controller gets and the log keeps: the sensor minus the tool's weight
+    (1.96 N), on the one-call path and the general one alike (the bulb's detection reads it)."""
+
+    class Recording(LineSource):
+        def start(self, robot, state):
+            super().start(robot, state)
+            self.seen = []
+
+        def __call__(self, state):
+            self.seen.append(state.wrench.copy())
+            return super().__call__(state)
+
+    class General(AdaptiveImpedanceController):  # not exactly the AIC: the runner's general path
+        pass
+
+    weight = world.config.tool_mass * world.config.gravity
+    for controller_class in (AdaptiveImpedanceController, General):
+        world.reset(world.config.q0)
+        source = Recording(nu=0.01, travel=0.01, settle=1.0)
+        controller = controller_class(AICParameters(), world.robot.torque_limits, world.robot.dt)
+        run = run_episode(world, source, controller, t_max=0.2)
+        seen = np.array(source.seen)
+        np.testing.assert_array_equal(seen, run.wrench)
+        assert np.abs(seen[1:, :3].mean(axis=0)).max() < 0.1 * weight
+
+
 def test_a_line_source_moves_the_tcp_along_its_x_axis(world):
     world.reset(world.config.q0)
     start = world.robot.read()
@@ -248,7 +275,7 @@ def test_the_one_call_policy_period_raises_the_executors_and_the_controllers_err
 
 
 def test_the_one_call_controller_period_of_any_source_logs_the_same_bits(monkeypatch):
-    """Any source with the AIC: the weight removal and the controller are one compiled call; a subclass of the
+    """Any source with the AIC: the runner calls the controller's kernel directly; a subclass of the
     controller takes the general path. A replay with the AIC on a moving rod logs the same numbers either way."""
     from pitrepro.control import AdaptiveImpedanceController as AIC
     from pitrepro.experiments import wire

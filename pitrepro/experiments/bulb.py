@@ -28,8 +28,9 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode` (the same runner 
    error about the bulb axis, :attr:`BulbScenario.grasp_max_deg`) is what vision cannot see, so the search
    distribution is the moved vision prior with that grasp uncertainty added to its angle
    (:attr:`BulbScenario.grasp_std_deg`).
-   **Detection** (from position and force only, what the robot measures): while the wrist sensor reads an axial
-   contact force above :attr:`BulbScenario.contact_force` the robot tracks its axial position (a low-pass, the
+   **Detection** (from position and force only, what the robot measures): while the wrist sensor (without the
+   bulb's weight, as the episode runner hands it to the task) reads an axial contact force above
+   :attr:`BulbScenario.contact_force` the robot tracks its axial position (a low-pass, the
    pins resting on the rim); the initial pose is found when the bulb advances more than
    :attr:`BulbScenario.drop_threshold` beyond it: the pins dropped into the slots.  The resting position is
    never taken shallower than :attr:`BulbScenario.expected_rest` (the pins on the rim at the registered

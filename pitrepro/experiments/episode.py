@@ -9,10 +9,11 @@ Each period ``k`` (simulated time ``t`` before the step):
 
 1. ``disturbance.apply(t + dt)`` moves the environment through the dynamics (e.g. :class:`RodDrive`: an
    operator turning a rod about its clamp; the motion is the one at the end of the coming step);
-2. the robot is read; the command source turns the measured state into ``(p_d, q_d, ν, ω, phase, done)``
+2. the robot is read and the tool's weight is removed from the wrist sensor (a calibrated offset): the source,
+   the controller and the log see the wrench of the environment on the tool;
+3. the command source turns the measured state into ``(p_d, q_d, ν, ω, phase, done)``
    (:class:`PolicySource`: the invariant policy's executor, Sec. II-B; :class:`ReplaySource`: a replay of the
-   demonstrated world poses; :class:`LineSource`: a straight line);
-3. the tool's weight is removed from the wrist sensor (a calibrated offset) and the controller
+   demonstrated world poses; :class:`LineSource`: a straight line) and the controller
    (:class:`pitrepro.control.AdaptiveImpedanceController`, Sec. III) returns joint torques;
 4. the physics steps; the contact force of the environment bodies on the tool is summed from the contact points;
 5. every ``measure_every`` periods ``measure(world, t)`` logs what the scenario wants to know of the world (what
@@ -290,8 +291,9 @@ def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gra
     """One period of :class:`PolicySource` (the executor's step), :func:`_without_weight` and the controller's
     kernel in one compiled call: the same kernels on the same numbers as the three calls they replace.
 
-    ``command (10,)`` gets ``p_d, q_d, ω̂`` and ``wrench (6,)`` the sensor minus the weight ``weight = (g, c)``;
-    returns ``(status, ν, s, done)``: status 1 if the measured pose fails the executor's checks (nothing was
+    ``command (10,)`` gets ``p_d, q_d, ω̂`` and ``wrench (6,)`` the sensor minus the weight ``weight = (g, c)``
+    (here, not before the source as for other sources: the executor does not read the sensor, and one compiled
+    call costs less than two); returns ``(status, ν, s, done)``: status 1 if the measured pose fails the executor's checks (nothing was
     computed), 2 if the controller's kernel found a non-finite number, else 0.
     """
     # the executor's input checks (PolicyExecutor.step): a finite position, a finite unit quaternion, normalised
@@ -310,26 +312,16 @@ def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gra
     return (0 if ok else 2), nu, s, done
 
 
-@kernel
-def _aic_kernel(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, sensor, weight,
-                wrench, p_d, q_d, nu, omega, k_n, a_inv, work, step, max_step, have_prev, record):
-    """:func:`_without_weight` and the controller's kernel in one compiled call, for any source's command
-    (``p_d (3,)``, ``q_d (4,)``, ``ω (3,)`` float64 arrays); returns False if the kernel found a non-finite
-    number."""
-    _without_weight(quaternion, sensor, weight[0], weight[1], weight[2], weight[3], weight[4], weight[5], wrench)
-    return _torque_step(jacobian, q, dq, gravity, position, quaternion, linear_velocity, angular_velocity, wrench,
-                        p_d, q_d, nu, omega, False, k_n, a_inv, work, step, max_step, have_prev, record)
-
-
 def _is_vector(value, n) -> bool:
     """``value`` is already a float64 array of shape ``(n,)`` (what the kernels index without checks)."""
     return type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
 
 
 class _AICPeriod:
-    """Any source, then the weight removal and :class:`~pitrepro.control.AdaptiveImpedanceController` in one
-    compiled call (:func:`_aic_kernel`): the same numbers as the separate calls. A command that is not float64
-    arrays of the right shapes goes through ``controller.torques`` (which converts it or says what is wrong)."""
+    """The weight removal, any source, then :class:`~pitrepro.control.AdaptiveImpedanceController`'s kernel
+    called directly (:func:`pitrepro.control._torque_step`): the same numbers as ``controller.torques``. A
+    command that is not float64 arrays of the right shapes goes through ``controller.torques`` (which converts
+    it or says what is wrong)."""
 
     def __init__(self, source, controller, weight):
         self.source, self.controller = source, controller
@@ -338,25 +330,30 @@ class _AICPeriod:
     def __call__(self, state):
         """``(p_d, q_d, ν, ω, phase, done, wrench, τ, record)`` of one period (``record``: the controller's, None
         when the command went through ``controller.torques``); ``state.wrench`` becomes the weightless one."""
+        wrench = self._weightless(state)
         p_d, q_d, nu, omega, phase, done = self.source(state)
-        return self._fused(state, self.controller, self.controller.torques, p_d, q_d, nu, omega, phase, done)
+        return self._fused(state, self.controller, self.controller.torques, wrench, p_d, q_d, nu, omega, phase,
+                           done)
 
-    def _fused(self, state, controller, torques, p_d, q_d, nu, omega, phase, done):
-        """The period after the source: ``controller`` (an AIC) in one compiled call, or ``torques`` (the general
-        call) for a command that is not float64 arrays of the right shapes."""
+    def _weightless(self, state):
+        """``state.wrench`` replaced by the sensor minus the tool's weight (returned)."""
         wrench = np.empty(6)
+        _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
+        state.wrench = wrench
+        return wrench
+
+    def _fused(self, state, controller, torques, wrench, p_d, q_d, nu, omega, phase, done):
+        """The period after the source: ``controller``'s (an AIC's) kernel, or ``torques`` (the general call) for a
+        command that is not float64 arrays of the right shapes."""
         if not (_is_vector(p_d, 3) and _is_vector(q_d, 4) and _is_vector(omega, 3)):
-            _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
-            state.wrench = wrench
             return p_d, q_d, nu, omega, phase, done, wrench, torques(state, p_d, q_d, nu, omega), None
         nu = float(nu)
         controller._prepare(state)
         record = np.empty(controller._record_size)
-        ok = _aic_kernel(state.jacobian, state.q, state.dq, state.gravity, state.position, state.quaternion,
-                         state.linear_velocity, state.angular_velocity, state.wrench, self.weight, wrench, p_d, q_d,
-                         nu, omega, controller._k_n, controller._a_inv, controller._work, controller._k,
-                         controller._max_step, controller._have_prev, record)
-        state.wrench = wrench
+        ok = _torque_step(state.jacobian, state.q, state.dq, state.gravity, state.position, state.quaternion,
+                          state.linear_velocity, state.angular_velocity, wrench, p_d, q_d, nu, omega, False,
+                          controller._k_n, controller._a_inv, controller._work, controller._k, controller._max_step,
+                          controller._have_prev, record)
         if not ok:
             controller._raise_not_finite(state, p_d, q_d, nu, omega)
         controller._finish(record)
@@ -375,15 +372,13 @@ class _DelegatedAICPeriod(_AICPeriod):
         self.delegator = delegator
 
     def __call__(self, state):
+        wrench = self._weightless(state)
         p_d, q_d, nu, omega, phase, done = self.source(state)
         delegator = self.delegator
         controller = delegator.active_controller
         if type(controller) is not AdaptiveImpedanceController:
-            wrench = np.empty(6)
-            _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
-            state.wrench = wrench
             return p_d, q_d, nu, omega, phase, done, wrench, delegator.torques(state, p_d, q_d, nu, omega), None
-        return self._fused(state, controller, delegator.torques, p_d, q_d, nu, omega, phase, done)
+        return self._fused(state, controller, delegator.torques, wrench, p_d, q_d, nu, omega, phase, done)
 
 
 class _PolicyAICPeriod(_AICPeriod):
@@ -486,7 +481,7 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
         E.g. :class:`pitrepro.control.AdaptiveImpedanceController` (its ``last.stiffness`` and ``last.saturated``
         are logged when present). A controller that hands each period to one of several AICs may say which in an
         ``active_controller`` attribute (read after the source's call of the period); the runner then calls that
-        AIC in one compiled call with the weight removal, as it does for an AIC itself.
+        AIC's kernel directly, as it does for an AIC itself.
     disturbance : object with ``apply(t)``, optional
         Called once per period before the step with the time at its end (e.g. :class:`RodDrive`).
     stop : callable ``stop(step: Step) -> str | None``, optional
@@ -524,9 +519,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     # to lists would keep them all alive, scattered over the heap, and stacking them at the end costs as much
     log = np.empty((n_max, 30 + 2 * n_joints))
     source.start(robot, state)
-    # with the AIC, the weight removal and the controller are one compiled call per period, with the invariant
-    # policy's executor too
-    # (or with the AIC a controller hands the period to, its active_controller)
+    # with the AIC (or the AIC a controller hands the period to, its active_controller) its kernel is called
+    # directly; with the invariant policy's executor too, the executor, the weight removal and the controller are
+    # one compiled call per period
     fused = None
     if type(controller) is AdaptiveImpedanceController:
         fused = (_PolicyAICPeriod if type(source) is PolicySource else _AICPeriod)(source, controller,
@@ -553,11 +548,11 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
                 p_d, q_d, nu, omega, phase, done, wrench, tau, record = fused(state)
             else:
                 record = None
-                p_d, q_d, nu, omega, phase, done = source(state)
-                # the wrist sensor without the tool's weight (a calibrated offset)
+                # the wrist sensor without the tool's weight (a calibrated offset), as the source sees it
                 wrench = new_array(6)
                 _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz, wrench)
                 state.wrench = wrench
+                p_d, q_d, nu, omega, phase, done = source(state)
                 tau = controller.torques(state, p_d, q_d, nu, omega)
             robot.command(tau)
             if on_frame is not None and k % frame_every == 0:
