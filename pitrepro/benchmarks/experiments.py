@@ -9,6 +9,10 @@ Figures (``python -m pitrepro bench experiments``):
 - ``wire_rtf_median``: the control period over the median wall time of one period (the real-time factor without
   the preemptions of a shared machine), median over the runs;
 - ``wire_step_us``: the median wall time of one period, µs;
+- ``wire_physics_step_us``: the median wall time of one physics step (``pybullet.stepSimulation``) in those runs
+  (:func:`pitrepro.benchmarks.timed_physics_steps`), and ``wire_physics_bound_rtf`` the simulated time over the
+  runs' summed physics steps (median over the runs): the real-time factor if the loop around the step cost
+  nothing;
 - ``sim_contact_step_us``: in the same process, between the runs, the bare simulator on the same rod (``read +
   command + step`` of :mod:`pitrepro.benchmarks.sim`'s contact scene), µs per step; ``loop_over_sim`` is the
   ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
@@ -25,12 +29,15 @@ timed, as an import would not be.
 
 The bulb experiment (:func:`bulb_figures`, from :mod:`pitrepro.benchmarks.bulb`'s whole trials):
 ``bulb_rtf`` (simulated time / wall time of a whole trial: world, capture, registration, search, insertion),
-``bulb_rtf_cpu`` (the same with the process CPU time, one core), ``bulb_loop_rtf_median`` (per control period)
-and ``registration_s`` (median wall time of the registration).
+``bulb_rtf_cpu`` (the same with the process CPU time, one core), ``bulb_loop_rtf_median`` (per control period),
+``registration_s`` (median wall time of the registration), ``bulb_physics_step_us`` and ``bulb_physics_bound_rtf``
+(the physics step's median time, and the real-time factor if only the physics steps and the registration cost
+time).
 """
 
 import numpy as np
 
+from pitrepro.benchmarks import timed_physics_steps
 from pitrepro.config import pick
 
 N_RUNS = 3
@@ -72,12 +79,16 @@ def _run() -> dict[str, float]:
     warm_up = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, 0, settings)
     warm_up.t_max = 0.05
     wire.run_policy_on_rod(policy, warm_up, seed=0)
-    rtf, rtf_median, step_us, sim_us = [], [], [], []
+    rtf, rtf_median, step_us, sim_us, physics_us, bound = [], [], [], [], [], []
     for seed in range(N_RUNS):
         scenario = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, seed, settings)
         if t_limit is not None:
             scenario.t_max = t_limit
-        run = wire.run_policy_on_rod(policy, scenario, seed=seed)
+        steps = []
+        with timed_physics_steps(steps):
+            run = wire.run_policy_on_rod(policy, scenario, seed=seed)
+        physics_us.append(float(np.median(steps)) * 1e6)
+        bound.append(float(run.t[-1]) / sum(steps))
         rtf.append(run.real_time_factor)
         rtf_median.append(run.real_time_factor_median)
         step_us.append(float(np.median(run.step_wall)) * 1e6)
@@ -88,6 +99,8 @@ def _run() -> dict[str, float]:
         "wire_rtf_max": float(np.max(rtf)),
         "wire_rtf_median": float(np.median(rtf_median)),
         "wire_step_us": float(np.median(step_us)),
+        "wire_physics_step_us": float(np.median(physics_us)),
+        "wire_physics_bound_rtf": float(np.median(bound)),
         "sim_contact_step_us": float(np.median(sim_us)),
         "loop_over_sim": float(np.median(step_us) / np.median(sim_us)),
         **bulb_figures(),
@@ -100,7 +113,8 @@ def bulb_figures() -> dict[str, float]:
 
     figures = bulb.run()
     names = {"rtf": "bulb_rtf", "rtf_cpu": "bulb_rtf_cpu", "loop_rtf_median": "bulb_loop_rtf_median",
-             "registration_s": "registration_s"}
+             "registration_s": "registration_s", "physics_step_us": "bulb_physics_step_us",
+             "physics_bound_rtf": "bulb_physics_bound_rtf"}
     missing = [old for old in names if old not in figures]
     if missing:
         raise RuntimeError(f"the bulb benchmark produced no {', '.join(missing)} (no trial ran to the end?): "
