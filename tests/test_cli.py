@@ -313,3 +313,19 @@ def test_fuzz_bad_arguments_exit_2_with_one_error_line(extra):
             argv = ["fit", str(path), "-o"]
         status, _, err = _in_process(argv)
         _assert_one_error_line(status, err)
+
+
+def test_the_benchmarks_one_thread_context_limits_scipys_blas_too():
+    """The benchmarks' one-thread context loads scipy's OpenBLAS before limiting: entered before scipy is imported
+    (as ``python -m pitrepro bench`` does), numpy's and scipy's BLAS both run one thread inside it."""
+    code = ("import json, sys\nfrom pitrepro.benchmarks import one_numerical_thread\n"
+            "before = 'scipy' in sys.modules\nfrom threadpoolctl import threadpool_info\n"
+            "with one_numerical_thread() as n:\n"
+            "    import scipy.linalg\n"
+            "    print(json.dumps([before, n, [i['num_threads'] for i in threadpool_info()]]))\n")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stderr
+    scipy_loaded_before, largest, threads = json.loads(result.stdout)
+    assert not scipy_loaded_before
+    assert largest == 1 and len(threads) >= 2 and set(threads) == {1}  # numpy's and scipy's OpenBLAS

@@ -5,6 +5,22 @@ import time
 
 
 @contextlib.contextmanager
+def one_numerical_thread():
+    """numpy's and scipy's BLAS (and any other runtime ``threadpoolctl`` finds) limited to one thread while inside,
+    as in a sweep's workers (:func:`pitrepro.experiments.sweep.one_thread_per_worker`); yields the largest thread
+    count of those runtimes (1).
+
+    ``threadpoolctl`` limits the runtimes loaded when it is entered, so scipy's own OpenBLAS is loaded first (a
+    benchmark imports scipy later, in its run).
+    """
+    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS)
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    with threadpool_limits(limits=1):
+        yield max((info["num_threads"] for info in threadpool_info()), default=1)
+
+
+@contextlib.contextmanager
 def timed_physics_steps(times: list):
     """While inside, every ``pybullet.stepSimulation`` call (through the module attribute, as
     :mod:`pitrepro.sim.world` makes it) appends its wall time (s) to ``times``; the function is restored after.

@@ -18,9 +18,10 @@ Figures (``python -m pitrepro bench experiments``):
   ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
   times themselves).
 
-All of it runs with numpy's and scipy's BLAS and OpenMP limited to one thread (``threadpoolctl``), as in a
-sweep's workers (:func:`pitrepro.experiments.sweep.one_thread_per_worker`): "one core" is then all the process
-uses, and an idle BLAS thread spinning after a set-up's matrix product takes no second core.
+All of it runs with numpy's and scipy's BLAS limited to one thread (:func:`pitrepro.benchmarks.one_numerical_thread`),
+as in a sweep's workers (:func:`pitrepro.experiments.sweep.one_thread_per_worker`): "one core" is then all the
+process uses, and an idle BLAS thread spinning after a set-up's matrix product takes no second core;
+``numerical_threads`` is the largest thread count of those runtimes during the run (1).
 
 An untimed 50 ms run comes first, so that loading (or compiling) the loop's kernels (:mod:`pitrepro._jit`) is not
 timed, as an import would not be.
@@ -37,7 +38,7 @@ time).
 
 import numpy as np
 
-from pitrepro.benchmarks import timed_physics_steps
+from pitrepro.benchmarks import one_numerical_thread, timed_physics_steps
 from pitrepro.config import pick
 
 N_RUNS = 3
@@ -63,10 +64,8 @@ def _bare_sim_step_us(n_steps: int) -> float:
 
 
 def run() -> dict[str, float]:
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):
-        return _run()
+    with one_numerical_thread() as threads:
+        return {**_run(), "numerical_threads": float(threads)}
 
 
 def _run() -> dict[str, float]:
