@@ -329,3 +329,25 @@ def test_the_benchmarks_one_thread_context_limits_scipys_blas_too():
     scipy_loaded_before, largest, threads = json.loads(result.stdout)
     assert not scipy_loaded_before
     assert largest == 1 and len(threads) >= 2 and set(threads) == {1}  # numpy's and scipy's OpenBLAS
+
+
+def test_timed_physics_steps_times_each_step_and_restores_pybullet():
+    """The benchmarks' step timer records one wall time per physics step of a world and puts PyBullet's own
+    function back afterwards, also when the timed code raises."""
+    import pybullet
+
+    from pitrepro.benchmarks import timed_physics_steps
+    from pitrepro.sim.world import World, WorldConfig
+
+    original = pybullet.stepSimulation
+    with World(WorldConfig(tool="ring", arm_collisions=False, visual_shapes=False)) as world:
+        with timed_physics_steps([]) as times:
+            for _ in range(25):
+                world.step()
+        assert len(times) == 25 and all(0.0 < t < 1.0 for t in times)
+        assert pybullet.stepSimulation is original
+        with pytest.raises(RuntimeError, match="inside"):
+            with timed_physics_steps([]):
+                raise RuntimeError("inside")
+        assert pybullet.stepSimulation is original
+        world.step()  # PyBullet's own again
