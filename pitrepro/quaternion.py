@@ -180,7 +180,7 @@ def rotate(q, v):
 def matrix_from_quaternion(q):
     """Rotation matrix of unit quaternions ``(w, x, y, z)``; shape ``(3, 3)`` or ``(N, 3, 3)``."""
     q = _as_quaternions(q)
-    if q.ndim == 1:  # one quaternion: the same products in Python floats (a few µs instead of tens)
+    if q.ndim == 1:  # one quaternion: the same products in Python floats, without numpy's per-call cost
         w, x, y, z = q.tolist()
         return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                          [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],

@@ -142,21 +142,39 @@ def test_a_trial_finds_the_slots_inserts_and_locks(trial):
 
 
 def test_the_bulb_tasks_one_call_period_logs_the_same_bits_as_its_general_path(trial, monkeypatch):
-    """The episode runner calls the task's active AIC (search, then policy) in one compiled call with the weight
+    """The episode runner calls the task's active AIC (search, then policy) by its kernel directly, after the weight
     removal; with AICs of a subclass it takes the general path through ``BulbTask.torques``: the same trial (seed
     1: search, detection, hand-over, insertion, lock) logs the same numbers either way."""
+    from pitrepro.experiments import episode
+
+    seen = []  # the controllers the one-call path ran, period by period
+    fused = episode._DelegatedAICPeriod._fused
+
+    def spy(self, state, controller, *args):
+        seen.append(controller)
+        return fused(self, state, controller, *args)
+
+    monkeypatch.setattr(episode._DelegatedAICPeriod, "_fused", spy)
+    tasks = []
+    one_call = experiment.run_bulb_trial(trial.scenario, task_hook=tasks.append)
+    task = tasks[0]
+    assert len(seen) == len(one_call.run.t)
+    found = int(round(task.found_at / one_call.run.t[0])) if task.found_at else None
+    assert found and all(c is task.search_controller for c in seen[:found - 1])
+    assert all(c is task.policy_controller for c in seen[found:])
 
     class General(AdaptiveImpedanceController):  # not exactly the AIC: the runner's general path
         pass
 
     monkeypatch.setattr(experiment, "AdaptiveImpedanceController", General)
+    seen.clear()
     general = experiment.run_bulb_trial(trial.scenario)
-    assert type(general.run) is type(trial.run) and general.summary()["success"]
-    assert trial.summary()["search_time_s"] == general.summary()["search_time_s"]
+    assert not seen and general.summary()["success"]
+    assert one_call.summary()["search_time_s"] == general.summary()["search_time_s"]
     for name in ("t", "phase", "position", "quaternion", "desired", "wrench", "contact_force", "tau", "q",
                  "stiffness", "saturated", "nu", "omega"):
-        np.testing.assert_array_equal(getattr(trial.run, name), getattr(general.run, name), err_msg=name)
-    for name, values in trial.run.measurements.items():
+        np.testing.assert_array_equal(getattr(one_call.run, name), getattr(general.run, name), err_msg=name)
+    for name, values in one_call.run.measurements.items():
         np.testing.assert_array_equal(values, general.run.measurements[name], err_msg=name)
 
 

@@ -1,5 +1,7 @@
 """The episode runner: sources, the sensor's tool-weight removal, stop rules, the logged Run."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -219,6 +221,28 @@ def test_the_weight_removal_kernel_is_its_python():
     _without_weight(np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, -2.0, 0.0, 0.0, 0.0]),
                     0.0, 0.0, -2.0, 0.0, 0.0, 0.0, out)
     np.testing.assert_array_equal(out, np.zeros(6))
+
+
+def test_the_weight_removal_names_a_sensor_reading_of_the_wrong_shape(world):
+    """The compiled weight removal indexes the quaternion and the wrench without checks: a state whose reading has
+    the wrong shape is named before it runs; lists are converted (the same numbers as arrays)."""
+    from pitrepro.experiments.episode import _tool_weight, _weightless
+
+    gravity, centre = _tool_weight(world)
+    weight = (*gravity, *centre)
+    world.reset(world.config.q0)
+    world.step()
+    state = world.robot.read()  # the cached reading: each case below works on a copy
+    reference = _weightless(copy.copy(state), weight)
+    assert np.abs(reference - state.wrench).max() > 0.5  # the tool's weight (1.96 N) was removed
+    for name, value in (("wrench", state.wrench[:5]), ("quaternion", np.zeros(3))):
+        bad = copy.copy(state)
+        setattr(bad, name, value)
+        with pytest.raises(ValueError, match=f"state.{name} must have shape"):
+            _weightless(bad, weight)
+    listed = copy.copy(state)
+    listed.wrench, listed.quaternion = state.wrench.tolist(), state.quaternion.tolist()
+    np.testing.assert_array_equal(_weightless(listed, weight), reference)
 
 
 def test_the_one_call_policy_period_logs_the_same_bits_as_the_three_calls(monkeypatch):

@@ -12,7 +12,8 @@ static housing), after the teaching (cached, not timed) and an untimed trial of 
 - ``physics_step_us``: median wall time of one physics step (``pybullet.stepSimulation``, timed by
   :func:`pitrepro.benchmarks.timed_physics_steps`) over the trials' steps; ``physics_bound_rtf``: simulated time
   / (wall time of the trial's physics steps + its registration), median over the trials: the real-time factor a
-  trial would reach if everything else (the loop's Python and kernels, the world, the capture) cost nothing;
+  trial would reach if everything else (the loop's Python and kernels, the world, the capture) cost nothing
+  (timed in the same trials as ``rtf``, which then includes the timer's small cost);
 - ``success_rate`` of those trials.
 """
 

@@ -12,7 +12,7 @@ Figures (``python -m pitrepro bench experiments``):
 - ``wire_physics_step_us``: the median wall time of one physics step (``pybullet.stepSimulation``) in those runs
   (:func:`pitrepro.benchmarks.timed_physics_steps`), and ``wire_physics_bound_rtf`` the simulated time over the
   runs' summed physics steps (median over the runs): the real-time factor if the loop around the step cost
-  nothing;
+  nothing. The steps are timed in the same runs as ``wire_rtf``, which then includes the timer's small cost;
 - ``sim_contact_step_us``: in the same process, between the runs, the bare simulator on the same rod (``read +
   command + step`` of :mod:`pitrepro.benchmarks.sim`'s contact scene), µs per step; ``loop_over_sim`` is the
   ratio of the two (what the loop around the simulator costs, less sensitive to a loaded machine than the wall
@@ -21,7 +21,7 @@ Figures (``python -m pitrepro bench experiments``):
 All of it runs with numpy's and scipy's BLAS limited to one thread (:func:`pitrepro.benchmarks.one_numerical_thread`),
 as in a sweep's workers (:func:`pitrepro.experiments.sweep.one_thread_per_worker`): "one core" is then all the
 process uses, and an idle BLAS thread spinning after a set-up's matrix product takes no second core;
-``numerical_threads`` is the largest thread count of those runtimes during the run (1).
+``numerical_threads`` is the largest thread count of the runtimes loaded at the end of the run (1).
 
 An untimed 50 ms run comes first, so that loading (or compiling) the loop's kernels (:mod:`pitrepro._jit`) is not
 timed, as an import would not be.
@@ -38,7 +38,7 @@ time).
 
 import numpy as np
 
-from pitrepro.benchmarks import one_numerical_thread, timed_physics_steps
+from pitrepro.benchmarks import numerical_threads, one_numerical_thread, timed_physics_steps
 from pitrepro.config import pick
 
 N_RUNS = 3
@@ -64,8 +64,9 @@ def _bare_sim_step_us(n_steps: int) -> float:
 
 
 def run() -> dict[str, float]:
-    with one_numerical_thread() as threads:
-        return {**_run(), "numerical_threads": float(threads)}
+    with one_numerical_thread():
+        figures = _run()
+        return {**figures, "numerical_threads": float(numerical_threads())}
 
 
 def _run() -> dict[str, float]:

@@ -317,6 +317,19 @@ def _is_vector(value, n) -> bool:
     return type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
 
 
+def _weightless(state, weight) -> np.ndarray:
+    """``state.wrench`` replaced by the sensor minus the tool's weight ``weight = (g, c)`` (six floats,
+    :func:`_tool_weight`), and returned; a quaternion or wrench of the wrong shape is named (the kernel reads them
+    without checks)."""
+    q, sensor = state.quaternion, state.wrench
+    if not (_is_vector(q, 4) and _is_vector(sensor, 6)):
+        q, sensor = _logged_vector(q, 4, "state.quaternion"), _logged_vector(sensor, 6, "state.wrench")
+    wrench = np.empty(6)
+    _without_weight(q, sensor, *weight, wrench)
+    state.wrench = wrench
+    return wrench
+
+
 class _AICPeriod:
     """The weight removal, any source, then :class:`~pitrepro.control.AdaptiveImpedanceController`'s kernel
     called directly (:func:`pitrepro.control._torque_step`): the same numbers as ``controller.torques``. A
@@ -325,22 +338,15 @@ class _AICPeriod:
 
     def __init__(self, source, controller, weight):
         self.source, self.controller = source, controller
-        self.weight = np.array(weight, dtype=float)
+        self.weight = tuple(float(v) for v in weight)  # (g, c) of _tool_weight
 
     def __call__(self, state):
         """``(p_d, q_d, ν, ω, phase, done, wrench, τ, record)`` of one period (``record``: the controller's, None
         when the command went through ``controller.torques``); ``state.wrench`` becomes the weightless one."""
-        wrench = self._weightless(state)
+        wrench = _weightless(state, self.weight)
         p_d, q_d, nu, omega, phase, done = self.source(state)
         return self._fused(state, self.controller, self.controller.torques, wrench, p_d, q_d, nu, omega, phase,
                            done)
-
-    def _weightless(self, state):
-        """``state.wrench`` replaced by the sensor minus the tool's weight (returned)."""
-        wrench = np.empty(6)
-        _without_weight(state.quaternion, state.wrench, *self.weight.tolist(), wrench)
-        state.wrench = wrench
-        return wrench
 
     def _fused(self, state, controller, torques, wrench, p_d, q_d, nu, omega, phase, done):
         """The period after the source: ``controller``'s (an AIC's) kernel, or ``torques`` (the general call) for a
@@ -363,16 +369,17 @@ class _AICPeriod:
 class _DelegatedAICPeriod(_AICPeriod):
     """A controller that hands each period to one of its AICs: ``controller.active_controller``, read after the
     source's call of the period (e.g. the bulb task switches from its search controller to its policy controller
-    when the source detects the initial pose), in one compiled call as :class:`_AICPeriod`. A period whose
-    active controller is not exactly an :class:`~pitrepro.control.AdaptiveImpedanceController` goes through
-    ``controller.torques``."""
+    when the source detects the initial pose), whose kernel is called directly as in :class:`_AICPeriod`; the
+    delegating controller's own ``torques`` is then not called. A period whose active controller is not exactly
+    an :class:`~pitrepro.control.AdaptiveImpedanceController` goes through the delegator's ``torques``."""
 
     def __init__(self, source, delegator, weight):
-        super().__init__(source, delegator.active_controller, weight)
+        super().__init__(source, None, weight)  # the controller is the delegator's choice of each period
         self.delegator = delegator
 
     def __call__(self, state):
-        wrench = self._weightless(state)
+        """As :meth:`_AICPeriod.__call__`, with the delegator's active controller of the period."""
+        wrench = _weightless(state, self.weight)
         p_d, q_d, nu, omega, phase, done = self.source(state)
         delegator = self.delegator
         controller = delegator.active_controller
@@ -387,6 +394,10 @@ class _PolicyAICPeriod(_AICPeriod):
     the controller are exactly these classes (the same numbers as calling them one by one, which is what it falls
     back to for the error messages of bad input)."""
 
+    def __init__(self, source, controller, weight):
+        super().__init__(source, controller, weight)
+        self._weight_array = np.array(self.weight)  # the kernel's argument
+
     def __call__(self, state):
         """``(p_d, q_d, ν, ω, s, done, wrench, τ, record)`` of one period (``τ`` a view of the controller's
         ``record``); ``state.wrench`` becomes the weightless one."""
@@ -396,7 +407,7 @@ class _PolicyAICPeriod(_AICPeriod):
         status, nu, s, done = _policy_aic_kernel(
             executor._table, executor._cfg, executor._state, command, state.jacobian, state.q, state.dq,
             state.gravity, state.position, state.quaternion, state.linear_velocity, state.angular_velocity,
-            state.wrench, self.weight, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
+            state.wrench, self._weight_array, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
             controller._max_step, controller._have_prev, record)
         state.wrench = wrench
         p_d, q_d, omega = command[0:3], command[3:7], command[7:10]
@@ -480,8 +491,9 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     controller : object with ``torques(state, p_d, q_d, nu, omega) -> tau``
         E.g. :class:`pitrepro.control.AdaptiveImpedanceController` (its ``last.stiffness`` and ``last.saturated``
         are logged when present). A controller that hands each period to one of several AICs may say which in an
-        ``active_controller`` attribute (read after the source's call of the period); the runner then calls that
-        AIC's kernel directly, as it does for an AIC itself.
+        ``active_controller`` attribute (read after the source's call of the period): when it is exactly an AIC
+        at the start, the runner calls the active AIC's kernel directly each period, as it does for an AIC
+        itself, and the controller's own ``torques`` only for a period whose active controller is not an AIC.
     disturbance : object with ``apply(t)``, optional
         Called once per period before the step with the time at its end (e.g. :class:`RodDrive`).
     stop : callable ``stop(step: Step) -> str | None``, optional
@@ -510,7 +522,7 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     bodies = list(world.environment if contact_bodies is None else contact_bodies)
     body_ids = [i for body in bodies for i in body.ids]
     client, robot_id, tool_link = world.client, world.robot_id, world.tool_link
-    (gx, gy, gz), (cx, cy, cz) = _tool_weight(world)
+    gravity, centre = _tool_weight(world)
     measured, frames, log_wall = [], [], []
     done_at, ended = None, "t_max"
     state = robot.read()
@@ -522,14 +534,13 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
     # with the AIC (or the AIC a controller hands the period to, its active_controller) its kernel is called
     # directly; with the invariant policy's executor too, the executor, the weight removal and the controller are
     # one compiled call per period
+    weight = (*gravity, *centre)
     fused = None
     if type(controller) is AdaptiveImpedanceController:
-        fused = (_PolicyAICPeriod if type(source) is PolicySource else _AICPeriod)(source, controller,
-                                                                                    (gx, gy, gz, cx, cy, cz))
+        fused = (_PolicyAICPeriod if type(source) is PolicySource else _AICPeriod)(source, controller, weight)
     elif type(getattr(controller, "active_controller", None)) is AdaptiveImpedanceController:
-        fused = _DelegatedAICPeriod(source, controller, (gx, gy, gz, cx, cy, cz))
+        fused = _DelegatedAICPeriod(source, controller, weight)
     get_contacts = p.getContactPoints
-    new_array = np.empty
     clock = time.perf_counter
     started = clock()
     # the cyclic garbage collector waits until the loop ends (as in a real-time loop): a full collection of every
@@ -549,9 +560,7 @@ def run_episode(world, source, controller, disturbance=None, stop: Callable | No
             else:
                 record = None
                 # the wrist sensor without the tool's weight (a calibrated offset), as the source sees it
-                wrench = new_array(6)
-                _without_weight(state.quaternion, state.wrench, gx, gy, gz, cx, cy, cz, wrench)
-                state.wrench = wrench
+                wrench = _weightless(state, weight)
                 p_d, q_d, nu, omega, phase, done = source(state)
                 tau = controller.torques(state, p_d, q_d, nu, omega)
             robot.command(tau)
