@@ -9,7 +9,7 @@ import pytest
 
 
 def test_the_one_thread_context_limits_scipys_blas_too():
-    """The benchmarks' one-thread context loads scipy's OpenBLAS before limiting: entered before scipy is imported
+    """The benchmarks' one-thread context also reaches a BLAS loaded inside it: entered before scipy is imported
     (as ``python -m pitrepro bench`` does), every BLAS runtime of numpy and scipy runs one thread inside it, and
     the thread variables it sets for later runtimes are restored after."""
     code = ("import json, os, sys\nfrom pitrepro.benchmarks import numerical_threads, one_numerical_thread\n"
@@ -38,13 +38,13 @@ def test_timed_physics_steps_times_each_step_and_restores_pybullet():
 
     original = pybullet.stepSimulation
     with World(WorldConfig(tool="ring", arm_collisions=False, visual_shapes=False)) as world:
-        with timed_physics_steps([]) as times:
+        with timed_physics_steps() as times:
             for _ in range(25):
                 world.step()
         assert len(times) == 25 and all(0.0 < t < 1.0 for t in times)
         assert pybullet.stepSimulation is original
         with pytest.raises(RuntimeError, match="inside"):
-            with timed_physics_steps([]):
+            with timed_physics_steps():
                 raise RuntimeError("inside")
         assert pybullet.stepSimulation is original
         world.step()  # PyBullet's own again

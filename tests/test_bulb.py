@@ -148,13 +148,14 @@ def test_the_bulb_tasks_one_call_period_logs_the_same_bits_as_its_general_path(t
     from pitrepro.experiments import episode
 
     seen = []  # the controllers the one-call path ran, period by period
-    fused = episode._DelegatedAICPeriod._fused
+    chosen = episode._DelegatedAICPeriod._controller
 
-    def spy(self, state, controller, *args):
+    def spy(self):
+        controller, torques = chosen(self)
         seen.append(controller)
-        return fused(self, state, controller, *args)
+        return controller, torques
 
-    monkeypatch.setattr(episode._DelegatedAICPeriod, "_fused", spy)
+    monkeypatch.setattr(episode._DelegatedAICPeriod, "_controller", spy)
     tasks = []
     one_call = experiment.run_bulb_trial(trial.scenario, task_hook=tasks.append)
     task = tasks[0]

@@ -313,4 +313,3 @@ def test_fuzz_bad_arguments_exit_2_with_one_error_line(extra):
             argv = ["fit", str(path), "-o"]
         status, _, err = _in_process(argv)
         _assert_one_error_line(status, err)
-

@@ -37,8 +37,7 @@ def run() -> dict[str, float]:
     rtf, rtf_cpu, loop, registration, success, step_us, bound = [], [], [], [], [], [], []
     for seed in range(pick(3, 1)):
         plate = PlatePose.random(np.random.default_rng([seed, 5]))
-        steps = []
-        with timed_physics_steps(steps):
+        with timed_physics_steps() as steps:
             wall, cpu = time.perf_counter(), time.process_time()
             result = experiment.run_bulb_trial(experiment.BulbScenario(plate=plate, seed=seed))
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu

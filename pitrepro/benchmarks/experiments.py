@@ -84,8 +84,7 @@ def _run() -> dict[str, float]:
         scenario = wire.trial_scenario("policy_aic_moving", AMPLITUDE_DEG, seed, settings)
         if t_limit is not None:
             scenario.t_max = t_limit
-        steps = []
-        with timed_physics_steps(steps):
+        with timed_physics_steps() as steps:
             run = wire.run_policy_on_rod(policy, scenario, seed=seed)
         physics_us.append(float(np.median(steps)) * 1e6)
         bound.append(float(run.t[-1]) / sum(steps))

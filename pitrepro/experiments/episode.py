@@ -293,8 +293,8 @@ def _policy_aic_kernel(table, cfg, executor_state, command, jacobian, q, dq, gra
 
     ``command (10,)`` gets ``p_d, q_d, ω̂`` and ``wrench (6,)`` the sensor minus the weight ``weight = (g, c)``
     (here, not before the source as for other sources: the executor does not read the sensor, and one compiled
-    call costs less than two); returns ``(status, ν, s, done)``: status 1 if the measured pose fails the executor's checks (nothing was
-    computed), 2 if the controller's kernel found a non-finite number, else 0.
+    call costs less than two); returns ``(status, ν, s, done)``: status 1 if the measured pose fails the
+    executor's checks (nothing was computed), 2 if the controller's kernel found a non-finite number, else 0.
     """
     # the executor's input checks (PolicyExecutor.step): a finite position, a finite unit quaternion, normalised
     px, py, pz = position[0], position[1], position[2]
@@ -340,18 +340,18 @@ class _AICPeriod:
         self.source, self.controller = source, controller
         self.weight = tuple(float(v) for v in weight)  # (g, c) of _tool_weight
 
+    def _controller(self):
+        """``(the AIC of this period, the general call)``."""
+        return self.controller, self.controller.torques
+
     def __call__(self, state):
         """``(p_d, q_d, ν, ω, phase, done, wrench, τ, record)`` of one period (``record``: the controller's, None
-        when the command went through ``controller.torques``); ``state.wrench`` becomes the weightless one."""
+        when the command went through the general call); ``state.wrench`` becomes the weightless one."""
         wrench = _weightless(state, self.weight)
         p_d, q_d, nu, omega, phase, done = self.source(state)
-        return self._fused(state, self.controller, self.controller.torques, wrench, p_d, q_d, nu, omega, phase,
-                           done)
-
-    def _fused(self, state, controller, torques, wrench, p_d, q_d, nu, omega, phase, done):
-        """The period after the source: ``controller``'s (an AIC's) kernel, or ``torques`` (the general call) for a
-        command that is not float64 arrays of the right shapes."""
-        if not (_is_vector(p_d, 3) and _is_vector(q_d, 4) and _is_vector(omega, 3)):
+        controller, torques = self._controller()  # after the source: it may switch the controller
+        if not (type(controller) is AdaptiveImpedanceController and _is_vector(p_d, 3) and _is_vector(q_d, 4)
+                and _is_vector(omega, 3)):
             return p_d, q_d, nu, omega, phase, done, wrench, torques(state, p_d, q_d, nu, omega), None
         nu = float(nu)
         controller._prepare(state)
@@ -377,15 +377,8 @@ class _DelegatedAICPeriod(_AICPeriod):
         super().__init__(source, None, weight)  # the controller is the delegator's choice of each period
         self.delegator = delegator
 
-    def __call__(self, state):
-        """As :meth:`_AICPeriod.__call__`, with the delegator's active controller of the period."""
-        wrench = _weightless(state, self.weight)
-        p_d, q_d, nu, omega, phase, done = self.source(state)
-        delegator = self.delegator
-        controller = delegator.active_controller
-        if type(controller) is not AdaptiveImpedanceController:
-            return p_d, q_d, nu, omega, phase, done, wrench, delegator.torques(state, p_d, q_d, nu, omega), None
-        return self._fused(state, controller, delegator.torques, wrench, p_d, q_d, nu, omega, phase, done)
+    def _controller(self):
+        return self.delegator.active_controller, self.delegator.torques
 
 
 class _PolicyAICPeriod(_AICPeriod):
@@ -407,8 +400,8 @@ class _PolicyAICPeriod(_AICPeriod):
         status, nu, s, done = _policy_aic_kernel(
             executor._table, executor._cfg, executor._state, command, state.jacobian, state.q, state.dq,
             state.gravity, state.position, state.quaternion, state.linear_velocity, state.angular_velocity,
-            state.wrench, self._weight_array, wrench, controller._k_n, controller._a_inv, controller._work, controller._k,
-            controller._max_step, controller._have_prev, record)
+            state.wrench, self._weight_array, wrench, controller._k_n, controller._a_inv, controller._work,
+            controller._k, controller._max_step, controller._have_prev, record)
         state.wrench = wrench
         p_d, q_d, omega = command[0:3], command[3:7], command[7:10]
         if status == 1:

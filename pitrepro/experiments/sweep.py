@@ -17,6 +17,7 @@ number of threads everywhere: the default pool's workers and dask's use one, :fu
 """
 
 import concurrent.futures
+import contextlib
 import csv
 import math
 import multiprocessing
@@ -62,6 +63,32 @@ def default_workers() -> int:
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def _one_thread():
+    """Limit this process to one thread of numerical work; returns what to restore: the previous values of
+    :data:`THREAD_VARIABLES` (None: unset) and the ``threadpoolctl`` limiter."""
+    from threadpoolctl import threadpool_limits
+
+    saved = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    os.environ.update({name: "1" for name in THREAD_VARIABLES})
+    return saved, threadpool_limits(limits=1)
+
+
+@contextlib.contextmanager
+def one_numerical_thread():
+    """:func:`one_thread_per_worker` while inside, for the calling process (e.g. a benchmark); the thread counts
+    and variables are restored after."""
+    saved, limiter = _one_thread()
+    try:
+        yield
+    finally:
+        limiter.restore_original_limits()
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
 def one_thread_per_worker() -> None:
     """Keep this process to one thread of numerical work: the initializer of :func:`default_executor`'s workers.
 
@@ -72,11 +99,7 @@ def one_thread_per_worker() -> None:
     rounds some products differently from a multithreaded one, so every worker computing on one thread (as dask's
     workers do too) is also what makes a trial's numbers the same on any executor and machine core count.
     """
-    for name in THREAD_VARIABLES:
-        os.environ[name] = "1"
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(limits=1)
+    _one_thread()
 
 
 def default_executor(max_workers: int | None = None) -> concurrent.futures.ProcessPoolExecutor:
