@@ -437,6 +437,33 @@ def test_the_camera_sees_the_casing_without_the_robots_meshes():
     np.testing.assert_array_equal(np.asarray(clouds[0]), np.asarray(clouds[1]))
 
 
+def test_a_refused_view_is_retried_from_another_camera_pose_and_the_trial_reports_its_views():
+    """The first view half blocked (the half of the image beyond the casing's mouth unknown): vision refuses it
+    (the view confirms too little of the found pose) and the camera's next pose, past the block, is accepted
+    within the registration's goal (2 mm, 2 deg): two views. Every view blocked: the trial ends as a named
+    registration failure after all of the camera's poses, before the arm moves."""
+    from pitrepro.sim.casing import casing_frame
+
+    plate = PlatePose.random(np.random.default_rng([2, 5]))
+    mouth = experiment.work_camera().world_to_pixel(casing_frame(plate)[:3, 3][None])[0, 0]
+
+    def half_blocked(image, n):
+        if n > 1:
+            return image
+        u = np.broadcast_to(np.arange(image.depth.shape[1]), image.depth.shape)
+        return image.masked(u > mouth)
+
+    quick = dict(plate=plate, seed=2, search_limit=0.05, t_max=0.05)
+    s = experiment.run_bulb_trial(BulbScenario(**quick), view_hook=half_blocked).summary()
+    assert s["n_views"] == 2 and not (s["failure"] or "").startswith("registration"), s["failure"]
+    assert s["registration_error_mm"] < 2.0 and s["registration_error_deg"] < 2.0
+    blocked = experiment.run_bulb_trial(BulbScenario(**quick),
+                                        view_hook=lambda image, n: image.masked(np.ones(image.depth.shape, bool)))
+    s = blocked.summary()
+    assert s["failure"].startswith("registration") and "all_refused" in s["failure"]
+    assert s["n_views"] == len(experiment.RETRY_TURNS_DEG) and blocked.run is None and not s["success"]
+
+
 # ------------------------------------------------------------------------------------------ safety and input
 def _fed_task(scenario=None):
     """A :class:`BulbTask` on a prior whose axis is world x at ``origin``, and states to feed it."""

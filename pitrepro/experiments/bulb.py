@@ -7,8 +7,10 @@ robot does not know, optionally with the housing moved by a hand. A scenario of
    ``P_0`` and the GMM prior of the initial pose (:mod:`pitrepro.vision.prior`); the demonstration
    (:func:`demonstration`: insert to the groove, pause, turn by the lock angle, hold) is encoded once as an
    :class:`~pitrepro.representation.InvariantPolicy`.
-2. **Vision** at the trial: one view ``P_1`` registered against ``P_0`` (:func:`pitrepro.vision.prior.locate`); the
-   prior moved by ``T_a T_b T_a^-1``; a failed registration ends the trial as ``"registration: ..."``.
+2. **Vision** at the trial: a view ``P_1`` registered against ``P_0`` and checked against the capture's depth
+   image (:func:`pitrepro.vision.prior.locate`), retried from the further camera poses of :data:`RETRY_TURNS_DEG`
+   when refused (``n_views``); the prior moved by ``T_a T_b T_a^-1``; every view refused ends the trial as
+   ``"registration: ..."``.
 3. **Search** (:class:`BulbTask`, mode ``"search"``): the AIC presses the bulb lightly along the prior's axis while
    the searcher (:mod:`pitrepro.experiments.bulb_search`) moves it over the moved prior; the pins dropping into
    the slots, read from position and force only (:meth:`BulbTask._detect`: a rest on the casing, then the
@@ -237,14 +239,25 @@ def demonstration_policy(seed: int = 7) -> InvariantPolicy:
     return InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)
 
 
-def work_camera():
-    """The fixed work camera (424 x 240 D435i) looking at the nominal plate centre."""
+def work_camera(turn_deg: float = 0.0):
+    """The work camera (424 x 240 D435i) looking at the nominal plate centre from :data:`WORK_CAMERA_OFFSET`,
+    turned by ``turn_deg`` about the vertical through that centre (the further views of :data:`RETRY_TURNS_DEG`)."""
     from pitrepro.sim.casing import NOMINAL_PLATE_POSITION
     from pitrepro.sim.camera import Camera
     from pitrepro.vision.camera import CameraIntrinsics, look_at
 
+    turn = math.radians(_finite(turn_deg, "turn_deg", -180.0, 180.0))
+    c, s = math.cos(turn), math.sin(turn)
+    x, y, z = WORK_CAMERA_OFFSET
     nominal = np.array(NOMINAL_PLATE_POSITION)
-    return Camera(look_at(nominal + WORK_CAMERA_OFFSET, nominal), CameraIntrinsics.d435i(424, 240))
+    eye = nominal + (c * x - s * y, s * x + c * y, z)
+    return Camera(look_at(eye, nominal), CameraIntrinsics.d435i(424, 240))
+
+
+#: The camera's views of a trial in turn until one is accepted (:func:`pitrepro.vision.prior.locate_with_retries`):
+#: the work camera, then turned by these angles (deg) about the vertical through the nominal plate centre (the
+#: same distance and elevation: another side of the casing, past what blocked the first view).
+RETRY_TURNS_DEG = (0.0, 40.0, -40.0)
 
 
 @functools.lru_cache(maxsize=2)
@@ -479,10 +492,11 @@ class BulbResult:
     info: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        """``success, failure, search_time_s, registration_error_mm, registration_error_deg, locked_at_s`` and
-        the episode's summary (forces, duration, real-time factor) when it ran."""
+        """``success, failure, search_time_s, registration_error_mm, registration_error_deg, locked_at_s, n_views``
+        (the camera's views vision took) and the episode's summary (forces, duration, real-time factor) when it
+        ran."""
         out = {"success": False, "failure": None, "search_time_s": None, "registration_error_mm": None,
-               "registration_error_deg": None, "locked_at_s": None}
+               "registration_error_deg": None, "locked_at_s": None, "n_views": None}
         if self.run is not None:
             out.update(self.run.summary())
         out.update(self.outcome)
@@ -531,17 +545,21 @@ def _perturbed(located, scenario: BulbScenario, taught, frame_before):
                                prior=taught.prior.moved(motion))
 
 
-def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_hook=None) -> BulbResult:
+def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_hook=None,
+                   view_hook=None) -> BulbResult:
     """Run one trial (module docstring) and judge it.
 
     ``on_frame(world, t)`` is passed to the episode (e.g. :meth:`pitrepro.viz.Scene.capture`);
     ``world_hook(world, casing)`` is called once the world is built (e.g. to mirror it to Meshcat);
     ``task_hook(task)`` with the :class:`BulbTask` before the episode (its ``mode`` and ``found_at`` can be
-    read during the run, e.g. by ``on_frame``).
+    read during the run, e.g. by ``on_frame``); ``view_hook(image, n) -> image`` with each capture
+    (:class:`pitrepro.vision.camera.DepthImage`, ``n`` from 1) before vision reads it (e.g. to block part of it).
     """
     from pitrepro.sim.bulb import bulb, bulb_for, lock_state
     from pitrepro.sim.world import SimulationDiverged, World, WorldConfig
-    from pitrepro.vision.prior import locate
+    from pitrepro.sim.camera import Camera
+    from pitrepro.vision.camera import image_to_points
+    from pitrepro.vision.prior import locate_with_retries
     from pitrepro.vision.registration import RegistrationError
 
     taught, frame_before = teaching()
@@ -565,25 +583,36 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
         result.info.update(grasp_angle_deg=math.degrees(grasp))
         if world_hook is not None:
             world_hook(world, casing)
-        # vision: one view before the arm moves in (the arm is at its home pose, out of the camera's view)
-        camera = work_camera()
-        cloud = camera.point_cloud(world.client, np.random.default_rng([int(scenario.seed), 19]), casing.body_ids)
-        result.cloud = cloud
+        # vision before the arm moves in (the arm at its home pose, out of the camera's view): the capture's
+        # depth image, checked against the found pose (free space, coverage), and further views when refused
+        cameras = [work_camera(turn) for turn in RETRY_TURNS_DEG]
+        clouds = []
+
+        def capture_at(pose):
+            n = len(clouds) + 1
+            draws = [int(scenario.seed), 19] if n == 1 else [int(scenario.seed), 19, n]
+            image = Camera(pose, cameras[0].intrinsics).capture(world.client, np.random.default_rng(draws))
+            if view_hook is not None:
+                image = view_hook(image, n)
+            cloud = image_to_points(image, casing.body_ids)
+            clouds.append(cloud)
+            return cloud, image
+
         started = time.perf_counter()
         try:
-            located = locate(taught, cloud, camera.pose[:3, 3])
+            located, n_views = locate_with_retries(capture_at, [c.pose for c in cameras], taught)
         except RegistrationError as error:
-            result.outcome = {"success": False, "failure": f"registration: {error}"}
+            result.cloud = clouds[-1] if clouds else None
+            result.outcome = {"success": False, "failure": f"registration: {error}", "n_views": len(clouds)}
             return result
-        except ValueError as error:  # a cloud too small to register (e.g. the casing out of the camera's view)
-            result.outcome = {"success": False, "failure": f"registration: {error}"}
-            return result
+        result.cloud = clouds[n_views - 1]
         result.info["registration_s"] = time.perf_counter() - started
+        result.info["n_views"] = n_views
         located = _perturbed(located, scenario, taught, frame_before)
         result.located = located
         bounds = workspace(located.motion @ frame_before, scenario, geometry)
         result.info["workspace"] = bounds
-        registration = _registration_outcome(located, frame_before, truth)
+        registration = {**_registration_outcome(located, frame_before, truth), "n_views": n_views}
         space = SearchSpace.from_prior(located.prior, scenario.grasp_std_deg, 1e-3 * scenario.search_lateral_unit_mm)
         home_q = world.tcp_pose()[1]
         flipped = space.turned_half()
