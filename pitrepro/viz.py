@@ -10,8 +10,9 @@ spheres, cylinders, capsules, several shapes on one link, multi-link bodies) and
 - :meth:`Scene.show` returns an ``IPython.display.HTML`` iframe whose ``srcdoc`` is that page: it stays in the
   notebook output after nbconvert and needs no server to be viewed;
 - a live Meshcat server (``meshcat.Visualizer()``, a zmq/websocket process on localhost) is optional.  It is
-  started in a background thread (the call returns at once; commands issued before it is up are replayed when it
-  is) and skipped under ``PITREPRO_FAST=1`` unless ``force=True``.
+  started in a background thread that the constructor waits for (``wait`` seconds at most), so that the address
+  printed by the cell that made the scene works once that cell ends (:meth:`Scene.live_link`); commands issued
+  before the server is up are replayed when it is.  It is skipped under ``PITREPRO_FAST=1`` unless ``force=True``.
 
 Camera: framed on the task by default (:meth:`Scene.set_camera`, :func:`frame_box`): the bounding box of the
 environment bodies and the tool fills most of the view, seen across its long axis from where the robot's arm
@@ -195,6 +196,9 @@ class Scene:
         Start a live Meshcat server (background thread).  Default: yes, except under ``PITREPRO_FAST=1``.
     force : bool
         Start the server even under ``PITREPRO_FAST=1``.
+    wait : float
+        Seconds (>= 0) the constructor waits for a live server it starts (it returns as soon as the server is
+        up); 0 returns at once and leaves the server starting in the background.
     fps : float
         Frame rate of the recorded animation (one frame per :meth:`capture` call).
     mesh_budget_bytes : int
@@ -211,9 +215,11 @@ class Scene:
     ROOT = "/meshcat/pitrepro"
 
     def __init__(self, world=None, start_server: bool | None = None, force: bool = False, fps: float = 25.0,
-                 mesh_budget_bytes: int = 300_000):
+                 mesh_budget_bytes: int = 300_000, wait: float = 30.0):
         if not (np.isfinite(fps) and fps > 0):
             raise ValueError(f"fps must be positive, got {fps}")
+        if not (np.isfinite(wait) and wait >= 0):
+            raise ValueError(f"wait must be a number of seconds >= 0, got {wait}")
         self.fps = float(fps)
         self.mesh_budget_bytes = int(mesh_budget_bytes)
         self.skipped: list[str] = []
@@ -250,6 +256,8 @@ class Scene:
 
             self._thread = threading.Thread(target=self._start_server, daemon=True)
             self._thread.start()
+            if wait > 0:
+                self.wait_for_server(wait)
         if world is not None:
             self.mirror(world)
 
@@ -288,6 +296,23 @@ class Scene:
     def url(self) -> str | None:
         """Web address of the live viewer, or None (no server, or not up yet)."""
         return self._vis.url() if self._vis is not None else None
+
+    def live_link(self, timeout: float = 30.0):
+        """A link to the live viewer, displayed by a notebook cell (``IPython.display.HTML``).
+
+        Waits up to ``timeout`` s for the server first, so that the link works when the cell ends. Without a
+        server the text says why: none was started, it failed (:attr:`server_error`) or is not up yet.
+        """
+        from IPython.display import HTML
+
+        if self._thread is None:
+            return HTML("<p>No live Meshcat server (the scene is shown as a static recording below).</p>")
+        if not self.wait_for_server(timeout):
+            why = self._server_error or f"not up after {timeout:g} s; try scene.live_link() again"
+            return HTML(f"<p>Live Meshcat viewer unavailable: {html.escape(why)}</p>")
+        url = html.escape(self.url, quote=True)
+        return HTML(f'<p>Live Meshcat viewer: <a href="{url}" target="_blank">{url}</a> (opens in a new tab; '
+                    "it follows the simulation while it runs)</p>")
 
     @property
     def server_error(self) -> str | None:

@@ -139,9 +139,28 @@ def test_fast_mode_skips_the_server_unless_forced(monkeypatch):
     assert live.url is None
 
 
+def test_the_live_link_works_when_the_constructor_returns(monkeypatch):
+    import urllib.request
+
+    monkeypatch.setenv("PITREPRO_FAST", "1")
+    live = Scene(force=True)  # waits for the server it starts
+    try:
+        assert live.url is not None, live.server_error
+        with urllib.request.urlopen(live.url, timeout=10) as response:  # no retry: it must answer now
+            assert response.status == 200 and b"<html" in response.read(2000).lower()
+        link = live.live_link(timeout=0.0).data
+        assert f'href="{live.url}"' in link and "unavailable" not in link
+    finally:
+        live.close()
+    offline = Scene(start_server=False).live_link().data
+    assert "href" not in offline and "No live Meshcat server" in offline
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="fps"):
         Scene(start_server=False, fps=0)
+    with pytest.raises(ValueError, match="wait"):
+        Scene(start_server=False, wait=-1.0)
     with pytest.raises(ValueError, match="client"):
         Scene(start_server=False).mirror()
 
@@ -191,7 +210,7 @@ def test_commands_right_after_starting_the_server_in_a_fresh_process():
     import sys
 
     code = ("from pitrepro.viz import Scene\n"
-            "s = Scene(force=True)\n"
+            "s = Scene(force=True, wait=0)\n"
             "s.set_camera((1.0, -1.0, 1.0))\n"
             "assert s.wait_for_server(30.0), s.server_error\n"
             "s.close()\n"
