@@ -483,3 +483,40 @@ def test_a_stiff_holder_off_the_tangent_wedges_it_in_a_bend_it_passes_free():
     assert not law.sliding.any()
     axis = Q.rotate(log[-1][1], np.array([1.0, 0.0, 0.0]))
     np.testing.assert_allclose(law.force @ axis, -force, rtol=0.02)  # the rod holds the whole push
+
+
+# ------------------------------------------------------------------------------------ on the arm
+def test_on_the_arm_the_bushing_replaces_the_rings_contacts_and_is_stable():
+    """The ring of the wire experiment made a bushing on its rod (``World.add_bushing``): the law's explicit
+    force is stable on what the tool's frame carries, the arm's effective mass (well above the 0.2 kg tool's,
+    which fails the bound), and once added the tool's shapes no longer touch the rod: the law is the only contact.
+    A sideways push of 5 N at the bore's centre, the arm otherwise holding itself against gravity, is carried by
+    the law: its force meets the push within a tenth, and the bore's centre stays within the clearance plus the
+    spring's ``F / k`` of the rod's axis."""
+    from pitrepro.experiments import wire
+
+    world, rod = wire.build_world(wire.WireScenario(thread=False), visual_shapes=False)
+    try:
+        mass, inertia = B.effective_mass(world.model, world.joint_state()[0])
+        assert mass > 2.0 * world.tool.mass
+        with pytest.raises(ValueError, match="normal"):
+            B.check(SPEC, world.config.dt, world.tool.mass, world.tool.inertia[1])
+        bushing = world.add_bushing(rod, SPEC)
+        with pytest.raises(ValueError, match="already"):
+            world.add_bushing(rod, SPEC)
+        push = 5.0
+        for k in range(1500):
+            state = world.robot.read()
+            side = Q.rotate(state.quaternion, np.array([0.0, 1.0, 0.0]))
+            force = push * min(k / 200.0, 1.0) * side
+            world.robot.command(state.gravity + state.jacobian[:3].T @ force
+                                - 0.5 * state.jacobian.T @ (state.jacobian @ world.joint_state()[1]))
+            world.robot.step()
+            assert not world.tool_contacts(rod)
+        law = bushing.bushing.law()
+        np.testing.assert_allclose(np.asarray(world.law_force()) @ side, -push, rtol=0.1)
+        assert law.contact.any()
+        centre = law.penetration[SPEC.stations // 2] + SPEC.clearance
+        assert centre < SPEC.clearance + 2.0 * push / SPEC.stiffness
+    finally:
+        world.close()

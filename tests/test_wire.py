@@ -333,3 +333,81 @@ def test_real_trials_give_the_same_table_on_the_process_pool_and_on_dask():
         on_dask = sweep.run_sweep(run_trial, ["policy_aic_moving"], [6.0], 2, executor=executor, progress=False)
     assert all(row["success"] for row in pool)
     assert timeless(pool) == timeless(on_dask)
+
+
+def test_seeds_amplitudes_placements_and_the_bushing_are_checked_before_a_run():
+    """Bad input is refused with a ValueError naming the field, before any world is built."""
+    from pitrepro.sim.bushing import BushingSpec
+
+    for seed in (-1, 1.5, True, "0", None):
+        for call in (lambda: trial_scenario("replay", 0.0, seed), lambda: run_trial("replay", 0.0, seed),
+                     lambda: wire.build_world(WireScenario(), seed)):
+            with pytest.raises(ValueError, match="seed"):
+                call()
+    with pytest.raises(ValueError, match="amplitude_deg"):
+        trial_scenario("policy_aic_moving", wire.MAX_AMPLITUDE_DEG + 1.0, 0)
+    from pitrepro.experiments.disturbances import OperatorMotion
+
+    with pytest.raises(ValueError, match="operator.amplitude_deg"):
+        WireScenario(operator=OperatorMotion(wire.MAX_AMPLITUDE_DEG + 5.0, rng=np.random.default_rng(0)))
+    for name in ("placement_deg", "placement_mm", "extra_time", "bandwidth", "speed_cap_deg"):
+        with pytest.raises(ValueError, match=name):
+            wire.TrialSettings(**{name: -1.0})
+    with pytest.raises(ValueError, match="demo_seed"):
+        wire.TrialSettings(demo_seed=-3)
+    for field, value in (("length", -0.015), ("clearance", -1e-4), ("friction", -0.3)):
+        with pytest.raises(ValueError, match=field):
+            WireScenario(bushing=BushingSpec(**{field: value}))
+    with pytest.raises(ValueError, match="clearance"):  # a bore wider than the rod: no bearing at all
+        WireScenario(bushing=BushingSpec(length=0.02, clearance=0.0055))
+    with pytest.raises(ValueError, match="bushing"):
+        WireScenario(bushing="tight")
+
+
+def _measured(arcs, normal, contacts, offset, dt=0.01):
+    from types import SimpleNamespace
+
+    n = len(arcs)
+    m = {"t": dt * np.arange(n), "arc_length": np.asarray(arcs, float), "bushing_normal": np.asarray(normal, float),
+         "bushing_contacts": np.asarray(contacts, float), "bushing_offset": np.asarray(offset, float)}
+    return SimpleNamespace(measurements=m, info={"bends": [(0.15, 0.35)]})
+
+
+def test_the_mechanism_says_where_and_why_a_run_ended():
+    """Wedged: stalled in two-point contact with the bore's normal forces above WEDGE_FORCE and not falling; a
+    stall with the bearing only resting is not; off the rod is "left the rod"; the arc decides "in the bend"."""
+    scenario = WireScenario()
+    stall = 400  # 4 s of measurements at 10 ms
+    arcs = np.concatenate([np.linspace(0.0, 0.2, 300), np.full(stall, 0.2)])
+    rising = np.concatenate([np.zeros(300), np.linspace(20.0, 200.0, stall)])
+    wedged = wire.mechanism(_measured(arcs, rising, np.full(700, 2), np.full(700, 1e-4)), scenario, "stuck: x")
+    assert wedged == {"where_m": pytest.approx(0.2), "in_bend": True, "why": "wedged"}
+    resting = wire.mechanism(_measured(arcs, np.full(700, 2.0), np.full(700, 1), np.full(700, 1e-4)), scenario,
+                             "stuck: x")
+    assert resting["why"] == "stalled"
+    falling = wire.mechanism(_measured(arcs, rising[::-1], np.full(700, 2), np.full(700, 1e-4)), scenario,
+                             "stuck: x")
+    assert falling["why"] == "stalled"
+    straight = np.concatenate([np.linspace(0.0, 0.1, 300), np.full(stall, 0.1)])
+    off = wire.mechanism(_measured(straight, rising, np.full(700, 0), np.full(700, 0.02)), scenario, "stuck: x")
+    assert off == {"where_m": pytest.approx(0.1), "in_bend": False, "why": "left the rod"}
+    assert wire.mechanism(_measured(arcs, rising, np.full(700, 2), np.full(700, 1e-4)), scenario,
+                          "protective stop: 160 N")["why"] == "protective stop"
+    assert wire.mechanism(_measured(arcs, rising, np.full(700, 2), np.full(700, 1e-4)), scenario, None)["why"] == \
+        "seated"
+    assert wire.bends(wire.wire_rod()) == [(pytest.approx(0.15), pytest.approx(0.35))]
+
+
+def test_with_the_bushing_the_stiff_replay_on_the_taught_rod_stops_in_the_bend_and_reports_every_force():
+    """Condition (a) with the ring a bushing (15 mm long, 0.125 mm radial play: it passes the 0.15 m bend free,
+    ``c >= L^2 / 16 R``), on the rod at its taught pose: the run does not seat, it ends in the bend, and the
+    contact force it reports is the bushing's (the ring's capsules no longer touch the rod: without the law's
+    force the reported contact force would be zero)."""
+    from pitrepro.sim.bushing import BushingSpec
+
+    settings = wire.TrialSettings(placement_deg=0.0, placement_mm=0.0, bushing=BushingSpec())
+    run = wire.run_condition("replay", 0.0, 0, settings)
+    outcome = run.outcome
+    assert not outcome["success"]
+    assert outcome["mechanism_in_bend"] and outcome["mechanism_why"] in ("wedged", "protective stop")
+    assert run.contact_force.max() > 10.0

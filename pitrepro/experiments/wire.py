@@ -47,6 +47,7 @@ from pitrepro.data import Demo, RingDemoParameters, ring_on_wire_demo
 from pitrepro.execution import ExecutorParams
 from pitrepro.experiments.episode import PolicySource, ProtectiveStop, ReplaySource, RodDrive, Run, run_episode
 from pitrepro.representation import InvariantPolicy
+from pitrepro.sim.bushing import BushingSpec
 from pitrepro.wire import Wire
 
 #: Advance of the thread at the rod's free end per turn, m.
@@ -94,6 +95,9 @@ Q_START = (0.0, 0.0, 0.0, -2.0, 0.0, 2.5, 0.0)
 #: part of notebook 05's sweep (the notebook says which); it is not fitted, and the sweep does not test it on
 #: held-out trials.
 EXECUTOR = ExecutorParams(end_push=0.005, projection="path", translation_weight=0.1)
+#: The largest amplitude of the operator's motion a scenario takes (its peak angle about the clamp), deg: beyond
+#: it the rod's free end leaves the arm's reach.
+MAX_AMPLITUDE_DEG = 20.0
 #: The paper's conditions (Fig. 6 and Sec. V), in the order (a)-(e).
 CONDITIONS = ("replay", "replay_aic", "replay_aic_moving", "policy_aic_moving", "policy_aic_displaced")
 
@@ -108,6 +112,9 @@ class WireScenario:
     """
 
     wire: Wire | None = None  #: the rod's shape at its home pose (default :func:`wire_rod`)
+    #: the ring as a sliding bearing on the rod (:mod:`pitrepro.sim.bushing`: its length, clearance, friction),
+    #: its force law in place of the ring's contact shapes; None: the ring of capsules with its wide clearance
+    bushing: BushingSpec | None = None
     rod_rotation_deg: tuple = (0.0, 0.0, 0.0)  #: static rotation vector of the rod about its clamp, world, deg
     rod_translation: tuple = (0.0, 0.0, 0.0)  #: static shift of the clamp, world, m
     operator: object = None  #: motion of the rod about its clamp during the run (None: static)
@@ -115,8 +122,8 @@ class WireScenario:
     sway_period: float = 3.0  #: s
     sway_axis: tuple = (0.0, 0.0, 1.0)
     thread: bool = True  #: a thread of THREAD_TURNS turns at THREAD_PITCH at the free end (False: a plain rod)
-    rod_radius: float = 0.005  #: m (the ring leaves 1.5 mm of clearance on the default 5 mm)
-    tool_friction: float = 0.3  #: ring-rod friction coefficient
+    rod_radius: float = 0.005  #: m (the ring of capsules leaves 1.5 mm of clearance on the default 5 mm)
+    tool_friction: float = 0.3  #: ring-rod friction coefficient of the capsules (a bushing has its own)
     t_max: float = 14.0  #: give up after this long, s
     force_limit: float = 150.0  #: protective stop when the rod pushes the ring harder (over the window), N
     force_window: float = 0.005  #: the protective stop's averaging window, s (a robot's collision reflex)
@@ -139,8 +146,8 @@ class WireScenario:
         axis = np.asarray(self.sway_axis, dtype=float)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
             raise ValueError(f"sway_axis must be a nonzero 3-vector, got {self.sway_axis}")
-        if not (0.0 <= self.sway_amplitude_deg <= 20.0):
-            raise ValueError(f"sway_amplitude_deg must be in [0, 20], got {self.sway_amplitude_deg}")
+        if not (0.0 <= self.sway_amplitude_deg <= MAX_AMPLITUDE_DEG):
+            raise ValueError(f"sway_amplitude_deg must be in [0, {MAX_AMPLITUDE_DEG:g}], got {self.sway_amplitude_deg}")
         for name in ("rod_radius", "t_max", "sway_period", "force_limit", "force_window", "end_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -155,9 +162,17 @@ class WireScenario:
             raise ValueError("curve_samples must be >= 100, frame_every and measure_every >= 1")
         if self.wire is not None:
             _check_wire(self.wire)
+        if not (self.bushing is None or isinstance(self.bushing, BushingSpec)):
+            raise ValueError(f"bushing must be a pitrepro.sim.bushing.BushingSpec or None, got {self.bushing!r}")
+        if self.bushing is not None and self.bushing.clearance >= self.rod_radius:
+            raise ValueError(f"bushing.clearance ({self.bushing.clearance} m) must be below rod_radius "
+                             f"({self.rod_radius} m)")
         if self.operator is not None and not (hasattr(self.operator, "rotation_vector")
                                               and hasattr(self.operator, "angular_velocity")):
             raise ValueError("operator must have rotation_vector(t) and angular_velocity(t)")
+        amplitude = getattr(self.operator, "amplitude_deg", 0.0)
+        if not (isinstance(amplitude, (int, float)) and 0.0 <= amplitude <= MAX_AMPLITUDE_DEG):
+            raise ValueError(f"operator.amplitude_deg must be in [0, {MAX_AMPLITUDE_DEG:g}], got {amplitude!r}")
 
     def rod_wire(self) -> Wire:
         """The rod's shape at its home pose."""
@@ -194,6 +209,13 @@ def ring_tool(friction: float = 0.3):
     from pitrepro.sim.tools import bracket_ring
 
     return bracket_ring(roll=GRASP_ROLL, friction=friction)
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """``seed`` as an int, or ``ValueError`` naming ``name`` unless it is a non-negative integer (not a bool)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
+    return int(seed)
 
 
 def _check_wire(wire):
@@ -271,6 +293,7 @@ def build_world(scenario: WireScenario, seed: int = 0, visual_shapes: bool = Tru
     from pitrepro.sim import fr3
     from pitrepro.sim.world import World, WorldConfig
 
+    seed = check_seed(seed)
     world = World(WorldConfig(tool=ring_tool(scenario.tool_friction), seed=seed, visual_shapes=visual_shapes))
     try:
         kwargs = {}
@@ -293,6 +316,8 @@ def build_world(scenario: WireScenario, seed: int = 0, visual_shapes: bool = Tru
             except ValueError:
                 if attempt == 1:
                     raise
+        if scenario.bushing is not None:  # the ring is a bushing: its law's stability checked on the arm here
+            world.add_bushing(rod, scenario.bushing)
     except BaseException:
         world.close()
         raise
@@ -398,6 +423,11 @@ class RingOnRod:
         self.index = i
         arc_length = float(self.sigma[i])
         out = {"arc_length": arc_length, "misalignment_deg": tilt, "twist": twist}
+        bushing = getattr(self.rod, "bushing", None)
+        if bushing is not None:  # the bore's contact circles at the last step: how hard, how many, how far off
+            law = bushing.bushing.law()
+            out.update(bushing_normal=float(law.normal.sum()), bushing_contacts=int(law.contact.sum()),
+                       bushing_offset=float(law.penetration.min() + bushing.spec.clearance))
         if self.has_thread:
             thread = world.thread_state(self.rod)
             out.update(engaged=bool(thread.engaged), advance=float(thread.advance), turns=float(thread.turns),
@@ -443,21 +473,49 @@ class stop_rule:
 
     Otherwise the episode ends at ``t_max``. ``length`` is the rod's length, m (for the ``stuck`` message).
 
-    The contact force is the episode's ``contact_force``, over the contact points with the rod only: the thread's
-    forces (helix, end stop, flank stop) are external forces (:mod:`pitrepro.sim.thread`) and never trigger the
-    protective stop.
+    The contact force is every force of the rod on the bearing. Without ``world`` it is the episode's
+    ``contact_force`` (PyBullet's contact points with the ring's capsules; the thread's forces are external and not
+    in it). With ``world`` (the ring a bushing, whose shapes no longer touch the rod) it is that plus the force
+    laws' (the bushing's and the thread's: :meth:`pitrepro.sim.world.World.law_force`): the rule keeps it per
+    period in :attr:`forces` and stops the run as ``"protective stop: ..."`` when its average over
+    ``force_window`` exceeds ``force_limit`` (the runner's :class:`~pitrepro.experiments.episode.ProtectiveStop`
+    reads only the contact points).
     """
 
-    def __init__(self, scenario: WireScenario, length: float):
+    def __init__(self, scenario: WireScenario, length: float, world=None):
         length = float(length)
         if not (math.isfinite(length) and length > 0):
             raise ValueError(f"length (the rod's, m) must be finite and > 0, got {length!r}")
         self.scenario = scenario
         self.length = length  # the rod's length, m (for the message)
         self.stall = _Stall(scenario.stall_distance)
+        self.world = world
+        self.forces = []  #: the contact force on the bearing of each period, N
+        self._window = [0.0] * max(1, int(round(scenario.force_window / 1e-3 if world is None
+                                                else scenario.force_window / world.config.dt)))
+        self._total, self._k = 0.0, 0
+
+    def _protective_stop(self, force: float):
+        """The moving average of the contact force over ``force_window``, against ``force_limit``."""
+        window, i = self._window, self._k % len(self._window)
+        self._total += force - window[i]
+        window[i] = force
+        self._k += 1
+        filtered = self._total / min(self._k, len(window))
+        if filtered > self.scenario.force_limit:
+            return (f"protective stop: contact force {filtered:.0f} N (over {1e3 * self.scenario.force_window:g} "
+                    f"ms) above {self.scenario.force_limit:g} N")
+        return None
 
     def __call__(self, step):
         sc = self.scenario
+        if self.world is not None:  # the force laws' share of the contact force, and the stop on the sum
+            fx, fy, fz = self.world.law_force()
+            force = step.contact_force + math.sqrt(fx * fx + fy * fy + fz * fz)
+            self.forces.append(force)
+            reason = self._protective_stop(force)
+            if reason:
+                return reason
         m = step.measurement
         if m is None:
             return None
@@ -485,14 +543,69 @@ def longest_stall(run: Run, stall_distance: float = 1e-3) -> float:
     return float(longest)
 
 
+def bends(wire: Wire) -> list:
+    """The arc-length spans ``[(start, end), ...]`` (m) of the rod's bent segments (its arcs)."""
+    from pitrepro.wire import Arc
+
+    spans, s0 = [], 0.0
+    for seg in wire.segments:
+        if isinstance(seg, Arc):
+            spans.append((s0, s0 + float(seg.length)))
+        s0 += float(seg.length)
+    return spans
+
+
+#: Normal force of the bore's circles (N, summed) above which a stalled bushing counts as wedged rather than
+#: merely stopped: a few times the ring's weight (0.2 kg), which the bore carries when the bearing only rests.
+WEDGE_FORCE = 10.0
+
+
+def mechanism(run: Run, scenario: WireScenario, failure) -> dict:
+    """Where and why a run ended, read from the run: ``{"where_m", "in_bend", "why"}``.
+
+    ``where_m`` is the arc length the bearing reached (m), ``in_bend`` whether that is on one of the rod's arcs
+    (:func:`bends`), ``why`` one of ``"seated"``; ``"wedged"`` (stalled off the thread in two-point contact,
+    its bore's normal forces above :data:`WEDGE_FORCE` and rising over the stall, with no advance);
+    ``"stalled"`` (stalled without that); ``"left the rod"`` (the bore's every circle beyond the rod's radius
+    from its axis); ``"protective stop"``; ``"joint limit"``; ``"torque limit"``; ``"diverged"``; ``"short of
+    the end"`` or ``"t_max"`` (the command ended, or time ran out, with the bearing neither wedged nor seated).
+    """
+    m = run.measurements
+    arc = float(m["arc_length"][-1]) if len(m.get("arc_length", ())) else 0.0
+    spans = run.info.get("bends") or bends(scenario.rod_wire())
+    where = {"where_m": arc, "in_bend": bool(any(a <= arc <= b for a, b in spans))}
+    kind = failure_kind(failure)
+    if kind is None:
+        return {**where, "why": "seated"}
+    normal = np.asarray(m.get("bushing_normal", np.zeros(len(m["t"]))), dtype=float)
+    contacts = np.asarray(m.get("bushing_contacts", np.zeros(len(m["t"]))), dtype=float)
+    offset = np.asarray(m.get("bushing_offset", np.zeros(len(m["t"]))), dtype=float)
+    if len(offset) and offset[-1] > scenario.rod_radius:
+        return {**where, "why": "left the rod"}
+    if kind in ("stuck", "short of the end", "t_max") and len(normal):
+        # the stall: the measurements since the bearing last gained stall_distance along the rod
+        t, arcs = np.asarray(m["t"]), np.asarray(m["arc_length"])
+        start = int(np.nonzero(arcs < arcs[-1] - scenario.stall_distance)[0][-1]) + 1 \
+            if np.any(arcs < arcs[-1] - scenario.stall_distance) else 0
+        stall = slice(start, len(t))
+        half = start + max(1, (len(t) - start) // 2)
+        rising = normal[half:].mean() >= normal[start:half].mean() if half < len(t) else True
+        if (t[-1] - t[start] >= 0.5 * scenario.stall_time and np.median(contacts[stall]) >= 2
+                and np.median(normal[stall]) > WEDGE_FORCE and rising):
+            return {**where, "why": "wedged"}
+        if kind == "stuck":
+            return {**where, "why": "stalled"}
+    return {**where, "why": kind}
+
+
 def judge(run: Run, scenario: WireScenario) -> dict:
     """Success as defined for the wire experiment (module docstring), why not, the time to seat and the turns.
 
-    The contact forces of the run (``contact_force``, and the protective stop of :class:`stop_rule`) are those of
-    the contact points with the rod only: the thread's forces on the ring (helix, end stop, flank stop) are applied
-    as external forces (:mod:`pitrepro.sim.thread`), so neither sees them. ``thread_force_peak_N`` reports the
-    largest magnitude of the thread's axial force over the measured samples (every ``measure_every`` steps); it
-    does not enter success.
+    The contact force of the run (``contact_force``, and the protective stop of :class:`stop_rule`) is every force
+    of the rod on the bearing: the bushing's and the thread's (helix, end stop, flank stop). ``thread_force_peak_N``
+    reports the largest magnitude of the thread's axial force over the measured samples (every ``measure_every``
+    steps); it does not enter success. ``mechanism_where_m``, ``mechanism_in_bend`` and ``mechanism_why`` say
+    where along the rod and why the run ended (:func:`mechanism`).
     """
     from pitrepro.sim import fr3
 
@@ -531,6 +644,7 @@ def judge(run: Run, scenario: WireScenario) -> dict:
         "thread_force_peak_N": float(np.max(np.abs(m["thread_force"]))) if len(m["thread_force"]) else 0.0,
         "misalignment_max_deg": float(np.max(m["misalignment_deg"])),
         "longest_stall_s": longest_stall(run, scenario.stall_distance),
+        **{f"mechanism_{k}": v for k, v in mechanism(run, scenario, failure).items()},
     }
 
 
@@ -607,13 +721,16 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
         motion = scenario.motion()
         measure = RingOnRod(world, rod, scenario.curve_samples)
         measure.end_tolerance = scenario.end_tolerance
-        stop = stop_rule(scenario, measure.length)
+        stop = stop_rule(scenario, measure.length, world if scenario.bushing is not None else None)
         run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion, robot.dt) if motion else None,
                           stop=stop, t_max=scenario.t_max, measure=measure,
                           measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
                           frame_every=scenario.frame_every,
                           protective_stop=ProtectiveStop(scenario.force_limit, scenario.force_window))
-        run.info.update(rod_length_m=measure.length, scenario=scenario)
+        if scenario.bushing is not None:  # the force on the bearing: the bushing's and the thread's (the rule's)
+            forces = np.asarray(stop.forces[:len(run.contact_force)], dtype=float)
+            run.contact_force[:len(forces)] = forces
+        run.info.update(rod_length_m=measure.length, scenario=scenario, bends=bends(rod.wire))
         run.outcome = judge(run, scenario)
         return run
     finally:
@@ -631,6 +748,20 @@ class TrialSettings:
     speed_cap_deg: float = 30.0  #: of the operator's motion, deg/s
     demo_seed: int = 7  #: the one demonstration of every trial
     extra_time: float = 2.0  #: ``t_max`` = the demonstration's duration + this, s
+    bushing: BushingSpec | None = None  #: the ring as a bushing (:attr:`WireScenario.bushing`)
+
+    def __post_init__(self):
+        for name in ("placement_deg", "placement_mm", "extra_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"TrialSettings.{name} must be finite and >= 0, got {value!r}")
+        for name in ("bandwidth", "speed_cap_deg"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"TrialSettings.{name} must be positive and finite, got {value!r}")
+        check_seed(self.demo_seed, "TrialSettings.demo_seed")
+        if not (self.bushing is None or isinstance(self.bushing, BushingSpec)):
+            raise ValueError(f"TrialSettings.bushing must be a BushingSpec or None, got {self.bushing!r}")
 
 
 def trial_scenario(condition: str, amplitude_deg: float, seed: int,
@@ -640,10 +771,13 @@ def trial_scenario(condition: str, amplitude_deg: float, seed: int,
     ``amplitude_deg`` about a seeded axis (``policy_aic_displaced``)."""
     if condition not in CONDITIONS:
         raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
+    seed = check_seed(seed)
+    if not isinstance(settings, TrialSettings):
+        raise ValueError(f"settings must be a TrialSettings, got {settings!r}")
     amplitude_deg = float(amplitude_deg)
-    if not (math.isfinite(amplitude_deg) and 0.0 <= amplitude_deg <= 30.0):
-        raise ValueError(f"amplitude_deg must be finite and in [0, 30], got {amplitude_deg!r}")
-    rng = np.random.default_rng([int(seed), 9])
+    if not (math.isfinite(amplitude_deg) and 0.0 <= amplitude_deg <= MAX_AMPLITUDE_DEG):
+        raise ValueError(f"amplitude_deg must be finite and in [0, {MAX_AMPLITUDE_DEG:g}], got {amplitude_deg!r}")
+    rng = np.random.default_rng([seed, 9])
     axis = _unit(rng.normal(size=3))
     shift = _unit(rng.normal(size=3)) * settings.placement_mm * 1e-3
     rotation = settings.placement_deg * axis
@@ -656,10 +790,10 @@ def trial_scenario(condition: str, amplitude_deg: float, seed: int,
         from pitrepro.experiments.disturbances import OperatorMotion
 
         operator = OperatorMotion(amplitude_deg, bandwidth=settings.bandwidth, speed_cap_deg=settings.speed_cap_deg,
-                                  rng=np.random.default_rng([int(seed), 11]))
+                                  rng=np.random.default_rng([seed, 11]))
     demo, _ = _default_demo(settings.demo_seed)
     return WireScenario(rod_rotation_deg=tuple(rotation), rod_translation=tuple(shift), operator=operator,
-                        t_max=float(demo.t[-1]) + settings.extra_time)
+                        t_max=float(demo.t[-1]) + settings.extra_time, bushing=settings.bushing)
 
 
 def _unit(v):
@@ -670,6 +804,7 @@ def run_condition(condition: str, amplitude_deg: float, seed: int, settings: Tri
                   on_frame=None, wire: Wire | None = None) -> Run:
     """One judged run of ``condition`` (:data:`CONDITIONS`) at ``amplitude_deg`` with ``seed``; ``wire``: another
     rod shape (the demonstration is then taught on it)."""
+    seed = check_seed(seed)
     scenario = trial_scenario(condition, amplitude_deg, seed, settings)
     if wire is None:
         demo, policy = _default_demo(settings.demo_seed)
@@ -697,5 +832,6 @@ def run_trial(condition: str, amplitude_deg: float, seed: int) -> dict:
         ``condition, amplitude_deg, seed`` and :meth:`Run.summary` (``success, failure, time_to_seat_s``,
         contact-force peak and p99, sensor force/torque peaks and p99 in the ring's frame, ...).
     """
+    seed = check_seed(seed)
     run = run_condition(condition, amplitude_deg, seed, TrialSettings())
     return {"condition": condition, "amplitude_deg": float(amplitude_deg), "seed": int(seed), **run.summary()}

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import pybullet as p
 
 from pitrepro import quaternion as Q
 from pitrepro.sim import _bushing_kernel as _K
@@ -51,13 +52,13 @@ class BushingSpec:
     #: Coulomb coefficient of the pair (a polyamide bushing on steel, dry), for sticking and slipping alike
     friction: float = 0.3
     #: N/m, normal stiffness of one contact circle (the explicit force's bound: :func:`check`)
-    stiffness: float = 1e6
+    stiffness: float = 4e5
     #: N s/m, normal damping of one contact circle (compressive force only)
-    damping: float = 200.0
+    damping: float = 100.0
     #: N/m, the tangential spring of a sticking contact (its stretch is at most ``mu N / k_t``)
-    tangential_stiffness: float = 1e6
+    tangential_stiffness: float = 4e5
     #: N s/m, the tangential damping of a sticking contact
-    tangential_damping: float = 200.0
+    tangential_damping: float = 100.0
     #: contact circles along the bore, evenly from one end to the other (2: the ends only; 3: with the middle,
     #: where the rod presses in a bend)
     stations: int = 3
@@ -343,3 +344,115 @@ class Bushing:
     def reset(self) -> None:
         """Forget the tangential springs' stretches (a bushing placed anew)."""
         self.memory[:] = 0.0
+
+
+def effective_mass(model, q) -> tuple:
+    """The arm's effective mass and inertia at its last link's frame (the bushing's), for :func:`check`.
+
+    The operational-space inertia ``Lambda = (J M^-1 J^T)^-1`` of the chain :class:`pitrepro.sim.kinematics.
+    ChainModel` at ``q (n,)`` (the tool link merged into the last moving link): ``mass`` is the least effective
+    mass along any direction, ``1 / lambda_max(J_v M^-1 J_v^T)``, and ``inertia`` the least about any axis normal
+    to the frame's x axis (the bore), ``1 / lambda_max`` of the rotational mobility's block across x. A tool on
+    an arm is as heavy as what its joints carry along, far more than the tool alone.
+
+    Returns
+    -------
+    (mass, inertia) : tuple of float
+        kg, kg m^2.
+    """
+    q = np.asarray(q, dtype=float)
+    _, quaternion, jacobian, _, _ = model.state(q, np.zeros_like(q), True)
+    mobility = jacobian @ np.linalg.solve(model.mass_matrix(q), jacobian.T)  # J M^-1 J^T, (6, 6)
+    R = Q.matrix_from_quaternion(quaternion)
+    across = (R.T @ mobility[3:, 3:] @ R)[1:, 1:]  # rotations about the frame's y and z axes
+    return 1.0 / float(np.linalg.eigvalsh(mobility[:3, :3])[-1]), 1.0 / float(np.linalg.eigvalsh(across)[-1])
+
+
+def piece_spans(wire: Wire, piece_shapes: int, max_sag: float, max_length: float) -> np.ndarray:
+    """Arc length at which each piece of a rod built by :func:`pitrepro.sim.scene.rod_shapes` starts, ``(P,)``
+    (``piece_shapes`` capsules a piece, the capsules cut as :func:`pitrepro.sim.scene.rod_pieces` cuts them)."""
+    knots, s0 = [0.0], 0.0
+    for seg in wire.segments:  # the knots of scene.rod_pieces, as arc lengths
+        step = max_length
+        if isinstance(seg, Arc):
+            step = min(2.0 * seg.radius * math.acos(max(1.0 - max_sag / seg.radius, -1.0)), max_length)
+        n = max(1, int(math.ceil(seg.length / step - 1e-9)))
+        knots.extend(s0 + seg.length * np.arange(1, n + 1) / n)
+        s0 += seg.length
+    return np.array(knots[:-1:piece_shapes])
+
+
+class RodBushing:
+    """The bushing of a :class:`pitrepro.sim.world.World`'s tool on one of its rods (``World.add_bushing``).
+
+    Before each physics step (:meth:`apply`, beside the thread's) it reads the tool link's and one rod piece's
+    state, evaluates the compiled law (:class:`Bushing`) and applies each contact circle's force at its point:
+    on the tool, and its opposite on a driven piece. The piece is the one the bushing's centre was on at the last
+    evaluation (a rod is a chain of pieces with one body frame); the law reads that piece's pose and velocity.
+
+    Attributes
+    ----------
+    bushing : Bushing
+        The law and its last evaluation (:meth:`Bushing.law`).
+    force : tuple of float
+        ``(3,)`` the total force applied on the tool for the coming step, N (world frame).
+    """
+
+    def __init__(self, world, rod, spec: BushingSpec, spans):
+        self.world, self.rod, self.spec = world, rod, spec
+        inertials = rod.inertials if rod.driven else ()
+        curves = [rod_curve(rod.wire, *inertial) for inertial in inertials] or [rod_curve(rod.wire)]
+        self.bushing = Bushing(spec, curves[0], rod.radius, world.config.dt)
+        # one packed frame per piece (its centre-of-mass frame in the body frame); segments and records shared
+        self._frames = [_K.pack(spec, curve, rod.radius, world.config.dt)[0] for curve in curves]
+        self._spans = [float(s) for s in spans] if len(curves) > 1 else [0.0]
+        self._piece = 0
+        self.force = (0.0, 0.0, 0.0)
+
+    def _choose_piece(self) -> int:
+        """The piece whose span holds the arc length of the bore's centre at the last evaluation."""
+        if len(self._spans) == 1:
+            return 0
+        out, K = self.bushing.out, self.spec.stations
+        arc = out[_K._STATIONS + (K // 2) * _K.STATION_SIZE + _K._ARC]
+        piece = 0
+        for k, start in enumerate(self._spans):
+            if arc >= start:
+                piece = k
+        return piece
+
+    def apply(self) -> None:
+        """Evaluate the law at the current state and apply its forces for the coming step."""
+        world, rod = self.world, self.rod
+        c, robot, link, frame = world.client, world.robot_id, world.tool_link, p.WORLD_FRAME
+        k = self._piece
+        piece = rod.ids[k]
+        b = self.bushing
+        pos, orn = p.getBasePositionAndOrientation(piece, c)
+        ls = p.getLinkState(robot, link, 1, 1, c)
+        if rod.driven:
+            v_rod, w_rod = p.getBaseVelocity(piece, c)
+        else:
+            v_rod = w_rod = (0.0, 0.0, 0.0)
+        touching = _K._bushing_forces(pos, orn, ls[4], ls[5], ls[0], ls[6], ls[7], v_rod, w_rod, self._frames[k],
+                                      b._segments, b._params, b.memory, b.out)
+        out = b.out
+        self.force = (out[0], out[1], out[2])
+        if touching:
+            driven = rod.driven
+            for i in range(self.spec.stations):
+                row = _K._STATIONS + i * _K.STATION_SIZE
+                if out[row + _K._CONTACT] == 0.0:
+                    continue
+                point = (out[row + _K._POINT], out[row + _K._POINT + 1], out[row + _K._POINT + 2])
+                f = (out[row + _K._STATION_FORCE], out[row + _K._STATION_FORCE + 1],
+                     out[row + _K._STATION_FORCE + 2])
+                p.applyExternalForce(robot, link, f, point, frame, c)
+                if driven:
+                    p.applyExternalForce(piece, -1, (-f[0], -f[1], -f[2]), point, frame, c)
+        self._piece = self._choose_piece()
+
+    def reset(self) -> None:
+        """Forget the tangential springs (a bushing placed anew)."""
+        self.bushing.reset()
+        self.force = (0.0, 0.0, 0.0)

@@ -416,6 +416,8 @@ class World:
         self.bodies = [self.robot_id]
         self.environment = []
         self._threads = []
+        self._bushings = []
+        self._law_force = (0.0, 0.0, 0.0)
         self._weights = []
         self._steps = 0
         self._resets = 0
@@ -560,11 +562,56 @@ class World:
             check(thread, wire.length, self)
         rod = scene.add_rod(self.client, wire, radius, friction, max_sag, max_length, driven=driven,
                             density=density, max_force=max_force, dt=self.config.dt, erp=self.config.contact_erp)
+        rod.meta.update(max_sag=float(max_sag), max_length=float(max_length))  # how its pieces were cut
         self._register(rod)
         if thread is not None:
             rod.thread = Thread(self, rod, thread)
             self._threads.append(rod.thread)
         return rod
+
+    def add_bushing(self, rod: scene.Rod, spec=None):
+        """Make the tool a bushing on ``rod``: a force law (:mod:`pitrepro.sim.bushing`) in place of the tool's
+        contact shapes, which no longer touch the rod's pieces; returns the
+        :class:`pitrepro.sim.bushing.RodBushing`.
+
+        The tool frame is the bore's centre, its x axis the bore's axis. The law is stepped before each physics
+        step beside the thread's; its force on the tool is in :meth:`law_force`. The explicit law must be stable
+        on what the tool's frame carries, the arm's effective mass at the current joint positions
+        (:func:`pitrepro.sim.bushing.effective_mass`; the tool alone is far lighter), else ``ValueError``.
+
+        Parameters
+        ----------
+        rod : scene.Rod
+            A rod of this world (:meth:`add_rod`).
+        spec : pitrepro.sim.bushing.BushingSpec, optional
+            Default ``BushingSpec()``.
+        """
+        from pitrepro.sim.bushing import BushingSpec, RodBushing, check, effective_mass, piece_spans
+
+        spec = BushingSpec() if spec is None else spec
+        if not isinstance(spec, BushingSpec):
+            raise ValueError(f"spec must be a BushingSpec, got {spec!r}")
+        if self.tool_link is None:
+            raise ValueError("a bushing needs a tool (WorldConfig.tool)")
+        if not isinstance(rod, scene.Rod) or not any(body is rod for body in self.environment):
+            raise ValueError("rod must be a rod of this world (World.add_rod)")
+        if any(b.rod is rod for b in self._bushings):
+            raise ValueError("this rod has a bushing already")
+        mass, inertia = effective_mass(self.model, self.joint_state()[0])
+        check(spec, self.config.dt, mass, inertia)
+        for piece in rod.ids:  # the law is the only contact between the tool and the rod
+            p.setCollisionFilterPair(self.robot_id, piece, self.tool_link, -1, 0, physicsClientId=self.client)
+        spans = piece_spans(rod.wire, scene.MAX_SHAPES_PER_PIECE, rod.meta.get("max_sag", scene.DEFAULT_MAX_SAG),
+                            rod.meta.get("max_length", 0.1))
+        bushing = RodBushing(self, rod, spec, spans)
+        rod.bushing = bushing
+        self._bushings.append(bushing)
+        return bushing
+
+    def law_force(self) -> tuple:
+        """The force (N, world frame, ``(3,)`` tuple) that the force laws (bushings and threads) applied on the
+        tool for the last step: the rod's force on the bearing where no contact shape carries it."""
+        return self._law_force
 
     def add_box(self, half_extents, position, quaternion=(1.0, 0.0, 0.0, 0.0), friction: float = 1.0,
                 driven: bool = False, density: float = scene.DRIVEN_DENSITY,
@@ -715,8 +762,17 @@ class World:
                                     physicsClientId=self.client)
         for piece, body, k, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
             p.applyExternalForce(piece, -1, force, body.com_tuples[k], p.WORLD_FRAME, self.client)
+        fx = fy = fz = 0.0  # the bushings' and threads' forces on the tool, summed for law_force
+        for bushing in self._bushings:
+            bushing.apply()
+            fx, fy, fz = fx + bushing.force[0], fy + bushing.force[1], fz + bushing.force[2]
         for thread in self._threads:
             thread.apply()
+            forces = thread._forces  # (point, force, point, force) on the tool, or None
+            if forces is not None:
+                fx, fy, fz = (fx + forces[1][0] + forces[3][0], fy + forces[1][1] + forces[3][1],
+                              fz + forces[1][2] + forces[3][2])
+        self._law_force = (fx, fy, fz)
         p.stepSimulation(physicsClientId=self.client)
         self._steps += 1
         self.t += self.config.dt
