@@ -8,8 +8,8 @@ condition, amplitude and seed, never by completion. (A trial's numerical librari
 number of threads everywhere: the default pool's workers and dask's use one, :func:`one_thread_per_worker`.)
 
 - :func:`run_sweep` maps the trials (default: a :class:`~concurrent.futures.ProcessPoolExecutor` with one
-  worker per core; a ``dask.distributed`` ``Client(...).get_executor()`` works unchanged), with a
-  ``tqdm.auto`` progress bar, and writes the table as CSV (:func:`pitrepro.report.write_csv`);
+  worker per core; a ``dask.distributed`` ``Client(...).get_executor()`` works unchanged), with a progress bar
+  and an ETA (:func:`pitrepro.progress.bar`), and writes the table as CSV (:func:`pitrepro.report.write_csv`);
 - :func:`cells` lists the trials in table order; :func:`default_executor` is the pool, each worker on one
   numerical thread (:func:`one_thread_per_worker`).
 
@@ -145,8 +145,9 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
     csv_path : str or Path, optional
         Write the table there (:func:`write_csv`).
     progress : bool, optional
-        A ``tqdm.auto`` progress bar, shown once the sweep has taken 2 s; default (None): on a terminal or in a
-        live Jupyter kernel (:func:`pitrepro.config.live_kernel`), hidden in batch runs (nbclient, tests).
+        A progress bar with an ETA, shown once the sweep has taken 2 s (:func:`pitrepro.progress.bar`: the
+        notebook bar in a live Jupyter session, a text bar on standard error elsewhere, redrawn sparsely where
+        no terminal shows it); default (None) and True: shown; False: none.
     record_errors : tuple of exception types
         A trial raising one of these becomes a failed row, ``success=False`` and ``failure="<Type>: <message>"``
         (e.g. ``(SimulationDiverged,)``: a physical outcome); any other exception ends the sweep.
@@ -193,12 +194,6 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
 
 
 def _progress(total, desc, enabled):
-    import sys
+    from pitrepro.progress import bar
 
-    from tqdm.auto import tqdm
-
-    from pitrepro.config import live_kernel
-
-    if enabled is None:
-        enabled = bool(getattr(sys.stderr, "isatty", lambda: False)()) or live_kernel()
-    return tqdm(total=total, desc=desc, unit="trial", disable=not enabled, leave=True, delay=2.0)
+    return bar(total=total, desc=desc, unit="trial", enabled=enabled is None or bool(enabled))
