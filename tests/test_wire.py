@@ -411,3 +411,26 @@ def test_with_the_bushing_the_stiff_replay_on_the_taught_rod_stops_in_the_bend_a
     assert not outcome["success"]
     assert outcome["mechanism_in_bend"] and outcome["mechanism_why"] in ("wedged", "protective stop")
     assert run.contact_force.max() > 10.0
+
+
+def test_a_divergence_ends_the_run_as_a_named_failure_and_closes_its_world(monkeypatch):
+    """A run whose physics blows up (here: a divergence bound below any real joint speed) is judged, not raised:
+    its failure is ``diverged: ...`` of kind ``diverged``, and its PyBullet client is closed."""
+    import pybullet as pb
+
+    built = []
+    original = wire.build_world
+
+    def fragile(scenario, seed=0, visual_shapes=True):
+        world, rod = original(scenario, seed, visual_shapes)
+        world._divergence_factor, world._speed_bound = 1e-9, 1e-9  # any motion at all counts as divergence
+        built.append(world)
+        return world, rod
+
+    monkeypatch.setattr(wire, "build_world", fragile)
+    scenario = WireScenario(thread=False, t_max=0.5)
+    run = run_policy_on_rod(demonstration_policy(screw=False), scenario)
+    assert run.outcome["success"] is False
+    assert run.outcome["failure"].startswith("diverged: ")
+    assert wire.failure_kind(run.outcome["failure"]) == "diverged" and run.outcome["mechanism_why"] == "diverged"
+    assert not pb.isConnected(built[0].client)

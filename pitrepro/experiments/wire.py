@@ -616,6 +616,8 @@ def judge(run: Run, scenario: WireScenario) -> dict:
     failure = None
     if not seated:
         failure = run.ended if run.ended != "t_max" else "not seated before t_max"
+        if run.ended.startswith("simulation diverged"):  # the physics blew up: a failure of its own, named
+            failure = "diverged: " + run.ended[len("simulation diverged: "):]
         if run.ended == "command ended":
             failure = f"command ended {1e3 * (scenario_length(run) - m['arc_length'][-1]):.1f} mm before the end"
     elif not inside:
@@ -649,7 +651,7 @@ def judge(run: Run, scenario: WireScenario) -> dict:
 
 
 #: The kinds of failure :func:`judge` (and the sweep's recorded errors) report, by the start of the reason.
-FAILURE_KINDS = {"command ended": "short of the end", "stuck": "stuck", "protective stop": "protective stop",
+FAILURE_KINDS = {"diverged": "diverged", "command ended": "short of the end", "stuck": "stuck", "protective stop": "protective stop",
                  "simulation diverged": "diverged", "SimulationDiverged": "diverged", "torque limit": "torque limit",
                  "joint limit": "joint limit", "not seated before t_max": "t_max", "left_workspace": "left workspace"}
 
@@ -731,10 +733,23 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
             forces = np.asarray(stop.forces[:len(run.contact_force)], dtype=float)
             run.contact_force[:len(forces)] = forces
         run.info.update(rod_length_m=measure.length, scenario=scenario, bends=bends(rod.wire))
+        if "arc_length" not in run.measurements:  # it ended (diverged) before its first period was measured
+            run.measurements = _first_measurement(measure, world)
         run.outcome = judge(run, scenario)
         return run
     finally:
         world.close()
+
+
+def _first_measurement(measure, world) -> dict:
+    """The measurements of a run that ended before its first: the world now, or the ring at the rod's start
+    where the world's state is no longer finite."""
+    try:
+        row = measure(world, world.t)
+    except ValueError:
+        row = {"arc_length": 0.0, "misalignment_deg": 0.0, "twist": 0.0, "engaged": False, "advance": 0.0,
+               "turns": 0.0, "seated": False, "thread_force": 0.0}
+    return {"t": np.array([world.t]), **{name: np.array([value]) for name, value in row.items()}}
 
 
 # ------------------------------------------------------------------------------------------ the conditions
