@@ -434,3 +434,19 @@ def test_a_divergence_ends_the_run_as_a_named_failure_and_closes_its_world(monke
     assert run.outcome["failure"].startswith("diverged: ")
     assert wire.failure_kind(run.outcome["failure"]) == "diverged" and run.outcome["mechanism_why"] == "diverged"
     assert not pb.isConnected(built[0].client)
+
+
+def test_the_jamming_map_draws_a_panel_per_condition_and_refuses_incomplete_rows():
+    from pitrepro.plots import wire as plots
+
+    rows = [{"condition": c, "clearance_mm": x, "friction": mu, "success": mu < 0.2, "mechanism_why": "wedged"}
+            for c in ("replay", "replay_aic") for x in (0.125, 0.3) for mu in (0.1, 0.3)]
+    fig = plots.jamming_map(rows, chosen=(0.125, 0.3))
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["replay", "replay_aic"]
+    image = panels[0].images[0].get_array()
+    np.testing.assert_array_equal(image, [[1.0, 1.0], [0.0, 0.0]])  # rows: friction 0.1, 0.3
+    with pytest.raises(ValueError, match="friction"):
+        plots.jamming_map([{"condition": "replay", "clearance_mm": 0.1, "success": True}])
+    with pytest.raises(ValueError, match="empty"):
+        plots.jamming_map([])

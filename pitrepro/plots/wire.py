@@ -240,3 +240,61 @@ def fig1_measured_end_error(table, travel: float | None = None, save: str | None
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7.5, loc="upper left")
     return finish_figure(fig, save)
+
+
+def jamming_map(rows, conditions=None, labels: dict | None = None, chosen=None, save: str | None = None):
+    """Success of the bushing against its radial clearance and friction coefficient, one panel per condition.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        One per run: ``condition``, ``clearance_mm``, ``friction``, ``success`` (several runs of a cell are
+        averaged) and optionally ``mechanism_why``, written in the cell.
+    conditions : sequence of str, optional
+        The panels, in order (default: the conditions of ``rows`` in their first order).
+    labels : dict, optional
+        Panel titles by condition.
+    chosen : (clearance_mm, friction), optional
+        The model's own point, marked in every panel.
+    """
+    rows = list(rows)
+    if not rows:
+        raise ValueError("rows must not be empty")
+    for row in rows:
+        for key in ("condition", "clearance_mm", "friction", "success"):
+            if key not in row:
+                raise ValueError(f"every row needs {key!r}, got {sorted(row)}")
+    if conditions is None:
+        conditions = list(dict.fromkeys(row["condition"] for row in rows))
+    clearances = sorted({float(row["clearance_mm"]) for row in rows})
+    frictions = sorted({float(row["friction"]) for row in rows})
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.2 * len(conditions), 3.6), squeeze=False,
+                             layout="constrained")
+    for k, (ax, condition) in enumerate(zip(axes[0], conditions)):
+        rate = np.full((len(frictions), len(clearances)), np.nan)
+        why = [[""] * len(clearances) for _ in frictions]
+        for i, mu in enumerate(frictions):
+            for j, c in enumerate(clearances):
+                cell = [row for row in rows if row["condition"] == condition and float(row["friction"]) == mu
+                        and float(row["clearance_mm"]) == c]
+                if cell:
+                    rate[i, j] = np.mean([bool(row["success"]) for row in cell])
+                    kinds = [row.get("mechanism_why", "") for row in cell if not row["success"]]
+                    why[i][j] = max(set(kinds), key=kinds.count) if kinds else ""
+        image = ax.imshow(rate, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+        for i in range(len(frictions)):
+            for j in range(len(clearances)):
+                if np.isfinite(rate[i, j]):
+                    ax.text(j, i, f"{rate[i, j]:.0%}" + (f"\n{why[i][j]}" if why[i][j] else ""), ha="center",
+                            va="center", fontsize=7)
+        ax.set_xticks(range(len(clearances)), [f"{c:g}" for c in clearances])
+        ax.set_yticks(range(len(frictions)), [f"{mu:g}" for mu in frictions])
+        ax.set_xlabel("radial clearance c [mm]")
+        if k == 0:
+            ax.set_ylabel("friction coefficient μ")
+        ax.set_title((labels or {}).get(condition, condition), fontsize=9)
+        if chosen is not None and chosen[0] in clearances and chosen[1] in frictions:
+            ax.add_patch(plt.Rectangle((clearances.index(chosen[0]) - 0.5, frictions.index(chosen[1]) - 0.5), 1, 1,
+                                       fill=False, edgecolor="black", linewidth=2))
+    fig.colorbar(image, ax=axes[0].tolist(), label="seated", shrink=0.8)
+    return finish_figure(fig, save, tight=False)

@@ -5,8 +5,8 @@ link, on a fixed joint ``tool_joint`` that carries the wrist force/torque sensor
 paper's object frame. :class:`SimRobot` is its :class:`pitrepro.robot.Robot`: joint torques held for one period,
 and the state read in one compiled call per period from PyBullet's joint state and the robot's own model of the
 loaded URDF (:mod:`pitrepro.sim.kinematics`, as a real FR3's controller uses its model). Environment bodies
-(:mod:`pitrepro.sim.scene`) are static or driven through the dynamics, and a rod may carry a thread
-(:mod:`pitrepro.sim.thread`).
+(:mod:`pitrepro.sim.scene`) are static or driven through the dynamics, a rod may carry a thread
+(:mod:`pitrepro.sim.thread`), and the tool may be a bushing on a rod (:mod:`pitrepro.sim.bushing`).
 
 Built so because the controller must see only what a real FR3 reports: the joint state, its model's pose and
 Jacobian of the *nominal* object frame (the robot believes the nominal grasp) and a wrist sensor. The reading,
@@ -23,6 +23,7 @@ Usage::
     rod = world.add_rod(wire, radius=0.005, thread=ThreadSpec(pitch=0.005, turns=2.5))
     rod.rotate_about_clamp(rotation_vector)           # placement before the run (teleports)
     world.reset_tcp(*rod.current_wire().frame(0.05), actual=True)
+    world.add_bushing(rod, BushingSpec())             # optional: the tool a bushing on the rod (a force law)
     for k in range(n):
         rod.drive(r(t), omega(t))                     # the operator's motion, through the dynamics
         world.robot.command(world.robot.read().gravity)
