@@ -238,3 +238,54 @@ def test_lab_environment_puts_the_checkout_first_once():
     assert env["PYTHONPATH"].split(os.pathsep) == [str(REPO_ROOT), "/other"]
     assert env["HOME"] == "/home/x" and base == original
     assert (lab_module.CONFIG_DIR / "labconfig" / "default_setting_overrides.json").is_file()
+
+
+def _settings_package() -> dict:
+    import tomllib
+
+    return tomllib.loads((REPO_ROOT / ".jupyter" / "pyproject.toml").read_text())
+
+
+def test_the_settings_package_copies_the_viewer_and_the_kernel_extension_into_the_environment():
+    """``pip install ./.jupyter`` puts the two files where a plain ``jupyter lab`` of this Python reads them."""
+    import jupyter_core.paths
+    from jupyterlab.labapp import LabApp
+
+    data_files = _settings_package()["tool"]["setuptools"]["data-files"]
+    assert set(data_files) == {"share/jupyter/lab/settings/overrides.d", "etc/jupyter/jupyter_server_config.d"}
+    sources = {target: [REPO_ROOT / ".jupyter" / name for name in names] for target, names in data_files.items()}
+    assert all(path.is_file() for paths in sources.values() for path in paths)
+    [viewer] = sources["share/jupyter/lab/settings/overrides.d"]
+    assert json.loads(viewer.read_text())["@jupyterlab/docmanager-extension:plugin"]["defaultViewers"] == {
+        "python": "Jupytext Notebook"}
+    [server] = sources["etc/jupyter/jupyter_server_config.d"]
+    assert json.loads(server.read_text())["ServerApp"]["jpserver_extensions"] == {"pitrepro.build.kernelspec": True}
+    # the folders are this environment's: JupyterLab's application settings and Jupyter's config path
+    if not os.environ.get("JUPYTERLAB_DIR"):
+        assert Path(LabApp().app_settings_dir) == Path(sys.prefix) / "share" / "jupyter" / "lab" / "settings"
+    assert str(Path(sys.prefix) / "etc" / "jupyter") in jupyter_core.paths.ENV_CONFIG_PATH
+
+
+def test_the_kernel_extension_offers_only_the_environments_kernel(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from traitlets.config import Config
+
+    from pitrepro.build import kernelspec
+
+    decoy = tmp_path / "kernels" / "python3"
+    decoy.mkdir(parents=True)
+    (decoy / "kernel.json").write_text(json.dumps({"argv": ["/bin/false", "{connection_file}"],
+                                                   "display_name": "Decoy", "language": "python"}))
+    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
+    specs = kernelspec.EnvironmentKernelOnly().get_all_specs()
+    assert set(specs) == {"python3"} and specs["python3"]["spec"]["display_name"] == KERNEL
+    assert Path(specs["python3"]["spec"]["argv"][0]).resolve() == Path(sys.executable).resolve()
+    assert kernelspec._jupyter_server_extension_points() == [{"module": "pitrepro.build.kernelspec"}]
+    plain = SimpleNamespace(config=Config(), kernel_spec_manager_class=None)
+    kernelspec._link_jupyter_server_extension(plain)
+    assert plain.kernel_spec_manager_class is kernelspec.EnvironmentKernelOnly
+    chosen = SimpleNamespace(config=Config({"ServerApp": {"kernel_spec_manager_class": "x.Y"}}),
+                             kernel_spec_manager_class="x.Y")
+    kernelspec._link_jupyter_server_extension(chosen)  # a manager the user configured stays
+    assert chosen.kernel_spec_manager_class == "x.Y"

@@ -11,7 +11,8 @@ for every project. This command changes nothing outside the checkout: it starts 
   jupytext's "Jupytext Notebook" the default viewer of Python files (the ``defaultViewers`` setting of
   ``@jupyterlab/docmanager-extension:plugin``, which jupyterlab_server reads from every ``labconfig`` folder on
   that path), and ``jupyter_server_config.py`` offers only the kernel of the Python running the server,
-  "Python 3 (ipykernel)", so that a ``python3`` kernelspec of another environment cannot take its place;
+  "Python 3 (ipykernel)" (:mod:`pitrepro.build.kernelspec`), so that a ``python3`` kernelspec of another
+  environment cannot take its place;
 - the server's root at the checkout, whatever the current directory, and ``--allow-root`` when run as root;
 - the checkout first on ``PYTHONPATH``, as the notebook runner does, so that the kernels of a second clone
   import that clone's ``pitrepro``.
@@ -19,6 +20,11 @@ for every project. This command changes nothing outside the checkout: it starts 
 ``notebooks/jupytext.toml`` keeps the version numbers out of a saved notebook's header, so that opening, running
 and saving a notebook leaves ``git status`` clean. Options after ``lab`` go to JupyterLab
 unchanged (``--port 8890``, ``--no-browser``, ``--help-all``).
+
+A plain ``jupyter lab`` gets the same viewer and kernel from the environment once ``pip install ./.jupyter``
+has copied the two settings into its prefix (``.jupyter/pyproject.toml``: the viewer into JupyterLab's
+``share/jupyter/lab/settings/overrides.d/``, the server extension :mod:`pitrepro.build.kernelspec` into
+``etc/jupyter/jupyter_server_config.d/``); it still needs ``--allow-root`` as root.
 """
 
 import os
