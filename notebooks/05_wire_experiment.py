@@ -27,7 +27,9 @@
 # 2. the demonstration and its invariances;
 # 3. the paper's conditions, one run each, and Fig. 6;
 # 4. a Meshcat animation of the invariant policy under operator motion;
-# 5. Monte Carlo: success rate and contact force against the operator's amplitude.
+# 5. Monte Carlo: success rate and contact force against the operator's amplitude;
+# 6. the ring as a sliding bearing (a bushing of 15 mm and 0.125 mm of play, which can jam): the paper's
+#    protocol with it, and a map of where it jams.
 #
 # The library does the work: `pitrepro.experiments.wire` (the scenario: world, conditions, success),
 # `pitrepro.experiments.disturbances` (the operator), `pitrepro.experiments.sweep` (seeded trials over a
@@ -501,3 +503,135 @@ for a in AMPLITUDES:
     if cell_rows:
         print(f"(d) at {a:g} deg on seeds 8 and up (not used to choose the weight): "
               f"{sum(bool(row['success']) for row in cell_rows)}/{len(cell_rows)} seated")
+
+# %% [markdown]
+# ## 6. The ring as a sliding bearing: a bushing that can jam
+#
+# The ring of sections 1–5 is a polygonal torus of capsules with 1.5 mm of radial clearance on the 10 mm rod: it
+# tilts by about 35° before it touches the rod at two points, so nothing can wedge it. The paper's ring is a
+# *sliding bearing*. `WireScenario(bushing=BushingSpec())` (or `TrialSettings(bushing=...)`) makes it one: a
+# bore of length $L$ with a radial clearance $c$, modelled as a force law on the tool (`pitrepro.sim.bushing`),
+# in place of the capsules' contacts, which then no longer touch the rod. The numbers and their sources
+# (an ISO 286 H11/c11 loose running fit, a dry polyamide bore on steel) are in `docs/departures.md`, *The bushing*.
+#
+# **The play.** On a straight rod the bore tilts freely by $\theta_{max} \approx 2c/L$; beyond it, it touches at
+# both ends, on opposite sides.
+#
+# **The bend.** In a bend of radius $R$ the straight bore must hold a piece of arc, which leaves its chord by
+# the sagitta $L^2/(8R)$; the bore passes only when $c \ge L^2/(16R)$, and then only while it stays within
+# $2\,(c - L^2/16R)/L$ of the chord. With less play, or turned further, it meets the rod at three points.
+#
+# **Jamming (the drawer rule).** A moment $M$ on the bore in two-point contact makes normal forces
+# $N \approx M/L$ at its ends, whose friction $2\mu N$ resists the slide. A push $F$ along the axis at a lateral
+# offset $a$ makes $M = aF$, so friction wins, whatever $F$, when $a > L/(2\mu)$ (Whitney's wedging). A stiff
+# orientation controller holding the bore $\Delta\theta$ off the rod's tangent makes $M \approx K_o\,\Delta\theta$.
+#
+# **Stable on the arm.** The law's force is explicit (evaluated at the start of each 1 ms step). A spring $k$ and
+# damper $b$ on an effective mass $m$ are kept at $(k\,\Delta t^2 + 2b\,\Delta t)/m \le 1$, a factor of two
+# inside the semi-implicit Euler bound. The mass that matters is not the 0.2 kg ring's but what the tool frame
+# carries of the arm, the operational-space inertia $\Lambda = (J M^{-1} J^T)^{-1}$ of the robot's own model
+# (`bushing.effective_mass`). The rod's own bending ($k = 3EI/\ell^3 \approx 6.9$ kN/m at the free end of a
+# 10 mm steel rod 0.35 m long) is not modelled: the driven rod is rigid.
+
+# %%
+from pitrepro.sim import bushing as bushing_law  # noqa: E402
+from pitrepro.sim.bushing import BushingSpec  # noqa: E402
+
+spec = BushingSpec()
+arc_radius = home_rod.segments[1].radius
+print(f"bushing: L = {1e3 * spec.length:g} mm, c = {1e3 * spec.clearance:g} mm, mu = {spec.friction:g}, "
+      f"k = {spec.stiffness:.3g} N/m, b = {spec.damping:g} N s/m, {spec.stations} contact circles")
+print(f"free tilt 2c/L = {np.degrees(spec.free_tilt):.2f} deg; the bend of R = {arc_radius:g} m needs "
+      f"c >= L^2/16R = {1e3 * spec.bend_clearance(arc_radius):.3f} mm and holds the bore within "
+      f"{np.degrees(2 * (spec.clearance - spec.bend_clearance(arc_radius)) / spec.length):.2f} deg of the chord; "
+      f"drawer offset L/(2 mu) = {1e3 * spec.drawer_offset():.0f} mm")
+world, rod = wire.build_world(wire.WireScenario(), visual_shapes=False)
+try:
+    arm_mass, arm_inertia = bushing_law.effective_mass(world.model, world.joint_state()[0])
+    ring_mass, ring_inertia = world.tool.mass, world.tool.inertia[1]
+finally:
+    world.close()
+print(f"effective mass at the bore: {arm_mass:.2f} kg, inertia across it {arm_inertia:.3f} kg m^2 (the ring "
+      f"alone: {ring_mass:g} kg, {ring_inertia:.1e} kg m^2)")
+
+
+def _stable(mass, inertia):
+    try:
+        bushing_law.check(spec, 1e-3, mass, inertia)
+        return True
+    except ValueError:
+        return False
+
+
+numbers.claim("the bushing's explicit law is stable on the arm's effective mass, not on the ring alone",
+              _stable(arm_mass, arm_inertia) and not _stable(ring_mass, ring_inertia))
+numbers.record("bushing.effective_mass_kg", arm_mass, rel=0.01, unit="kg")
+
+# %% [markdown]
+# **The paper's protocol with the bushing.** One parameter set for every condition. (a) the stiff replay and
+# (b) the replay with the AIC on the rod at its *taught* pose (no placement error; on a static rod every seed is
+# the same run), (c) the replay with the AIC and (d) the invariant policy with the AIC while the operator moves
+# the free end by `AMPLITUDE` degrees. Each run says where it ended along the rod (arc length; the bend is
+# 0.15–0.35 m) and why, read from the run (`wire.mechanism`): *wedged* (stalled in two-point contact with the
+# bore's normal forces rising and no advance), *left the rod*, a *protective stop* (the force on the bearing,
+# the bushing's and the thread's, over 5 ms above the limit), a joint or torque limit, *diverged*.
+
+# %%
+taught = wire.TrialSettings(placement_deg=0.0, placement_mm=0.0, bushing=spec)
+bushing_runs = {"replay": wire.run_condition("replay", 0.0, SEED, taught),
+                "replay_aic": wire.run_condition("replay_aic", 0.0, SEED, taught),
+                "replay_aic_moving": wire.run_condition("replay_aic_moving", AMPLITUDE, SEED, taught),
+                "policy_aic_moving": wire.run_condition("policy_aic_moving", AMPLITUDE, SEED, taught)}
+rows = [{"condition": f"({LETTERS[name]}) {name}", **run.summary()} for name, run in bushing_runs.items()]
+display(Markdown(report.markdown_table(rows, {
+    "condition": "condition", "success": "success", "mechanism_why": "why", "mechanism_where_m": ("where [m]", ".3f"),
+    "mechanism_in_bend": "in the bend", "contact_force_peak_N": ("peak force [N]", ".0f"),
+    "sensor_fx_p99_N": ("p99 |F_x| [N]", ".0f"), "misalignment_max_deg": ("largest tilt [deg]", ".1f")})))
+for name, run in bushing_runs.items():
+    o = run.outcome
+    ok = bool(o["success"])
+    print(f"({LETTERS[name]}) paper: {'seated' if PAPER[name] else 'fails'}; with the bushing: "
+          f"{'seated' if ok else o['mechanism_why'] + ' at %.3f m' % o['mechanism_where_m']}"
+          f"{'' if ok == PAPER[name] else '   <- differs from the paper'}")
+    numbers.record(f"bushing.{name}.success", ok, quiet=True)
+    numbers.record(f"bushing.{name}.where_m", o["mechanism_where_m"], tol=0.02, quiet=True)
+a_run = bushing_runs["replay"].outcome
+numbers.claim("with the bushing, the stiff replay (a) on the taught rod does not seat: it ends in the bend",
+              not a_run["success"] and a_run["mechanism_in_bend"])
+
+# %% [markdown]
+# The simulation agrees with the paper on (a): the stiff replay stops in the bend, the force along the ring's
+# $x$ rising as it does. It does not reproduce (b) or (d) at this point (the runs print why). In the bend the
+# bore is in three-point contact, and the margin $c - L^2/16R$ lets it turn only a quarter of a degree off the
+# chord: any moment on it wedges it. A stiff replay makes that moment with $K_o\,\Delta\theta$ of a commanded
+# orientation that runs ahead of the lagging ring; with the AIC the rotational stiffness across the motion is
+# zero, but its damping floor still resists the turn that the bend imposes ($d_{o,min}\,\omega$ of a few N m), and
+# the arm's inertia couples the tangential push into a turn of the hand. The law's stiffness, held down by the
+# stability bound on the arm's effective mass, lets the bore tilt by several degrees at a few hundred newtons
+# (`docs/departures.md`).
+#
+# **A jamming map.** The same two replays on the taught rod against the bore's clearance and friction
+# coefficient (the model's point framed). On a static rod a run is deterministic, so each cell is one run.
+
+# %%
+CLEARANCES_MM = pick([0.1, 0.125, 0.2, 0.3], [0.125])
+FRICTIONS = pick([0.1, 0.2, 0.3], [0.1, 0.3])
+map_rows = []
+for c_mm in CLEARANCES_MM:
+    for mu in FRICTIONS:
+        cell = dataclasses.replace(taught, bushing=BushingSpec(clearance=1e-3 * c_mm, friction=mu))
+        for name in ("replay", "replay_aic"):
+            o = wire.run_condition(name, 0.0, SEED, cell).outcome
+            map_rows.append({"condition": name, "clearance_mm": c_mm, "friction": mu, "success": bool(o["success"]),
+                             "mechanism_why": o["mechanism_why"], "where_m": o["mechanism_where_m"]})
+            numbers.record(f"jamming_map.{name}[c={c_mm:g},mu={mu:g}].success", bool(o["success"]), quiet=True)
+display(Markdown(report.markdown_table(map_rows, {
+    "condition": "condition", "clearance_mm": ("c [mm]", "g"), "friction": ("mu", "g"), "success": "seated",
+    "mechanism_why": "why", "where_m": ("where [m]", ".3f")})))
+plots.jamming_map(map_rows, conditions=("replay", "replay_aic"),
+                  labels={"replay": "(a) replay, constant stiffness", "replay_aic": "(b) replay with the AIC"},
+                  chosen=(1e3 * spec.clearance, spec.friction), save="wire_jamming_map");
+cell = {(row["condition"], row["clearance_mm"], row["friction"]): row for row in map_rows}
+numbers.claim("on a bore of the model's clearance with mu = 0.1 both replays seat on the taught rod",
+              cell[("replay", 1e3 * spec.clearance, 0.1)]["success"]
+              and cell[("replay_aic", 1e3 * spec.clearance, 0.1)]["success"])
