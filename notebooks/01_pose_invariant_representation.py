@@ -26,19 +26,24 @@
 # %% [markdown]
 # Every number this notebook states is printed or checked by a cell (`numbers.record` prints a value and stores
 # it, with a tolerance, in the notebook's numbers file beside the figures; `numbers.claim` asserts a sentence of
-# the text), so the text holds for the run shown, in full and in `PITREPRO_FAST=1` mode.
+# the text), so the text holds for the run shown, in full and in `PITREPRO_FAST=1` mode. The cell below also
+# prints how long the whole notebook takes in each mode, as the notebook runner measured it; a loop that runs for
+# more than a few seconds shows a progress bar with the time left.
 
 # %%
 import numpy as np
 
 from pitrepro.build import numbers
+from pitrepro.build.notebooks import print_run_times
 from pitrepro import quaternion as Q
 from pitrepro.config import live_kernel, pick
 from pitrepro.data import RingDemoParameters, demo_wire, load_demo, ring_on_wire_demo
 from pitrepro.plots import representation as plots
+from pitrepro.progress import bar
 from pitrepro.representation import (DEFAULT_GAMMA, DEFAULT_N_BASIS, InvariantPolicy, decode, encode,
                                      integrate_printed_eq10, printed_world_omega)
 
+print_run_times("01_pose_invariant_representation")
 numbers.start("01_pose_invariant_representation")
 
 # %% [markdown]
@@ -187,7 +192,8 @@ plots.plot_invariances(demo.t, inv, policy, save="fig5_right_invariances_ring_on
 
 # %%
 n_basis_values = pick([5, 10, 20, 30, 40, 60, 80, 120], [10, 30, 60])
-position_error, angle_error = plots.rbf_residuals(demo, n_basis_values, wire.length)
+fits = [plots.rbf_residuals(demo, [n], wire.length) for n in bar(n_basis_values, desc="fits", unit="fit")]
+position_error, angle_error = (np.concatenate(errors) for errors in zip(*fits))
 for n, e, a in zip(n_basis_values, position_error, angle_error):
     print(f"n_basis = {n:4d}: end position error {100 * e:6.3f} % of path, orientation {np.degrees(a):6.2f} deg")
     numbers.record(f"rbf.end_position_error_pct[n={n}]", 100 * e, tol=0.01, rel=0.05, quiet=True)

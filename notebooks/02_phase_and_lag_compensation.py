@@ -34,6 +34,7 @@
 import numpy as np
 
 from pitrepro.build import numbers
+from pitrepro.build.notebooks import print_run_times
 from pitrepro.config import live_kernel, pick
 from pitrepro.data import demo_wire, load_demo
 from pitrepro.execution import DEFAULT_DELTA, DEFAULT_LEAD_TIME, ExecutorParams, PolicyExecutor
@@ -42,6 +43,7 @@ from pitrepro.plants import FRICTION
 from pitrepro.plots import execution as plots
 from pitrepro.representation import InvariantPolicy
 
+print_run_times("02_phase_and_lag_compensation")
 numbers.start("02_phase_and_lag_compensation")
 demo = load_demo("ring_on_wire")
 policy = InvariantPolicy.fit(demo.positions, demo.quaternions, demo.dt)

@@ -36,12 +36,15 @@
 import numpy as np
 
 from pitrepro.build import numbers
+from pitrepro.build.notebooks import print_run_times
 from pitrepro.config import fast_mode, live_kernel, pick
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.experiments.rod import RodScenario, run_tilted_rod
 from pitrepro.plots import control as plots
+from pitrepro.progress import bar
 from pitrepro.sim.world import WorldConfig
 
+print_run_times("03_adaptive_impedance_control")
 numbers.start("03_adaptive_impedance_control")
 print("fast mode:", fast_mode())
 
@@ -152,11 +155,13 @@ print(f"after {100 * scenario.travel:g} cm the believed line is {1e3 * offset:.1
       f"{offset / clearance:.1f} times the clearance")
 numbers.claim("by the end of the push the believed line is more than the clearance away from the rod",
               offset > clearance)
-runs = {
-    "constant stiffness": run_tilted_rod(AICParameters(variable_stiffness=False), scenario),
-    "variable compliance (Eqs. 31-33)": run_tilted_rod(AICParameters(), scenario),
-    "variable compliance, d_o,min = 0.5": run_tilted_rod(AICParameters(d_o_min=[0.5] * 3), scenario),
+settings = {
+    "constant stiffness": AICParameters(variable_stiffness=False),
+    "variable compliance (Eqs. 31-33)": AICParameters(),
+    "variable compliance, d_o,min = 0.5": AICParameters(d_o_min=[0.5] * 3),
 }
+runs = {label: run_tilted_rod(setting, scenario)
+        for label, setting in bar(settings.items(), desc="pushes", unit="push")}
 for (label, run), key in zip(runs.items(), ("constant", "variable", "variable_d_o_min_0.5")):
     summary = run.summary()
     print(f"{label:36s}", {k: round(v, 3) for k, v in summary.items()}, f"p99 {p99_lateral(run):.3f} N")
@@ -296,7 +301,7 @@ k_x = AdaptiveImpedanceController(AICParameters(k_ps=5e4), np.full(7, 87.0), 1e-
 print(f"dither frequency {1 / (8 * 1e-3):.0f} Hz at 1 kHz; nu = {100 * friction.nu:g} cm/s, so k_x = {k_x:g} N/m; "
       f"ring-rod friction {friction.tool_friction}, joint friction {friction.joint_friction} N m")
 kappas = (0.0, 2000.0, 10000.0)
-dither_runs = {f"κ = {kappa:g} N/m": dither_run(kappa) for kappa in kappas}
+dither_runs = {f"κ = {kappa:g} N/m": dither_run(kappa) for kappa in bar(kappas, desc="pushes", unit="push")}
 for (label, run), kappa in zip(dither_runs.items(), kappas):
     print(f"{label:16s} final lag {run.summary()['lag_m'] * 1e3:.2f} mm, "
           f"peak lateral force {run.summary()['lateral_force_peak_N']:.2f} N")
@@ -312,13 +317,15 @@ plots.plot_tracking(dither_runs, save="aic_dither_tracking")
 plots.plot_dither_force(dither_runs["κ = 2000 N/m"], save="aic_dither_force")
 
 # %% [markdown]
-# Try other amplitudes: in a live Jupyter session the slider re-runs the friction scenario for one κ. In an
-# executed copy of this notebook the cell runs it once, for κ = 5000 N/m.
+# Try other amplitudes: in a live Jupyter session the slider re-runs the friction scenario for one κ and redraws
+# the tracking plot, the run without dither for comparison (a run takes a few seconds; the plot follows when the
+# slider is released). In an executed copy of this notebook the cell runs and draws it once, for κ = 5000 N/m.
 
 # %%
 def show_kappa(kappa=5000.0):
     run = dither_run(float(kappa))
     print(f"κ = {kappa:g} N/m: final lag {run.summary()['lag_m'] * 1e3:.2f} mm")
+    plots.plot_tracking({"κ = 0 N/m (no dither)": dither_runs["κ = 0 N/m"], f"κ = {kappa:g} N/m": run})
 
 
 if live_kernel():
@@ -346,14 +353,17 @@ plots.draw_fig3_block_scheme(save="fig3_block_scheme")
 # The scene mirrors every PyBullet body (the FR3 meshes, the ring, the rod) and records an animation of the
 # variable-compliance run; the camera is framed on the ring and the rod. It is embedded as static HTML, so it
 # plays in the saved notebook without a Meshcat server. A live server is started only in a live Jupyter session
-# (never under nbconvert, the notebook runner or `PITREPRO_FAST=1`).
+# (never under nbconvert, the notebook runner or `PITREPRO_FAST=1`); the cell then prints the link to its viewer,
+# which follows the run of the next cell as it happens.
 
 # %%
+from IPython.display import display  # noqa: E402
+
 from pitrepro.viz import Scene  # noqa: E402
 
-scene = Scene(fps=25, start_server=live_kernel())  # returns at once; a live server starts in the background
+scene = Scene(fps=25, start_server=live_kernel())  # with a live server: returns once the server is up
 if live_kernel():
-    print(f"live viewer: {scene.url or 'still starting; see scene.url'}")
+    display(scene.live_link())
 
 # %%
 viewed = run_tilted_rod(AICParameters(), RodScenario(tilt_deg=3.0, nu=0.02, travel=pick(0.12, 0.03)),

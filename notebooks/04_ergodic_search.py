@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from pitrepro.build import numbers
+from pitrepro.build.notebooks import print_run_times
 from pitrepro.config import fast_mode, live_kernel, pick
 from pitrepro.plots.search import (
     plot_coverage_2d,
@@ -41,6 +42,7 @@ from pitrepro.plots.search import (
     plot_start_outside,
     plot_time_to_find,
 )
+from pitrepro.progress import bar
 from pitrepro.search import (
     METHODS,
     WALL_MARGIN,
@@ -57,6 +59,7 @@ from pitrepro.search import (
     spiral_trajectory,
 )
 
+print_run_times("04_ergodic_search")
 numbers.start("04_ergodic_search")
 print("fast mode:", fast_mode())
 
@@ -268,8 +271,10 @@ inner3 = interior_bounds(b3)
 mu3 = g3.mean()
 starts3 = {"mean": mu3, "just inside": np.r_[inner3[0, 0] + 1e-3, mu3[1:]], "on the face": np.r_[b3[0, 0], mu3[1:]],
            "0.1 outside": np.r_[b3[0, 0] - 0.1, mu3[1:]]}
-table = {m: {k: evaluate(m, g3, s.target_radius, n_table, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt,
-                         n_basis=K, start=x0) for k, x0 in starts3.items()} for m in METHODS}
+table = {m: {} for m in METHODS}
+for m, k in bar([(m, k) for m in METHODS for k in starts3], desc="searches", unit="search"):
+    table[m][k] = evaluate(m, g3, s.target_radius, n_table, s.t_max, 2026, max_speed=s.max_speed, dt=s.dt,
+                           n_basis=K, start=starts3[k])
 print(f"success rate, {n_table} targets, {s.t_max:.0f} s; entry time in brackets")
 print(f"{'':>9} " + "".join(f"{k:>20}" for k in starts3))
 for m, row in table.items():
@@ -300,7 +305,7 @@ from pitrepro.build.benchmarks.search import time_controller  # noqa: E402
 
 cases = pick([(3, 10, "dense"), (6, 5, "dense"), (6, 5, "tt"), (6, 10, "tt")],
              [(3, 10, "dense"), (4, 6, "dense"), (4, 6, "tt")])
-for d, K_, method in cases:
+for d, K_, method in bar(cases, desc="controllers timed", unit="controller"):
     r = time_controller(d, K_, method, n_calls=int(pick(300, 60)))
     print(f"d = {d}, K = {K_:2d}, {method:>5}: {K_ ** d:>8} coefficients, set-up {r['setup_s']:6.2f} s, "
           f"step median {r['median_us']:7.1f} µs")

@@ -44,6 +44,7 @@ import numpy as np
 import franky
 from pitrepro import quaternion as Q
 from pitrepro.build import numbers
+from pitrepro.build.notebooks import print_run_times
 from pitrepro.config import fast_mode, pick
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.experiments.episode import PolicySource, Workspace
@@ -51,6 +52,7 @@ from pitrepro.hardware import FrankyRobot, HoldSource, ToolData, franky_sim_serv
 from pitrepro.plots import finish_figure
 from pitrepro.representation import InvariantPolicy
 
+print_run_times("07_real_robot")
 numbers.start("07_real_robot")
 print("fast mode:", fast_mode())
 
