@@ -19,11 +19,12 @@ The runner never waits silently and never runs another checkout's code:
 - a progress bar printed by a cell (:mod:`pitrepro.progress`, a text bar in batch) is kept at its last state in
   the cell's output, and repeated on the runner's "still running" lines.
 
-Run times: after a notebook ran to its end, its wall time is written to :data:`RUN_TIMES` in the run's figures
-folder (``figures/`` for full runs, committed; ``build/figures-fast/`` for FAST runs, never ``figures/``). A
-full run also copies the latest FAST measurement of that notebook from ``build/figures-fast/`` into the
-committed file, so that ``figures/run_times.json`` holds both modes as measured on one machine. The first cell
-of every notebook prints them (:func:`print_run_times`).
+Run times: after a notebook ran to its end, its wall time is written to :data:`RUN_TIMES`: for a full run in
+the run's figures folder (``figures/``, committed), for a FAST run always in ``build/figures-fast/`` (never
+``figures/``; also when the figures go elsewhere, as in the notebook tests). A full run copies the latest FAST
+measurement of that notebook from there into its own file, so that ``figures/run_times.json`` holds both
+modes as measured on one machine (CI runs the tests, FAST, before the figures). The first cell of every
+notebook prints them (:func:`print_run_times`).
 """
 
 import datetime
@@ -270,7 +271,8 @@ def run_notebook(name: str, fast: bool = True, timeout: int | None = None, outpu
     try:
         with tracker:
             client.execute(env=env)
-        record_run_time(source.stem, fast, time.monotonic() - started, Path(env["PITREPRO_FIGURES"]))
+        record_run_time(source.stem, fast, time.monotonic() - started,
+                        default_figures_dir(True) if fast else Path(env["PITREPRO_FIGURES"]))
     except CellExecutionError as error:
         raise NotebookError(f"notebook {source.name} failed:\n{error}") from None
     except (CellTimeoutError, DeadKernelError) as error:
