@@ -203,3 +203,18 @@ def test_success_figure_draws_the_summary(monkeypatch, tmp_path):
         assert np.allclose(line.get_ydata(), expected)
     with pytest.raises(ValueError, match="not in the table"):
         wire_success_vs_disturbance(rows, labels={"nope": "x"})
+
+
+def test_a_batch_sweep_shows_a_text_bar_with_its_count_and_none_when_asked(monkeypatch, capsys):
+    from pitrepro import progress
+
+    monkeypatch.setenv("PITREPRO_BATCH", "1")
+    monkeypatch.setattr(progress, "DELAY", 0.0)
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 2, executor=pool, desc="cheap trials")
+        err = capsys.readouterr().err
+        assert len(rows) == 12
+        final = [s for s in err.split("\r") if s.strip()][-1]
+        assert final.startswith("cheap trials: 100%") and "12/12" in final and "trial" in final
+        run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 2, executor=pool, progress=False)
+        assert capsys.readouterr().err == ""
