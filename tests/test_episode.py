@@ -480,6 +480,21 @@ def test_a_workspace_bound_ends_the_run_when_the_command_leaves_it(world):
         run_episode(world, LineSource(nu=0.02, travel=0.04), controller, t_max=0.01, workspace=(0, 0, 0))
 
 
+def test_a_rotated_workspace_measures_each_point_along_its_own_axes():
+    """A box turned 90° about z: a point 30 mm along world x lies along the box's second axis (half extent
+    20 mm), so it is 10 mm outside; one along world y is 30 - 50 = -20 mm (inside). Rows of an (n, 3) array give
+    the same excess as the points one by one."""
+    from pitrepro.experiments.episode import Workspace
+
+    turned = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # columns: the box's axes in the world
+    box = Workspace(centre=[0.5, 0.0, 0.2], half_extents=[0.05, 0.02, 0.1], rotation=turned)
+    points = np.array([[0.53, 0.0, 0.2], [0.5, 0.03, 0.2], [0.5, 0.0, 0.2]])
+    assert box.excess(points[0]) == pytest.approx(0.010)
+    assert box.excess(points[1]) == pytest.approx(-0.020)
+    assert box.excess(points[2]) == pytest.approx(-0.020)  # the centre: the narrowest half extent inside
+    np.testing.assert_allclose(box.excess(points), [box.excess(p) for p in points])
+
+
 def test_the_protective_stop_reads_the_force_filtered_over_its_window():
     """A single-period spike far above the limit does not trip the stop; a press above the limit held for the
     window does, in the period its average crosses the limit."""

@@ -220,10 +220,14 @@ class Workspace:
         if not np.allclose(self.rotation.T @ self.rotation, np.eye(3), atol=1e-9):
             raise ValueError("Workspace.rotation must be orthonormal")
 
-    def excess(self, position) -> float:
-        """How far ``position (3,)`` lies outside the box along its worst axis, m (negative inside)."""
-        local = self.rotation.T @ (np.asarray(position, dtype=float) - self.centre)
-        return float(np.max(np.abs(local) - self.half_extents))
+    def excess(self, position):
+        """How far ``position`` lies outside the box along its worst axis, m (negative inside).
+
+        ``position`` of shape (3,) gives a float, of shape (n, 3) an array (n,): one point per row.
+        """
+        local = (np.asarray(position, dtype=float) - self.centre) @ self.rotation  # Rᵀ (p - c), row by row
+        excess = (np.abs(local) - self.half_extents).max(axis=-1)
+        return float(excess) if excess.ndim == 0 else excess
 
 
 @dataclass(frozen=True)
@@ -250,6 +254,7 @@ class _Guards:
         self.workspace, self.stop = workspace, protective_stop
         n = max(1, int(round(protective_stop.window / dt))) if protective_stop is not None else 1
         self.forces, self.total, self.k = np.zeros(n), 0.0, 0
+        self.points = np.empty((2, 3))  # the commanded and the measured TCP position, checked in one call
 
     def __call__(self, p_d, position, force) -> str | None:
         if self.stop is not None:  # the moving average of the contact force over the window
@@ -262,10 +267,12 @@ class _Guards:
                 return (f"protective stop: contact force {filtered:.0f} N (over {1e3 * self.stop.window:g} ms) "
                         f"above {self.stop.limit:g} N")
         if self.workspace is not None:
-            for what, point in (("commanded position", p_d), ("TCP", position)):
-                excess = self.workspace.excess(point)
-                if excess > 0.0:
-                    return f"left_workspace: the {what} is {1e3 * excess:.1f} mm outside the workspace"
+            self.points[0], self.points[1] = p_d, position
+            excess = self.workspace.excess(self.points)
+            worst = int(excess.argmax())
+            if excess[worst] > 0.0:
+                what = ("commanded position", "TCP")[worst]
+                return f"left_workspace: the {what} is {1e3 * excess[worst]:.1f} mm outside the workspace"
         return None
 
 
