@@ -317,7 +317,7 @@ plots.plot_tracking(dither_runs, save="aic_dither_tracking")
 plots.plot_dither_force(dither_runs["κ = 2000 N/m"], save="aic_dither_force")
 
 # %% [markdown]
-# Try other amplitudes: in a live Jupyter session the slider re-runs the friction scenario for one κ and redraws
+# Try other amplitudes: in a live Jupyter kernel the slider re-runs the friction scenario for one κ and redraws
 # the tracking plot, the run without dither for comparison (a run takes a few seconds; the plot follows when the
 # slider is released). In an executed copy of this notebook the cell runs and draws it once, for κ = 5000 N/m.
 

@@ -1,4 +1,4 @@
-"""Progress bars of the long loops: tqdm's notebook bar in a live Jupyter session, its text bar everywhere else.
+"""Progress bars of the long loops: tqdm's notebook bar in a live Jupyter front end, its text bar elsewhere.
 
 A loop that takes more than a few seconds (a sweep's trials, a series of closed-loop runs, a benchmark) shows
 how far it is and when it will end. Where the bar is drawn decides how it is drawn:

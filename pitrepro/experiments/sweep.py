@@ -146,7 +146,7 @@ def run_sweep(trial, conditions, amplitudes, seeds, executor: concurrent.futures
         Write the table there (:func:`write_csv`).
     progress : bool, optional
         A progress bar with an ETA, shown once the sweep has taken 2 s (:func:`pitrepro.progress.bar`: the
-        notebook bar in a live Jupyter session, a text bar on standard error elsewhere, redrawn sparsely where
+        notebook bar in a live Jupyter kernel, a text bar on standard error elsewhere, redrawn sparsely where
         no terminal shows it); default (None) and True: shown; False: none.
     record_errors : tuple of exception types
         A trial raising one of these becomes a failed row, ``success=False`` and ``failure="<Type>: <message>"``
