@@ -437,6 +437,31 @@ def test_the_camera_sees_the_casing_without_the_robots_meshes():
     np.testing.assert_array_equal(np.asarray(clouds[0]), np.asarray(clouds[1]))
 
 
+def test_the_force_budget_tells_the_phases_apart_and_explains_the_peak_by_the_arms_momentum(trial):
+    """Every period is in one phase, in the trial's order (search, insertion, turn, locked), and the largest
+    phase peak is the run's. The peak's force is the contact impulse of its one period over the period: the arm's
+    reflected inertia times its change of velocity, ``|[Λ J Δq̇]_f| / dt``, plus what the controller, gravity and
+    the press add in that period (a few N: the press, the torque-rate-limited command), within 15 % (the angular
+    part of the contact's wrench couples into the force through Λ). The static terms: no spring, no detent in
+    the printed casing; friction the product of the two bodies' coefficients."""
+    budget = experiment.force_budget(trial)
+    phases, peak = budget["phases"], budget["peak"]
+    assert set(phases) == set(experiment.BUDGET_PHASES)
+    assert sum(p["periods"] for p in phases.values() if p) == len(trial.run.t)
+    starts = [p["t_peak_s"] for p in phases.values() if p]
+    assert phases["search"] and phases["locked"]  # seed 1 locks: every phase came
+    assert max(p["peak_N"] for p in phases.values() if p) == pytest.approx(float(np.max(trial.run.contact_force)))
+    assert phases[peak["phase"]]["peak_N"] == peak["force_N"] and len(starts) == 4
+    press = trial.scenario.policy_press
+    assert abs(peak["force_N"] - peak["rigid_stop_N"]) <= 0.15 * peak["force_N"] + press
+    assert 0.5 < peak["effective_mass_kg"] < 20.0  # the FR3's links and the hand: kilograms at the TCP
+    b = budget["budget"]
+    assert b["bayonet_spring_N"] == 0.0 and b["detent_N"] == 0.0 and b["aic_press_N"] == press
+    assert b["friction_coefficient"] == pytest.approx(BulbGeometry().friction * 0.3)
+    with pytest.raises(ValueError, match="never ran"):
+        experiment.force_budget(experiment.BulbResult(scenario=trial.scenario, outcome={}))
+
+
 def test_a_refused_view_is_retried_from_another_camera_pose_and_the_trial_reports_its_views():
     """The first view half blocked (the half of the image beyond the casing's mouth unknown): vision refuses it
     (the view confirms too little of the found pose) and the camera's next pose, past the block, is accepted

@@ -42,7 +42,8 @@ from pitrepro.execution import ExecutorParams, PolicyExecutor, qmul
 from pitrepro.experiments.bulb_search import METHODS, SEARCH_DT, SearchPath, SearchSpace
 from pitrepro.experiments.episode import BlockTable, ProtectiveStop, Run, Workspace, run_episode, tuple_rows
 from pitrepro.representation import InvariantPolicy
-from pitrepro.sim.casing import MAX_INCLINATION, CasingGeometry, PlatePose, add_casing, casing_frame, pose_matrix
+from pitrepro.sim.casing import (CASING_FRICTION, MAX_INCLINATION, CasingGeometry, PlatePose, add_casing,
+                                 casing_frame, pose_matrix)
 
 #: Work camera: 0.45 m from the nominal plate centre, above and to the side (as the vision bench).
 WORK_CAMERA_OFFSET = (-0.2, 0.15, 0.38)
@@ -580,6 +581,7 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
         world.add_body(casing.plate)
         truth = casing.frame()
         result.truth = truth
+        result.info["model"] = world.model  # the arm's rigid-body model (for force_budget)
         result.info.update(grasp_angle_deg=math.degrees(grasp))
         if world_hook is not None:
             world_hook(world, casing)
@@ -709,6 +711,72 @@ def judge(run: Run, scenario: BulbScenario, task: BulbTask, locked_at) -> dict:
         "false_detections": int(task.false_detections),
         "final_angle_deg": float(np.degrees(m["angle"][-1])) if len(depth) else None,
     }
+
+
+#: The phases of a trial that :func:`force_budget` tells apart.
+BUDGET_PHASES = ("search", "insertion", "turn", "locked")
+
+
+def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) -> dict:
+    """Take a trial's contact forces apart: per phase, at the peak, and the steady terms of the insertion.
+
+    Each period is in the phase of the last measurement before it: ``search`` (the searcher's mode),
+    ``insertion`` (the policy, turned less than a tenth of the lock angle), ``turn``, ``locked``
+    (:func:`pitrepro.sim.bulb.lock_state`). At the run's peak, the force of stopping the arm's reflected inertia
+    within the one step of the peak, ``|[Λ J Δq̇]_f| / dt`` (``Λ = (J M⁻¹ J^T)⁻¹`` at the TCP, ``Δq̇`` the joint
+    velocities' change over that step, from the log), is what a rigid contact's impact costs: the peak is an
+    impact when the two agree.
+
+    Returns
+    -------
+    dict
+        ``phases``: name -> ``{"peak_N", "p99_N", "t_peak_s", "periods"}`` (None where a phase never came);
+        ``peak``: ``{"t_s", "phase", "force_N", "rigid_stop_N", "effective_mass_kg"}`` (the reflected mass
+        along the stopped motion), ``speed_mm_s`` (the TCP's speed before the peak);
+        ``budget``: the steady terms, N: ``aic_press_N`` (the policy's press, ``policy_press``),
+        ``search_press_N``, ``friction_coefficient`` (PyBullet multiplies the bulb's and the casing's),
+        ``turn_friction_N`` (at the pins, pressed), ``bayonet_spring_N`` and ``detent_N`` (the printed casing
+        has neither: its lock is the groove's geometry).
+    """
+    run = result.run
+    if run is None or not len(run.t):
+        raise ValueError("result: the trial never ran its episode (e.g. every view refused): no forces")
+    scenario, m = result.scenario, run.measurements
+    rows = np.clip(np.searchsorted(m["t"], run.t, side="right") - 1, 0, len(m["t"]) - 1)
+    policy, locked = np.asarray(m["mode"], bool)[rows], np.asarray(m["locked"], bool)[rows]
+    turned = np.abs(np.asarray(m["angle"]))[rows] >= 0.1 * casing.lock_angle
+    phase = np.where(~policy, 0, np.where(locked, 3, np.where(turned, 2, 1)))
+    f = np.asarray(run.contact_force)
+    phases = {}
+    for i, name in enumerate(BUDGET_PHASES):
+        fi = f[phase == i]
+        phases[name] = None if not len(fi) else {
+            "peak_N": float(fi.max()), "p99_N": float(np.percentile(fi, 99)),
+            "t_peak_s": float(run.t[phase == i][int(np.argmax(fi))]), "periods": int(len(fi))}
+    k = int(np.argmax(f))
+    dt = float(run.t[1] - run.t[0]) if len(run.t) > 1 else float("nan")
+    peak = {"t_s": float(run.t[k]), "phase": BUDGET_PHASES[int(phase[k])], "force_N": float(f[k]),
+            "rigid_stop_N": float("nan"), "effective_mass_kg": float("nan"), "speed_mm_s": float("nan")}
+    model = result.info.get("model")
+    if model is not None and 1 <= k < len(run.t) - 1:
+        q = np.ascontiguousarray(run.q[k], dtype=float)
+        J = model.state(q, np.zeros(len(q)))[2]
+        M = model.mass_matrix(q)
+        Lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        # the joint velocities before and after the peak's step (the log's q is read before each period's step)
+        before, after = (run.q[k] - run.q[k - 1]) / dt, (run.q[k + 1] - run.q[k]) / dt
+        stop = (Lam @ (J @ (after - before)))[:3]
+        v = (J @ before)[:3]
+        u = v / max(np.linalg.norm(v), 1e-12)
+        peak.update(rigid_stop_N=float(np.linalg.norm(stop) / dt), speed_mm_s=float(1e3 * np.linalg.norm(v)),
+                    effective_mass_kg=float(1.0 / (u @ np.linalg.inv(Lam)[:3, :3] @ u)))
+    from pitrepro.sim.bulb import BulbGeometry
+
+    mu = BulbGeometry().friction * CASING_FRICTION
+    budget = {"aic_press_N": scenario.policy_press, "search_press_N": scenario.press_force,
+              "friction_coefficient": mu, "turn_friction_N": mu * scenario.policy_press,
+              "bayonet_spring_N": 0.0, "detent_N": 0.0}
+    return {"phases": phases, "peak": peak, "budget": budget}
 
 
 #: The scenario's fields a trial sets itself from its arguments (:func:`run_trial`).

@@ -37,6 +37,8 @@ NOMINAL_PLATE_POSITION = (0.45, 0.0, 0.10)
 #: Largest plate inclination (rad) and position offset per axis (m) of :class:`PlatePose`.
 MAX_INCLINATION = np.deg2rad(30.0)
 MAX_OFFSET = 0.05
+#: Coulomb friction of the casing and the plate (PyBullet multiplies it with the bulb's for a contact).
+CASING_FRICTION = 0.3
 
 
 @dataclass(frozen=True)
@@ -373,7 +375,7 @@ class Casing:
 
 
 def add_casing(client: int, plate_pose: PlatePose = PlatePose(), geometry: CasingGeometry = CasingGeometry(),
-               plate: PlateGeometry = PlateGeometry(), friction: float = 0.3, driven: bool = False,
+               plate: PlateGeometry = PlateGeometry(), friction: float = CASING_FRICTION, driven: bool = False,
                **drive) -> Casing:
     """Create the plate and the casing on it at ``plate_pose`` in the PyBullet ``client``.
 
