@@ -10,7 +10,8 @@ A scenario of :func:`pitrepro.experiments.episode.run_episode`:
    axis along joint 7 (:func:`ring_tool`), and the thread is half a turn: see :data:`THREAD_TURNS` for why.
 2. **World** (:func:`build_world`): the rod (driven through the dynamics, :meth:`pitrepro.sim.scene.Rod.drive`)
    with the thread at its free end, placed with a rigid displacement about its clamp (unknown to the robot); the
-   ring starts threaded on the placed rod at arc length 0.
+   ring starts threaded on the placed rod at arc length 0. With ``WireScenario.bushing`` the ring is a sliding
+   bearing (:mod:`pitrepro.sim.bushing`, ``World.add_bushing``) whose force law replaces its contacts.
 3. **Episode**: a command source (the policy executor or a replay of the demonstration), the AIC, the operator's
    motion about the clamp (:mod:`pitrepro.experiments.disturbances`) and the stop rule of :func:`stop_rule`.
 
