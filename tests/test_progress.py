@@ -11,7 +11,7 @@ import nbformat
 import pytest
 
 from pitrepro import progress
-from pitrepro.build.notebooks import RUN_TIMES, clean_outputs, record_run_time, run_time_text
+from pitrepro.build.notebooks import RUN_TIMES, _last_bar, clean_outputs, record_run_time, run_time_text
 from pitrepro.config import REPO_ROOT
 
 
@@ -63,6 +63,9 @@ def test_the_runner_keeps_a_bars_last_state_and_the_order_of_outputs():
     assert [o["output_type"] for o in kept] == ["stream", "stream", "display_data", "stream"]
     assert kept[1]["text"] == "probe: 100%|###| 10/10\n"
     assert kept[0]["text"] == "before\n" and kept[3]["text"] == "after\n"
+    # the runner's still-running line repeats the latest state of a bar, not other text on standard error
+    assert _last_bar("\rprobe:  10%|#  | 1/10\rprobe:  50%|## | 5/10") == "probe:  50%|## | 5/10"
+    assert _last_bar("a warning\n") == ""
 
 
 def test_run_times_keep_both_modes_and_a_full_run_takes_the_latest_fast_one(tmp_path):
