@@ -138,6 +138,36 @@ numbers.record("single.registration_error_mm", s["registration_error_mm"], tol=0
 numbers.record("single.registration_error_deg", s["registration_error_deg"], tol=0.3, quiet=True)
 
 # %% [markdown]
+# Vision took `n_views` views: the camera's capture is checked against the found pose (free space, coverage,
+# the plate as a second witness) and a refused view is retried from the camera turned about the plate's
+# vertical.
+#
+# **Where the contact force peaks.** A run's 99th percentile of the contact force is a newton or two, its peak
+# tens of newtons, in one period. `force_budget` takes the forces apart by phase and compares the peak with the
+# force of stopping the arm's reflected inertia $\Lambda = (J M^{-1} J^T)^{-1}$ within that one period,
+# $|\Lambda J \Delta\dot q| / \Delta t$: the two agree, so the peak is an impact on a rigid contact, not a
+# press. PyBullet's contacts are rigid: whatever moves against a face at speed $v$ is stopped within one 1 ms
+# period, at $\Lambda v / \Delta t$ — a few kilograms at 16 mm/s is close to 100 N. The speeds come from the
+# task: the pins reach the groove's floor at the speed the policy's press gives a free bulb, press force over the
+# AIC's damping; in the search the pins drop onto the rim when the rounded bottom slides off the mouth's edge.
+# The steady terms are small: the press, friction (PyBullet multiplies the two bodies' coefficients), and
+# neither a spring nor a detent: the printed casing's lock is the groove's geometry.
+
+# %%
+budget = bulb.force_budget(result)
+for name, row in budget["phases"].items():
+    if row:
+        print(f"{name:9s}: peak {row['peak_N']:6.1f} N at {row['t_peak_s']:5.2f} s, p99 {row['p99_N']:5.2f} N "
+              f"({row['periods']} periods)")
+peak = budget["peak"]
+print(f"the peak, {peak['force_N']:.0f} N in the {peak['phase']}: the arm's reflected mass "
+      f"{peak['effective_mass_kg']:.1f} kg at {peak['speed_mm_s']:.0f} mm/s, stopped within one period: "
+      f"{peak['rigid_stop_N']:.0f} N")
+print("steady terms:", {k: round(v, 2) for k, v in budget["budget"].items()}, "; views:", s["n_views"])
+numbers.claim("the run's force peak is the arm's momentum stopped within one period (within 15 % plus the press)",
+              abs(peak["force_N"] - peak["rigid_stop_N"]) <= 0.15 * peak["force_N"] + budget["budget"]["aic_press_N"])
+
+# %% [markdown]
 # Fig. 7 right: the displaced cloud $P_1$ and the positional part of the ergodic search (the commanded lateral
 # positions in the mouth's plane, up to the detection; the angle, the coordinate that matters, is not drawn).
 
