@@ -44,8 +44,8 @@ from IPython.display import Markdown, display
 
 from pitrepro import report
 from pitrepro.build import numbers
-
-from pitrepro.config import fast_mode, figures_dir, pick
+from pitrepro.build.notebooks import print_run_times
+from pitrepro.config import fast_mode, figures_dir, live_kernel, pick
 from pitrepro.experiments import sweep, wire
 from pitrepro.experiments.disturbances import OperatorMotion
 from pitrepro.plots import wire as plots
@@ -57,6 +57,7 @@ from pitrepro.sim.thread import FLANK_DEPTH
 from pitrepro.sim.world import SimulationDiverged
 
 print("fast mode:", fast_mode())
+print_run_times("05_wire_experiment")
 numbers.start("05_wire_experiment")
 
 # %% [markdown]
@@ -259,7 +260,9 @@ numbers.claim("the operator's motion stays within its amplitude and its speed ca
 # %%
 from pitrepro.viz import Scene  # noqa: E402
 
-scene = Scene(fps=25)  # returns at once; a live server (full mode only) starts in the background
+scene = Scene(fps=25, start_server=live_kernel())  # a live server only in a live kernel
+if live_kernel():
+    display(scene.live_link())
 runs = {
     "replay": wire.run_condition("replay", 0.0, SEED),
     "replay_aic": wire.run_condition("replay_aic", 0.0, SEED),
