@@ -619,15 +619,10 @@ numbers.claim("with the bushing, the stiff replay (a) on the taught rod does not
 # %%
 CLEARANCES_MM = pick([0.1, 0.125, 0.2, 0.3], [0.125])
 FRICTIONS = pick([0.1, 0.2, 0.3], [0.1, 0.3])
-map_rows = []
-for c_mm in CLEARANCES_MM:
-    for mu in FRICTIONS:
-        cell = dataclasses.replace(taught, bushing=BushingSpec(clearance=1e-3 * c_mm, friction=mu))
-        for name in ("replay", "replay_aic"):
-            o = wire.run_condition(name, 0.0, SEED, cell).outcome
-            map_rows.append({"condition": name, "clearance_mm": c_mm, "friction": mu, "success": bool(o["success"]),
-                             "mechanism_why": o["mechanism_why"], "where_m": o["mechanism_where_m"]})
-            numbers.record(f"jamming_map.{name}[c={c_mm:g},mu={mu:g}].success", bool(o["success"]), quiet=True)
+map_rows = wire.jamming_map([1e-3 * c for c in CLEARANCES_MM], FRICTIONS, seed=SEED)  # on every core
+for row in map_rows:
+    numbers.record(f"jamming_map.{row['condition']}[c={row['clearance_mm']:g},mu={row['friction']:g}].success",
+                   row["success"], quiet=True)
 display(Markdown(report.markdown_table(map_rows, {
     "condition": "condition", "clearance_mm": ("c [mm]", "g"), "friction": ("mu", "g"), "success": "seated",
     "mechanism_why": "why", "where_m": ("where [m]", ".3f")})))
@@ -636,5 +631,5 @@ plots.jamming_map(map_rows, conditions=("replay", "replay_aic"),
                   chosen=(1e3 * spec.clearance, spec.friction), save="wire_jamming_map");
 cell = {(row["condition"], row["clearance_mm"], row["friction"]): row for row in map_rows}
 numbers.claim("on a bore of the model's clearance with mu = 0.1 both replays seat on the taught rod",
-              cell[("replay", 1e3 * spec.clearance, 0.1)]["success"]
-              and cell[("replay_aic", 1e3 * spec.clearance, 0.1)]["success"])
+              cell[("replay", round(1e3 * spec.clearance, 6), 0.1)]["success"]
+              and cell[("replay_aic", round(1e3 * spec.clearance, 6), 0.1)]["success"])

@@ -450,3 +450,19 @@ def test_the_jamming_map_draws_a_panel_per_condition_and_refuses_incomplete_rows
         plots.jamming_map([{"condition": "replay", "clearance_mm": 0.1, "success": True}])
     with pytest.raises(ValueError, match="empty"):
         plots.jamming_map([])
+
+
+def test_the_jamming_map_refuses_a_bad_cell_before_any_run():
+    """An unknown condition, a negative clearance, a friction coefficient that is not finite or a negative seed
+    is a ValueError naming the field, raised before the pool runs anything (no pool is even started: the
+    executor below would fail the test if it were used)."""
+
+    class NoPool:
+        def submit(self, *args, **kwargs):
+            raise AssertionError("a run was started before the cells were checked")
+
+    for kwargs, field in ((dict(conditions=("stiff",)), "conditions"), (dict(clearances=[-1e-4]), "clearance"),
+                          (dict(frictions=[float("nan")]), "friction"), (dict(seed=-1), "seed")):
+        arguments = dict(clearances=[1.25e-4], frictions=[0.3], executor=NoPool()) | kwargs
+        with pytest.raises(ValueError, match=field):
+            wire.jamming_map(**arguments)

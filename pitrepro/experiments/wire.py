@@ -838,6 +838,49 @@ def run_condition(condition: str, amplitude_deg: float, seed: int, settings: Tri
     return run
 
 
+def run_bushing_cell(condition: str, clearance: float, friction: float, seed: int = 0) -> dict:
+    """One run of ``condition`` on the rod at its taught pose with the ring a bushing of radial ``clearance`` (m)
+    and friction coefficient ``friction``: a picklable row of the jamming map (:func:`jamming_map`)."""
+    spec = BushingSpec(clearance=clearance, friction=friction)
+    settings = TrialSettings(placement_deg=0.0, placement_mm=0.0, bushing=spec)
+    outcome = run_condition(condition, 0.0, seed, settings).outcome
+    return {"condition": condition, "clearance_mm": round(1e3 * clearance, 6), "friction": float(friction),
+            "success": bool(outcome["success"]), "mechanism_why": outcome["mechanism_why"],
+            "where_m": outcome["mechanism_where_m"]}
+
+
+def jamming_map(clearances, frictions, conditions=("replay", "replay_aic"), seed: int = 0,
+                executor=None, progress: bool | None = None) -> list[dict]:
+    """The jamming map: one :func:`run_bushing_cell` per condition, clearance (m) and friction coefficient.
+
+    On the taught rod a run is deterministic (the demonstration and the rod do not depend on ``seed``), so each
+    cell is one run. The runs go to ``executor`` (default: :func:`pitrepro.experiments.sweep.default_executor`,
+    one worker per core), with a progress bar (:func:`pitrepro.progress.bar`).
+
+    Returns
+    -------
+    list of dict
+        One row per run, in the order clearance, friction, condition.
+    """
+    from pitrepro.experiments.sweep import default_executor
+    from pitrepro.progress import bar
+
+    seed = check_seed(seed)
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown:
+        raise ValueError(f"conditions: unknown {unknown}; known: {CONDITIONS}")
+    cells = [(name, float(c), float(mu)) for c in clearances for mu in frictions for name in conditions]
+    for _, c, mu in cells:  # refused here, before the first run, with the field named
+        BushingSpec(clearance=c, friction=mu)
+    pool = default_executor() if executor is None else executor
+    try:
+        futures = [pool.submit(run_bushing_cell, name, c, mu, seed) for name, c, mu in cells]
+        return [future.result() for future in bar(futures, desc="jamming map", unit="run", enabled=progress is not False)]
+    finally:
+        if executor is None:
+            pool.shutdown()
+
+
 def run_trial(condition: str, amplitude_deg: float, seed: int) -> dict:
     """One trial as a flat, picklable dict (for :mod:`pitrepro.experiments.sweep` over any executor); the same
     trial in FAST and full mode (FAST runs fewer of them).
