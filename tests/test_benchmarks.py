@@ -28,6 +28,7 @@ def test_the_one_thread_context_limits_scipys_blas_too():
     assert env_inside == "1" and env_after == "2"
 
 
+@pytest.mark.slow
 def test_timed_physics_steps_times_each_step_and_restores_pybullet():
     """The benchmarks' step timer records one wall time per physics step of a world and puts PyBullet's own
     function back afterwards, also when the timed code raises."""

@@ -134,6 +134,7 @@ def _normal_bounds(spec, moment):
     return moment / (spec.length + arm), moment / (spec.length - arm)
 
 
+@pytest.mark.slow
 def test_an_aligned_bushing_slides_freely():
     """Centred on a straight rod and pushed along it with 5 N, the bushing touches nothing and accelerates at
     F / m exactly (no force of the law at all), without turning or leaving the axis."""

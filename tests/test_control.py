@@ -490,6 +490,7 @@ def run_fr3(world, params, p_d, q_d, nu, omega, steps, push=None):
 
 
 @pytest.mark.parametrize("variable", [True, False])
+@pytest.mark.slow
 def test_control_fr3_step_along_stiff_axis_settles(fr3_world, variable):
     fr3_world.reset(fr3_world.config.q0)
     start = fr3_world.robot.read()
@@ -536,6 +537,7 @@ def test_control_fr3_zero_stiffness_axis_yields_to_push(fr3_world):
     assert abs(y[-1]) < 0.1 * y.max()
 
 
+@pytest.mark.slow
 def test_control_fr3_tilted_rod_variable_compliance_reduces_lateral_force():
     from pitrepro.experiments.rod import RodScenario, run_tilted_rod
 

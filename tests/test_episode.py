@@ -248,6 +248,7 @@ def test_the_weight_removal_names_a_sensor_reading_of_the_wrong_shape(world):
     np.testing.assert_array_equal(_weightless(listed, weight), reference)
 
 
+@pytest.mark.slow
 def test_the_one_call_policy_period_logs_the_same_bits_as_the_three_calls(monkeypatch):
     """With an invariant policy and the AIC the runner makes one compiled call per period (executor, weight
     removal, controller); a subclass of the source takes the general path of three calls: on a moving rod, through
@@ -271,6 +272,7 @@ def test_the_one_call_policy_period_logs_the_same_bits_as_the_three_calls(monkey
         np.testing.assert_array_equal(getattr(fused, name), getattr(general, name), err_msg=name)
 
 
+@pytest.mark.slow
 def test_the_one_call_policy_period_raises_the_executors_and_the_controllers_errors(world):
     """Bad input to the one-call period gives the same ValueErrors as the separate calls, naming the problem:
     a NaN or non-unit measured pose (the executor's checks), a NaN joint velocity (the controller's)."""
@@ -301,6 +303,7 @@ def test_the_one_call_policy_period_raises_the_executors_and_the_controllers_err
             period()(bad)
 
 
+@pytest.mark.slow
 def test_the_one_call_controller_period_of_any_source_logs_the_same_bits(monkeypatch):
     """Any source with the AIC: the runner calls the controller's kernel directly; a subclass of the
     controller takes the general path. A replay with the AIC on a moving rod logs the same numbers either way."""

@@ -264,6 +264,7 @@ def test_evaluate_is_seeded_and_validates():
         evaluate("spiral", s.distribution, -1.0, 10, 5.0, 0)
 
 
+@pytest.mark.slow
 def test_fig4_ergodic_search_beats_sampling_and_spiral():
     """Fig. 4 setting, 1000 seeded trials per method, same targets, speed and budget for all three methods.
 
@@ -331,6 +332,7 @@ def test_step_from_outside_is_the_entry_leg_and_records_no_coverage():
     assert ErgodicController(g, b, n_basis=6, max_speed=0.5, dt=0.01).step(on_face)[0] > 0
 
 
+@pytest.mark.slow
 def test_start_rule_table_face_and_outside_starts_search_like_inside_starts():
     """The start-rule table on the Fig. 4 mixture (300 targets, 60 s): success from the lower x face and from 0.1
     outside it within 0.03 of the success from just inside, for all three methods, with the time to get in
@@ -394,6 +396,7 @@ def search_case(draw):
 
 @settings(max_examples=30, deadline=None, derandomize=True, database=None)
 @given(search_case())
+@pytest.mark.slow
 def test_searcher_leaves_every_face_it_touches(case):
     """Random mixtures, random starts in and around the box (some exactly on a face or a corner): after the entry
     leg the path never leaves the interior, never lies on a face of the box, and no spell within 3 % (of the

@@ -647,6 +647,7 @@ def _ring_on_swinging_rod(driven, rate_deg=20.0, n=1200):
         return max(penetration), float(np.percentile(forces, 99))
 
 
+@pytest.mark.slow
 def test_a_driven_rod_pushes_the_ring_without_penetration_spikes():
     """Moved through the dynamics, the rod's contact with the ring sees its velocity; teleported every step, the
     solver sees penetrations instead (measured at 20 deg/s: see the assertion margins)."""

@@ -30,6 +30,7 @@ def failing_trial(condition, amplitude_deg, seed):
     return {"success": True}
 
 
+@pytest.mark.slow
 def test_same_table_with_one_and_two_workers_and_threads(tmp_path):
     one = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 4, max_workers=1, progress=False)
     two = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 4, max_workers=2, progress=False,
@@ -72,6 +73,7 @@ def test_trial_kwargs_reach_the_trial():
                                                         for s in (5, 7)]
 
 
+@pytest.mark.slow
 def test_dask_executor_gives_the_same_table():
     with dask_executor() as executor:
         rows = run_sweep(cheap_trial, CONDITIONS, AMPLITUDES, 3, executor=executor, progress=False)

@@ -57,6 +57,7 @@ def _run(world, rod, n, target, push=0.0, k_o=8.0, on_step=None):
     return np.array(log, dtype=float)
 
 
+@pytest.mark.slow
 def test_pushing_without_turning_does_not_advance():
     """The ring pushed onto the thread with about 30 N without turning advances < 1 mm; the thread's reaction is
     the wrist sensor's local x force."""
@@ -74,6 +75,7 @@ def test_pushing_without_turning_does_not_advance():
         world.close()
 
 
+@pytest.mark.slow
 def test_turning_at_the_pitch_advances_and_the_screw_force_shows_in_sensor_x():
     world, rod = _world()
     try:
@@ -99,6 +101,7 @@ def test_turning_at_the_pitch_advances_and_the_screw_force_shows_in_sensor_x():
         world.close()
 
 
+@pytest.mark.slow
 def test_seated_at_the_end_stop():
     """Started on the thread 1.5 mm from its end and turned 0.5 turns, the ring is seated against the stop."""
     world, rod = _world()
@@ -123,6 +126,7 @@ def test_seated_at_the_end_stop():
         world.close()
 
 
+@pytest.mark.slow
 def test_thread_moves_with_a_driven_rod():
     """An engaged ring on a rod swung by 0.05 rad about its clamp stays on the same point of the thread."""
     world, rod = _world()
@@ -182,6 +186,7 @@ def test_a_chamfer_lets_the_ring_slide_to_the_first_flank():
             world.close()
 
 
+@pytest.mark.slow
 def test_an_uncaught_ring_is_stopped_at_the_first_flank():
     """A ring the thread cannot catch (a capture angle of 1e-4 rad, the ring tilted 0.05 rad inside its
     clearance), pushed along the rod: with ``flank_stop`` it stays at the first flank (within 0.2 mm), held back

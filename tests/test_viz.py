@@ -204,6 +204,7 @@ def test_camera_position_and_target_are_recorded_in_the_static_page():
         scene.set_camera(direction=(0, 0, 0))
 
 
+@pytest.mark.slow
 def test_commands_right_after_starting_the_server_in_a_fresh_process():
     """First import of meshcat races with the server thread unless Scene imports it up front."""
     import subprocess
