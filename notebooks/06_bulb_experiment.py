@@ -42,6 +42,7 @@ from IPython.display import Markdown, display
 
 from pitrepro import report
 from pitrepro.build import numbers
+from pitrepro.build.notebooks import print_run_times
 from pitrepro.config import fast_mode, figures_dir, live_kernel, pick
 from pitrepro.experiments import bulb, sweep
 from pitrepro.plots import bulb as plots
@@ -50,6 +51,7 @@ from pitrepro.sim.casing import CasingGeometry, PlatePose
 from pitrepro.sim.render import render
 
 print("fast mode:", fast_mode())
+print_run_times("06_bulb_experiment")
 numbers.start("06_bulb_experiment")
 
 # %% [markdown]
@@ -107,7 +109,9 @@ plots.plot_cloud_with_prior(teaching.points(), prior, orientation=teaching.prior
 from pitrepro.viz import Scene  # noqa: E402
 
 SEED = 1
-scene = Scene(fps=25)
+scene = Scene(fps=25, start_server=live_kernel())  # a live server only in a live kernel
+if live_kernel():
+    display(scene.live_link())
 pictures = {}
 
 
@@ -143,15 +147,18 @@ numbers.record("single.registration_error_deg", s["registration_error_deg"], tol
 # vertical.
 #
 # **Where the contact force peaks.** A run's 99th percentile of the contact force is a newton or two, its peak
-# tens of newtons, in one period. `force_budget` takes the forces apart by phase and compares the peak with the
-# force of stopping the arm's reflected inertia $\Lambda = (J M^{-1} J^T)^{-1}$ within that one period,
-# $|\Lambda J \Delta\dot q| / \Delta t$: the two agree, so the peak is an impact on a rigid contact, not a
-# press. PyBullet's contacts are rigid: whatever moves against a face at speed $v$ is stopped within one 1 ms
-# period, at $\Lambda v / \Delta t$ — a few kilograms at 16 mm/s is close to 100 N. The speeds come from the
-# task: the pins reach the groove's floor at the speed the policy's press gives a free bulb, press force over the
-# AIC's damping; in the search the pins drop onto the rim when the rounded bottom slides off the mouth's edge.
-# The steady terms are small: the press, friction (PyBullet multiplies the two bodies' coefficients), and
-# neither a spring nor a detent: the printed casing's lock is the groove's geometry.
+# tens of newtons, in one period. `force_budget` takes the forces apart by phase and compares the peak with two
+# impacts of the arm's reflected inertia $\Lambda = (J M^{-1} J^T)^{-1}$ arriving at speed $v$. On a rigid contact
+# (PyBullet's default) it is stopped within one 1 ms period, at $|\Lambda J \Delta\dot q| / \Delta t$: a few
+# kilograms at 15 mm/s is close to 100 N, and that is what the runs' peaks were with rigid contacts. The printed
+# casing is not rigid: a metal pin on a PLA wall has a contact stiffness of about
+# $k \approx \frac{\pi}{4} E^* l \approx 10^6$ N/m ($E^* \approx 4$ GPa, a contact line of 0.3 mm), and its impact
+# barely rebounds, so the contact is critically damped for the arm's reflected mass $m$, $b = 2\sqrt{k m}$. Such a
+# contact meets the arriving arm with at most its damper's force $b v$: at $m \approx 5$ kg and 15 mm/s about
+# 70 N. The speeds come from the task: the pins reach the groove's floor at the speed the policy's press gives a
+# free bulb, press force over the AIC's damping; in the search the pins drop onto the rim when the rounded bottom
+# slides off the mouth's edge. The steady terms are small: the press, friction (PyBullet multiplies the two
+# bodies' coefficients), and neither a spring nor a detent: the printed casing's lock is the groove's geometry.
 
 # %%
 budget = bulb.force_budget(result)
@@ -161,11 +168,11 @@ for name, row in budget["phases"].items():
               f"({row['periods']} periods)")
 peak = budget["peak"]
 print(f"the peak, {peak['force_N']:.0f} N in the {peak['phase']}: the arm's reflected mass "
-      f"{peak['effective_mass_kg']:.1f} kg at {peak['speed_mm_s']:.0f} mm/s, stopped within one period: "
-      f"{peak['rigid_stop_N']:.0f} N")
+      f"{peak['effective_mass_kg']:.1f} kg at {peak['speed_mm_s']:.0f} mm/s; a rigid stop within one period would "
+      f"be {peak['rigid_stop_N']:.0f} N, the compliant contact's damper b v is {peak['compliant_impact_N']:.0f} N")
 print("steady terms:", {k: round(v, 2) for k, v in budget["budget"].items()}, "; views:", s["n_views"])
-numbers.claim("the run's force peak is the arm's momentum stopped within one period (within 15 % plus the press)",
-              abs(peak["force_N"] - peak["rigid_stop_N"]) <= 0.15 * peak["force_N"] + budget["budget"]["aic_press_N"])
+numbers.claim("the run's force peak is at most the compliant contact's impact b v plus the press",
+              peak["force_N"] <= peak["compliant_impact_N"] + budget["budget"]["aic_press_N"])
 
 # %% [markdown]
 # Fig. 7 right: the displaced cloud $P_1$ and the positional part of the ergodic search (the commanded lateral

@@ -442,8 +442,10 @@ def test_the_force_budget_tells_the_phases_apart_and_explains_the_peak_by_the_ar
     phase peak is the run's. The peak's force is the contact impulse of its one period over the period: the arm's
     reflected inertia times its change of velocity, ``|[Λ J Δq̇]_f| / dt``, plus what the controller, gravity and
     the press add in that period (a few N: the press, the torque-rate-limited command), within 15 % (the angular
-    part of the contact's wrench couples into the force through Λ). The static terms: no spring, no detent in
-    the printed casing; friction the product of the two bodies' coefficients."""
+    part of the contact's wrench couples into the force through Λ). The casing's contact is compliant and
+    critically damped, so the peak is at most its damper's force at the arriving speed, ``b v``, plus the press.
+    The static terms: no spring, no detent in the printed casing; friction the product of the two bodies'
+    coefficients."""
     budget = experiment.force_budget(trial)
     phases, peak = budget["phases"], budget["peak"]
     assert set(phases) == set(experiment.BUDGET_PHASES)
@@ -454,6 +456,7 @@ def test_the_force_budget_tells_the_phases_apart_and_explains_the_peak_by_the_ar
     assert phases[peak["phase"]]["peak_N"] == peak["force_N"] and len(starts) == 4
     press = trial.scenario.policy_press
     assert abs(peak["force_N"] - peak["rigid_stop_N"]) <= 0.15 * peak["force_N"] + press
+    assert peak["force_N"] <= peak["compliant_impact_N"] + press
     assert 0.5 < peak["effective_mass_kg"] < 20.0  # the FR3's links and the hand: kilograms at the TCP
     b = budget["budget"]
     assert b["bayonet_spring_N"] == 0.0 and b["detent_N"] == 0.0 and b["aic_press_N"] == press
@@ -653,3 +656,26 @@ def test_trial_arguments_are_checked_before_a_trial_runs():
         BulbScenario(seed=-1)
     with pytest.raises(ValueError, match="registration_turn_deg"):
         BulbScenario(registration_turn_deg=(0.0, float("nan"), 0.0))
+
+
+def test_the_printed_casing_is_a_compliant_critically_damped_contact():
+    """Every piece of the housing carries the PLA contact's stiffness (about (π/4) E* l with E* ≈ 4 GPa over
+    0.3 mm: 0.7e6-1.3e6 N/m) and a damping critical for the arm's reflected mass, 2 √(k m); the plate keeps
+    PyBullet's rigid contact."""
+    import pybullet as p
+
+    from pitrepro.sim.casing import (ARM_REFLECTED_MASS, CASING_CONTACT_DAMPING, CASING_CONTACT_STIFFNESS,
+                                     add_casing)
+
+    assert 0.7e6 <= CASING_CONTACT_STIFFNESS <= 1.3e6
+    assert CASING_CONTACT_DAMPING == pytest.approx(2.0 * np.sqrt(CASING_CONTACT_STIFFNESS * ARM_REFLECTED_MASS))
+    client = p.connect(p.DIRECT)
+    try:
+        casing = add_casing(client)
+        for body in casing.housing.ids:
+            info = p.getDynamicsInfo(body, -1, physicsClientId=client)
+            assert info[9] == pytest.approx(CASING_CONTACT_STIFFNESS) and info[8] == pytest.approx(CASING_CONTACT_DAMPING)
+        for body in casing.plate.ids:
+            assert p.getDynamicsInfo(body, -1, physicsClientId=client)[9] < 0  # rigid: no contact stiffness set
+    finally:
+        p.disconnect(client)

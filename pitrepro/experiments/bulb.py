@@ -42,8 +42,8 @@ from pitrepro.execution import ExecutorParams, PolicyExecutor, qmul
 from pitrepro.experiments.bulb_search import METHODS, SEARCH_DT, SearchPath, SearchSpace
 from pitrepro.experiments.episode import BlockTable, ProtectiveStop, Run, Workspace, run_episode, tuple_rows
 from pitrepro.representation import InvariantPolicy
-from pitrepro.sim.casing import (CASING_FRICTION, MAX_INCLINATION, CasingGeometry, PlatePose, add_casing,
-                                 casing_frame, pose_matrix)
+from pitrepro.sim.casing import (CASING_CONTACT_DAMPING, CASING_FRICTION, MAX_INCLINATION, CasingGeometry, PlatePose,
+                                 add_casing, casing_frame, pose_matrix)
 
 #: Work camera: 0.45 m from the nominal plate centre, above and to the side (as the vision bench).
 WORK_CAMERA_OFFSET = (-0.2, 0.15, 0.38)
@@ -724,15 +724,16 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
     ``insertion`` (the policy, turned less than a tenth of the lock angle), ``turn``, ``locked``
     (:func:`pitrepro.sim.bulb.lock_state`). At the run's peak, the force of stopping the arm's reflected inertia
     within the one step of the peak, ``|[Λ J Δq̇]_f| / dt`` (``Λ = (J M⁻¹ J^T)⁻¹`` at the TCP, ``Δq̇`` the joint
-    velocities' change over that step, from the log), is what a rigid contact's impact costs: the peak is an
-    impact when the two agree.
+    velocities' change over that step, from the log), is what a rigid contact's impact costs; the casing's
+    compliant contact (:data:`pitrepro.sim.casing.CASING_CONTACT_STIFFNESS`, critically damped) meets the arm
+    arriving at speed ``v`` with at most its damper's ``b v`` (``compliant_impact_N``).
 
     Returns
     -------
     dict
         ``phases``: name -> ``{"peak_N", "p99_N", "t_peak_s", "periods"}`` (None where a phase never came);
-        ``peak``: ``{"t_s", "phase", "force_N", "rigid_stop_N", "effective_mass_kg"}`` (the reflected mass
-        along the stopped motion), ``speed_mm_s`` (the TCP's speed before the peak);
+        ``peak``: ``{"t_s", "phase", "force_N", "rigid_stop_N", "compliant_impact_N", "effective_mass_kg"}``
+        (the reflected mass along the stopped motion), ``speed_mm_s`` (the TCP's speed before the peak);
         ``budget``: the steady terms, N: ``aic_press_N`` (the policy's press, ``policy_press``),
         ``search_press_N``, ``friction_coefficient`` (PyBullet multiplies the bulb's and the casing's),
         ``turn_friction_N`` (at the pins, pressed), ``bayonet_spring_N`` and ``detent_N`` (the printed casing
@@ -756,7 +757,8 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
     k = int(np.argmax(f))
     dt = float(run.t[1] - run.t[0]) if len(run.t) > 1 else float("nan")
     peak = {"t_s": float(run.t[k]), "phase": BUDGET_PHASES[int(phase[k])], "force_N": float(f[k]),
-            "rigid_stop_N": float("nan"), "effective_mass_kg": float("nan"), "speed_mm_s": float("nan")}
+            "rigid_stop_N": float("nan"), "compliant_impact_N": float("nan"), "effective_mass_kg": float("nan"),
+            "speed_mm_s": float("nan")}
     model = result.info.get("model")
     if model is not None and 1 <= k < len(run.t) - 1:
         q = np.ascontiguousarray(run.q[k], dtype=float)
@@ -769,6 +771,7 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
         v = (J @ before)[:3]
         u = v / max(np.linalg.norm(v), 1e-12)
         peak.update(rigid_stop_N=float(np.linalg.norm(stop) / dt), speed_mm_s=float(1e3 * np.linalg.norm(v)),
+                    compliant_impact_N=float(CASING_CONTACT_DAMPING * np.linalg.norm(v)),
                     effective_mass_kg=float(1.0 / (u @ np.linalg.inv(Lam)[:3, :3] @ u)))
     from pitrepro.sim.bulb import BulbGeometry
 

@@ -39,6 +39,17 @@ MAX_INCLINATION = np.deg2rad(30.0)
 MAX_OFFSET = 0.05
 #: Coulomb friction of the casing and the plate (PyBullet multiplies it with the bulb's for a contact).
 CASING_FRICTION = 0.3
+#: N/m, the contact stiffness of the printed casing: a metal pin on a PLA wall along a contact line of l ≈ 0.3 mm,
+#: ``k ≈ (π/4) E* l`` with ``E* = E / (1 - ν²) ≈ 4.0 GPa`` (PLA: E ≈ 3.5 GPa, ν ≈ 0.36, from PLA resin
+#: datasheets such as NatureWorks Ingeo 4043D's 3.6 GPa), about 1e6 N/m. PyBullet's default contact is rigid: it
+#: stops whatever moves against a face within one time step, at ``Λ v / Δt``.
+CASING_CONTACT_STIFFNESS = 1.0e6
+#: kg, the arm's reflected inertia along the insertion at the casing (``Λ = (J M⁻¹ Jᵀ)⁻¹`` at the TCP, the median
+#: over the 30 plates of notebook 06's sweep, measured by :func:`pitrepro.experiments.bulb.force_budget`).
+ARM_REFLECTED_MASS = 5.3
+#: N·s/m, the contact damping: critical for the arm's reflected inertia, ``2 √(k m)`` (a printed part's impact
+#: barely rebounds). A critically damped contact meets a mass arriving at speed ``v`` with at most ``b v``.
+CASING_CONTACT_DAMPING = 2.0 * float(np.sqrt(CASING_CONTACT_STIFFNESS * ARM_REFLECTED_MASS))
 
 
 @dataclass(frozen=True)
@@ -407,6 +418,9 @@ def add_casing(client: int, plate_pose: PlatePose = PlatePose(), geometry: Casin
     housing = make_body(client, shapes, T_casing[:3, 3], Q.quaternion_from_matrix(T_casing[:3, :3]), name="casing",
                         rgba=(0.85, 0.8, 0.7, 1.0), friction=friction, driven=driven, meta={"n_shapes": len(shapes)},
                         **drive)
+    for body in housing.ids:  # the printed casing's compliance (CASING_CONTACT_STIFFNESS), not a rigid contact
+        p.changeDynamics(body, -1, contactStiffness=CASING_CONTACT_STIFFNESS, contactDamping=CASING_CONTACT_DAMPING,
+                         physicsClientId=client)
     plate_body = make_body(client, plate.shapes(), T_plate[:3, 3], plate_pose.quaternion(), name="plate",
                            rgba=(0.35, 0.45, 0.55, 1.0), friction=friction)
     if driven:
