@@ -5,8 +5,8 @@ mode" (Sec. V). Here the simulated FR3 holds only itself against gravity (its mo
 joint damping as a real arm's friction gives), the ring is a bushing on the rod
 (:class:`pitrepro.sim.bushing.BushingSpec`), and the hand is a force on the tool: a spring-damper pulling the
 bearing's centre toward a point that moves along the rod's centreline at the hand's own pace, capped at a
-hand's strength, applied as the joint torques ``J^T F`` (what a force at the TCP does to the arm). The hand's pace is irregular (a seeded speed that wanders, pauses of a few tenths of a second)
-and it trembles (a fraction of a millimetre at 8-12 Hz). Nothing holds the bearing's orientation: the bore
+hand's strength, applied as the joint torques ``J^T F`` (what a force at the TCP does to the arm). The hand's
+pace is irregular (a seeded speed that wanders, pauses of a few tenths of a second) and it trembles (a fraction of a millimetre at 8-12 Hz). Nothing holds the bearing's orientation: the bore
 turns it along the rod, and the taught path carries what a hand-guided run carries, the bearing riding inside
 its play. The run is recorded at 1 kHz as a :class:`pitrepro.data.Demo` of the measured TCP pose, with the
 pose noise of the demonstrations of :mod:`pitrepro.data`. Each seed is another hand.
