@@ -133,7 +133,17 @@ def live_kernel() -> bool:
     ``JPY_PARENT_PID`` for every kernel it launches. Hence step 3; where it cannot tell (no ``/proc``), a batch
     run outside :mod:`pitrepro.build.notebooks` should set ``PITREPRO_BATCH=1``.
     """
-    if fast_mode() or batch_mode():
+    return not fast_mode() and front_end()
+
+
+def front_end() -> bool:
+    """True in a Jupyter kernel with a live front end, where a notebook widget can be drawn.
+
+    The rule of :func:`live_kernel` without its FAST-mode condition (a short run in JupyterLab still has a front
+    end): False under ``PITREPRO_BATCH=1``, outside a ``ZMQInteractiveShell`` and when a batch executor
+    (nbconvert, papermill, pytest...) started the kernel.
+    """
+    if batch_mode():
         return False
     try:
         from IPython import get_ipython

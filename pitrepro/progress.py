@@ -16,31 +16,12 @@ Every bar appears only once its loop has run for :data:`DELAY` seconds: short lo
 
 import sys
 
-from pitrepro.config import _started_by_batch_executor, batch_mode
+from pitrepro.config import front_end
 
 #: Seconds a loop runs before its bar appears.
 DELAY = 2.0
 #: Seconds between two redraws of a text bar that is not on a terminal (executed notebooks, logs, CI).
 BATCH_INTERVAL = 10.0
-
-
-def front_end() -> bool:
-    """True in a Jupyter kernel with a live front end, where a notebook widget can be drawn.
-
-    The rule of :func:`pitrepro.config.live_kernel` without its FAST-mode condition: a short run in JupyterLab
-    still has a front end. False under ``PITREPRO_BATCH=1``, outside a ``ZMQInteractiveShell`` and when a batch
-    executor (nbconvert, papermill, pytest...) started the kernel.
-    """
-    if batch_mode():
-        return False
-    try:
-        from IPython import get_ipython
-    except ImportError:
-        return False
-    shell = get_ipython()
-    if shell is None or type(shell).__name__ != "ZMQInteractiveShell":
-        return False
-    return not _started_by_batch_executor()
 
 
 def bar(iterable=None, total: int | None = None, desc: str = "", unit: str = "it", enabled: bool = True,
@@ -63,7 +44,7 @@ def bar(iterable=None, total: int | None = None, desc: str = "", unit: str = "it
     Returns
     -------
     tqdm.tqdm
-        ``tqdm.notebook.tqdm`` where :func:`front_end` holds, else ``tqdm.std.tqdm`` on standard error.
+        ``tqdm.notebook.tqdm`` where :func:`pitrepro.config.front_end` holds, else ``tqdm.std.tqdm`` on standard error.
     """
     if total is not None and (int(total) != total or total < 0):
         raise ValueError(f"total must be a whole number >= 0, got {total!r}")
