@@ -77,11 +77,11 @@ numbers.start("05_wire_experiment")
 # against it is not caught even when it aligns (the module docstring of `pitrepro.sim.thread` lists these
 # limits). The ring starts threaded at the clamp.
 #
-# **The thread's forces are not contact forces.** The helix, the end stop and the flank stop act on the ring as
-# external forces (`applyExternalForce`), not through PyBullet's contact points: the wrist sensor feels them,
-# but the contact force reported below (and the protective stop, which is built on it) does not include them.
-# Each run reports the thread's peak axial force of its own (`thread_force_peak_N`, sampled with the ring's
-# measurements) next to the contact force; it does not enter success.
+# **The thread's forces are contact forces too.** The helix, the end stop and the flank stop act on the ring as
+# external forces (`applyExternalForce`), not through PyBullet's contact points. The contact force reported below,
+# and the protective stop built on it, is every force of the rod on the ring: PyBullet's contact points plus the
+# thread's law (and the bushing's, § 6). Each run also reports the thread's peak axial force of its own
+# (`thread_force_peak_N`, sampled with the ring's measurements).
 #
 # **Why half a turn, and why this grasp.** A screw thread would ask for 2–3 turns over 10–15 mm. The ring is screwed by
 # turning it about its own axis, and on the FR3 only joint 7 turns the hand about an axis without swinging the

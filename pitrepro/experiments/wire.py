@@ -476,8 +476,8 @@ class stop_rule:
 
     The contact force is every force of the rod on the bearing. Without ``world`` it is the episode's
     ``contact_force`` (PyBullet's contact points with the ring's capsules; the thread's forces are external and not
-    in it). With ``world`` (the ring a bushing, whose shapes no longer touch the rod) it is that plus the force
-    laws' (the bushing's and the thread's: :meth:`pitrepro.sim.world.World.law_force`): the rule keeps it per
+    in it). With ``world`` (as the wire experiment runs it) it is that plus the force laws' (the thread's, and the
+    bushing's when the ring is one: :meth:`pitrepro.sim.world.World.law_force`): the rule keeps it per
     period in :attr:`forces` and stops the run as ``"protective stop: ..."`` when its average over
     ``force_window`` exceeds ``force_limit`` (the runner's :class:`~pitrepro.experiments.episode.ProtectiveStop`
     reads only the contact points).
@@ -724,15 +724,14 @@ def _run(source, scenario, aic, on_frame, seed) -> Run:
         motion = scenario.motion()
         measure = RingOnRod(world, rod, scenario.curve_samples)
         measure.end_tolerance = scenario.end_tolerance
-        stop = stop_rule(scenario, measure.length, world if scenario.bushing is not None else None)
+        stop = stop_rule(scenario, measure.length, world)  # every force on the bearing: contacts, thread, bushing
         run = run_episode(world, source, controller, disturbance=RodDrive(rod, motion, robot.dt) if motion else None,
                           stop=stop, t_max=scenario.t_max, measure=measure,
                           measure_every=scenario.measure_every, contact_bodies=[rod], on_frame=on_frame,
                           frame_every=scenario.frame_every,
                           protective_stop=ProtectiveStop(scenario.force_limit, scenario.force_window))
-        if scenario.bushing is not None:  # the force on the bearing: the bushing's and the thread's (the rule's)
-            forces = np.asarray(stop.forces[:len(run.contact_force)], dtype=float)
-            run.contact_force[:len(forces)] = forces
+        forces = np.asarray(stop.forces[:len(run.contact_force)], dtype=float)  # the force on the bearing (the rule's)
+        run.contact_force[:len(forces)] = forces
         run.info.update(rod_length_m=measure.length, scenario=scenario, bends=bends(rod.wire))
         if "arc_length" not in run.measurements:  # it ended (diverged) before its first period was measured
             run.measurements = _first_measurement(measure, world)
