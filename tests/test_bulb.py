@@ -679,3 +679,83 @@ def test_the_printed_casing_is_a_compliant_critically_damped_contact():
             assert p.getDynamicsInfo(body, -1, physicsClientId=client)[9] < 0  # rigid: no contact stiffness set
     finally:
         p.disconnect(client)
+
+
+def _box_space(lateral_std_mm, angle_std_deg, dims=bulb_search.SEARCH_DIMS):
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([1.0], [[0.0, 0.0, 0.0]],
+                              [np.diag([lateral_std_mm ** 2, lateral_std_mm ** 2, angle_std_deg ** 2])])
+    return SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]), dims=dims)
+
+
+def test_the_searched_coordinates_are_those_the_prior_leaves_beyond_the_parts_capture_range():
+    """The rounded bottom's lateral capture range lies between the radial clearance and the bore radius (a
+    hemisphere of the base radius on the mouth's edge, less the friction angle; more friction, less range); the
+    pins' angular window is the slot clearance at the pin tips, well under a degree either side plus margin. A
+    prior whose 3 sigma lie inside the lateral range and outside the angular one gives the angle alone; a wider
+    lateral prior all three; a prior narrow in the angle and wide laterally the lateral pair."""
+    casing, geometry = CasingGeometry(), bulb_for(CasingGeometry())
+    capture = bulb_search.capture_ranges(casing, geometry)
+    assert 1e3 * casing.radial_clearance < capture["lateral_mm"] < 1e3 * casing.bore_radius
+    assert bulb_search.capture_ranges(casing, geometry, friction=0.5)["lateral_mm"] < capture["lateral_mm"]
+    assert 0.0 < capture["angle_deg"] < np.degrees(casing.pin_clearance / (2 * geometry.base_radius))
+    narrow = capture["lateral_mm"] / 4  # 4 sigma radially inside: more than 99.9 % of a 2-D Gaussian
+    wide_angle = capture["angle_deg"] * 3
+    assert bulb_search.choose_dims(_box_space(narrow, wide_angle), capture) == ("angle_deg",)
+    assert bulb_search.choose_dims(_box_space(capture["lateral_mm"], wide_angle), capture) == bulb_search.SEARCH_DIMS
+    assert bulb_search.choose_dims(_box_space(capture["lateral_mm"], capture["angle_deg"] / 4), capture) == \
+        ("lateral_y_mm", "lateral_z_mm")
+    # a prior the contact captures entirely still turns the pins into the slots
+    assert bulb_search.choose_dims(_box_space(narrow, capture["angle_deg"] / 4), capture) == ("angle_deg",)
+    share = bulb_search.captured(_box_space(narrow, wide_angle), capture)
+    assert share["lateral"] > 0.999 and 0.2 < share["angle"] < 0.4  # +-1/3 sigma of a Gaussian: 0.26
+    with pytest.raises(ValueError, match="coverage"):
+        bulb_search.choose_dims(_box_space(narrow, wide_angle), capture, coverage=1.5)
+    with pytest.raises(ValueError, match="lateral_mm"):
+        bulb_search.choose_dims(_box_space(narrow, wide_angle), {"angle_deg": 1.0})
+    with pytest.raises(ValueError, match="friction"):
+        bulb_search.capture_ranges(friction=-0.1)
+    with pytest.raises(ValueError, match="dims"):
+        _box_space(1.0, 1.0, dims=("angle",))
+    with pytest.raises(ValueError, match="dims"):
+        _box_space(1.0, 1.0, dims=("angle_deg", "angle_deg"))
+    with pytest.raises(ValueError, match="search_dims"):
+        BulbScenario(search_dims="angle_deg")
+
+
+@pytest.mark.parametrize("method", experiment.METHODS)
+def test_a_searcher_in_the_angle_alone_starts_at_the_mean_stays_in_its_bounds_and_holds_the_lateral(method):
+    from pitrepro.search.gmm import GaussianMixture
+
+    mixture = GaussianMixture([0.6, 0.4], [[0.0, 0.0, 0.0], [1.0, -1.0, 2.0]],
+                              [np.diag([9.0, 9.0, 12.0]), np.diag([6.0, 9.0, 9.0])])
+    space = SearchSpace(mixture, np.array([0.45, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]), dims=("angle_deg",))
+    assert space.searched.d == 1 and space.searched.mean()[0] == pytest.approx(mixture.mean()[2])
+    path = bulb_search.SearchPath(space, method, 5.0, 6.0, np.random.default_rng(0))
+    samples = np.array([path.at(i) for i in range(path.n)])
+    angle = path.searched_samples
+    assert path.bounds.shape == (2, 1) and angle.shape == (path.n, 1)
+    assert np.allclose(samples[0], mixture.mean())
+    assert np.allclose(samples[:, :2], mixture.mean()[:2]) and np.allclose(samples[:, 2], angle[:, 0])
+    assert np.all(angle >= path.bounds[0] - 1e-9) and np.all(angle <= path.bounds[1] + 1e-9)
+    step = np.abs(np.diff(angle[:, 0])) / bulb_search.SEARCH_DT
+    assert step.max() <= 6.0 * (1 + 1e-9) and np.median(step) > 3.0  # it moves, within the limit
+    sigma = np.sqrt(space.searched.covariance()[0, 0])
+    assert np.ptp(angle) > sigma  # it sweeps both ways from the mean, not one side
+    assert angle.min() < mixture.mean()[2] < angle.max()
+    # the whole space searched: the path of the three coordinates as before
+    assert space.with_dims(bulb_search.SEARCH_DIMS).searched.d == 3
+
+
+def test_a_trial_searching_the_angle_alone_locks():
+    """Seed 1's plate with the angle alone searched: the lateral position stays at the prior's mean, the rounded
+    bottom centres the base in the bore (the registration's lateral error is within the capture range), the pins
+    find the slots and the bulb locks."""
+    plate = PlatePose.random(np.random.default_rng([1, 5]))
+    result = experiment.run_bulb_trial(BulbScenario(plate=plate, seed=1, search_dims=("angle_deg",)))
+    s = result.summary()
+    assert s["success"], s["failure"]
+    assert s["search_dims"] == "angle_deg" and result.space.dims == ("angle_deg",)
+    assert np.allclose(result.path[:, :2], result.space.mixture.mean()[:2])
+    assert s["registration_error_mm"] < bulb_search.capture_ranges()["lateral_mm"]

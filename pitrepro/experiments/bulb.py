@@ -12,7 +12,8 @@ robot does not know, optionally with the housing moved by a hand. A scenario of
    when refused (``n_views``); the prior moved by ``T_a T_b T_a^-1``; every view refused ends the trial as
    ``"registration: ..."``.
 3. **Search** (:class:`BulbTask`, mode ``"search"``): the AIC presses the bulb lightly along the prior's axis while
-   the searcher (:mod:`pitrepro.experiments.bulb_search`) moves it over the moved prior; the pins dropping into
+   the searcher (:mod:`pitrepro.experiments.bulb_search`) moves it over the moved prior, in the coordinates the
+   prior leaves uncertain beyond the parts' capture range (:func:`choose_dims`); the pins dropping into
    the slots, read from position and force only (:meth:`BulbTask._detect`: a rest on the casing, then the
    advance), ends it (confirmed by the insertion advancing, else the search resumes).
 4. **Insertion and lock** (mode ``"policy"``): from the found pose the policy's executor and the AIC with its
@@ -39,7 +40,8 @@ from pitrepro import quaternion as Q
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.data import Demo
 from pitrepro.execution import ExecutorParams, PolicyExecutor, qmul
-from pitrepro.experiments.bulb_search import METHODS, SEARCH_DT, SearchPath, SearchSpace
+from pitrepro.experiments.bulb_search import (METHODS, SEARCH_DT, SearchPath, SearchSpace, capture_ranges, check_dims,
+                                              choose_dims)
 from pitrepro.experiments.episode import BlockTable, ProtectiveStop, Run, Workspace, run_episode, tuple_rows
 from pitrepro.representation import InvariantPolicy
 from pitrepro.sim.casing import (CASING_CONTACT_DAMPING, CASING_FRICTION, MAX_INCLINATION, CasingGeometry, PlatePose,
@@ -94,6 +96,9 @@ class BulbScenario:
     grasp_std_deg: float = 3.0  #: grasp uncertainty added to the prior's angle
     search_speed: float = 6.0  #: speed limit of the searcher, search units (lateral units, deg) per s
     search_lateral_unit_mm: float = 1.0  #: mm per lateral search unit (:class:`SearchSpace`)
+    #: the searched coordinates (names of :data:`~pitrepro.experiments.bulb_search.SEARCH_DIMS`); None: chosen
+    #: from the prior and the parts' capture ranges (:func:`~pitrepro.experiments.bulb_search.choose_dims`)
+    search_dims: tuple | None = None
     search_limit: float = 30.0  #: the search fails after this long, s
     t_max: float = 40.0  #: the trial ends after this long, s
     standoff: float = 0.010  #: start this far back along the prior's axis, m
@@ -185,6 +190,8 @@ class BulbScenario:
             _finite(self.grasp_angle_deg, "grasp_angle_deg", -20.0, 20.0)
         if self.search_limit > self.t_max:
             raise ValueError("search_limit must not exceed t_max")
+        if self.search_dims is not None:
+            object.__setattr__(self, "search_dims", check_dims(self.search_dims, "search_dims"))
         if int(self.measure_every) < 1 or int(self.frame_every) < 1:
             raise ValueError("measure_every and frame_every must be >= 1")
 
@@ -616,6 +623,9 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
         result.info["workspace"] = bounds
         registration = {**_registration_outcome(located, frame_before, truth), "n_views": n_views}
         space = SearchSpace.from_prior(located.prior, scenario.grasp_std_deg, 1e-3 * scenario.search_lateral_unit_mm)
+        dims = scenario.search_dims or choose_dims(space, capture_ranges(geometry, bulb_for(geometry)))
+        space = space.with_dims(dims)
+        registration["search_dims"] = ",".join(dims)
         home_q = world.tcp_pose()[1]
         flipped = space.turned_half()
         if abs(float(home_q @ flipped.reference_quaternion)) > abs(float(home_q @ space.reference_quaternion)):

@@ -2,12 +2,19 @@
 
 :class:`SearchSpace` maps the moved vision prior (:class:`pitrepro.vision.prior.PosePrior`) to the search
 coordinates :data:`SEARCH_DIMS` (two lateral offsets across the insertion axis and the angle about it) and back
-to world poses; :class:`SearchPath` is the path of one of :data:`METHODS` (:mod:`pitrepro.search`) over them.
-Used by :mod:`pitrepro.experiments.bulb`, whose module docstring explains the choice of the dimensions.
+to world poses; the searcher moves in a selectable subset of them (:attr:`SearchSpace.dims`), the others held at
+the prior's mean. :class:`SearchPath` is the path of one of :data:`METHODS` (:mod:`pitrepro.search`) over them.
+
+Which coordinates are searched follows from the prior and the parts (:func:`choose_dims`): a coordinate in
+which the contact alone brings the bulb in from nearly all of the prior (:data:`COVERAGE` of it, from the
+prior's mean, where the search holds what it does not search) need not be searched. The capture ranges come
+from the geometry (:func:`capture_ranges`): the bulb's rounded bottom slides into the bore from anywhere its
+front lands inside the mouth, less a friction margin (millimetres); the pins pass the slots only within the
+slots' clearance (about a degree). Used by :mod:`pitrepro.experiments.bulb`.
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -19,26 +26,45 @@ METHODS = ("ergodic", "sampling", "spiral")
 SEARCH_DIMS = ("lateral_y_mm", "lateral_z_mm", "angle_deg")
 
 
+def check_dims(dims, name: str = "dims") -> tuple:
+    """``dims`` as a tuple of distinct names of :data:`SEARCH_DIMS` (at least one), else ``ValueError`` naming
+    ``name``."""
+    if isinstance(dims, str) or not hasattr(dims, "__iter__"):
+        raise ValueError(f"{name} must be a sequence of names from {SEARCH_DIMS}, got {dims!r}")
+    dims = tuple(dims)
+    if not dims or any(d not in SEARCH_DIMS for d in dims) or len(set(dims)) != len(dims):
+        raise ValueError(f"{name} must be distinct names from {SEARCH_DIMS} (at least one), got {dims!r}")
+    return dims
+
+
 # ------------------------------------------------------------------------------------------ search space
 @dataclass(frozen=True)
 class SearchSpace:
-    """The search coordinates (:data:`SEARCH_DIMS`) of a pose prior and the maps between them and poses.
+    """The search coordinates (:data:`SEARCH_DIMS`) of a pose prior, the maps between them and poses, and the
+    coordinates the searcher moves in (:attr:`dims`).
 
     ``x = ((R_ref^T (p - p_ref))_y / u, (...)_z / u, deg(theta - theta_ref))`` for a pose ``(p, q_ref exp(theta
     e_x / 2))`` of the prior's coordinates; ``p_ref``, ``theta_ref`` the prior mixture's mean, ``u`` the lateral
-    unit (m per search unit).
+    unit (m per search unit). :attr:`mixture`, :meth:`pose` and :meth:`coordinates` are in all three coordinates;
+    :attr:`searched` is the mixture's marginal over :attr:`dims` and :meth:`full` puts a point of it back into
+    the three, the coordinates not searched at the mixture's mean.
     """
 
     mixture: object  #: GaussianMixture, d = 3, in search units
     reference_position: np.ndarray  #: p_ref (3,)
     reference_quaternion: np.ndarray  #: q_ref exp(theta_ref e_x / 2) (4,)
     lateral_unit: float = 1e-3  #: m per lateral search unit
+    dims: tuple = SEARCH_DIMS  #: the searched coordinates, names of :data:`SEARCH_DIMS`
+
+    def __post_init__(self):
+        object.__setattr__(self, "dims", check_dims(self.dims))
 
     @classmethod
-    def from_prior(cls, prior, grasp_std_deg: float = 0.0, lateral_unit: float = 1e-3) -> "SearchSpace":
+    def from_prior(cls, prior, grasp_std_deg: float = 0.0, lateral_unit: float = 1e-3,
+                   dims=SEARCH_DIMS) -> "SearchSpace":
         """From a :class:`pitrepro.vision.prior.PosePrior` (its mixture mapped linearly, the axial coordinate
-        marginalised out), with ``grasp_std_deg`` added to the angle's standard deviation of every component and
-        the lateral positions in units of ``lateral_unit`` m."""
+        marginalised out), with ``grasp_std_deg`` added to the angle's standard deviation of every component, the
+        lateral positions in units of ``lateral_unit`` m and ``dims`` searched."""
         from pitrepro.search.gmm import GaussianMixture
 
         lateral_unit = float(lateral_unit)
@@ -54,7 +80,34 @@ class SearchSpace:
         covs = np.einsum("ij,kjl,ml->kim", A, mix.covariances, A)
         covs[:, 2, 2] += grasp_std_deg ** 2
         q_ref = Q.multiply(prior.reference, Q.from_rotation_vector(np.array([mean[3], 0.0, 0.0])))
-        return cls(GaussianMixture(mix.weights, means, covs), mean[:3].copy(), q_ref, lateral_unit)
+        return cls(GaussianMixture(mix.weights, means, covs), mean[:3].copy(), q_ref, lateral_unit, dims)
+
+    def with_dims(self, dims) -> "SearchSpace":
+        """The same space with ``dims`` searched."""
+        return replace(self, dims=dims)
+
+    @property
+    def index(self) -> list:
+        """Positions of :attr:`dims` in :data:`SEARCH_DIMS`."""
+        return [SEARCH_DIMS.index(d) for d in self.dims]
+
+    @property
+    def searched(self):
+        """The mixture's marginal over :attr:`dims` (a GaussianMixture, d = ``len(dims)``)."""
+        from pitrepro.search.gmm import GaussianMixture
+
+        i = self.index
+        m = self.mixture
+        if self.dims == SEARCH_DIMS:
+            return m
+        return GaussianMixture(m.weights, m.means[:, i], m.covariances[:, i][:, :, i])
+
+    def full(self, x) -> np.ndarray:
+        """All three search coordinates ``(3,)`` of a point ``x (len(dims),)`` of the searched ones; the others
+        at the mixture's mean."""
+        out = self.mixture.mean().copy()
+        out[self.index] = x
+        return out
 
     def turned_half(self) -> "SearchSpace":
         """The same space about the reference turned by 180° about the axis: the two pins make the bulb
@@ -65,7 +118,7 @@ class SearchSpace:
         M = np.diag([-1.0, -1.0, 1.0])  # the lateral axes turn over
         m = self.mixture
         mixture = GaussianMixture(m.weights, m.means @ M, np.einsum("ij,kjl,lm->kim", M, m.covariances, M))
-        return SearchSpace(mixture, self.reference_position.copy(), q, self.lateral_unit)
+        return SearchSpace(mixture, self.reference_position.copy(), q, self.lateral_unit, self.dims)
 
     def pose(self, x, axial: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World pose ``(p (3,), q (4,))`` of search coordinates ``x (3,)`` at ``axial`` m along the axis."""
@@ -85,6 +138,89 @@ class SearchSpace:
         return np.array([local[1] / u, local[2] / u, math.degrees(theta)]), float(local[0])
 
 
+# ------------------------------------------------------------------------------------------ which coordinates
+#: Share of the prior the contact alone must capture for a coordinate not to be searched (the lock rate aimed at).
+COVERAGE = 0.95
+
+
+def capture_ranges(casing=None, bulb=None, friction: float | None = None) -> dict:
+    """How far off the contact itself still brings the bulb in: ``{"lateral_mm": e_max, "angle_deg": w}``.
+
+    - lateral (mm, radial from the axis): the rounded bottom (a hemisphere of the base radius ``r``) pressed on
+      the mouth's edge (at the bore radius ``R``) slides inwards while its contact normal is tilted from the axis
+      by more than the friction angle, ``sin(beta) = (R - e) / r > sin(atan(mu))``: ``e < R - r sin(atan(mu))``;
+    - angle (deg, either side): the pins pass a slot only within its clearance, ``asin(c / (2 rho))`` with ``c``
+      the slot width less the pin's and ``rho`` the pin's tip radius (the narrowest angular window).
+
+    Parameters
+    ----------
+    casing : pitrepro.sim.casing.CasingGeometry, optional
+    bulb : pitrepro.sim.bulb.BulbGeometry, optional
+        Default: the one the casing is made for.
+    friction : float, optional
+        ``mu`` of the bulb on the casing, default the bulb's times the casing's (PyBullet's product).
+    """
+    from pitrepro.sim.bulb import bulb_for
+    from pitrepro.sim.casing import CASING_FRICTION, CasingGeometry
+
+    casing = CasingGeometry() if casing is None else casing
+    bulb = bulb_for(casing) if bulb is None else bulb
+    mu = bulb.friction * CASING_FRICTION if friction is None else friction
+    if isinstance(mu, bool) or not (isinstance(mu, (int, float)) and math.isfinite(mu) and mu >= 0):
+        raise ValueError(f"friction must be finite and >= 0, got {friction!r}")
+    lateral = 1e3 * max(casing.bore_radius - bulb.base_radius * math.sin(math.atan(mu)), 0.0)
+    tip = bulb.base_radius + bulb.pin_length
+    window = math.degrees(math.asin(min((casing.slot_width - bulb.pin_diameter) / (2.0 * tip), 1.0)))
+    return {"lateral_mm": lateral, "angle_deg": window}
+
+
+def captured(space: SearchSpace, capture: dict, n_samples: int = 20000) -> dict:
+    """Share of the prior the contact alone captures from the prior's mean: ``{"lateral": P(|(y, z)| <=
+    lateral_mm), "angle": P(|theta| <= angle_deg)}`` (offsets from the mixture's mean), from a fixed draw of
+    ``n_samples`` points of :attr:`SearchSpace.mixture`.
+
+    The search holds a coordinate it does not search at the mean, so a coordinate is left to the contact only
+    when this share reaches :data:`COVERAGE` (:func:`choose_dims`).
+    """
+    for name in ("lateral_mm", "angle_deg"):
+        value = capture.get(name) if isinstance(capture, dict) else None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"capture[{name!r}] must be a finite number >= 0, got {value!r}")
+    if int(n_samples) != n_samples or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    m = space.mixture
+    x = m.sample(np.random.default_rng(0), int(n_samples)) - m.mean()
+    unit = 1e3 * space.lateral_unit  # mm per lateral search unit
+    radial = unit * np.hypot(x[:, 0], x[:, 1])
+    return {"lateral": float(np.mean(radial <= capture["lateral_mm"])),
+            "angle": float(np.mean(np.abs(x[:, 2]) <= capture["angle_deg"]))}
+
+
+def choose_dims(space: SearchSpace, capture: dict, coverage: float = COVERAGE) -> tuple:
+    """The coordinates to search: the lateral pair unless the contact captures at least ``coverage`` of the
+    prior laterally, the angle unless it does so in the angle (:func:`captured`); at least the angle.
+
+    Parameters
+    ----------
+    space : SearchSpace
+        The prior in search units (all three coordinates in :attr:`SearchSpace.mixture`).
+    capture : dict
+        :func:`capture_ranges`, mm and deg.
+    coverage : float
+        In (0, 1], default :data:`COVERAGE`.
+
+    Returns
+    -------
+    tuple of str
+        Names of :data:`SEARCH_DIMS`, in its order.
+    """
+    if isinstance(coverage, bool) or not isinstance(coverage, (int, float)) or not 0 < coverage <= 1:
+        raise ValueError(f"coverage must be in (0, 1], got {coverage!r}")
+    share = captured(space, capture)
+    dims = SEARCH_DIMS[:2] if share["lateral"] < coverage else ()
+    return dims + ("angle_deg",) if share["angle"] < coverage or not dims else dims
+
+
 #: Time step (s) of the searcher's path; the command is interpolated between its samples.
 SEARCH_DT = 0.01
 #: Detection radius (search units) given to the spiral search: about the angular window of the slots.
@@ -92,11 +228,14 @@ SPIRAL_RADIUS = 1.0
 
 
 class SearchPath:
-    """The searcher's path from the prior's mean in search units, one sample every :data:`SEARCH_DT` s.
+    """The searcher's path from the prior's mean over the space's searched coordinates (:attr:`SearchSpace.dims`),
+    one sample every :data:`SEARCH_DT` s.
 
     ``"ergodic"``: the :class:`~pitrepro.search.ErgodicController` is stepped on demand (a trial that finds the
     initial pose early never computes the rest); ``"sampling"`` / ``"spiral"``: the baselines' paths, computed
-    at once for ``duration``.  :meth:`at` returns sample ``i``; :attr:`samples` those computed so far.
+    at once for ``duration``; all three on :attr:`SearchSpace.searched` within its :attr:`bounds`.  :meth:`at`
+    returns sample ``i`` in all three search coordinates (:meth:`SearchSpace.full`); :attr:`samples` those
+    computed so far, :attr:`searched_samples` the same in the searched coordinates.
     """
 
     def __init__(self, space: SearchSpace, method: str, duration: float, speed: float, rng: np.random.Generator,
@@ -106,38 +245,47 @@ class SearchPath:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.method = method
+        self.space = space
         self.n = int(math.ceil(duration / SEARCH_DT)) + 1
-        start = space.mixture.mean()
-        self.bounds = default_bounds(space.mixture)
+        searched = space.searched
+        start = searched.mean()
+        self.bounds = default_bounds(searched)  #: (2, len(dims)) box of the searched coordinates
         self.controller = None
         if method == "ergodic":
-            self.controller = ErgodicController(space.mixture, self.bounds, n_basis=n_basis, max_speed=speed,
+            self.controller = ErgodicController(searched, self.bounds, n_basis=n_basis, max_speed=speed,
                                                 dt=SEARCH_DT)
             self._samples = [start]
         elif method == "sampling":
-            self._samples = list(sampling_trajectory(space.mixture, start, self.n - 1, speed, SEARCH_DT, rng,
+            self._samples = list(sampling_trajectory(searched, start, self.n - 1, speed, SEARCH_DT, rng,
                                                      self.bounds))
         else:
-            self._samples = list(spiral_trajectory(space.mixture, SPIRAL_RADIUS, start, self.n - 1, speed,
+            self._samples = list(spiral_trajectory(searched, SPIRAL_RADIUS, start, self.n - 1, speed,
                                                    SEARCH_DT, self.bounds))
+        self._all = space.dims == SEARCH_DIMS
 
     def at(self, i: int) -> np.ndarray:
-        """Sample ``i`` (held at the last one beyond the duration), shape (3,)."""
+        """Sample ``i`` (held at the last one beyond the duration) in all three search coordinates, shape (3,)."""
         i = min(int(i), self.n - 1)
         while len(self._samples) <= i:
             x = self._samples[-1]
             self._samples.append(x + self.controller.step(x) * SEARCH_DT)
-        return self._samples[i]
+        return self._samples[i] if self._all else self.space.full(self._samples[i])
+
+    @property
+    def searched_samples(self) -> np.ndarray:
+        """The samples computed so far in the searched coordinates, shape (m, len(dims))."""
+        return np.array(self._samples)
 
     @property
     def samples(self) -> np.ndarray:
-        """The samples computed so far, shape (m, 3)."""
-        return np.array(self._samples)
+        """The samples computed so far in all three search coordinates, shape (m, 3)."""
+        return np.array([self.at(i) for i in range(len(self._samples))])
 
 
 def search_path(space: SearchSpace, method: str, duration: float, speed: float, rng: np.random.Generator,
                 n_basis: int = 10) -> np.ndarray:
-    """The whole searcher's path over ``duration`` s, ``(n, 3)`` (see :class:`SearchPath`)."""
+    """The whole searcher's path over ``duration`` s in all three search coordinates, ``(n, 3)``
+    (see :class:`SearchPath`)."""
     path = SearchPath(space, method, duration, speed, rng, n_basis)
     path.at(path.n - 1)
     return path.samples
