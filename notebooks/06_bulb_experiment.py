@@ -44,7 +44,7 @@ from pitrepro import report
 from pitrepro.build import numbers
 from pitrepro.build.notebooks import print_run_times
 from pitrepro.config import fast_mode, figures_dir, live_kernel, pick
-from pitrepro.experiments import bulb, sweep
+from pitrepro.experiments import bulb, bulb_search, sweep
 from pitrepro.plots import bulb as plots
 from pitrepro.sim.bulb import bulb_for
 from pitrepro.sim.casing import CasingGeometry, PlatePose
@@ -99,8 +99,12 @@ plots.plot_cloud_with_prior(teaching.points(), prior, orientation=teaching.prior
 # The plate is drawn at random (inclination up to 30°, position within ±5 cm, any rotation about its normal).
 # The bulb sits in the gripper turned by a few degrees about its axis (a grasp error that vision cannot see), so
 # the search distribution is the moved vision prior with that uncertainty added to its angle. The search
-# coordinates are the two lateral positions across the axis (mm) and the angle about it (degrees): the axial
-# coordinate is what the light press sets and what the detection reads. The initial pose is detected from
+# coordinates are taken from the two lateral positions across the axis (mm) and the angle about it (degrees):
+# the axial coordinate is what the light press sets and what the detection reads. Which of them are searched
+# follows from what the prior leaves uncertain beyond the parts' own capture range (`bulb_search.choose_dims`,
+# its numbers printed below): the rounded bottom centres the base in the bore from anywhere its front lands
+# inside the mouth, less a friction margin, and the pins pass the slots only within the slots' clearance. A
+# coordinate not searched is held at the prior's mean. The initial pose is detected from
 # position and force only: the pins rest on the rim (an axial contact force, a settled axial position), then the
 # bulb advances by more than the detection threshold — the pins dropped into the slots. The current pose is
 # then the initial pose of the policy, which inserts to the groove and turns.
@@ -140,6 +144,16 @@ numbers.claim("the single trial finds the initial pose and locks the bulb", bool
 numbers.record("single.search_time_s", s["search_time_s"], tol=0.5, quiet=True)
 numbers.record("single.registration_error_mm", s["registration_error_mm"], tol=0.3, quiet=True)
 numbers.record("single.registration_error_deg", s["registration_error_deg"], tol=0.3, quiet=True)
+capture = bulb_search.capture_ranges(casing, bulb_geometry)
+share = bulb_search.captured(result.space, capture)
+space_std = np.sqrt(np.diag(result.space.mixture.covariance()))
+print(f"capture range: the rounded bottom centres the base from {capture['lateral_mm']:.1f} mm off the axis "
+      f"(bore radius less the base radius times the friction angle's sine); the pins pass within "
+      f"±{capture['angle_deg']:.2f} deg")
+print(f"the prior: lateral std {space_std[0]:.1f} and {space_std[1]:.1f} mm, {100 * share['lateral']:.0f} % of it "
+      f"within the lateral capture range; angle std {space_std[2]:.1f} deg, {100 * share['angle']:.0f} % within "
+      f"the pins' window (needed to leave a coordinate to the contact: {100 * bulb_search.COVERAGE:.0f} %)")
+print("searched coordinates:", ", ".join(result.space.dims))
 
 # %% [markdown]
 # Vision took `n_views` views: the camera's capture is checked against the found pose (free space, coverage,
@@ -282,9 +296,9 @@ plots.bulb_search_time(table, limit=LIMIT, save="bulb_search_time");
 # finds the initial pose in at most 9 s on average (the paper's figure). They are checked below in the full
 # run; FAST mode's shorter limit and two seeds say nothing about them. In the full run ergodic search is
 # **not** the fastest searcher: at least one baseline has a shorter mean search time (checked below, and the
-# baselines that do are printed; the table has the mean and median search times of each). The search is
-# three-dimensional but only the angle decides (the base centres itself laterally once its rounded bottom is in
-# the bore), and a baseline that moves mostly in the angle — the GMM sampling's straight jumps, the spiral's
+# baselines that do are printed; the table has the mean and median search times of each). With today's prior
+# the search is three-dimensional (the rule's numbers are printed in section 2), but the angle is what the pins'
+# window decides: a baseline that moves mostly in the angle — the GMM sampling's straight jumps, the spiral's
 # tight loops around the prior's mean — can cross the slots' window sooner than the ergodic path, which spends
 # its speed covering the lateral coordinates too.
 
@@ -300,6 +314,48 @@ if LIMIT >= 30.0 and SEEDS >= 30:
                   "shorter mean search time", len(faster) > 0)
 else:
     print(f"FAST mode ({SEEDS} seeds, {LIMIT:g} s limit): the 30 s goals are checked in the full run")
+
+# %% [markdown]
+# **The angle alone.** The registration's errors in the table above are a small fraction of the rounded
+# bottom's lateral capture range (printed in section 2), so the angle alone looks like enough. The rule keeps
+# the lateral coordinates because the taught prior (the spread of single views' estimates) is wider laterally
+# than the registration's errors: the share of it within the capture range, printed in section 2, is short of
+# the share needed. The same plates and seeds were searched in the angle alone (`search_dims=("angle_deg",)`,
+# the lateral position held at the prior's mean), and it does not do better: in the full run fewer plates lock
+# with ergodic search than with all three coordinates (checked below; the table has every method). In the full run its
+# failures are printed with the bulb's final depth: searches that end at the limit with the pins resting on
+# the rim (a depth of about minus the pin radius), and trials that leave the workspace with the pins already
+# at the groove's depth. Neither is a start outside the lateral capture range, so the lateral motion helps in
+# some other way than covering the prior; which way is not established here. The search stays in all three
+# coordinates.
+
+# %%
+angle_table = sweep.run_sweep(bulb.run_trial, list(bulb.METHODS), [0.0], SEEDS, desc="bulb trials, angle alone",
+                              csv_path=figures_dir() / "bulb_search_time_angle.csv", search_dims=("angle_deg",),
+                              **limits)
+compare = []
+for dims, runs in (("all three", table), ("angle alone", angle_table)):
+    for method in bulb.METHODS:
+        group = [r for r in runs if r["method"] == method]
+        times = np.array([r["search_time_s"] for r in group if r["search_time_s"] is not None], dtype=float)
+        compare.append({"dims": dims, "method": method, "n": len(group), "found": len(times),
+                        "locked": sum(bool(r["success"]) for r in group),
+                        "mean_s": float(times.mean()) if len(times) else float("nan"),
+                        "median_s": float(np.median(times)) if len(times) else float("nan")})
+display(Markdown(report.markdown_table(compare, {
+    "dims": "searched", "method": "method", "n": "trials", "found": "found in time", "locked": "locked",
+    "mean_s": ("mean [s]", ".1f"), "median_s": ("median [s]", ".1f")})))
+print(f"the pins on the rim: depth -{1e3 * bulb_geometry.pin_diameter / 2:g} mm; the groove at "
+      f"{1e3 * casing.groove_depth:g} mm")
+failed = [r for r in angle_table if not r["success"]]
+for r in failed:
+    depth = "none" if r.get("final_depth_mm") is None else f"{r['final_depth_mm']:.1f} mm"
+    print(f"angle alone, {r['method']}, seed {r['seed']}: {str(r['failure']).split(':')[0]}, final depth {depth}")
+print(f"{len(failed)} of {len(angle_table)} trials in the angle alone not locked")
+if LIMIT >= 30.0 and SEEDS >= 30:
+    both = {(row["dims"], row["method"]): row for row in compare}
+    numbers.claim("searching the angle alone locks fewer plates than searching all three coordinates "
+                  "(ergodic search)", both["angle alone", "ergodic"]["locked"] < both["all three", "ergodic"]["locked"])
 
 # %% [markdown]
 # ## 4. The housing held by a hand
