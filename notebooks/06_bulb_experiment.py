@@ -47,6 +47,7 @@ from pitrepro.config import fast_mode, figures_dir, live_kernel, pick
 from pitrepro.experiments import bulb, bulb_search, sweep
 from pitrepro.plots import bulb as plots
 from pitrepro.sim.bulb import bulb_for
+from pitrepro.sim import casing as casing_model
 from pitrepro.sim.casing import CasingGeometry, PlatePose
 from pitrepro.sim.render import render
 
@@ -164,8 +165,8 @@ print("searched coordinates:", ", ".join(result.space.dims))
 # tens of newtons, in one period. `force_budget` takes the forces apart by phase and compares the peak with two
 # impacts of the arm's reflected inertia $\Lambda = (J M^{-1} J^T)^{-1}$ arriving at speed $v$. On a rigid contact
 # (PyBullet's default) it is stopped within one 1 ms period, at $|\Lambda J \Delta\dot q| / \Delta t$: a few
-# kilograms at 15 mm/s is close to 100 N, and that is what the runs' peaks were with rigid contacts. The printed
-# casing is not rigid: a metal pin on a PLA wall has a contact stiffness of about
+# kilograms at 15 mm/s is close to 100 N (printed below for the run). The printed casing is not rigid: a metal
+# pin on a PLA wall has a contact stiffness of about
 # $k \approx \frac{\pi}{4} E^* l \approx 10^6$ N/m ($E^* \approx 4$ GPa, a contact line of 0.3 mm), and its impact
 # barely rebounds, so the contact is critically damped for the arm's reflected mass $m$, $b = 2\sqrt{k m}$. Such a
 # contact meets the arriving arm with at most its damper's force $b v$: at $m \approx 5$ kg and 15 mm/s about
@@ -182,8 +183,11 @@ for name, row in budget["phases"].items():
               f"({row['periods']} periods)")
 peak = budget["peak"]
 print(f"the peak, {peak['force_N']:.0f} N in the {peak['phase']}: the arm's reflected mass "
-      f"{peak['effective_mass_kg']:.1f} kg at {peak['speed_mm_s']:.0f} mm/s; a rigid stop within one period would "
-      f"be {peak['rigid_stop_N']:.0f} N, the compliant contact's damper b v is {peak['compliant_impact_N']:.0f} N")
+      f"{peak['effective_mass_kg']:.1f} kg at {peak['speed_mm_s']:.0f} mm/s (the arm's change of momentum over "
+      f"the step: {peak['impulse_N']:.0f} N); a rigid stop within one period would be {peak['rigid_impact_N']:.0f} "
+      f"N, the compliant contact's damper b v is {peak['compliant_impact_N']:.0f} N")
+print(f"casing contact: k = {casing_model.CASING_CONTACT_STIFFNESS:.0e} N/m, b = 2 sqrt(k m) = "
+      f"{casing_model.CASING_CONTACT_DAMPING:.0f} N s/m for m = {casing_model.ARM_REFLECTED_MASS} kg")
 print("steady terms:", {k: round(v, 2) for k, v in budget["budget"].items()}, "; views:", s["n_views"])
 numbers.claim("the run's force peak is at most the compliant contact's impact b v plus the press",
               peak["force_N"] <= peak["compliant_impact_N"] + budget["budget"]["aic_press_N"])
@@ -314,6 +318,24 @@ if LIMIT >= 30.0 and SEEDS >= 30:
                   "shorter mean search time", len(faster) > 0)
 else:
     print(f"FAST mode ({SEEDS} seeds, {LIMIT:g} s limit): the 30 s goals are checked in the full run")
+
+# %% [markdown]
+# **The contact force over the sweep.** Each run's peak (one period) and 99th percentile of the contact force on
+# the bulb, per method. The goal asks for a median peak within three times the median p99 and no peak above
+# 60 N. The peaks are the impacts of the section above: the arm's reflected inertia arriving at the speed the
+# press gives a free bulb, met by the casing's compliant contact with about $b v$. The cell prints how far the
+# runs are from the goal.
+
+# %%
+forces = bulb.force_summary(table)
+display(Markdown(report.markdown_table(forces, {
+    "method": "method", "n": "runs", "peak_median_N": ("median peak [N]", ".1f"),
+    "peak_max_N": ("largest peak [N]", ".1f"),
+    "p99_median_N": ("median p99 [N]", ".2f"), "ratio": ("median peak / median p99", ".1f"),
+    "above_60": "peaks above 60 N"})))
+for row in forces:
+    numbers.record(f"forces.{row['method']}.peak_median_N", row["peak_median_N"], tol=5.0, rel=0.15, quiet=True)
+    numbers.record(f"forces.{row['method']}.p99_median_N", row["p99_median_N"], tol=0.5, rel=0.2, quiet=True)
 
 # %% [markdown]
 # **The angle alone.** The registration's errors in the table above are a small fraction of the rounded

@@ -455,7 +455,7 @@ def test_the_force_budget_tells_the_phases_apart_and_explains_the_peak_by_the_ar
     assert max(p["peak_N"] for p in phases.values() if p) == pytest.approx(float(np.max(trial.run.contact_force)))
     assert phases[peak["phase"]]["peak_N"] == peak["force_N"] and len(starts) == 4
     press = trial.scenario.policy_press
-    assert abs(peak["force_N"] - peak["rigid_stop_N"]) <= 0.15 * peak["force_N"] + press
+    assert abs(peak["force_N"] - peak["impulse_N"]) <= 0.15 * peak["force_N"] + press
     assert peak["force_N"] <= peak["compliant_impact_N"] + press
     assert 0.5 < peak["effective_mass_kg"] < 20.0  # the FR3's links and the hand: kilograms at the TCP
     b = budget["budget"]
@@ -759,3 +759,16 @@ def test_a_trial_searching_the_angle_alone_locks():
     assert s["search_dims"] == "angle_deg" and result.space.dims == ("angle_deg",)
     assert np.allclose(result.path[:, :2], result.space.mixture.mean()[:2])
     assert s["registration_error_mm"] < bulb_search.capture_ranges()["lateral_mm"]
+
+
+def test_the_force_summary_takes_each_methods_peaks_and_p99s():
+    """Medians, the largest peak, the ratio and the count above 60 N per method, in the table's order; a run
+    without forces (no episode) is left out."""
+    table = [{"method": "spiral", "contact_force_peak_N": 70.0, "contact_force_p99_N": 2.0},
+             {"method": "spiral", "contact_force_peak_N": 30.0, "contact_force_p99_N": 4.0},
+             {"method": "ergodic", "contact_force_peak_N": 10.0, "contact_force_p99_N": 1.0},
+             {"method": "ergodic", "contact_force_peak_N": None, "contact_force_p99_N": None}]
+    spiral, ergodic = experiment.force_summary(table)
+    assert spiral == {"method": "spiral", "n": 2, "peak_median_N": 50.0, "peak_max_N": 70.0, "p99_median_N": 3.0,
+                      "ratio": pytest.approx(50.0 / 3.0), "above_60": 1}
+    assert ergodic["n"] == 1 and ergodic["above_60"] == 0 and ergodic["ratio"] == 10.0

@@ -732,18 +732,20 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
 
     Each period is in the phase of the last measurement before it: ``search`` (the searcher's mode),
     ``insertion`` (the policy, turned less than a tenth of the lock angle), ``turn``, ``locked``
-    (:func:`pitrepro.sim.bulb.lock_state`). At the run's peak, the force of stopping the arm's reflected inertia
-    within the one step of the peak, ``|[Λ J Δq̇]_f| / dt`` (``Λ = (J M⁻¹ J^T)⁻¹`` at the TCP, ``Δq̇`` the joint
-    velocities' change over that step, from the log), is what a rigid contact's impact costs; the casing's
-    compliant contact (:data:`pitrepro.sim.casing.CASING_CONTACT_STIFFNESS`, critically damped) meets the arm
-    arriving at speed ``v`` with at most its damper's ``b v`` (``compliant_impact_N``).
+    (:func:`pitrepro.sim.bulb.lock_state`). At the run's peak: the arm's change of momentum over the peak's step,
+    ``|[Λ J Δq̇]_f| / dt`` (``impulse_N``; ``Λ = (J M⁻¹ J^T)⁻¹`` at the TCP, ``Δq̇`` the joint velocities' change
+    over that step, from the log: the contact's impulse seen from the arm), and two impacts of the reflected mass
+    ``m`` arriving at speed ``v``: on a rigid contact, stopped within one step, ``m v / dt``
+    (``rigid_impact_N``); on the casing's compliant contact (:data:`pitrepro.sim.casing.CASING_CONTACT_STIFFNESS`,
+    critically damped), at most its damper's ``b v`` (``compliant_impact_N``).
 
     Returns
     -------
     dict
         ``phases``: name -> ``{"peak_N", "p99_N", "t_peak_s", "periods"}`` (None where a phase never came);
-        ``peak``: ``{"t_s", "phase", "force_N", "rigid_stop_N", "compliant_impact_N", "effective_mass_kg"}``
-        (the reflected mass along the stopped motion), ``speed_mm_s`` (the TCP's speed before the peak);
+        ``peak``: ``{"t_s", "phase", "force_N", "impulse_N", "rigid_impact_N", "compliant_impact_N",
+        "effective_mass_kg"}`` (the reflected mass along the motion), ``speed_mm_s`` (the TCP's speed before the
+        peak);
         ``budget``: the steady terms, N: ``aic_press_N`` (the policy's press, ``policy_press``),
         ``search_press_N``, ``friction_coefficient`` (PyBullet multiplies the bulb's and the casing's),
         ``turn_friction_N`` (at the pins, pressed), ``bayonet_spring_N`` and ``detent_N`` (the printed casing
@@ -767,8 +769,8 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
     k = int(np.argmax(f))
     dt = float(run.t[1] - run.t[0]) if len(run.t) > 1 else float("nan")
     peak = {"t_s": float(run.t[k]), "phase": BUDGET_PHASES[int(phase[k])], "force_N": float(f[k]),
-            "rigid_stop_N": float("nan"), "compliant_impact_N": float("nan"), "effective_mass_kg": float("nan"),
-            "speed_mm_s": float("nan")}
+            "impulse_N": float("nan"), "rigid_impact_N": float("nan"), "compliant_impact_N": float("nan"),
+            "effective_mass_kg": float("nan"), "speed_mm_s": float("nan")}
     model = result.info.get("model")
     if model is not None and 1 <= k < len(run.t) - 1:
         q = np.ascontiguousarray(run.q[k], dtype=float)
@@ -780,9 +782,10 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
         stop = (Lam @ (J @ (after - before)))[:3]
         v = (J @ before)[:3]
         u = v / max(np.linalg.norm(v), 1e-12)
-        peak.update(rigid_stop_N=float(np.linalg.norm(stop) / dt), speed_mm_s=float(1e3 * np.linalg.norm(v)),
-                    compliant_impact_N=float(CASING_CONTACT_DAMPING * np.linalg.norm(v)),
-                    effective_mass_kg=float(1.0 / (u @ np.linalg.inv(Lam)[:3, :3] @ u)))
+        mass = float(1.0 / (u @ np.linalg.inv(Lam)[:3, :3] @ u))  # the reflected mass along the motion
+        peak.update(impulse_N=float(np.linalg.norm(stop) / dt), speed_mm_s=float(1e3 * np.linalg.norm(v)),
+                    rigid_impact_N=mass * float(np.linalg.norm(v)) / dt,
+                    compliant_impact_N=float(CASING_CONTACT_DAMPING * np.linalg.norm(v)), effective_mass_kg=mass)
     from pitrepro.sim.bulb import BulbGeometry
 
     mu = BulbGeometry().friction * CASING_FRICTION
@@ -790,6 +793,29 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
               "friction_coefficient": mu, "turn_friction_N": mu * scenario.policy_press,
               "bayonet_spring_N": 0.0, "detent_N": 0.0}
     return {"phases": phases, "peak": peak, "budget": budget}
+
+
+def force_summary(table) -> list[dict]:
+    """Per method of a sweep's ``table`` (rows of :func:`run_trial`): the runs' contact-force peaks and p99s.
+
+    Returns
+    -------
+    list of dict
+        ``{"method", "n", "peak_median_N", "peak_max_N", "p99_median_N", "ratio", "above_60"}``: the median and
+        the largest of the runs' peaks, the median p99, the median peak over the median p99, and the number of
+        runs whose peak is above 60 N; runs that never reached the arm's motion (no force) are left out.
+    """
+    rows = []
+    for method in dict.fromkeys(r["method"] for r in table):
+        group = [r for r in table if r["method"] == method and r.get("contact_force_peak_N") is not None]
+        if not group:
+            continue
+        peak = np.array([r["contact_force_peak_N"] for r in group], dtype=float)
+        p99 = np.array([r["contact_force_p99_N"] for r in group], dtype=float)
+        rows.append({"method": method, "n": len(group), "peak_median_N": float(np.median(peak)),
+                     "peak_max_N": float(peak.max()), "p99_median_N": float(np.median(p99)),
+                     "ratio": float(np.median(peak) / max(np.median(p99), 1e-9)), "above_60": int(np.sum(peak > 60.0))})
+    return rows
 
 
 #: The scenario's fields a trial sets itself from its arguments (:func:`run_trial`).
