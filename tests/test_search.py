@@ -115,7 +115,7 @@ def test_hadamard_sign_shortcut_is_wrong_in_4d():
     assert sign_reflections(6).shape == (32, 6) and len({tuple(r) for r in sign_reflections(6)}) == 32
 
 
-@pytest.mark.parametrize("d, K", [(4, 6), (6, 4)])
+@pytest.mark.parametrize("d, K", [(4, 6), pytest.param(6, 4, marks=pytest.mark.slow)])  # 6-D: 4096 coefficients
 def test_dense_and_tt_coefficients_agree(d, K):
     g = random_gmm(d, 3, 20 + d)
     b = default_bounds(g)
@@ -209,6 +209,7 @@ def test_tt_step_kernels_match_the_reference_contractions():
     assert np.linalg.norm(teneva.full(Z) - teneva.full(Zt)) <= 1e-6 * np.linalg.norm(teneva.full(Zt))
 
 
+@pytest.mark.slow
 def test_tt_controller_follows_dense_controller_in_4d():
     g = random_gmm(4, 3, 7)
     b = default_bounds(g)
