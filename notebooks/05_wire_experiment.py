@@ -258,18 +258,16 @@ numbers.claim("the operator's motion stays within its amplitude and its speed ca
 # Run (d) also records a Meshcat animation (section 4), so it gets the scene's `capture` as `on_frame`.
 
 # %%
+from pitrepro.progress import bar  # noqa: E402
 from pitrepro.viz import Scene  # noqa: E402
 
 scene = Scene(fps=25, start_server=live_kernel())  # a live server only in a live kernel
 if live_kernel():
     display(scene.live_link())
-runs = {
-    "replay": wire.run_condition("replay", 0.0, SEED),
-    "replay_aic": wire.run_condition("replay_aic", 0.0, SEED),
-    "replay_aic_moving": wire.run_condition("replay_aic_moving", AMPLITUDE, SEED),
-    "policy_aic_moving": wire.run_condition("policy_aic_moving", AMPLITUDE, SEED, on_frame=scene.capture),
-    "policy_aic_displaced": wire.run_condition("policy_aic_displaced", AMPLITUDE, SEED),
-}
+RUNS = (("replay", 0.0, {}), ("replay_aic", 0.0, {}), ("replay_aic_moving", AMPLITUDE, {}),
+        ("policy_aic_moving", AMPLITUDE, {"on_frame": scene.capture}), ("policy_aic_displaced", AMPLITUDE, {}))
+runs = {name: wire.run_condition(name, amplitude, SEED, **extra)
+        for name, amplitude, extra in bar(RUNS, desc="single runs", unit="run")}
 LETTERS = dict(zip(wire.CONDITIONS, "abcde"))
 single = [{"condition": f"({LETTERS[name]}) {name}", **run.summary()} for name, run in runs.items()]
 display(Markdown(report.markdown_table(single, {
