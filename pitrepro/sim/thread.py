@@ -321,6 +321,7 @@ class Thread:
         self._values = (False, -math.inf, 0.0, False, 0.0, 0.0)  # the ThreadState's fields, built when asked
         self._state = None
         self._forces = None
+        self.force = (0.0, 0.0, 0.0)  #: N, world frame: the thread's force on the tool for the coming step (apply)
 
     def state(self, fresh: bool = True) -> ThreadState:
         """The state at the current simulation state (evaluated at most once per step).
@@ -381,8 +382,10 @@ class Thread:
         self._update(False)
         forces = self._forces
         if forces is None:
+            self.force = (0.0, 0.0, 0.0)
             return
         point_plus, force_plus, point_minus, force_minus = forces
+        self.force = (force_plus[0] + force_minus[0], force_plus[1] + force_minus[1], force_plus[2] + force_minus[2])
         c, world, frame = self.world.client, self.world, p.WORLD_FRAME
         robot, link = world.robot_id, world.tool_link
         # the tool takes the forces, a driven rod their opposites, point by point

@@ -764,15 +764,9 @@ class World:
         for piece, body, k, force in self._weights:  # driven bodies: their weight is carried by the operator's hold
             p.applyExternalForce(piece, -1, force, body.com_tuples[k], p.WORLD_FRAME, self.client)
         fx = fy = fz = 0.0  # the bushings' and threads' forces on the tool, summed for law_force
-        for bushing in self._bushings:
-            bushing.apply()
-            fx, fy, fz = fx + bushing.force[0], fy + bushing.force[1], fz + bushing.force[2]
-        for thread in self._threads:
-            thread.apply()
-            forces = thread._forces  # (point, force, point, force) on the tool, or None
-            if forces is not None:
-                fx, fy, fz = (fx + forces[1][0] + forces[3][0], fy + forces[1][1] + forces[3][1],
-                              fz + forces[1][2] + forces[3][2])
+        for law in (*self._bushings, *self._threads):
+            law.apply()
+            fx, fy, fz = fx + law.force[0], fy + law.force[1], fz + law.force[2]
         self._law_force = (fx, fy, fz)
         p.stepSimulation(physicsClientId=self.client)
         self._steps += 1
