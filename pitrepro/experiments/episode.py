@@ -246,26 +246,46 @@ class ProtectiveStop:
                 raise ValueError(f"ProtectiveStop.{name} must be finite and positive, got {value!r}")
             object.__setattr__(self, name, value)
 
+    def reflex(self, dt: float) -> "Reflex":
+        """The stop's state for a run of period ``dt`` s: a moving average over ``window`` (:class:`Reflex`)."""
+        return Reflex(self, dt)
+
+
+class Reflex:
+    """A :class:`ProtectiveStop` running: ``reflex(force)`` takes one period's contact force (N) and returns the
+    failure ``"protective stop: ..."`` once its average over the window (:attr:`filtered`) exceeds the limit,
+    else None."""
+
+    def __init__(self, stop: ProtectiveStop, dt: float):
+        self.stop = stop
+        self.forces, self.total, self.k = np.zeros(max(1, int(round(stop.window / dt)))), 0.0, 0
+        self.filtered = 0.0  #: N, the average over the window after the last period
+
+    def __call__(self, force: float) -> str | None:
+        i = self.k % self.forces.size
+        self.total += force - self.forces[i]
+        self.forces[i] = force
+        self.k += 1
+        self.filtered = filtered = self.total / min(self.k, self.forces.size)
+        if filtered > self.stop.limit:
+            return (f"protective stop: contact force {filtered:.0f} N (over {1e3 * self.stop.window:g} ms) "
+                    f"above {self.stop.limit:g} N")
+        return None
+
 
 class _Guards:
     """The runner's checks of each period: the workspace and the filtered protective stop."""
 
     def __init__(self, workspace: Workspace | None, protective_stop: ProtectiveStop | None, dt: float):
-        self.workspace, self.stop = workspace, protective_stop
-        n = max(1, int(round(protective_stop.window / dt))) if protective_stop is not None else 1
-        self.forces, self.total, self.k = np.zeros(n), 0.0, 0
+        self.workspace = workspace
+        self.reflex = protective_stop.reflex(dt) if protective_stop is not None else None
         self.points = np.empty((2, 3))  # the commanded and the measured TCP position, checked in one call
 
     def __call__(self, p_d, position, force) -> str | None:
-        if self.stop is not None:  # the moving average of the contact force over the window
-            i = self.k % self.forces.size
-            self.total += force - self.forces[i]
-            self.forces[i] = force
-            self.k += 1
-            filtered = self.total / min(self.k, self.forces.size)
-            if filtered > self.stop.limit:
-                return (f"protective stop: contact force {filtered:.0f} N (over {1e3 * self.stop.window:g} ms) "
-                        f"above {self.stop.limit:g} N")
+        if self.reflex is not None:  # the moving average of the contact force over the window
+            reason = self.reflex(force)
+            if reason:
+                return reason
         if self.workspace is not None:
             self.points[0], self.points[1] = p_d, position
             excess = self.workspace.excess(self.points)

@@ -492,21 +492,8 @@ class stop_rule:
         self.stall = _Stall(scenario.stall_distance)
         self.world = world
         self.forces = []  #: the contact force on the bearing of each period, N
-        self._window = [0.0] * max(1, int(round(scenario.force_window / 1e-3 if world is None
-                                                else scenario.force_window / world.config.dt)))
-        self._total, self._k = 0.0, 0
-
-    def _protective_stop(self, force: float):
-        """The moving average of the contact force over ``force_window``, against ``force_limit``."""
-        window, i = self._window, self._k % len(self._window)
-        self._total += force - window[i]
-        window[i] = force
-        self._k += 1
-        filtered = self._total / min(self._k, len(window))
-        if filtered > self.scenario.force_limit:
-            return (f"protective stop: contact force {filtered:.0f} N (over {1e3 * self.scenario.force_window:g} "
-                    f"ms) above {self.scenario.force_limit:g} N")
-        return None
+        self._reflex = ProtectiveStop(scenario.force_limit, scenario.force_window).reflex(
+            1e-3 if world is None else world.config.dt)
 
     def __call__(self, step):
         sc = self.scenario
@@ -514,7 +501,7 @@ class stop_rule:
             fx, fy, fz = self.world.law_force()
             force = step.contact_force + math.sqrt(fx * fx + fy * fy + fz * fz)
             self.forces.append(force)
-            reason = self._protective_stop(force)
+            reason = self._reflex(force)
             if reason:
                 return reason
         m = step.measurement

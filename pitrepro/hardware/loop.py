@@ -149,15 +149,13 @@ def run_on_robot(robot, source, controller, start_pose, *, send_torques: bool = 
     source.start(robot, state)
     dt = robot.dt
     n_max = int(round(t_max / dt))
-    window = max(1, int(round(protective_stop.window / dt)))
     limit = protective_stop.limit
     log = _Log(n_max, len(state.q), log_state)
     result = {"ended": "t_max", "done_at": None, "error": None, "n": 0}
 
     def loop():
         clock = time.perf_counter
-        forces = np.zeros(window)
-        force_sum = 0.0
+        reflex = protective_stop.reflex(dt)  # the moving average over the protective stop's window
         t0 = sent = robot.clock()
         for k in range(n_max):
             start = clock()
@@ -169,9 +167,8 @@ def run_on_robot(robot, source, controller, start_pose, *, send_torques: bool = 
             previous, sent = sent, robot.clock()
             f = state.wrench
             magnitude = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-            force_sum += magnitude - forces[k % window]  # the moving average over the protective stop's window
-            forces[k % window] = magnitude
-            force = force_sum / min(k + 1, window)
+            reflex(magnitude)
+            force = reflex.filtered
             t = state.t - t0
             log.row(k, t, state, p_d, q_d, nu, omega, phase, tau, force, getattr(controller, "last", None),
                     start, published)
