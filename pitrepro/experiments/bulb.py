@@ -776,13 +776,14 @@ def force_budget(result: BulbResult, casing: CasingGeometry = CasingGeometry()) 
         q = np.ascontiguousarray(run.q[k], dtype=float)
         J = model.state(q, np.zeros(len(q)))[2]
         M = model.mass_matrix(q)
-        Lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        mobility = J @ np.linalg.solve(M, J.T)  # J M⁻¹ Jᵀ, the inverse of Λ
+        Lam = np.linalg.inv(mobility)
         # the joint velocities before and after the peak's step (the log's q is read before each period's step)
         before, after = (run.q[k] - run.q[k - 1]) / dt, (run.q[k + 1] - run.q[k]) / dt
         stop = (Lam @ (J @ (after - before)))[:3]
         v = (J @ before)[:3]
         u = v / max(np.linalg.norm(v), 1e-12)
-        mass = float(1.0 / (u @ np.linalg.inv(Lam)[:3, :3] @ u))  # the reflected mass along the motion
+        mass = float(1.0 / (u @ mobility[:3, :3] @ u))  # the reflected mass along the motion
         peak.update(impulse_N=float(np.linalg.norm(stop) / dt), speed_mm_s=float(1e3 * np.linalg.norm(v)),
                     rigid_impact_N=mass * float(np.linalg.norm(v)) / dt,
                     compliant_impact_N=float(CASING_CONTACT_DAMPING * np.linalg.norm(v)), effective_mass_kg=mass)
