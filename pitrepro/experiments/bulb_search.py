@@ -15,6 +15,7 @@ slots' clearance (about a degree). Used by :mod:`pitrepro.experiments.bulb`.
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -105,9 +106,18 @@ class SearchSpace:
     def full(self, x) -> np.ndarray:
         """All three search coordinates ``(3,)`` of a point ``x (len(dims),)`` of the searched ones; the others
         at the mixture's mean."""
-        out = self.mixture.mean().copy()
-        out[self.index] = x
+        out = self._mean.copy()
+        out[self._index] = x
         return out
+
+    @cached_property
+    def _mean(self) -> np.ndarray:
+        """The mixture's mean, computed once (:meth:`full` runs every control period of a search)."""
+        return self.mixture.mean()
+
+    @cached_property
+    def _index(self) -> list:
+        return self.index
 
     def turned_half(self) -> "SearchSpace":
         """The same space about the reference turned by 180° about the axis: the two pins make the bulb
