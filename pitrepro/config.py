@@ -104,7 +104,23 @@ def _launcher_command_line() -> list[str]:
     return [token.decode(errors="replace") for token in raw.split(b"\0") if token]
 
 
+def _launcher_runs_pytest() -> bool:
+    """True when the process that started this kernel is a pytest process: pytest (8.2 and later) sets
+    ``PYTEST_VERSION`` in its own environment, which a pytest-xdist worker (whose command line is execnet's, not
+    pytest's) holds too. Read from ``/proc/$JPY_PARENT_PID/environ`` (Linux, the same user)."""
+    pid = os.environ.get("JPY_PARENT_PID", "").strip()
+    if not pid.isdigit():
+        return False
+    try:
+        raw = Path(f"/proc/{pid}/environ").read_bytes()
+    except OSError:
+        return False
+    return any(entry.startswith(b"PYTEST_VERSION=") for entry in raw.split(b"\0"))
+
+
 def _started_by_batch_executor() -> bool:
+    if _launcher_runs_pytest():
+        return True
     for token in _launcher_command_line():
         name = Path(token).name.lower()
         for suffix in (".exe", ".py"):
@@ -125,7 +141,8 @@ def live_kernel() -> bool:
     3. False when the process that started the kernel is a known batch executor: a program or module name in
        its command line (read from ``/proc/$JPY_PARENT_PID/cmdline``, Linux only) is one of
        :data:`BATCH_LAUNCHERS`, which covers a plain ``jupyter nbconvert --execute``, ``jupyter execute``,
-       papermill, ``jupytext --execute`` and pytest;
+       papermill, ``jupytext --execute`` and pytest, or its environment is a pytest process's (a pytest-xdist
+       worker's command line is execnet's);
     4. True otherwise (JupyterLab, Notebook 7, VS Code, Voilà).
 
     No environment variable tells the two apart by itself: jupyter_server sets ``JPY_SESSION_NAME`` for the

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("franky_sim")]  # one worker holds the servers
 
 franky = pytest.importorskip("franky")
 pytest.importorskip("franky_sim")

@@ -84,7 +84,7 @@ def lab(tmp_path_factory):
         (kernels / name).mkdir(parents=True)
         (kernels / name / "kernel.json").write_text(json.dumps(
             {"argv": ["/bin/false", "{connection_file}"], "display_name": f"Decoy {name}", "language": "python"}))
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JUPYTER", "PITREPRO", "JPY_"))}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JUPYTER", "PITREPRO", "JPY_", "PYTEST_"))}
     env.update(JUPYTER_CONFIG_DIR=str(root / "user-config"), JUPYTER_DATA_DIR=str(root / "user-data"),
                JUPYTER_RUNTIME_DIR=str(root / "runtime"), IPYTHONDIR=str(root / "ipython"), PITREPRO_FAST="1")
     port, token = _free_port(), "pitrepro-test"
@@ -185,6 +185,7 @@ def _screenshot(page, path: Path) -> None:
 
 
 @pytest.mark.slow  # a JupyterLab server, a browser and a notebook run
+@pytest.mark.xdist_group("browser")  # beside test_site's Chromium, on one worker
 @pytest.mark.skipif(os.environ.get("PITREPRO_LAB_BROWSER_TEST") != "1",
                     reason="JupyterLab driven by Chromium: set PITREPRO_LAB_BROWSER_TEST=1 (it can take many minutes on a loaded 2-core machine)")
 def test_notebooks_open_with_a_double_click_run_and_save_clean(lab, lab_browser):

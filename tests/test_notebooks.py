@@ -12,7 +12,9 @@ import pytest
 
 from pitrepro.build.notebooks import run_notebook
 
-pytestmark = pytest.mark.slow  # closed-loop trials, notebooks or a browser: not in the quick tier
+# not in the quick tier; under pytest-xdist (--dist loadgroup) the notebooks run one after another on one worker
+# (05 and 06 start process pools of their own) while the other worker runs the rest
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("notebooks")]
 
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 

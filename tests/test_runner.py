@@ -40,7 +40,9 @@ numbers.record("probe.value", float(os.environ.get("PROBE_VALUE", "1.5")), tol=0
 
 
 def _clean_env(**extra):
-    env = {k: v for k, v in os.environ.items() if not k.startswith("PITREPRO_")}
+    """This environment without pitrepro's switches and pytest's own variables (a process a test starts stands
+    for a user's: a pytest process's environment marks its kernels as batch runs, :func:`config.live_kernel`)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PITREPRO_", "PYTEST_"))}
     env.update(extra)
     return env
 
@@ -117,7 +119,7 @@ def test_live_kernel_rule(monkeypatch):
     monkeypatch.setattr(IPython, "get_ipython", lambda: zmq_shell)
     for name in ("PITREPRO_FAST", "PITREPRO_BATCH"):
         monkeypatch.delenv(name, raising=False)
-    sleeper = subprocess.Popen(["sleep", "30"])  # a launcher that is no batch executor (like jupyter-lab)
+    sleeper = subprocess.Popen(["sleep", "30"], env=_clean_env())  # a launcher that is no batch executor (jupyter-lab)
     try:
         monkeypatch.setenv("JPY_PARENT_PID", str(sleeper.pid))
         assert config.live_kernel()
@@ -127,8 +129,20 @@ def test_live_kernel_rule(monkeypatch):
         monkeypatch.setenv("PITREPRO_FAST", "1")
         assert not config.live_kernel()
         monkeypatch.delenv("PITREPRO_FAST")
-        monkeypatch.setenv("JPY_PARENT_PID", str(os.getpid()))  # started by pytest: a batch executor
-        assert not config.live_kernel()
+        # started by pytest: a batch executor (a launcher named pytest, since this test's own process may be a
+        # pytest-xdist worker, whose command line is execnet's)
+        batch = subprocess.Popen(["bash", "-c", "exec -a pytest sleep 30"])
+        try:
+            cmdline = Path(f"/proc/{batch.pid}/cmdline")
+            for _ in range(200):  # until bash has exec'd
+                if cmdline.read_bytes().startswith(b"pytest\0"):
+                    break
+                time.sleep(0.01)
+            monkeypatch.setenv("JPY_PARENT_PID", str(batch.pid))
+            assert not config.live_kernel()
+        finally:
+            batch.kill()
+            batch.wait()
         monkeypatch.setattr(IPython, "get_ipython", lambda: _FakeShell())  # a terminal IPython, no front end
         monkeypatch.setenv("JPY_PARENT_PID", str(sleeper.pid))
         assert not config.live_kernel()

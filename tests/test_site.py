@@ -29,7 +29,8 @@ import pytest
 
 from pitrepro.config import REPO_ROOT
 
-pytestmark = pytest.mark.slow  # closed-loop trials, notebooks or a browser: not in the quick tier
+# not in the quick tier; under pytest-xdist (--dist loadgroup) one worker holds the session's Chromium and site
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser")]
 
 LOCAL_SCHEMES = ("file:", "data:", "about:", "blob:")
 SHOTS = REPO_ROOT / "build" / "test_site"
