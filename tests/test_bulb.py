@@ -247,6 +247,8 @@ def test_scenario_rejects_bad_input():
         BulbScenario(search_speed=float("nan"))
     with pytest.raises(ValueError, match="method"):
         BulbScenario(method="random walk")
+    with pytest.raises(ValueError, match="insertion"):
+        BulbScenario(insertion="teach")
     with pytest.raises(ValueError, match="out of reach"):
         BulbScenario(plate=PlatePose(nominal=(1.2, 0.0, 0.1)))
     with pytest.raises(ValueError, match="plate must be a PlatePose"):
@@ -772,3 +774,50 @@ def test_the_force_summary_takes_each_methods_peaks_and_p99s():
     assert spiral == {"method": "spiral", "n": 2, "peak_median_N": 50.0, "peak_max_N": 70.0, "p99_median_N": 3.0,
                       "ratio": pytest.approx(50.0 / 3.0), "above_60": 1}
     assert ergodic["n"] == 1 and ergodic["above_60"] == 0 and ergodic["ratio"] == 10.0
+
+
+def test_the_replay_starts_at_the_found_pose_and_then_ignores_the_measured_pose_the_policy_follows():
+    """The contrast of the moving housing: after the detection the policy's next pose is taken from the measured
+    pose (the bulb moved with the housing: its command moves with it), the replay's is the demonstration's sample
+    moved to the found pose, whatever is measured."""
+    from pitrepro.execution import PolicyExecutor
+
+    demo, policy = experiment.demonstration(), experiment.demonstration_policy()
+    p0, q0 = np.array([0.45, 0.05, 0.12]), Q.from_rotation_vector([0.1, 2.0, 0.3])
+    replay = experiment.ReplayInsertion(demo, 1e-3)
+    replay.reset(p0, q0)
+    first = replay.step(p0, q0)
+    assert np.allclose(first.p_d, p0) and abs(abs(float(first.q_d @ q0)) - 1.0) < 1e-9 and not first.done
+    executor = PolicyExecutor(policy, dt=1e-3)
+    executor.reset(p0, q0)
+    for _ in range(400):  # both well into the insertion
+        c_policy = executor.step(p0, q0)
+        c_replay = replay.step(p0, q0)
+    shifted = p0 + Q.rotate(q0, np.array([0.0, 0.002, 0.0]))  # the housing carried the bulb 2 mm sideways
+    moved_policy = executor.step(shifted, q0).p_d - c_policy.p_d
+    moved_replay = replay.step(shifted, q0).p_d - c_replay.p_d
+    assert np.linalg.norm(moved_policy - (shifted - p0)) < 0.5e-3  # follows (to the one period's own advance)
+    assert np.linalg.norm(moved_replay) < 0.1e-3  # one demonstrated sample further, nothing of the 2 mm
+    with pytest.raises(ValueError, match="sampled"):
+        experiment.ReplayInsertion(demo, 2e-3)
+
+
+def test_the_moving_housing_sweeps_conditions_are_checked_before_a_trial_runs():
+    assert experiment.check_motion_arguments("replay_1Hz", 10.0, 3) == ("replay", 1.0)
+    for arguments, field in ((("replay_2Hz", 1.0, 0), "condition"), (("policy_1Hz", 11.0, 0), "amplitude"),
+                             (("policy_1Hz", 1.0, -2), "seed")):
+        with pytest.raises(ValueError, match=field):
+            experiment.check_motion_arguments(*arguments)
+        with pytest.raises(ValueError, match=field):
+            experiment.run_motion_trial(*arguments)
+    with pytest.raises(ValueError, match="insertion"):
+        experiment.run_motion_trial("policy_1Hz", 1.0, 0, insertion="replay")
+    with pytest.raises(ValueError, match="housing_bandwidth"):
+        experiment.check_motion_arguments("policy_1Hz", 1.0, 0, housing_bandwidth=2.0)
+
+
+def test_the_replay_locks_on_a_static_housing():
+    """On a static housing the replay from the found pose is the demonstration itself: it locks, as the
+    policy does (the trial of test_a_trial_finds_the_slots_inserts_and_locks, the replay after the detection)."""
+    row = experiment.run_motion_trial("replay_0.5Hz", 0.0, 3)
+    assert row["insertion"] == "replay" and row["found"] and row["success"], row["failure"]

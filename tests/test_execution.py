@@ -7,7 +7,7 @@ import pytest
 
 from pitrepro import quaternion as Q
 from pitrepro.data import demo_wire, load_demo
-from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay, world_arc_length
+from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay, moved_to_start, world_arc_length
 from pitrepro.experiments.plants import run_closed_loop
 from pitrepro.plants import DEMO_THREAD, FRICTION, PlantParams, RingOnWire, Sway, relative_poses
 from pitrepro.representation import InvariantPolicy, encode
@@ -633,3 +633,23 @@ def test_compiled_path_composition_is_the_products_of_eq_9_steps():
         np.testing.assert_allclose(P[i + 1], p, rtol=0, atol=1e-12)
         np.testing.assert_allclose(Qs[i + 1], q, rtol=0, atol=1e-12)
     assert np.allclose(np.linalg.norm(Qs, axis=1), 1.0, atol=1e-12)
+
+
+def test_a_trajectory_moved_to_a_start_keeps_its_shape_in_its_first_pose_frame():
+    rng = np.random.default_rng(3)
+    positions = np.cumsum(rng.normal(scale=1e-3, size=(50, 3)), axis=0)
+    quaternions = Q.canonical(Q.from_rotation_vector(np.cumsum(rng.normal(scale=0.02, size=(50, 3)), axis=0)))
+    p_start, q_start = np.array([0.4, -0.1, 0.3]), Q.from_rotation_vector([0.3, -1.2, 2.0])
+    p, q = moved_to_start(positions, quaternions, p_start, q_start)
+    assert np.allclose(p[0], p_start) and abs(abs(float(q[0] @ q_start)) - 1.0) < 1e-12
+    # every sample seen from the first pose is where it was: R(q(0))^T (p(k) - p(0)) and q̄(0) q(k)
+    R0, R0_moved = Q.matrix_from_quaternion(quaternions[0]), Q.matrix_from_quaternion(q[0])
+    assert np.allclose((positions - positions[0]) @ R0, (p - p[0]) @ R0_moved, atol=1e-12)
+    rel = Q.canonical(Q.multiply(Q.conjugate(quaternions[0]), quaternions))
+    rel_moved = Q.canonical(Q.multiply(Q.conjugate(q[0]), q))
+    assert np.allclose(rel, rel_moved, atol=1e-12)
+    for bad, field in (((positions[:, :2], quaternions, p_start, q_start), "positions"),
+                       ((positions, quaternions, [0.0, np.nan, 0.0], q_start), "p_start"),
+                       ((positions, quaternions, p_start, [1.0, 1.0, 0.0, 0.0]), "q_start")):
+        with pytest.raises(ValueError, match=field):
+            moved_to_start(*bad)

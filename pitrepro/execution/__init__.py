@@ -11,7 +11,7 @@ Departures from the printed equations: ``docs/departures.md#online-execution``.
 
 from pitrepro.execution._kernel import (GUARD_TOLERANCE, RATE_FLOOR, qexp, rotation_vector, x_axis)
 from pitrepro.execution.executor import (DEFAULT_DELTA, DEFAULT_LEAD_TIME, Command, ExecutorParams, ExecutorState,
-                                         PolicyExecutor, Replay, ReplayCommand, on_grid, reference_step,
+                                         PolicyExecutor, Replay, ReplayCommand, moved_to_start, on_grid, reference_step,
                                          rest_phases, world_arc_length)
 from pitrepro.quaternion import qconj, qmul, qrot  # scalar kernels, also importable from here
 
@@ -21,5 +21,5 @@ from pitrepro.execution._kernel import (_GUARD, _compose_cells, _invariances, _p
 from pitrepro.execution.executor import _check_position, _check_quaternion  # noqa: F401
 
 __all__ = ["Command", "DEFAULT_DELTA", "DEFAULT_LEAD_TIME", "ExecutorParams", "ExecutorState", "GUARD_TOLERANCE",
-           "PolicyExecutor", "RATE_FLOOR", "Replay", "ReplayCommand", "on_grid", "qconj", "qexp", "qmul", "qrot",
-           "reference_step", "rest_phases", "rotation_vector", "world_arc_length", "x_axis"]
+           "PolicyExecutor", "RATE_FLOOR", "Replay", "ReplayCommand", "moved_to_start", "on_grid", "qconj", "qexp",
+           "qmul", "qrot", "reference_step", "rest_phases", "rotation_vector", "world_arc_length", "x_axis"]

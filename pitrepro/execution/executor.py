@@ -526,6 +526,40 @@ class Replay:
         return ReplayCommand(p, q, k, k == last, self._nu[k], self._omega[k])
 
 
+def moved_to_start(positions, quaternions, p_start, q_start):
+    """A demonstrated trajectory moved rigidly so that its first pose is ``(p_start, q_start)``.
+
+    The world-frame motion :math:`\\mathbf{q}_m = \\mathbf{q}^* \\bar{\\mathbf{q}}(0)` carries every sample:
+
+    .. math:: \\mathbf{p}'(k) = \\mathbf{p}^* + R(\\mathbf{q}_m)(\\mathbf{p}(k) - \\mathbf{p}(0)), \\qquad
+       \\mathbf{q}'(k) = \\mathbf{q}_m \\mathbf{q}(k)
+
+    What a teach-in replay does relative to a located start: the shape of the path is kept in the world, so a
+    :class:`Replay` of the moved samples still ignores where the object goes after the start.
+
+    Parameters
+    ----------
+    positions : array-like, shape (T, 3)
+    quaternions : array-like, shape (T, 4)
+    p_start : array-like, shape (3,)
+    q_start : array-like, shape (4,)
+
+    Returns
+    -------
+    positions, quaternions : ndarray, shapes (T, 3), (T, 4)
+    """
+    p = np.asarray(positions, dtype=float)
+    q = Q.check_unit(np.asarray(quaternions, dtype=float), "quaternions")
+    p_star = np.asarray(p_start, dtype=float)
+    q_star = Q.check_unit(np.asarray(q_start, dtype=float), "q_start")
+    if p.ndim != 2 or p.shape[1] != 3 or q.shape != (len(p), 4) or p_star.shape != (3,) or not np.all(
+            np.isfinite(p)) or not np.all(np.isfinite(p_star)):
+        raise ValueError("positions (T, 3) and quaternions (T, 4) must match and p_start must be 3 finite numbers")
+    q_m = Q.multiply(q_star, Q.conjugate(q[0]))  # the rigid motion's rotation
+    R_m = Q.matrix_from_quaternion(q_m)
+    return p_star + (p - p[0]) @ R_m.T, Q.canonical(Q.multiply(q_m, q))
+
+
 def _sample_invariances(positions, quaternions, dt, smoothing):
     """ν (T,) and ω (T, 3) of a sampled trajectory per sample: Eqs. 13-14 of the increment into each sample
     (sample 0 takes the first increment), low-pass filtered over ``smoothing`` seconds."""

@@ -39,7 +39,7 @@ import numpy as np
 from pitrepro import quaternion as Q
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.data import Demo
-from pitrepro.execution import ExecutorParams, PolicyExecutor, qmul
+from pitrepro.execution import ExecutorParams, PolicyExecutor, Replay, moved_to_start, qmul
 from pitrepro.experiments.bulb_search import (METHODS, SEARCH_DT, SearchPath, SearchSpace, capture_ranges, check_dims,
                                               choose_dims)
 from pitrepro.experiments.episode import BlockTable, ProtectiveStop, Run, Workspace, run_episode, tuple_rows
@@ -53,6 +53,9 @@ WORK_CAMERA_OFFSET = (-0.2, 0.15, 0.38)
 TEACHING_PLATE = PlatePose()
 #: Farthest plate centre from the robot base that the FR3 reaches with the bulb (m).
 MAX_REACH = 0.75
+#: What runs from the found pose (:attr:`BulbScenario.insertion`): the invariant policy, or the demonstration's
+#: replay (:class:`ReplayInsertion`).
+INSERTIONS = ("policy", "replay")
 #: Largest amplitude of the hand's motion of the housing (deg and mm), :attr:`BulbScenario.housing_amplitude`.
 MAX_HOUSING_AMPLITUDE = 10.0
 
@@ -87,6 +90,9 @@ class BulbScenario:
 
     plate: PlatePose = field(default_factory=PlatePose)  #: where the casing is (unknown to the robot)
     method: str = "ergodic"  #: one of :data:`METHODS`
+    #: what runs from the found pose (:data:`INSERTIONS`): ``"policy"``, the invariant policy's executor; ``"replay"``,
+    #: the demonstration replayed sample by sample from the found pose (the baseline of the moving housing)
+    insertion: str = "policy"
     seed: int = 0  #: camera noise, grasp error, sampling, housing motion
     housing_amplitude: float = 0.0  #: the hand's motion of the housing: peak rotation (deg) and translation (mm)
     housing_bandwidth: float = 0.5  #: Hz
@@ -159,6 +165,8 @@ class BulbScenario:
             raise ValueError(f"plate out of reach: its centre is {reach:.2f} m from the robot base (max {MAX_REACH})")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.insertion not in INSERTIONS:
+            raise ValueError(f"insertion must be one of {INSERTIONS}, got {self.insertion!r}")
         _seed(self.seed, "seed")
         _finite(self.housing_amplitude, "housing_amplitude", 0.0, MAX_HOUSING_AMPLITUDE)
         for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_lateral_unit_mm",
@@ -316,7 +324,10 @@ class BulbTask:
         self.search_controller = AdaptiveImpedanceController(search_aic, torque_limits, dt)
         aic = aic or AICParameters(k_f=[1.0, 0.0, 0.0], f_d=[scenario.policy_press, 0.0, 0.0])
         self.policy_controller = AdaptiveImpedanceController(aic, torque_limits, dt)
-        self.executor = PolicyExecutor(policy, dt=dt, params=executor or ExecutorParams())
+        if scenario.insertion == "policy":
+            self.executor = PolicyExecutor(policy, dt=dt, params=executor or ExecutorParams())
+        else:
+            self.executor = ReplayInsertion(demonstration(), dt)
         self.mode = "search"
         self.k = 0
         self.found_at = None
@@ -443,6 +454,44 @@ class BulbTask:
 
     def torques(self, state, p_d, q_d, nu, omega):
         return self.active_controller.torques(state, p_d, q_d, nu, omega)
+
+
+class ReplayInsertion:
+    """The baseline of the insertion: the demonstration replayed from the found pose, one sample per period.
+
+    At :meth:`reset` the demonstrated trajectory is moved rigidly so that its first pose is the found pose
+    (:func:`pitrepro.execution.moved_to_start`); from then on the measured pose is ignored, so a housing that moves
+    after the detection leaves the replayed path where it was. The AIC is driven by the demonstration's own
+    filtered ``ν, ω`` at each sample (:class:`pitrepro.execution.Replay`), as in the wire experiment's replay with
+    the AIC. The command's phase is the replayed sample's time, s.
+    """
+
+    def __init__(self, demo: Demo, dt: float):
+        if abs(demo.dt - dt) > 1e-12:
+            raise ValueError(f"the demonstration is sampled at {demo.dt} s, the robot runs at {dt} s")
+        self.demo, self.dt = demo, float(dt)
+        self.replay = None
+
+    def reset(self, position, quaternion) -> None:
+        """Start the replay at the measured pose ``(position (3,), quaternion (4,))``."""
+        positions, quaternions = moved_to_start(self.demo.positions, self.demo.quaternions, position, quaternion)
+        self.replay = Replay(positions, quaternions, self.dt)
+
+    def step(self, position=None, quaternion=None) -> "ReplayStep":
+        c = self.replay.step()
+        return ReplayStep(c.p_d, c.q_d, c.nu, np.array(c.omega), c.k * self.dt, c.done)
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayStep:
+    """One command of :class:`ReplayInsertion` (the fields :class:`BulbTask` reads of an executor's command)."""
+
+    p_d: np.ndarray
+    q_d: np.ndarray
+    nu: float
+    omega: np.ndarray
+    s: float  #: the replayed sample's time, s
+    done: bool
 
 
 def _hand_over(outgoing: AdaptiveImpedanceController, incoming: AdaptiveImpedanceController) -> None:
@@ -870,3 +919,42 @@ def run_trial(method: str, amplitude: float, seed: int, fast: bool | None = None
     result = run_bulb_trial(scenario)
     out = {"method": method, "amplitude": float(amplitude), "seed": int(seed), **result.summary()}
     return {k: v for k, v in out.items() if isinstance(v, (int, float, str, bool, type(None)))}
+
+
+#: The conditions of the moving-housing sweep (:func:`run_motion_trial`): what runs from the found pose
+#: (:data:`INSERTIONS`) and the bandwidth of the hand's motion (Hz). The search is the ergodic one throughout.
+MOTION_CONDITIONS = {"policy_0.5Hz": ("policy", 0.5), "policy_1Hz": ("policy", 1.0),
+                     "replay_0.5Hz": ("replay", 0.5), "replay_1Hz": ("replay", 1.0)}
+
+
+def check_motion_arguments(condition: str, amplitude: float, seed: int, fast: bool | None = None,
+                           max_inclination_deg=30.0, **changes) -> tuple[str, float]:
+    """The checks of :func:`run_motion_trial` (a ValueError naming the field), for a sweep to run on every cell
+    before the first trial: ``condition`` a key of :data:`MOTION_CONDITIONS`, then :func:`check_trial_arguments`.
+    Returns the condition's ``(insertion, bandwidth_hz)``."""
+    if not isinstance(condition, str) or condition not in MOTION_CONDITIONS:
+        raise ValueError(f"condition must be one of {tuple(MOTION_CONDITIONS)}, got {condition!r}")
+    insertion, bandwidth = MOTION_CONDITIONS[condition]
+    for name in ("insertion", "housing_bandwidth"):
+        if name in changes:
+            raise ValueError(f"{name} is set by the condition {condition!r}, not by a change")
+    check_trial_arguments("ergodic", amplitude, seed, fast, max_inclination_deg, insertion=insertion,
+                          housing_bandwidth=bandwidth, **changes)
+    return insertion, bandwidth
+
+
+def run_motion_trial(condition: str, amplitude: float, seed: int, fast: bool | None = None,
+                     max_inclination_deg=30.0, **changes) -> dict:
+    """One trial of the moving-housing sweep: :func:`run_trial` with the ergodic search, the insertion and the
+    hand's bandwidth of ``condition`` (a key of :data:`MOTION_CONDITIONS`), the housing moved by ``amplitude``
+    (deg and mm). At ``amplitude = 0`` the bandwidth changes nothing: the trial is the static one of its insertion.
+
+    Returns
+    -------
+    dict
+        :func:`run_trial`'s row with ``condition``, ``insertion`` and ``bandwidth_hz``.
+    """
+    insertion, bandwidth = check_motion_arguments(condition, amplitude, seed, fast, max_inclination_deg, **changes)
+    row = run_trial("ergodic", amplitude, seed, fast, max_inclination_deg, insertion=insertion,
+                    housing_bandwidth=bandwidth, **changes)
+    return {"condition": condition, "insertion": insertion, "bandwidth_hz": bandwidth, **row}

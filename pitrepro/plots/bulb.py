@@ -403,27 +403,43 @@ def bulb_search_time(rows, methods=("ergodic", "sampling", "spiral"), limit: flo
     return finish_figure(fig, save)
 
 
-def bulb_success_vs_motion(summary_rows, save: str | None = None):
-    """Locked rate (95 % Wilson interval) against the amplitude of the hand's motion of the housing.
+def bulb_success_vs_motion(summary_rows, labels: dict | None = None, save: str | None = None):
+    """Locked rate (95 % Wilson interval) and the runs' 99th-percentile contact force against the amplitude of the
+    hand's motion of the housing, one line per condition.
 
-    ``summary_rows``: :func:`pitrepro.report.summarize` rows (``amplitude_deg`` is the amplitude,
-    degrees of rotation and millimetres of translation).
+    ``summary_rows``: :func:`pitrepro.report.summarize` rows (``amplitude_deg`` is the amplitude, degrees of
+    rotation and millimetres of translation); ``labels``: a legend text per ``condition`` (default: the
+    condition). A condition named ``replay...`` is drawn in blue, any other in orange; one ending in ``1Hz`` dashed.
     """
-    rows = sorted(summary_rows, key=lambda r: r["amplitude_deg"])
+    rows = list(summary_rows)
     if not rows:
         raise ValueError("no rows")
-    a = np.array([r["amplitude_deg"] for r in rows], dtype=float)
-    rate = np.array([r["success_rate"] for r in rows])
-    err = np.array([rate - [r["ci_low"] for r in rows], [r["ci_high"] for r in rows] - rate])
-    fig, ax = plt.subplots(figsize=(5.6, 3.6))
-    ax.errorbar(a, rate, yerr=err, marker="o", capsize=3, color="tab:orange",
-                label="locked rate (bar: 95 % Wilson interval; text: locked / trials)")
-    for x, r in zip(a, rows):
-        ax.annotate(f"{r['successes']}/{r['n']}", (x, r["success_rate"]), textcoords="offset points",
-                    xytext=(4, -12), fontsize=8)
+    labels = labels or {}
+    conditions = list(dict.fromkeys(r["condition"] for r in rows))
+    fig, (ax, axf) = plt.subplots(1, 2, figsize=(10.0, 3.8))
+    for k, condition in enumerate(conditions):
+        cell = sorted((r for r in rows if r["condition"] == condition), key=lambda r: r["amplitude_deg"])
+        a = np.array([r["amplitude_deg"] for r in cell], dtype=float)
+        rate = np.array([r["success_rate"] for r in cell])
+        err = np.array([rate - [r["ci_low"] for r in cell], [r["ci_high"] for r in cell] - rate])
+        color = "tab:blue" if str(condition).startswith("replay") else "tab:orange"
+        style = "--" if str(condition).endswith("1Hz") else "-"
+        shift = 0.12 * (k - 0.5 * (len(conditions) - 1))  # side by side at one amplitude
+        label = labels.get(condition, str(condition))
+        ax.errorbar(a + shift, rate, yerr=err, marker="o", capsize=3, color=color, linestyle=style, label=label)
+        for x, r in zip(a + shift, cell):
+            ax.annotate(f"{r['successes']}/{r['n']}", (x, r["success_rate"]), textcoords="offset points",
+                        xytext=(3, -11), fontsize=7, color=color)
+        force = np.array([np.nan if r.get("force_median_N") is None else r["force_median_N"] for r in cell])
+        axf.plot(a + shift, force, marker="o", color=color, linestyle=style, label=label)
     ax.set_xlabel("housing motion amplitude [deg] and [mm]")
     ax.set_ylabel("locked rate [–]")
+    ax.set_ylim(0.0, 1.08)
+    ax.set_title("Locked rate (bar: 95 % Wilson interval; text: locked / trials)", fontsize=9)
     ax.legend(loc="lower left", fontsize=8)
-    ax.set_ylim(0.0, 1.05)
-    ax.set_title("Bulb insertion with the housing held by a hand")
+    axf.set_xlabel("housing motion amplitude [deg] and [mm]")
+    axf.set_ylabel("median of the runs' p99 contact force [N]")
+    axf.set_ylim(bottom=0.0)
+    axf.set_title("Contact force (each run's 99th percentile, median over the runs)", fontsize=9)
+    fig.suptitle("Bulb insertion with the housing held by a hand: invariant policy and replay, both with the AIC")
     return finish_figure(fig, save)
