@@ -8,7 +8,10 @@ casing's lock angle about x (:func:`lock_state`).
 Shapes (tool frame):
 
 - the base: a capsule of radius ``base_radius`` (Ø15 mm) along x; its hemispherical front is the base's
-  rounded bottom (the solder contact of a real bulb) and acts as the lead-in that centres the base in the bore;
+  rounded bottom (the solder contact of a real bulb) and acts as the lead-in that centres the base in the bore.
+  ``BulbGeometry(bottom="flat")`` is the ablation without that lead-in: a cylinder of the same radius and the
+  same axial extent, its flat front face where the rounded bottom's apex was (:attr:`BulbGeometry.tip`), so
+  only the shape of the bottom changes, not where the pins sit behind it;
 - two pins along ``+y`` and ``-y``, ``pin_diameter`` wide (square section: boxes, whose flat faces give the
   slots' angular window ``±(slot width - pin width) / 2`` at the pins without the funnel of a round pin on the
   slot's edge) reaching ``pin_length`` beyond the base radius (BA15s: both at the same height, 180° apart, so the
@@ -33,6 +36,8 @@ _HAND_Q = np.array([np.cos(-np.pi / 4), 0.0, np.sin(-np.pi / 4), 0.0])
 #: Shape quaternions: cylinder/capsule z -> tool x (about y by +90°), z -> tool y (about x by -90°).
 _Z_TO_X = (np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0)
 _Z_TO_Y = (np.cos(np.pi / 4), -np.sin(np.pi / 4), 0.0, 0.0)
+#: The base's bottoms (:attr:`BulbGeometry.bottom`): the rounded lead-in, or a flat face (the ablation).
+BOTTOMS = ("rounded", "flat")
 
 
 @dataclass(frozen=True)
@@ -45,7 +50,7 @@ class BulbGeometry:
         Radius of the cylindrical base (7.5 mm).
     front : float
         Axial length of the cylindrical part ahead of the pins' axis; the hemispherical bottom adds
-        ``base_radius`` beyond it.
+        ``base_radius`` beyond it (the flat bottom's cylinder goes on that far instead).
     back : float
         Axial length of the cylindrical part behind the pins' axis.
     pin_diameter, pin_length : float
@@ -56,6 +61,10 @@ class BulbGeometry:
         Distance of the object frame (the pins' axis) beyond the hand TCP along the approach axis.
     mass : float
     friction : float
+    bottom : str
+        One of :data:`BOTTOMS`: ``"rounded"`` (a capsule, whose hemispherical front centres the base in the bore)
+        or ``"flat"`` (a cylinder over the capsule's whole extent, ``-(back + base_radius) .. tip``: a flat front
+        face at the same distance :attr:`tip` ahead of the pins, with no lead-in).
     """
 
     base_radius: float = 0.0075
@@ -67,8 +76,11 @@ class BulbGeometry:
     protrusion: float = 0.045
     mass: float = 0.05
     friction: float = 0.3
+    bottom: str = "rounded"
 
     def __post_init__(self):
+        if not isinstance(self.bottom, str) or self.bottom not in BOTTOMS:
+            raise ValueError(f"BulbGeometry.bottom must be one of {BOTTOMS}, got {self.bottom!r}")
         for name in ("base_radius", "back", "pin_diameter", "pin_length", "glass_radius", "protrusion", "mass"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -82,7 +94,8 @@ class BulbGeometry:
 
     @property
     def tip(self) -> float:
-        """Axial distance from the pins' axis to the front of the rounded bottom."""
+        """Axial distance from the pins' axis to the front of the base: the rounded bottom's apex, or the flat
+        bottom's face (at the same place)."""
         return self.front + self.base_radius
 
 
@@ -92,10 +105,15 @@ def bulb_for(casing: CasingGeometry = CasingGeometry(), **changes) -> BulbGeomet
 
 
 def bulb_shapes(geometry: BulbGeometry = BulbGeometry()) -> list:
-    """Collision (and visual) shapes of the bulb in its tool frame, ``(kind, dims, position, quaternion)``."""
+    """Collision (and visual) shapes of the bulb in its tool frame, ``(kind, dims, position, quaternion)``: the
+    base (a capsule, or a cylinder for the flat bottom), the two pins, the glass."""
     g = geometry
     length = g.front + g.back  # the capsule's cylindrical part, from -back to +front
-    shapes = [("capsule", (g.base_radius, length), (0.5 * (g.front - g.back), 0.0, 0.0), _Z_TO_X)]
+    centre = (0.5 * (g.front - g.back), 0.0, 0.0)
+    if g.bottom == "flat":  # the capsule's whole extent, -(back + r) .. front + r = tip, with flat ends
+        shapes = [("cylinder", (g.base_radius, length + 2 * g.base_radius), centre, _Z_TO_X)]
+    else:
+        shapes = [("capsule", (g.base_radius, length), centre, _Z_TO_X)]
     pin_start = 0.6 * g.base_radius  # the pins are rooted inside the base
     pin_len = g.base_radius + g.pin_length - pin_start
     half = 0.5 * g.pin_diameter
@@ -110,8 +128,8 @@ def bulb_shapes(geometry: BulbGeometry = BulbGeometry()) -> list:
 def bulb(geometry: BulbGeometry = BulbGeometry()) -> Tool:
     """The bulb as a :class:`~pitrepro.sim.tools.Tool` for :class:`pitrepro.sim.world.WorldConfig` ``(tool=...)``.
 
-    Inertia: the base as a solid cylinder of its capsule's radius and total length (the glass is thin-walled and
-    light); centre of mass at the base's centre.
+    Inertia: the base as a solid cylinder of its capsule's radius and total length, the same for either bottom
+    (the glass is thin-walled and light); centre of mass at the base's centre.
     """
     g = geometry
     shapes = bulb_shapes(g)
