@@ -9,8 +9,10 @@ Which coordinates are searched follows from the prior and the parts (:func:`choo
 which the contact alone brings the bulb in from nearly all of the prior (:data:`COVERAGE` of it, from the
 prior's mean, where the search holds what it does not search) need not be searched. The capture ranges come
 from the geometry (:func:`capture_ranges`): the bulb's rounded bottom slides into the bore from anywhere its
-front lands inside the mouth, less a friction margin (millimetres); the pins pass the slots only within the
-slots' clearance (about a degree). Used by :mod:`pitrepro.experiments.bulb`.
+front lands inside the mouth, less a friction margin (millimetres); a flat bottom (the ablation,
+``BulbGeometry(bottom="flat")``) only from within the bore's clearance and the rounding of the two edges that
+meet; the pins pass the slots only within the slots' clearance (about a degree). Used by
+:mod:`pitrepro.experiments.bulb`.
 """
 
 import math
@@ -151,6 +153,10 @@ class SearchSpace:
 # ------------------------------------------------------------------------------------------ which coordinates
 #: Share of the prior the contact alone must capture for a coordinate not to be searched (the lock rate aimed at).
 COVERAGE = 0.95
+#: m, the collision margin of PyBullet's boxes and cylinders (the URDF importer's and ``createCollisionShape``'s):
+#: their outer dimensions stay nominal and their edges are rounded by it, so a flat bottom's rim and the mouth's
+#: inner edge are two rounded edges of this radius.
+COLLISION_MARGIN = 1e-3
 
 
 def capture_ranges(casing=None, bulb=None, friction: float | None = None) -> dict:
@@ -159,6 +165,10 @@ def capture_ranges(casing=None, bulb=None, friction: float | None = None) -> dic
     - lateral (mm, radial from the axis): the rounded bottom (a hemisphere of the base radius ``r``) pressed on
       the mouth's edge (at the bore radius ``R``) slides inwards while its contact normal is tilted from the axis
       by more than the friction angle, ``sin(beta) = (R - e) / r > sin(atan(mu))``: ``e < R - r sin(atan(mu))``;
+      a flat bottom has no lead-in but the rounding ``m`` (:data:`COLLISION_MARGIN`) of its rim and of the
+      mouth's edge: the two edge circles touch along the line of their centres, ``sin(beta) = (c - e + 2 m) /
+      (2 m)`` with ``c = R - r`` the radial clearance, so ``e < c + 2 m (1 - sin(atan(mu)))`` (and a bottom
+      with sharp edges, ``m = 0``, enters only within the clearance);
     - angle (deg, either side): the pins pass a slot only within its clearance, ``asin(c / (2 rho))`` with ``c``
       the slot width less the pin's and ``rho`` the pin's tip radius (the narrowest angular window).
 
@@ -178,7 +188,11 @@ def capture_ranges(casing=None, bulb=None, friction: float | None = None) -> dic
     mu = bulb.friction * CASING_FRICTION if friction is None else friction
     if isinstance(mu, bool) or not (isinstance(mu, (int, float)) and math.isfinite(mu) and mu >= 0):
         raise ValueError(f"friction must be finite and >= 0, got {friction!r}")
-    lateral = 1e3 * max(casing.bore_radius - bulb.base_radius * math.sin(math.atan(mu)), 0.0)
+    if bulb.bottom == "flat":
+        clearance = casing.bore_radius - bulb.base_radius
+        lateral = 1e3 * max(clearance + 2 * COLLISION_MARGIN * (1.0 - math.sin(math.atan(mu))), 0.0)
+    else:
+        lateral = 1e3 * max(casing.bore_radius - bulb.base_radius * math.sin(math.atan(mu)), 0.0)
     tip = bulb.base_radius + bulb.pin_length
     window = math.degrees(math.asin(min((casing.slot_width - bulb.pin_diameter) / (2.0 * tip), 1.0)))
     return {"lateral_mm": lateral, "angle_deg": window}
