@@ -249,6 +249,8 @@ def test_scenario_rejects_bad_input():
         BulbScenario(method="random walk")
     with pytest.raises(ValueError, match="insertion"):
         BulbScenario(insertion="teach")
+    with pytest.raises(ValueError, match="bottom"):
+        BulbScenario(bottom="pointed")
     with pytest.raises(ValueError, match="out of reach"):
         BulbScenario(plate=PlatePose(nominal=(1.2, 0.0, 0.1)))
     with pytest.raises(ValueError, match="plate must be a PlatePose"):

@@ -93,6 +93,9 @@ class BulbScenario:
     #: what runs from the found pose (:data:`INSERTIONS`): ``"policy"``, the invariant policy's executor; ``"replay"``,
     #: the demonstration replayed sample by sample from the found pose (the baseline of the moving housing)
     insertion: str = "policy"
+    #: the bulb's bottom (:data:`pitrepro.sim.bulb.BOTTOMS`): ``"rounded"`` centres the base in the bore from
+    #: millimetres off the axis; ``"flat"`` is the ablation without that self-centring
+    bottom: str = "rounded"
     seed: int = 0  #: camera noise, grasp error, sampling, housing motion
     housing_amplitude: float = 0.0  #: the hand's motion of the housing: peak rotation (deg) and translation (mm)
     housing_bandwidth: float = 0.5  #: Hz
@@ -167,6 +170,10 @@ class BulbScenario:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.insertion not in INSERTIONS:
             raise ValueError(f"insertion must be one of {INSERTIONS}, got {self.insertion!r}")
+        from pitrepro.sim.bulb import BOTTOMS
+
+        if self.bottom not in BOTTOMS:
+            raise ValueError(f"bottom must be one of {BOTTOMS}, got {self.bottom!r}")
         _seed(self.seed, "seed")
         _finite(self.housing_amplitude, "housing_amplitude", 0.0, MAX_HOUSING_AMPLITUDE)
         for name in ("housing_bandwidth", "housing_speed_cap_deg", "search_speed", "search_lateral_unit_mm",
@@ -625,7 +632,7 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
     rng = np.random.default_rng([int(scenario.seed), 17])
     grasp = scenario.grasp_angle()
     # the robot's meshes only for a drawn run (the camera sees the casing alone, segmented)
-    world = World(WorldConfig(tool=bulb(bulb_for(geometry)), seed=int(scenario.seed),
+    world = World(WorldConfig(tool=bulb(bulb_for(geometry, bottom=scenario.bottom)), seed=int(scenario.seed),
                               grasp_offset_rpy=(grasp, 0.0, 0.0),
                               visual_shapes=on_frame is not None or world_hook is not None))
     result = BulbResult(scenario=scenario, outcome={})
@@ -672,7 +679,7 @@ def run_bulb_trial(scenario: BulbScenario, on_frame=None, world_hook=None, task_
         result.info["workspace"] = bounds
         registration = {**_registration_outcome(located, frame_before, truth), "n_views": n_views}
         space = SearchSpace.from_prior(located.prior, scenario.grasp_std_deg, 1e-3 * scenario.search_lateral_unit_mm)
-        dims = scenario.search_dims or choose_dims(space, capture_ranges(geometry, bulb_for(geometry)))
+        dims = scenario.search_dims or choose_dims(space, capture_ranges(geometry, bulb_for(geometry, bottom=scenario.bottom)))
         space = space.with_dims(dims)
         registration["search_dims"] = ",".join(dims)
         home_q = world.tcp_pose()[1]
