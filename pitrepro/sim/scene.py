@@ -14,9 +14,10 @@ moving body would come from position correction (``test_a_driven_rod_pushes_the_
 compares both).
 
 Collision margins: capsules are exact in Bullet (the margin is the radius); boxes and cylinders keep their
-nominal outer dimensions (Bullet shrinks the core by the margin and adds it back, rounding edges by the margin,
-``<= 0.1 x`` the smallest half extent, so ``<= 0.2`` mm for a 4 mm ring wall). No extra clearance is therefore
-added to the nominal geometry; see :mod:`pitrepro.sim.world` for the contact parameters.
+nominal outer dimensions (Bullet shrinks the core by the margin and adds it back, rounding the edges by the
+margin: 1 mm on the bulb's cylinder and on the casing's boxes, measured with a probe sphere in
+``tests/test_bulb_ablation.py``). No extra clearance is therefore added to the nominal geometry, but an edge is
+a 1 mm round, not a sharp one; see :mod:`pitrepro.sim.world` for the contact parameters.
 """
 
 import math
