@@ -28,7 +28,8 @@
 #    the picture of the FR3 with the bulb (Fig. 8 left), the phase and invariances of the insertion (Fig. 8
 #    right) and a Meshcat animation of the whole run;
 # 3. ergodic search, GMM sampling and spiral search on the same plate poses and seeds;
-# 4. the housing moved by a hand: the locked rate against the motion's amplitude.
+# 4. the housing moved by a hand: the locked rate and the contact force against the motion's amplitude, for the
+#    invariant policy and for a replay, both with the AIC.
 #
 # The library does the work: `pitrepro.sim.bulb` (the bulb as a tool), `pitrepro.sim.casing` (casing and plate),
 # `pitrepro.vision` (camera, registration, prior), `pitrepro.search` (the searchers),
@@ -380,6 +381,28 @@ if LIMIT >= 30.0 and SEEDS >= 30:
                   "(ergodic search)", both["angle alone", "ergodic"]["locked"] < both["all three", "ergodic"]["locked"])
 
 # %% [markdown]
+# **Without self-centring (an ablation).** The bulb's rounded bottom is what centres the base in the bore (its
+# capture range is printed in section 2). A flat-bottomed bulb (`bottom="flat"`) has no lead-in: a sharp flat face
+# on a sharp mouth enters only within the radial clearance. PyBullet, though, rounds every box's and cylinder's
+# edges by its collision margin $m$, on the bulb's rim and on the mouth's edge alike, so the flat face still
+# slides in from up to $c + 2m(1 - \sin\arctan\mu)$ off the axis (printed below; a press test in
+# `tests/test_bulb_ablation.py` agrees). The rule then keeps the lateral coordinates for the flat bottom too
+# (printed). Searches with the flat bottom are not part of this notebook's runs.
+
+# %%
+flat_geometry = bulb_for(casing, bottom="flat")
+flat_capture = bulb_search.capture_ranges(casing, flat_geometry)
+print(f"flat bottom: lateral capture {flat_capture['lateral_mm']:.2f} mm (radial clearance "
+      f"{1e3 * casing.radial_clearance:.2f} mm, collision margin {1e3 * bulb_search.COLLISION_MARGIN:g} mm), "
+      f"rounded {capture['lateral_mm']:.2f} mm; angle window ±{flat_capture['angle_deg']:.2f} deg both")
+flat_share = bulb_search.captured(result.space, flat_capture)
+print(f"the prior within the flat bottom's lateral capture: {100 * flat_share['lateral']:.0f} % (rounded: "
+      f"{100 * share['lateral']:.0f} %); searched coordinates with the flat bottom: "
+      f"{', '.join(bulb_search.choose_dims(result.space, flat_capture))}")
+numbers.claim("the flat bottom's lateral capture range is a fraction of the rounded bottom's",
+              flat_capture["lateral_mm"] < 0.5 * capture["lateral_mm"])
+
+# %% [markdown]
 # ## 4. The housing held by a hand
 #
 # The casing is now a driven body, moved through the dynamics by a seeded band-limited random motion (the
@@ -388,39 +411,85 @@ if LIMIT >= 30.0 and SEEDS >= 30:
 # driven housing moves through its velocity (the contacts see it): `tests/test_bulb.py` checks that the body's
 # velocity equals the finite difference of its poses and the commanded one.
 #
-# The goal is at least 90 % locked at the amplitudes a hand produces. A hand holding the housing still moves it
-# by a degree or two and a millimetre or two (amplitudes 1 and 2 in the full run; FAST mode runs the
-# amplitudes printed below); the full run adds amplitude 4, a deliberately rough hand. The moving housing
-# showed one more failure of the method: the housing moving away under the pins resting on the rim looks like
-# their drop to a detection that reads the axial position, and the policy then turned the pins on the rim
-# (protective stops, diverged simulations). So the insertion now confirms a detection: shortly after it the bulb must have advanced along the axis (the numbers are printed below), or
-# the detection was false and the search resumes.
+# The paper's person performs random displacements of the housing. The sweep moves it by 6 and 10 degrees and
+# millimetres, at bandwidths of 0.5 and 1 Hz, with 20 seeds per cell (FAST mode runs the cells printed below). A seed
+# draws the plate, the grasp, the camera's noise and the hand's motion. Beside the invariant policy runs a
+# replay with the same AIC (`bulb.ReplayInsertion`): from the found pose the demonstration's trajectory is
+# replayed sample by sample, moved rigidly to start there, so its path stays where the housing was at the
+# detection. It is the contrast the wire experiment draws between (b)/(c) and (d). The search is the same in
+# both; only what runs after the detection differs. At amplitude 0 the bandwidth changes nothing: the static
+# point of the policy is the ergodic search's trials of § 2 (the same plates and seeds), the replay's is run here.
+#
+# The insertion confirms a detection: shortly after it the bulb must have advanced along the axis (the numbers
+# are printed below), or the detection was false and the search resumes. Without that check, the housing moving
+# away under the pins resting on the rim looked like their drop, and the policy then turned the pins on the rim.
 
 # %%
-AMPLITUDES = pick([1.0, 2.0, 4.0], [2.0])
-MOTION_SEEDS = pick(10, 2)
-print(f"housing amplitudes {AMPLITUDES} (deg and mm), {MOTION_SEEDS} seeds each")
-for cell in sweep.cells(["ergodic"], AMPLITUDES, MOTION_SEEDS):
-    bulb.check_trial_arguments(*cell, **limits)
-motion_table = sweep.run_sweep(bulb.run_trial, ["ergodic"], AMPLITUDES, MOTION_SEEDS,
+from collections import Counter  # noqa: E402
+
+MOTION_AMPLITUDES = pick([6.0, 10.0], [6.0])
+MOTION_SEEDS = pick(20, 1)
+MOTION = pick(list(bulb.MOTION_CONDITIONS), ["policy_1Hz", "replay_1Hz"])
+print(f"housing amplitudes {MOTION_AMPLITUDES} (deg and mm) x {MOTION} x {MOTION_SEEDS} seeds")
+for cell in sweep.cells(MOTION, MOTION_AMPLITUDES, MOTION_SEEDS):  # every cell checked before the first trial
+    bulb.check_motion_arguments(*cell, **limits)
+motion_table = sweep.run_sweep(bulb.run_motion_trial, MOTION, MOTION_AMPLITUDES, MOTION_SEEDS,
                                csv_path=figures_dir() / "bulb_success_vs_motion.csv", desc="moving housing", **limits)
-static = [dict(r, amplitude_deg=0.0) for r in table if r["method"] == "ergodic"][:MOTION_SEEDS]
-motion_summary = report.summarize(static + motion_table)
-display(Markdown(report.markdown_table(motion_summary, {
-    "amplitude_deg": ("amplitude [deg, mm]", "g"), "n": "trials", "successes": "locked",
-    "success_rate": ("rate", ".2f"), "ci_low": ("95 % low", ".2f"), "ci_high": ("95 % high", ".2f")})))
+replay_static = sweep.run_sweep(bulb.run_motion_trial, ["replay_0.5Hz"], [0.0], MOTION_SEEDS,
+                                desc="replay, static housing", **limits)
+policy_static = [r for r in table if r["method"] == "ergodic"][:MOTION_SEEDS]
+motion_rows = list(motion_table)
+for condition in MOTION:  # the static trials at amplitude 0 of every bandwidth of their insertion
+    static = policy_static if bulb.MOTION_CONDITIONS[condition][0] == "policy" else replay_static
+    motion_rows += [dict(r, condition=condition, amplitude_deg=0.0) for r in static]
+motion_summary = report.summarize(motion_rows)
 for row in motion_summary:
-    numbers.record(f"motion[{row['amplitude_deg']:g}].locked_rate", row["success_rate"], tol=1.0 / row["n"],
-                   quiet=True)
-failures = sorted({str(r["failure"]) for r in motion_table if not r["success"]})
-print("failures:", failures if failures else "none")
+    cell = [r for r in motion_rows if r["condition"] == row["condition"] and r["amplitude_deg"] == row["amplitude_deg"]]
+    kinds = Counter(str(r["failure"]).split(":")[0] for r in cell if not r["success"])
+    row["failures"] = ", ".join(f"{kind} {count}" for kind, count in kinds.most_common()) or "none"
+display(Markdown(report.markdown_table(motion_summary, {
+    "condition": "condition", "amplitude_deg": ("amplitude [deg, mm]", "g"), "n": "trials", "successes": "locked",
+    "success_rate": ("rate", ".2f"), "ci_low": ("95 % low", ".2f"), "ci_high": ("95 % high", ".2f"),
+    "force_median_N": ("median p99 force [N]", ".1f"), "failures": "why not locked"})))
+for row in motion_summary:
+    numbers.record(f"motion.{row['condition']}[{row['amplitude_deg']:g}].locked_rate", row["success_rate"],
+                   tol=1.0 / row["n"], quiet=True)
 print(f"a detection is confirmed by an advance of {1e3 * defaults.verify_advance:g} mm within "
       f"{defaults.verify_time:g} s; false detections (search resumed): "
       f"{sum(r.get('false_detections') or 0 for r in motion_table)} in {len(motion_table)} trials")
+MOTION_LABELS = {"policy_0.5Hz": "invariant policy + AIC, 0.5 Hz", "policy_1Hz": "invariant policy + AIC, 1 Hz",
+                 "replay_0.5Hz": "replay + AIC, 0.5 Hz", "replay_1Hz": "replay + AIC, 1 Hz"}
+plots.bulb_success_vs_motion(motion_summary, labels=MOTION_LABELS, save="bulb_success_vs_motion");
+
+# %% [markdown]
+# **Why trials fail when the housing moves.** The detection reads the bulb's advance along the axis of the
+# casing as it was located, before the hand moved it. A housing moving away along its axis carries the pressed
+# bulb with it, which reads as the pins' drop, and the same motion then passes the confirmation (an advance
+# shortly after the detection). The insertion then starts with the pins on the rim, and neither insertion locks
+# from there: the replay ends with the pins turned on the rim by about the taught angle, the invariant policy
+# turned the other way and further (the final angles are printed; why the policy turns that way is not
+# established here). The cell counts the failures that end with a detection and the pins above the groove (a
+# depth below zero), and checks the goal of 90 % at 6 degrees and 6 mm. The force does not tell the two apart
+# either: a housing moving away faster than the pressed bulb follows releases the rest's contact, as the pins'
+# drop does.
+
+# %%
+moving_failed = [r for r in motion_table if not r["success"]]
+on_rim = [r for r in moving_failed if r.get("found") and r.get("final_depth_mm") is not None
+          and r["final_depth_mm"] < 0.0]
+print(f"{len(moving_failed)} of {len(motion_table)} trials with the housing moving not locked; {len(on_rim)} of them "
+      f"detected the slots and ended with the pins above the groove (on the rim)")
+for condition in MOTION:
+    cell = [r for r in on_rim if r["condition"] == condition]
+    angles = [r["final_angle_deg"] for r in cell if r.get("final_angle_deg") is not None]
+    if angles:
+        print(f"  {condition}: {len(cell)} on the rim, final angle {min(angles):.0f} to {max(angles):.0f} deg "
+              f"(the lock is at {np.degrees(casing.lock_angle):.0f} deg)")
 if not fast_mode():
-    numbers.claim("with the housing moved by amplitudes up to 2 (deg and mm), at least 90 % of the trials lock",
-                  all(row["success_rate"] >= 0.9 for row in motion_summary if row["amplitude_deg"] <= 2.0))
-plots.bulb_success_vs_motion(motion_summary, save="bulb_success_vs_motion");
+    numbers.claim("with the housing moving, most failures are detections with the pins left on the rim",
+                  len(on_rim) > 0.5 * len(moving_failed))
+    numbers.claim("neither insertion reaches the goal of 90 % locked with the housing moved by 6 degrees and 6 mm",
+                  all(row["success_rate"] < 0.9 for row in motion_summary if row["amplitude_deg"] == 6.0))
 
 # %% [markdown]
 # ## 5. Speed
