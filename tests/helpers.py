@@ -1,4 +1,5 @@
-"""Shared test helpers: seeded random poses, quaternion comparison up to sign, a dask executor."""
+"""Shared test helpers: seeded random poses, quaternion comparison up to sign, a dask executor, a bulb pressed
+into its casing."""
 
 import contextlib
 
@@ -45,3 +46,39 @@ def dask_executor():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
             as cluster, distributed.Client(cluster) as client:
         yield client.get_executor()
+
+
+def press_bulb(geometry=None, angle_deg=0.0, lateral_mm=0.0, plate=None, steps=1200):
+    """The FR3 holds the bulb of ``geometry`` (default :class:`pitrepro.sim.bulb.BulbGeometry`) on the casing axis,
+    pins 10 mm above the mouth, turned by ``angle_deg`` from the slots and shifted by ``lateral_mm`` along the
+    casing's y axis, and presses it along the axis with a soft spring; returns the lock states every 100 steps."""
+    from pitrepro.control import AdaptiveImpedanceController, AICParameters
+    from pitrepro.sim.bulb import BulbGeometry, bulb, lock_state
+    from pitrepro.sim.casing import PlatePose, add_casing
+    from pitrepro.sim.world import World, WorldConfig
+
+    plate = PlatePose(inclination=0.3, tilt_azimuth=0.5, yaw=1.0) if plate is None else plate
+    world = World(WorldConfig(tool=bulb(BulbGeometry() if geometry is None else geometry)))
+    try:
+        casing = add_casing(world.client, plate)
+        C = casing.frame()
+        q = Q.multiply(Q.quaternion_from_matrix(C[:3, :3]), Q.from_rotation_vector([np.radians(angle_deg), 0, 0]))
+        offset = 1e-3 * lateral_mm * C[:3, 1]
+        world.reset_tcp(C[:3, 3] - 0.010 * C[:3, 0] + offset, q)
+        aic = AICParameters(variable_stiffness=False, k_p_max=[300.0, 500.0, 500.0], k_o_max=[5.0, 0.5, 0.5])
+        controller = AdaptiveImpedanceController(aic, world.robot.torque_limits, world.robot.dt)
+        target = C[:3, 3] + 0.006 * C[:3, 0] + offset
+        states = []
+        for k in range(steps):
+            state = world.robot.read()
+            state.wrench = state.wrench - world.tool_gravity_wrench(state.quaternion)
+            world.robot.command(controller.torques(state, target, q))
+            world.robot.step()
+            if k % 100 == 99:
+                position, quaternion = world.tool_pose()
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = Q.matrix_from_quaternion(quaternion), position
+                states.append(lock_state(T, casing.frame()))
+        return states
+    finally:
+        world.close()

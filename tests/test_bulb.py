@@ -7,43 +7,12 @@ import pytest
 from pitrepro import quaternion as Q
 from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.sim.bulb import BulbGeometry, bulb, bulb_for, bulb_shapes, lock_state
-from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing
+from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing, pose_matrix
 from pitrepro.sim.world import World, WorldConfig
 
+from helpers import press_bulb  # noqa: E402
+
 pytestmark = pytest.mark.slow  # closed-loop trials, notebooks or a browser: not in the quick tier
-
-
-def _frame(position, quaternion):
-    T = np.eye(4)
-    T[:3, :3] = Q.matrix_from_quaternion(quaternion)
-    T[:3, 3] = position
-    return T
-
-
-def _press(angle_deg, lateral_mm=0.0, plate=PlatePose(inclination=0.3, tilt_azimuth=0.5, yaw=1.0), steps=1200):
-    """The FR3 holds the bulb on the casing axis (pins 10 mm above the mouth), turned by ``angle_deg`` from the
-    slots and shifted sideways, and presses it along the axis with a soft spring; returns the lock states."""
-    world = World(WorldConfig(tool=bulb()))
-    try:
-        casing = add_casing(world.client, plate)
-        C = casing.frame()
-        q = Q.multiply(Q.quaternion_from_matrix(C[:3, :3]), Q.from_rotation_vector([np.radians(angle_deg), 0, 0]))
-        offset = 1e-3 * lateral_mm * C[:3, 1]
-        world.reset_tcp(C[:3, 3] - 0.010 * C[:3, 0] + offset, q)
-        aic = AICParameters(variable_stiffness=False, k_p_max=[300.0, 500.0, 500.0], k_o_max=[5.0, 0.5, 0.5])
-        controller = AdaptiveImpedanceController(aic, world.robot.torque_limits, world.robot.dt)
-        target = C[:3, 3] + 0.006 * C[:3, 0] + offset
-        states = []
-        for k in range(steps):
-            state = world.robot.read()
-            state.wrench = state.wrench - world.tool_gravity_wrench(state.quaternion)
-            world.robot.command(controller.torques(state, target, q))
-            world.robot.step()
-            if k % 100 == 99:
-                states.append(lock_state(_frame(*world.tool_pose()), casing.frame()))
-        return states
-    finally:
-        world.close()
 
 
 def test_bulb_is_a_tool_with_its_frame_on_the_pins():
@@ -84,12 +53,12 @@ def test_pins_in_the_slots_drop_in_pins_on_the_rim_do_not():
 
     casing = CasingGeometry()
     pin_radius = BulbGeometry().pin_diameter / 2
-    slots = _press(0.0)
+    slots = press_bulb(angle_deg=0.0)
     assert slots[-1].depth > casing.mouth_depth and slots[-1].lateral < casing.radial_clearance + 1e-4
-    rim = _press(15.0)
+    rim = press_bulb(angle_deg=15.0)
     assert all(abs(s.depth + pin_radius) < 0.25 * BulbScenario().drop_threshold for s in rim[3:])
     assert not any(s.inserted for s in rim)
-    off_axis = _press(0.0, lateral_mm=2.0)
+    off_axis = press_bulb(angle_deg=0.0, lateral_mm=2.0)
     assert off_axis[-1].depth > casing.mouth_depth
 
 
@@ -98,14 +67,14 @@ def test_lock_state_measures_depth_turn_and_lock():
     C = np.eye(4)
     C[:3, 3] = [0.4, 0.1, 0.2]
     turned = Q.from_rotation_vector([casing.lock_angle, 0.0, 0.0])
-    B = C @ _frame([casing.groove_depth, 0.0, 0.0], turned)
+    B = C @ pose_matrix([casing.groove_depth, 0.0, 0.0], turned)
     s = lock_state(B, C, casing)
     assert s.locked and s.inserted and s.depth == pytest.approx(casing.groove_depth)
     assert s.angle == pytest.approx(casing.lock_angle)
     # a half turn is the same bulb (two pins); not turned, or not deep enough, is not locked
-    assert lock_state(B @ _frame([0, 0, 0], Q.from_rotation_vector([np.pi, 0, 0])), C, casing).locked
-    assert not lock_state(C @ _frame([casing.groove_depth, 0, 0], [1.0, 0, 0, 0]), C, casing).locked
-    assert not lock_state(C @ _frame([0.002, 0, 0], turned), C, casing).locked
+    assert lock_state(B @ pose_matrix([0, 0, 0], Q.from_rotation_vector([np.pi, 0, 0])), C, casing).locked
+    assert not lock_state(C @ pose_matrix([casing.groove_depth, 0, 0], [1.0, 0, 0, 0]), C, casing).locked
+    assert not lock_state(C @ pose_matrix([0.002, 0, 0], turned), C, casing).locked
     with pytest.raises(ValueError, match="4x4"):
         lock_state(np.full((4, 4), np.nan), C)
 
@@ -477,7 +446,7 @@ def test_a_refused_view_is_retried_from_another_camera_pose_and_the_trial_report
     from pitrepro.sim.casing import casing_frame
 
     plate = PlatePose.random(np.random.default_rng([2, 5]))
-    mouth = experiment.work_camera().world_to_pixel(casing_frame(plate)[:3, 3][None])[0, 0]
+    mouth = experiment.work_camera().world_to_pixel(casingpose_matrix(plate)[:3, 3][None])[0, 0]
 
     def half_blocked(image, n):
         if n > 1:

@@ -7,47 +7,14 @@ import pybullet as p
 import pytest
 
 from pitrepro import quaternion as Q
-from pitrepro.control import AdaptiveImpedanceController, AICParameters
 from pitrepro.experiments import bulb_search
-from pitrepro.sim.bulb import BOTTOMS, BulbGeometry, bulb, bulb_for, bulb_shapes, lock_state
-from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing
+from pitrepro.sim.bulb import BOTTOMS, BulbGeometry, bulb, bulb_for, bulb_shapes
+from pitrepro.sim.casing import CasingGeometry, PlatePose, add_casing, pose_matrix
 from pitrepro.sim.world import World, WorldConfig
 
+from helpers import press_bulb  # noqa: E402
+
 pytestmark = pytest.mark.slow  # closed-loop presses on the casing
-
-
-def _frame(position, quaternion):
-    T = np.eye(4)
-    T[:3, :3] = Q.matrix_from_quaternion(quaternion)
-    T[:3, 3] = position
-    return T
-
-
-def _press(geometry, lateral_mm=0.0, plate=PlatePose(inclination=0.3, tilt_azimuth=0.5, yaw=1.0), steps=1200):
-    """The FR3 holds ``geometry``'s bulb on the casing axis (pins 10 mm above the mouth, turned to the slots),
-    shifted by ``lateral_mm`` along the casing's y axis, and presses it along the axis with a soft spring;
-    returns the lock states every 100 steps."""
-    world = World(WorldConfig(tool=bulb(geometry)))
-    try:
-        casing = add_casing(world.client, plate)
-        C = casing.frame()
-        q = Q.quaternion_from_matrix(C[:3, :3])
-        offset = 1e-3 * lateral_mm * C[:3, 1]
-        world.reset_tcp(C[:3, 3] - 0.010 * C[:3, 0] + offset, q)
-        aic = AICParameters(variable_stiffness=False, k_p_max=[300.0, 500.0, 500.0], k_o_max=[5.0, 0.5, 0.5])
-        controller = AdaptiveImpedanceController(aic, world.robot.torque_limits, world.robot.dt)
-        target = C[:3, 3] + 0.006 * C[:3, 0] + offset
-        states = []
-        for k in range(steps):
-            state = world.robot.read()
-            state.wrench = state.wrench - world.tool_gravity_wrench(state.quaternion)
-            world.robot.command(controller.torques(state, target, q))
-            world.robot.step()
-            if k % 100 == 99:
-                states.append(lock_state(_frame(*world.tool_pose()), casing.frame()))
-        return states
-    finally:
-        world.close()
 
 
 def test_the_flat_bulb_is_a_cylinder_with_its_face_at_the_tip_and_the_rounded_one_is_unchanged():
@@ -93,7 +60,7 @@ def test_pybullet_rounds_the_flat_rim_and_the_mouths_edge_by_the_collision_margi
         probe = p.createMultiBody(0, p.createCollisionShape(p.GEOM_SPHERE, radius=a, physicsClientId=c),
                                   basePosition=[0.0, 0.0, 2.0], physicsClientId=c)
         position, quaternion = world.tool_pose()
-        B = _frame(position, quaternion)
+        B = pose_matrix(position, quaternion)
         casing = add_casing(c, PlatePose())
         C = casing.frame()
 
@@ -129,13 +96,13 @@ def test_the_rounded_bottom_centres_an_offset_bulb_the_flat_one_stays_on_the_mou
     capture = bulb_search.capture_ranges(casing, flat)["lateral_mm"]
     offset = 3.0
     assert capture + 0.5 < offset < bulb_search.capture_ranges(casing, rounded)["lateral_mm"] - 0.5
-    centred = _press(rounded, offset)
+    centred = press_bulb(rounded, lateral_mm=offset)
     assert centred[-1].depth > casing.mouth_depth and centred[-1].lateral < casing.radial_clearance + 1e-4
-    stuck = _press(flat, offset)
+    stuck = press_bulb(flat, lateral_mm=offset)
     assert all(abs(s.depth + flat.tip) < 0.25 * BulbScenario().drop_threshold for s in stuck[3:])
     assert not any(s.inserted for s in stuck) and stuck[-1].lateral > 1e-3 * (offset - 1.0)
     for lateral_mm in (0.0, 0.5 * capture):
-        entered = _press(flat, lateral_mm)
+        entered = press_bulb(flat, lateral_mm=lateral_mm)
         assert entered[-1].depth > casing.mouth_depth, lateral_mm
         assert entered[-1].lateral < casing.radial_clearance + 1e-4
 
