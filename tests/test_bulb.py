@@ -446,7 +446,7 @@ def test_a_refused_view_is_retried_from_another_camera_pose_and_the_trial_report
     from pitrepro.sim.casing import casing_frame
 
     plate = PlatePose.random(np.random.default_rng([2, 5]))
-    mouth = experiment.work_camera().world_to_pixel(casingpose_matrix(plate)[:3, 3][None])[0, 0]
+    mouth = experiment.work_camera().world_to_pixel(casing_frame(plate)[:3, 3][None])[0, 0]
 
     def half_blocked(image, n):
         if n > 1:
