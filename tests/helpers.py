@@ -2,6 +2,9 @@
 into its casing."""
 
 import contextlib
+import os
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -82,3 +85,18 @@ def press_bulb(geometry=None, angle_deg=0.0, lateral_mm=0.0, plate=None, steps=1
         return states
     finally:
         world.close()
+
+
+# Chromium as root in a container, with nothing that phones home; the two last flags turn the network off even
+# for requests that bypass the offline emulation (every host resolves to nothing, every connection to a dead proxy)
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-sync",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--host-resolver-rules=MAP * ~NOTFOUND", "--proxy-server=http://127.0.0.1:9"]
+
+
+def chromium_executable() -> str | None:
+    for candidate in (os.environ.get("PITREPRO_CHROMIUM"), shutil.which("chromium"),
+                      shutil.which("chromium-browser"), "/usr/lib/chromium/chromium"):
+        if candidate and Path(candidate).exists():
+            return candidate
+    return None

@@ -20,7 +20,7 @@ save ``git status`` of the copy must be clean: the committed headers are what ju
 the browser waits for the page's own events (a save's response, the cells' prompts), not for fixed times.
 
 ``python -m pitrepro lab`` (the README's first way) gets its own server, for the kernel it offers. Uses the
-headless Chromium of ``test_site`` (Debian's ``chromium`` and the ``playwright`` Python package); a failure's
+headless Chromium of the suite (``conftest.browser``: Debian's ``chromium`` and the ``playwright`` Python package); a failure's
 screenshot and the servers' logs go to ``build/test_lab/``.
 """
 
@@ -40,7 +40,7 @@ import pytest
 from pitrepro import __main__ as cli
 from pitrepro.build import lab as lab_module
 from pitrepro.config import REPO_ROOT
-from test_site import CHROMIUM_ARGS, _chromium, browser  # noqa: F401  (browser: the session's headless Chromium)
+from helpers import CHROMIUM_ARGS, chromium_executable  # the session's Chromium is conftest's browser fixture
 
 
 #: The notebook run to its end in the browser, the shortest in FAST mode that draws plots (the others are opened
@@ -231,9 +231,9 @@ def _save(page, name: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def lab_browser(browser):  # noqa: F811
+def lab_browser(browser):
     """A second Chromium of the session's playwright, with :data:`LAB_CHROMIUM_ARGS`."""
-    lab_browser = browser.browser_type.launch(executable_path=_chromium(), headless=True, args=LAB_CHROMIUM_ARGS)
+    lab_browser = browser.browser_type.launch(executable_path=chromium_executable(), headless=True, args=LAB_CHROMIUM_ARGS)
     yield lab_browser
     lab_browser.close()
 

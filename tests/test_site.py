@@ -19,7 +19,6 @@ import io
 import json
 import os
 import re
-import shutil
 import time
 from pathlib import Path
 from urllib.parse import unquote
@@ -38,33 +37,6 @@ SHOTS = REPO_ROOT / "build" / "test_site"
 #: (pitrepro.viz.Scene.set_camera) the task and the arm cover about 30 % of it, a camera placed far from the task
 #: about 5 %, an empty or failed canvas 0 %.  The lower bound applies while the notebook places the camera itself.
 MIN_DRAWN_FRAMED, MIN_DRAWN = 0.15, 0.02
-# Chromium as root in a container, with nothing that phones home; the two last flags turn the network off even
-# for requests that bypass the offline emulation (every host resolves to nothing, every connection to a dead proxy)
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-sync",
-                 "--disable-background-networking", "--disable-component-update",
-                 "--host-resolver-rules=MAP * ~NOTFOUND", "--proxy-server=http://127.0.0.1:9"]
-
-
-def _chromium() -> str | None:
-    for candidate in (os.environ.get("PITREPRO_CHROMIUM"), shutil.which("chromium"),
-                      shutil.which("chromium-browser"), "/usr/lib/chromium/chromium"):
-        if candidate and Path(candidate).exists():
-            return candidate
-    return None
-
-
-@pytest.fixture(scope="session")
-def browser():
-    executable = _chromium()
-    if executable is None:
-        pytest.skip("Chromium is not installed (Debian: apt-get install -y chromium chromium-driver)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright Python package is not installed")
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=executable, headless=True, args=CHROMIUM_ARGS)
-        yield browser
-        browser.close()
-
-
 #: A README in the shape of the project's: the paper in the first paragraph, a Quick start, a figure table and
 #: the claims table (one row per status; the notebook names of the "where" column are linked to their pages).
 README = """# pitrepro
