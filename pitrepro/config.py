@@ -92,30 +92,27 @@ def notebooks_dir() -> Path:
     return REPO_ROOT / "notebooks"
 
 
-def _launcher_command_line() -> list[str]:
-    """Command line of the process that started this kernel (``$JPY_PARENT_PID``), or ``[]`` when unknown."""
+def _launcher_file(name: str) -> bytes:
+    """``/proc/$JPY_PARENT_PID/<name>`` of the process that started this kernel, or ``b""`` when unknown."""
     pid = os.environ.get("JPY_PARENT_PID", "").strip()
     if not pid.isdigit():
-        return []
+        return b""
     try:
-        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+        return Path(f"/proc/{pid}/{name}").read_bytes()
     except OSError:
-        return []
-    return [token.decode(errors="replace") for token in raw.split(b"\0") if token]
+        return b""
+
+
+def _launcher_command_line() -> list[str]:
+    """Command line of the process that started this kernel (``$JPY_PARENT_PID``), or ``[]`` when unknown."""
+    return [token.decode(errors="replace") for token in _launcher_file("cmdline").split(b"\0") if token]
 
 
 def _launcher_runs_pytest() -> bool:
     """True when the process that started this kernel is a pytest process: pytest (8.2 and later) sets
     ``PYTEST_VERSION`` in its own environment, which a pytest-xdist worker (whose command line is execnet's, not
     pytest's) holds too. Read from ``/proc/$JPY_PARENT_PID/environ`` (Linux, the same user)."""
-    pid = os.environ.get("JPY_PARENT_PID", "").strip()
-    if not pid.isdigit():
-        return False
-    try:
-        raw = Path(f"/proc/{pid}/environ").read_bytes()
-    except OSError:
-        return False
-    return any(entry.startswith(b"PYTEST_VERSION=") for entry in raw.split(b"\0"))
+    return any(entry.startswith(b"PYTEST_VERSION=") for entry in _launcher_file("environ").split(b"\0"))
 
 
 def _started_by_batch_executor() -> bool:
